@@ -1,0 +1,183 @@
+//! Aggregation of committed results with polars: the results table (one row per run × test
+//! sequence) and the summary by variant and test group, mean ± std over seeds.
+
+use crate::store::{RunRecord, RunStatus};
+use polars::prelude::*;
+use std::collections::BTreeSet;
+
+/// Metric columns, in report order: (column, heading).
+pub const METRICS: [(&str, &str); 5] = [
+    ("ate", "ATE (m)"),
+    ("t_rte", "T-RTE (m)"),
+    ("d_rte", "D-RTE (m)"),
+    ("pde", "PDE (%)"),
+    ("velocity_mse", "vel. MSE"),
+];
+
+/// One row per completed run × test sequence; axis values as `axis:<key>` columns.
+pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResult<DataFrame> {
+    let rows: Vec<(&RunRecord, &crate::store::SequenceResult)> = records
+        .iter()
+        .filter(|r| r.status == RunStatus::Completed)
+        .flat_map(|r| r.sequences.iter().map(move |s| (r, s)))
+        .collect();
+    let text = |f: &dyn Fn(&RunRecord, &crate::store::SequenceResult) -> String| -> Vec<String> {
+        rows.iter().map(|(r, s)| f(r, s)).collect()
+    };
+    let number = |f: &dyn Fn(&crate::store::SequenceResult) -> f64| -> Vec<f64> {
+        rows.iter().map(|(_, s)| f(s)).collect()
+    };
+    let mut columns = vec![
+        Column::new("run_id".into(), text(&|r, _| r.run_id.0.clone())),
+        Column::new(
+            "variant".into(),
+            text(&|r, _| crate::plan::variant_label(&r.axes)),
+        ),
+        Column::new(
+            "model".into(),
+            text(&|r, _| r.spec.model.name.name().to_string()),
+        ),
+        Column::new("loss".into(), text(&|r, _| r.spec.loss.name().to_string())),
+        Column::new(
+            "seed".into(),
+            rows.iter().map(|(r, _)| r.seed).collect::<Vec<u64>>(),
+        ),
+        Column::new("group".into(), text(&|_, s| s.group.name().to_string())),
+        Column::new("sequence".into(), text(&|_, s| s.sequence.clone())),
+        Column::new("subject".into(), text(&|_, s| s.subject.clone())),
+        Column::new("attachment".into(), text(&|_, s| s.attachment.clone())),
+        Column::new(
+            "convention".into(),
+            text(&|r, _| r.spec.eval.convention.name().to_string()),
+        ),
+        Column::new("ate".into(), number(&|s| s.metrics.ate)),
+        Column::new("t_rte".into(), number(&|s| s.metrics.t_rte)),
+        Column::new("d_rte".into(), number(&|s| s.metrics.d_rte)),
+        Column::new("pde".into(), number(&|s| s.metrics.pde * 100.0)),
+        Column::new("velocity_mse".into(), number(&|s| s.metrics.velocity_mse)),
+        Column::new("path_length_m".into(), number(&|s| s.metrics.path_length_m)),
+        Column::new("duration_s".into(), number(&|s| s.metrics.duration_s)),
+        Column::new(
+            "rte_frames".into(),
+            rows.iter()
+                .map(|(_, s)| s.metrics.rte_frames as u64)
+                .collect::<Vec<u64>>(),
+        ),
+        Column::new("inference_s".into(), number(&|s| s.inference_s)),
+    ];
+    for key in axis_keys {
+        let values = text(&|r, _| r.axes.get(key).cloned().unwrap_or_default());
+        columns.push(Column::new(format!("axis:{key}").into(), values));
+    }
+    DataFrame::new_infer_height(columns)
+}
+
+/// One row of the summary table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryRow {
+    pub variant: String,
+    pub group: String,
+    /// (mean, std over seeds) per entry of [`METRICS`]; std is NaN with a single seed.
+    pub metrics: Vec<(f64, f64)>,
+    pub seeds: usize,
+    pub sequences: usize,
+}
+
+/// Mean over sequences per seed, then mean ± sample std over seeds, by variant and test group.
+pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
+    if table.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let keys = [col("variant"), col("group")];
+    let per_seed = table
+        .clone()
+        .lazy()
+        .group_by([col("variant"), col("group"), col("seed")])
+        .agg(
+            METRICS
+                .iter()
+                .map(|(m, _)| col(*m).mean())
+                .chain([len().alias("sequences")])
+                .collect::<Vec<_>>(),
+        );
+    let mut aggregations: Vec<Expr> = Vec::new();
+    for (m, _) in METRICS {
+        aggregations.push(col(m).mean().alias(format!("{m}_mean")));
+        aggregations.push(col(m).std(1).alias(format!("{m}_std")));
+    }
+    aggregations.push(len().alias("seeds"));
+    aggregations.push(col("sequences").sum().alias("sequences_total"));
+    let summary = per_seed
+        .group_by(keys)
+        .agg(aggregations)
+        .sort(["variant", "group"], SortMultipleOptions::default())
+        .collect()?;
+
+    let variant = summary.column("variant")?.str()?.clone();
+    let group = summary.column("group")?.str()?.clone();
+    let seeds = summary.column("seeds")?.cast(&DataType::UInt64)?;
+    let sequences = summary.column("sequences_total")?.cast(&DataType::UInt64)?;
+    let mut rows = Vec::with_capacity(summary.height());
+    for i in 0..summary.height() {
+        let mut metrics = Vec::new();
+        for (m, _) in METRICS {
+            let mean = summary
+                .column(&format!("{m}_mean"))?
+                .f64()?
+                .get(i)
+                .unwrap_or(f64::NAN);
+            let std = summary
+                .column(&format!("{m}_std"))?
+                .f64()?
+                .get(i)
+                .unwrap_or(f64::NAN);
+            metrics.push((mean, std));
+        }
+        rows.push(SummaryRow {
+            variant: variant.get(i).unwrap_or_default().to_string(),
+            group: group.get(i).unwrap_or_default().to_string(),
+            metrics,
+            seeds: seeds.u64()?.get(i).unwrap_or(0) as usize,
+            sequences: sequences.u64()?.get(i).unwrap_or(0) as usize,
+        });
+    }
+    Ok(rows)
+}
+
+/// Values of one metric per variant for one test group, sorted (for CDF plots).
+pub fn metric_by_variant(
+    table: &DataFrame,
+    metric: &str,
+    group: &str,
+) -> PolarsResult<Vec<(String, Vec<f64>)>> {
+    if table.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let filtered = table
+        .clone()
+        .lazy()
+        .filter(col("group").eq(lit(group)))
+        .select([col("variant"), col(metric)])
+        .collect()?;
+    let variants = filtered.column("variant")?.str()?.clone();
+    let values = filtered.column(metric)?.f64()?.clone();
+    let names: BTreeSet<String> = variants.iter().flatten().map(str::to_string).collect();
+    let mut out = Vec::new();
+    for name in names {
+        let mut series: Vec<f64> = variants
+            .iter()
+            .zip(values.iter())
+            .filter(|(v, _)| *v == Some(name.as_str()))
+            .filter_map(|(_, x)| x)
+            .collect();
+        series.sort_by(f64::total_cmp);
+        out.push((name, series));
+    }
+    Ok(out)
+}
+
+/// Writes the results table as CSV.
+pub fn write_csv(table: &mut DataFrame, path: &std::path::Path) -> PolarsResult<()> {
+    let mut file = std::fs::File::create(path)?;
+    CsvWriter::new(&mut file).finish(table)
+}

@@ -1,0 +1,247 @@
+//! The commands, as library functions: the binary parses arguments, calls one of these, prints
+//! the error chain and exits with [`AppError::exit_code`].
+
+use crate::cli::{Cli, Command, ExecutorChoice, Locations};
+use crate::plan::{self, Plan};
+use crate::report::html::ReportError;
+use crate::sched::{ConsoleReporter, Executor, MockExecutor, SweepOptions, run_sweep};
+use crate::spec::{Grid, SpecError};
+use crate::store::{ResultsDir, RunState, StoreError};
+use crate::train::TrainExecutor;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Documented exit codes (also in `ctin-exp --help`).
+pub mod exit {
+    pub const OK: i32 = 0;
+    pub const INTERNAL: i32 = 1;
+    pub const INVALID_INPUT: i32 = 2;
+    pub const RUNS_FAILED: i32 = 3;
+    pub const BUSY: i32 = 4;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("failed to render the report: {0}")]
+    Report(#[from] ReportError),
+    #[error("{} is not a results directory: {}", path.display(), why)]
+    NotResults { path: PathBuf, why: String },
+    #[error("invalid argument: {0}")]
+    Usage(String),
+    #[error(
+        "{failed} run(s) failed and {diverged} diverged; their results are recorded (see the report)"
+    )]
+    RunsFailed { failed: usize, diverged: usize },
+    #[error("failed to write to standard output: {0}")]
+    Output(#[from] std::io::Error),
+}
+
+impl AppError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            AppError::Spec(_) | AppError::NotResults { .. } | AppError::Usage(_) => {
+                exit::INVALID_INPUT
+            }
+            AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
+            AppError::RunsFailed { .. } => exit::RUNS_FAILED,
+            AppError::Store(_) | AppError::Report(_) | AppError::Output(_) => exit::INTERNAL,
+        }
+    }
+}
+
+/// Runs one command line.
+pub fn run(cli: Cli) -> Result<(), AppError> {
+    match cli.command {
+        Command::Run {
+            grid,
+            locations,
+            jobs,
+            executor,
+            verbose,
+        } => {
+            let executor: Box<dyn Executor> = match executor {
+                ExecutorChoice::Local => Box::new(TrainExecutor),
+                ExecutorChoice::Mock => Box::new(MockExecutor::default()),
+            };
+            run_grid(&grid, &locations, jobs, executor.as_ref(), verbose)
+        }
+        Command::Plan {
+            grid,
+            locations,
+            json,
+        } => plan_grid(&grid, &locations, json),
+        Command::Report {
+            results,
+            out,
+            templates,
+        } => {
+            let store = results_dir(&results)?;
+            let plan = store.read_plan()?;
+            let out = out.unwrap_or_else(|| default_report_dir(&plan.grid_name));
+            let output = crate::report::render_report(&store, &out, Some(&templates))?;
+            print_report_location(&output)
+        }
+        Command::Status { results } => status(&results),
+    }
+}
+
+fn default_results_dir(grid_name: &str) -> PathBuf {
+    Path::new("results").join(grid_name)
+}
+
+fn default_report_dir(grid_name: &str) -> PathBuf {
+    Path::new("reports").join(grid_name)
+}
+
+/// Loads and expands a grid. Nothing is written: bad input leaves no trace on disk.
+pub fn load_plan(grid_file: &Path) -> Result<Plan, SpecError> {
+    let grid = Grid::load(grid_file)?;
+    plan::expand(&grid)
+}
+
+fn run_grid(
+    grid_file: &Path,
+    locations: &Locations,
+    jobs: Option<usize>,
+    executor: &dyn Executor,
+    verbose: bool,
+) -> Result<(), AppError> {
+    let plan = load_plan(grid_file)?;
+    if jobs == Some(0) {
+        return Err(AppError::Usage("--jobs must be at least 1".into()));
+    }
+    let results = locations
+        .results
+        .clone()
+        .unwrap_or_else(|| default_results_dir(&plan.grid_name));
+    let store = ResultsDir::new(&results);
+    let _lock = store.lock_sweep()?;
+    store.write_plan(&plan)?;
+
+    let mut options = SweepOptions::default();
+    if let Some(jobs) = jobs {
+        let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+        options.cores = jobs * threads;
+    }
+    let mut reporter = ConsoleReporter::new(verbose);
+    let summary = run_sweep(&plan, &store, executor, &options, &mut reporter)?;
+
+    let out = locations
+        .report
+        .clone()
+        .unwrap_or_else(|| default_report_dir(&plan.grid_name));
+    let output = crate::report::render_report(&store, &out, Some(&locations.templates))?;
+    print_report_location(&output)?;
+    if summary.failed > 0 || summary.diverged > 0 {
+        return Err(AppError::RunsFailed {
+            failed: summary.failed,
+            diverged: summary.diverged,
+        });
+    }
+    Ok(())
+}
+
+fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), AppError> {
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "report: {} ({} of {} runs have results)",
+        output.index.display(),
+        output.runs_committed,
+        output.runs_planned
+    )?;
+    Ok(())
+}
+
+fn plan_grid(grid_file: &Path, locations: &Locations, json: bool) -> Result<(), AppError> {
+    let plan = load_plan(grid_file)?;
+    let results = locations
+        .results
+        .clone()
+        .unwrap_or_else(|| default_results_dir(&plan.grid_name));
+    let store = ResultsDir::new(&results);
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "grid {} ({}): {} runs; results in {}",
+        plan.grid_name,
+        plan.grid_file,
+        plan.runs.len(),
+        results.display()
+    )?;
+    let mut done = 0;
+    for run in &plan.runs {
+        let state = store.state(&run.id)?;
+        let state_text = match &state {
+            RunState::Pending => "to run".to_string(),
+            RunState::Running => "running elsewhere".to_string(),
+            RunState::Done(status) => {
+                done += 1;
+                format!("done ({})", status.name())
+            }
+        };
+        writeln!(out, "  {}  {:<18} {}", run.id, state_text, run.label)?;
+        if json {
+            writeln!(out, "{}", plan::canonical_json(&run.spec))?;
+        }
+    }
+    writeln!(
+        out,
+        "{done} of {} runs already have a result",
+        plan.runs.len()
+    )?;
+    Ok(())
+}
+
+fn results_dir(path: &Path) -> Result<ResultsDir, AppError> {
+    let store = ResultsDir::new(path);
+    if !store.plan_path().is_file() {
+        return Err(AppError::NotResults {
+            path: path.to_path_buf(),
+            why: format!(
+                "{} does not exist (run `ctin-exp run GRID` first)",
+                store.plan_path().display()
+            ),
+        });
+    }
+    Ok(store)
+}
+
+fn status(results: &Path) -> Result<(), AppError> {
+    let store = results_dir(results)?;
+    let plan = store.read_plan()?;
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "grid {}: {} runs in {}",
+        plan.grid_name,
+        plan.runs.len(),
+        results.display()
+    )?;
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    for run in &plan.runs {
+        let (state, detail) = match store.state(&run.id)? {
+            RunState::Pending => ("pending".to_string(), String::new()),
+            RunState::Running => ("running".to_string(), String::new()),
+            RunState::Done(status) => {
+                let record = store
+                    .read_result(&run.id)?
+                    .expect("a done run has a result");
+                let detail = record.message.unwrap_or_else(|| match record.best_epoch {
+                    Some(best) => format!("best epoch {best} of {}", record.epochs),
+                    None => String::new(),
+                });
+                (status.name().to_string(), detail)
+            }
+        };
+        writeln!(out, "  {}  {:<10} {}  {}", run.id, state, run.label, detail)?;
+        *counts.entry(state).or_default() += 1;
+    }
+    let totals: Vec<String> = counts.iter().map(|(k, v)| format!("{v} {k}")).collect();
+    writeln!(out, "{}", totals.join(", "))?;
+    Ok(())
+}

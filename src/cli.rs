@@ -1,0 +1,92 @@
+//! The command line (clap derive). Each subcommand maps to one function in [`crate::app`].
+
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+const AFTER_HELP: &str = "\
+Examples:
+  ctin-exp run experiments/quick.yaml          train every run of the grid, then write the report
+  ctin-exp plan experiments/quick.yaml         list the runs, their ids, and which are already done
+  ctin-exp status results/quick                state of each run in a results directory
+  ctin-exp report results/quick                (re)render reports/quick/index.html
+
+Results go to results/<grid name>/ and the report to reports/<grid name>/index.html unless
+--results / --report say otherwise. Running the same grid again trains only runs without a result.
+
+Exit codes:
+  0  success: every run completed (or was already done)
+  1  an unexpected error (I/O, a bug); the message says what failed
+  2  invalid input: the grid file, a command-line argument, or a results directory that is not one
+  3  the sweep ended but some runs failed or diverged (their results are recorded)
+  4  the results directory is in use by another `ctin-exp run`";
+
+#[derive(Debug, Parser)]
+#[command(name = "ctin-exp", version, about = "Ablation studies of neural inertial-navigation models (CTIN, RoNIN baselines)", after_help = AFTER_HELP)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Train every run of a grid that has no result yet, then render the report.
+    #[command(after_help = "Example:\n  ctin-exp run experiments/quick.yaml --jobs 2")]
+    Run {
+        /// The grid file (YAML).
+        grid: PathBuf,
+        #[command(flatten)]
+        locations: Locations,
+        /// Runs trained at once (default: CPU cores / threads per run).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Who carries out each run: `local` trains; `mock` fabricates results in milliseconds (tests).
+        #[arg(long, value_enum, default_value_t = ExecutorChoice::Local)]
+        executor: ExecutorChoice,
+        /// Print one line per epoch.
+        #[arg(long, short)]
+        verbose: bool,
+    },
+    /// Dry run: list every run with its id and whether a result exists. Writes nothing.
+    #[command(after_help = "Example:\n  ctin-exp plan experiments/quick.yaml")]
+    Plan {
+        grid: PathBuf,
+        #[command(flatten)]
+        locations: Locations,
+        /// Also print each run's resolved spec as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Render the HTML report of a results directory.
+    #[command(after_help = "Example:\n  ctin-exp report results/quick --out reports/quick")]
+    Report {
+        results: PathBuf,
+        /// Report directory (default: reports/<grid name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Directory whose templates override the built-in ones.
+        #[arg(long, default_value = "templates")]
+        templates: PathBuf,
+    },
+    /// Show the state of each run of a results directory.
+    #[command(after_help = "Example:\n  ctin-exp status results/quick")]
+    Status { results: PathBuf },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Locations {
+    /// Results directory (default: results/<grid name>).
+    #[arg(long)]
+    pub results: Option<PathBuf>,
+    /// Report directory (default: reports/<grid name>).
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Directory whose templates override the built-in ones.
+    #[arg(long, default_value = "templates")]
+    pub templates: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ExecutorChoice {
+    Local,
+    Mock,
+}

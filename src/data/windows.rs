@@ -1,0 +1,272 @@
+//! Preprocessing into model inputs: rotation into the navigation frame, velocity targets, sliding
+//! windows with random shift and heading augmentation, and stitching window predictions back into
+//! one velocity per sample.
+
+use super::{Sequence, TestGroup};
+use crate::spec::{FrameRotation, OrientationSource, PreprocessSpec};
+use rand::RngExt;
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+
+/// Input channels per sample: gyro xyz then acc xyz, navigation frame.
+pub const CHANNELS: usize = 6;
+
+/// What a model predicts for a window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetKind {
+    /// One velocity for the whole window: its mean ground-truth velocity (R-ResNet).
+    Window,
+    /// One velocity per sample (R-TCN, CTIN, R-LSTM).
+    PerSample,
+}
+
+/// A sequence ready for windowing: navigation-frame features and ground-truth velocity.
+#[derive(Debug, Clone)]
+pub struct PreparedSequence {
+    pub name: String,
+    pub subject: String,
+    pub attachment: String,
+    pub group: Option<TestGroup>,
+    pub times: Vec<f64>,
+    pub features: Vec<[f32; CHANNELS]>,
+    pub velocity: Vec<[f64; 2]>,
+    pub positions: Vec<[f64; 2]>,
+}
+
+impl PreparedSequence {
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+}
+
+/// Rotates IMU samples into the navigation frame with the chosen orientation source.
+pub fn prepare(
+    sequence: &Sequence,
+    orientation: OrientationSource,
+    rotation: FrameRotation,
+    group: Option<TestGroup>,
+) -> PreparedSequence {
+    let orientations = match orientation {
+        OrientationSource::GroundTruth => &sequence.orientation_truth,
+        OrientationSource::Device => &sequence.orientation_device,
+    };
+    let features = match rotation {
+        FrameRotation::PerSample => (0..sequence.len())
+            .map(|i| {
+                let g = orientations[i] * sequence.gyro[i];
+                let a = orientations[i] * sequence.acc[i];
+                [
+                    g.x as f32, g.y as f32, g.z as f32, a.x as f32, a.y as f32, a.z as f32,
+                ]
+            })
+            .collect(),
+    };
+    PreparedSequence {
+        name: sequence.name.clone(),
+        subject: sequence.subject.clone(),
+        attachment: sequence.attachment.clone(),
+        group,
+        times: sequence.times.clone(),
+        features,
+        velocity: sequence.velocity_xy(),
+        positions: sequence.positions_xy(),
+    }
+}
+
+/// Where a window starts: which sequence and which sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowRef {
+    pub sequence: usize,
+    pub start: usize,
+}
+
+/// All window starts of a split at a fixed stride (no shift): validation and the base of training.
+pub fn strided_windows(
+    sequences: &[PreparedSequence],
+    window: usize,
+    step: usize,
+) -> Vec<WindowRef> {
+    let mut out = Vec::new();
+    for (s, sequence) in sequences.iter().enumerate() {
+        if sequence.len() < window {
+            continue;
+        }
+        out.extend(
+            (0..=sequence.len() - window)
+                .step_by(step)
+                .map(|start| WindowRef { sequence: s, start }),
+        );
+    }
+    out
+}
+
+/// One epoch's training windows: strided starts, each shifted by a uniform offset in
+/// [-step/2, step/2) when `random_shift` (clamped to the sequence), in shuffled order, optionally
+/// capped to a random subset.
+pub fn epoch_windows(
+    sequences: &[PreparedSequence],
+    spec: &PreprocessSpec,
+    cap: Option<usize>,
+    rng: &mut StdRng,
+) -> Vec<WindowRef> {
+    let mut windows = strided_windows(sequences, spec.window, spec.train_step);
+    if spec.random_shift && spec.train_step > 1 {
+        let half = (spec.train_step / 2) as i64;
+        for w in &mut windows {
+            let last = (sequences[w.sequence].len() - spec.window) as i64;
+            let shifted = w.start as i64 + rng.random_range(-half..half.max(1));
+            w.start = shifted.clamp(0, last) as usize;
+        }
+    }
+    windows.shuffle(rng);
+    if let Some(cap) = cap {
+        windows.truncate(cap);
+    }
+    windows
+}
+
+/// A batch in the layout models take: inputs `[B, CHANNELS, W]` and targets `[B, 2]`
+/// (window targets) or `[B, 2, W]` (per-sample targets), row-major.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    pub size: usize,
+    pub window: usize,
+    pub inputs: Vec<f32>,
+    pub targets: Vec<f32>,
+}
+
+/// Builds a batch. `yaw[i]`, when given, rotates window i about the vertical axis (features and
+/// targets alike: gyro and acc xy, velocity xy), the heading augmentation of RoNIN and CTIN.
+pub fn make_batch(
+    sequences: &[PreparedSequence],
+    windows: &[WindowRef],
+    window: usize,
+    target: TargetKind,
+    yaw: Option<&[f32]>,
+) -> Batch {
+    let b = windows.len();
+    let mut inputs = vec![0f32; b * CHANNELS * window];
+    let target_len = match target {
+        TargetKind::Window => 2,
+        TargetKind::PerSample => 2 * window,
+    };
+    let mut targets = vec![0f32; b * target_len];
+    for (i, w) in windows.iter().enumerate() {
+        let sequence = &sequences[w.sequence];
+        let (sin, cos) = yaw.map(|y| y[i].sin_cos()).unwrap_or((0.0, 1.0));
+        let rotate = |x: f32, y: f32| (cos * x - sin * y, sin * x + cos * y);
+        let base = i * CHANNELS * window;
+        for t in 0..window {
+            let f = sequence.features[w.start + t];
+            let (gx, gy) = rotate(f[0], f[1]);
+            let (ax, ay) = rotate(f[3], f[4]);
+            for (c, value) in [gx, gy, f[2], ax, ay, f[5]].into_iter().enumerate() {
+                inputs[base + c * window + t] = value;
+            }
+        }
+        match target {
+            TargetKind::Window => {
+                let mean = mean_velocity(sequence, w.start, window);
+                let (vx, vy) = rotate(mean[0] as f32, mean[1] as f32);
+                targets[i * 2] = vx;
+                targets[i * 2 + 1] = vy;
+            }
+            TargetKind::PerSample => {
+                for t in 0..window {
+                    let v = sequence.velocity[w.start + t];
+                    let (vx, vy) = rotate(v[0] as f32, v[1] as f32);
+                    targets[i * target_len + t] = vx;
+                    targets[i * target_len + window + t] = vy;
+                }
+            }
+        }
+    }
+    Batch {
+        size: b,
+        window,
+        inputs,
+        targets,
+    }
+}
+
+/// Mean ground-truth velocity over a window: its displacement over its duration.
+pub fn mean_velocity(sequence: &PreparedSequence, start: usize, window: usize) -> [f64; 2] {
+    let end = start + window - 1;
+    let dt = sequence.times[end] - sequence.times[start];
+    let (a, b) = (sequence.positions[start], sequence.positions[end]);
+    [(b[0] - a[0]) / dt, (b[1] - a[1]) / dt]
+}
+
+/// Evaluation window starts: every `step` samples, plus one window flush with the end so every
+/// sample is covered.
+pub fn evaluation_starts(len: usize, window: usize, step: usize) -> Vec<usize> {
+    if len < window {
+        return Vec::new();
+    }
+    let mut starts: Vec<usize> = (0..=len - window).step_by(step).collect();
+    if *starts.last().expect("len ≥ window") != len - window {
+        starts.push(len - window);
+    }
+    starts
+}
+
+/// Per-sample velocity from one prediction per window: each prediction belongs to its window's
+/// centre time; samples between centres are linearly interpolated, samples before the first
+/// (after the last) centre take the first (last) prediction.
+pub fn stitch_window_predictions(
+    times: &[f64],
+    starts: &[usize],
+    window: usize,
+    predictions: &[[f64; 2]],
+) -> Vec<[f64; 2]> {
+    assert_eq!(starts.len(), predictions.len());
+    let centres: Vec<f64> = starts
+        .iter()
+        .map(|&s| 0.5 * (times[s] + times[s + window - 1]))
+        .collect();
+    let mut out = Vec::with_capacity(times.len());
+    let mut k = 0;
+    for &t in times {
+        while k + 1 < centres.len() && centres[k + 1] <= t {
+            k += 1;
+        }
+        let v = if t <= centres[0] {
+            predictions[0]
+        } else if k + 1 >= centres.len() {
+            predictions[centres.len() - 1]
+        } else {
+            let f = (t - centres[k]) / (centres[k + 1] - centres[k]);
+            let (a, b) = (predictions[k], predictions[k + 1]);
+            [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+        };
+        out.push(v);
+    }
+    out
+}
+
+/// Per-sample velocity from per-sample window predictions (`predictions[w]` holds `window`
+/// velocities): each sample averages every window that covers it.
+pub fn stitch_sample_predictions(
+    len: usize,
+    starts: &[usize],
+    window: usize,
+    predictions: &[Vec<[f64; 2]>],
+) -> Vec<[f64; 2]> {
+    let mut sum = vec![[0.0f64; 2]; len];
+    let mut count = vec![0u32; len];
+    for (&start, prediction) in starts.iter().zip(predictions) {
+        for t in 0..window {
+            sum[start + t][0] += prediction[t][0];
+            sum[start + t][1] += prediction[t][1];
+            count[start + t] += 1;
+        }
+    }
+    sum.iter()
+        .zip(&count)
+        .map(|(s, &c)| [s[0] / c as f64, s[1] / c as f64])
+        .collect()
+}

@@ -1,0 +1,23 @@
+//! ctin-exp: experiment orchestration for ablation studies of neural inertial-navigation models.
+//!
+//! The pipeline, one module per stage:
+//! `spec` (grid YAML → typed run specs) → `plan` (expansion, RunIds) → `sched` (executors, the
+//! local scheduler) → `train` / `model` / `data` / `eval` (one run) → `store` (results on disk,
+//! the commit protocol) → `analysis` (polars tables) → `report` (HTML, SVG figures).
+//! `app` ties them together for the command line.
+
+pub mod analysis;
+pub mod app;
+pub mod cli;
+pub mod data;
+pub mod eval;
+pub mod model;
+pub mod plan;
+pub mod report;
+pub mod sched;
+pub mod spec;
+pub mod store;
+pub mod train;
+
+/// The version recorded in every result and printed in every report.
+pub const CODE_VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -1,0 +1,12 @@
+//! `ctin-exp`: parse the command line, call the library, print the error, exit with a documented
+//! code (see `ctin-exp --help`). Every error's message already carries its causes and paths.
+
+use clap::Parser;
+
+fn main() {
+    let cli = ctin_exp::cli::Cli::parse();
+    if let Err(error) = ctin_exp::app::run(cli) {
+        eprintln!("error: {error}");
+        std::process::exit(error.exit_code());
+    }
+}

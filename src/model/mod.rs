@@ -1,0 +1,67 @@
+//! Models: one file per architecture, each a `#[derive(Module)]` struct with a config and
+//! `init(&device)`, and shape comments on `forward`.
+//!
+//! Every network maps a window `[B, 6, W]` (gyro ‖ acc, navigation frame, channels first) to
+//! velocities `[B, 2, T]`: `T = 1` for networks that predict one velocity per window (R-ResNet),
+//! `T = W` for those that predict one per sample (R-TCN).
+
+pub mod dropout;
+pub mod resnet1d;
+pub mod tcn;
+
+pub use dropout::Noise;
+
+use crate::data::windows::{CHANNELS, TargetKind};
+use crate::spec::{ModelKind, ModelSpec};
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+
+/// Any of the architectures, behind one type so the training loop is written once.
+#[derive(Module, Debug)]
+pub enum Network {
+    ResNet(resnet1d::ResNet1d),
+    Tcn(tcn::Tcn),
+}
+
+impl Network {
+    /// Builds the network a run spec names, for windows of `window` samples.
+    pub fn init(spec: &ModelSpec, window: usize, device: &Device) -> Network {
+        match spec.name {
+            ModelKind::RResnet => {
+                let config = resnet1d::ResNet1dConfig::preset(spec.preset, window, spec.dropout);
+                Network::ResNet(config.init(device))
+            }
+            ModelKind::RTcn => {
+                let config = tcn::TcnConfig::preset(spec.preset, spec.dropout);
+                Network::Tcn(config.init(device))
+            }
+        }
+    }
+
+    /// `[B, 6, W]` → `[B, 2, T]`. `noise` draws dropout masks while training; `None` evaluates.
+    pub fn forward(&self, input: Tensor<3>, noise: &mut Noise) -> Tensor<3> {
+        debug_assert_eq!(input.dims()[1], CHANNELS);
+        match self {
+            Network::ResNet(net) => {
+                let batch = input.dims()[0];
+                net.forward(input, noise).reshape([batch, 2, 1])
+            }
+            Network::Tcn(net) => net.forward(input, noise),
+        }
+    }
+
+    pub fn target_kind(&self) -> TargetKind {
+        match self {
+            Network::ResNet(_) => TargetKind::Window,
+            Network::Tcn(_) => TargetKind::PerSample,
+        }
+    }
+}
+
+/// What a model predicts per window, known before building it (for batching).
+pub fn target_kind(kind: ModelKind) -> TargetKind {
+    match kind {
+        ModelKind::RResnet => TargetKind::Window,
+        ModelKind::RTcn => TargetKind::PerSample,
+    }
+}

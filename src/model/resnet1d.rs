@@ -1,0 +1,182 @@
+//! R-ResNet: RoNIN's ResNet18-1D (Sachini/ronin `source/model_resnet1d.py`), one velocity per window.
+//!
+//! Input block conv(6→w, k7, s2) + BN + ReLU + maxpool(k3, s2); four groups of two basic blocks
+//! (two k3 convs + BN, a 1×1 downsample where the shape changes), planes w·2^i, strides 1, 2, 2, 2;
+//! output: 1×1 conv to 128 + BN, flatten, FC 512, ReLU, dropout, FC 512, ReLU, dropout, FC 2.
+//! At w = 64 and window 200 this is the paper's R-ResNet.
+
+use super::Noise;
+use crate::data::windows::CHANNELS;
+use crate::spec::SizePreset;
+use burn::module::Module;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig1d};
+use burn::tensor::{Device, Tensor, activation::relu};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResNet1dConfig {
+    /// Samples per input window.
+    pub window: usize,
+    /// Planes of the first group (64 in RoNIN); group i has base·2^i.
+    pub base_planes: usize,
+    /// Basic blocks per group (RoNIN: 2, 2, 2, 2).
+    pub blocks: [usize; 4],
+    /// Channels of the 1×1 output transform (RoNIN: 128).
+    pub transform_planes: usize,
+    /// Width of the two hidden FC layers (RoNIN: 512).
+    pub fc_width: usize,
+    pub dropout: f64,
+}
+
+impl ResNet1dConfig {
+    /// `paper`: RoNIN's widths; `cpu`: half; `tiny`: an eighth (tests).
+    pub fn preset(preset: SizePreset, window: usize, dropout: Option<f64>) -> Self {
+        let (base_planes, transform_planes, fc_width) = match preset {
+            SizePreset::Paper => (64, 128, 512),
+            SizePreset::Cpu => (32, 64, 256),
+            SizePreset::Tiny => (8, 16, 64),
+        };
+        ResNet1dConfig {
+            window,
+            base_planes,
+            blocks: [2, 2, 2, 2],
+            transform_planes,
+            fc_width,
+            dropout: dropout.unwrap_or(0.5),
+        }
+    }
+
+    /// Sequence length after the input block and the strided groups (7 for a window of 200).
+    pub fn output_length(&self) -> usize {
+        let conv = |len: usize, kernel: usize, stride: usize, pad: usize| {
+            (len + 2 * pad - kernel) / stride + 1
+        };
+        let mut len = conv(self.window, 7, 2, 3); // input conv
+        len = conv(len, 3, 2, 1); // max pool
+        for stride in [1, 2, 2, 2] {
+            len = conv(len, 3, stride, 1);
+        }
+        len
+    }
+
+    pub fn init(&self, device: &Device) -> ResNet1d {
+        let mut groups = Vec::new();
+        let mut in_planes = self.base_planes;
+        for (i, &count) in self.blocks.iter().enumerate() {
+            let planes = self.base_planes << i;
+            let stride = if i == 0 { 1 } else { 2 };
+            for b in 0..count {
+                let s = if b == 0 { stride } else { 1 };
+                groups.push(BasicBlock::new(in_planes, planes, s, device));
+                in_planes = planes;
+            }
+        }
+        let flat = self.transform_planes * self.output_length();
+        ResNet1d {
+            input_conv: conv(CHANNELS, self.base_planes, 7, 2, 3, device),
+            input_bn: BatchNormConfig::new(self.base_planes).init(device),
+            pool: MaxPool1dConfig::new(3)
+                .with_stride(2)
+                .with_padding(PaddingConfig1d::Explicit(1, 1))
+                .init(),
+            blocks: groups,
+            transform: conv(in_planes, self.transform_planes, 1, 1, 0, device),
+            transform_bn: BatchNormConfig::new(self.transform_planes).init(device),
+            fc1: LinearConfig::new(flat, self.fc_width).init(device),
+            fc2: LinearConfig::new(self.fc_width, self.fc_width).init(device),
+            fc3: LinearConfig::new(self.fc_width, 2).init(device),
+            dropout: self.dropout,
+        }
+    }
+}
+
+/// A convolution without bias (every one here is followed by batch norm).
+fn conv(
+    channels_in: usize,
+    channels_out: usize,
+    kernel: usize,
+    stride: usize,
+    pad: usize,
+    device: &Device,
+) -> Conv1d {
+    Conv1dConfig::new(channels_in, channels_out, kernel)
+        .with_stride(stride)
+        .with_padding(PaddingConfig1d::Explicit(pad, pad))
+        .with_bias(false)
+        .init(device)
+}
+
+#[derive(Module, Debug)]
+pub struct BasicBlock {
+    conv1: Conv1d,
+    bn1: BatchNorm,
+    conv2: Conv1d,
+    bn2: BatchNorm,
+    downsample: Option<Downsample>,
+}
+
+/// 1×1 convolution + batch norm on the shortcut when a block changes shape.
+#[derive(Module, Debug)]
+pub struct Downsample {
+    conv: Conv1d,
+    bn: BatchNorm,
+}
+
+impl BasicBlock {
+    fn new(in_planes: usize, planes: usize, stride: usize, device: &Device) -> Self {
+        let downsample = (stride != 1 || in_planes != planes).then(|| Downsample {
+            conv: conv(in_planes, planes, 1, stride, 0, device),
+            bn: BatchNormConfig::new(planes).init(device),
+        });
+        BasicBlock {
+            conv1: conv(in_planes, planes, 3, stride, 1, device),
+            bn1: BatchNormConfig::new(planes).init(device),
+            conv2: conv(planes, planes, 3, 1, 1, device),
+            bn2: BatchNormConfig::new(planes).init(device),
+            downsample,
+        }
+    }
+
+    /// `[B, in, L]` → `[B, planes, L / stride]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let identity = match &self.downsample {
+            Some(shortcut) => shortcut.bn.forward(shortcut.conv.forward(x.clone())),
+            None => x.clone(),
+        };
+        let out = relu(self.bn1.forward(self.conv1.forward(x)));
+        let out = self.bn2.forward(self.conv2.forward(out));
+        relu(out + identity)
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct ResNet1d {
+    input_conv: Conv1d,
+    input_bn: BatchNorm,
+    pool: MaxPool1d,
+    blocks: Vec<BasicBlock>,
+    transform: Conv1d,
+    transform_bn: BatchNorm,
+    fc1: Linear,
+    fc2: Linear,
+    fc3: Linear,
+    dropout: f64,
+}
+
+impl ResNet1d {
+    /// `[B, 6, W]` → `[B, 2]`
+    pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<2> {
+        let x = relu(self.input_bn.forward(self.input_conv.forward(x))); // [B, w, W/2]
+        let mut x = self.pool.forward(x); // [B, w, W/4]
+        for block in &self.blocks {
+            x = block.forward(x); // … [B, 8w, W/32 + 1]
+        }
+        let x = self.transform_bn.forward(self.transform.forward(x)); // [B, 128, 7]
+        let [batch, channels, length] = x.dims();
+        let x = x.reshape([batch, channels * length]); // [B, 896]
+        let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout); // [B, 512]
+        let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout); // [B, 512]
+        self.fc3.forward(x) // [B, 2]
+    }
+}

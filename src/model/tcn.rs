@@ -1,0 +1,127 @@
+//! R-TCN: RoNIN's temporal convolution network (Sachini/ronin `source/tcn.py`), one velocity per
+//! sample.
+//!
+//! A stack of temporal blocks with dilation 2^i; each block is two causal k-wide convolutions
+//! (left padding (k−1)·d, so sample t only sees samples ≤ t), ReLU and dropout after each, and a
+//! residual connection (1×1 conv where the width changes), then a per-sample linear layer to 2.
+//! RoNIN wraps its convolutions in weight normalisation; burn has no weight-norm layer, so these
+//! are plain convolutions (this changes the parameterisation, not the function class).
+
+use super::Noise;
+use crate::data::windows::CHANNELS;
+use crate::spec::SizePreset;
+use burn::module::Module;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::{Linear, LinearConfig, PaddingConfig1d};
+use burn::tensor::{Device, Tensor, activation::relu};
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TcnConfig {
+    /// Output channels of each temporal block (RoNIN: 32, 64, 128, 256, 72, 36).
+    pub channels: Vec<usize>,
+    pub kernel_size: usize,
+    pub dropout: f64,
+}
+
+impl TcnConfig {
+    /// `paper`: RoNIN's defaults; `cpu`: narrower; `tiny`: tests. The receptive field
+    /// 1 + 2(k−1)(2^levels − 1) covers a 200-sample window at `paper` and `cpu`.
+    pub fn preset(preset: SizePreset, dropout: Option<f64>) -> Self {
+        let channels = match preset {
+            SizePreset::Paper => vec![32, 64, 128, 256, 72, 36],
+            SizePreset::Cpu => vec![16, 32, 64, 64, 32, 16],
+            SizePreset::Tiny => vec![8, 16, 16, 16, 8],
+        };
+        TcnConfig {
+            channels,
+            kernel_size: 3,
+            dropout: dropout.unwrap_or(0.2),
+        }
+    }
+
+    /// Samples of input that one output sample depends on.
+    pub fn receptive_field(&self) -> usize {
+        1 + 2 * (self.kernel_size - 1) * ((1 << self.channels.len()) - 1)
+    }
+
+    pub fn init(&self, device: &Device) -> Tcn {
+        let mut blocks = Vec::new();
+        let mut in_channels = CHANNELS;
+        for (i, &out) in self.channels.iter().enumerate() {
+            blocks.push(TemporalBlock::new(
+                in_channels,
+                out,
+                self.kernel_size,
+                1 << i,
+                device,
+            ));
+            in_channels = out;
+        }
+        Tcn {
+            blocks,
+            head: LinearConfig::new(in_channels, 2).init(device),
+            dropout: self.dropout,
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct TemporalBlock {
+    conv1: Conv1d,
+    conv2: Conv1d,
+    residual: Option<Conv1d>,
+}
+
+impl TemporalBlock {
+    fn new(
+        channels_in: usize,
+        channels_out: usize,
+        kernel: usize,
+        dilation: usize,
+        device: &Device,
+    ) -> Self {
+        let pad = (kernel - 1) * dilation;
+        let causal = |cin: usize| {
+            Conv1dConfig::new(cin, channels_out, kernel)
+                .with_dilation(dilation)
+                .with_padding(PaddingConfig1d::Explicit(pad, 0))
+                .init(device)
+        };
+        TemporalBlock {
+            conv1: causal(channels_in),
+            conv2: causal(channels_out),
+            residual: (channels_in != channels_out)
+                .then(|| Conv1dConfig::new(channels_in, channels_out, 1).init(device)),
+        }
+    }
+
+    /// `[B, in, W]` → `[B, out, W]`, causal.
+    fn forward(&self, x: Tensor<3>, noise: &mut Noise, dropout: f64) -> Tensor<3> {
+        let out = noise.dropout(relu(self.conv1.forward(x.clone())), dropout);
+        let out = noise.dropout(relu(self.conv2.forward(out)), dropout);
+        let shortcut = match &self.residual {
+            Some(conv) => conv.forward(x),
+            None => x,
+        };
+        relu(out + shortcut)
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Tcn {
+    blocks: Vec<TemporalBlock>,
+    head: Linear,
+    dropout: f64,
+}
+
+impl Tcn {
+    /// `[B, 6, W]` → `[B, 2, W]`
+    pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<3> {
+        let mut x = x;
+        for block in &self.blocks {
+            x = block.forward(x, noise, self.dropout); // [B, c_i, W]
+        }
+        let x = x.swap_dims(1, 2); // [B, W, c]
+        self.head.forward(x).swap_dims(1, 2) // [B, 2, W]
+    }
+}

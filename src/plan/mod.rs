@@ -1,0 +1,167 @@
+//! Grid expansion into a deterministic list of runs, each identified by a content hash.
+//!
+//! Invariants (tested in `tests/plan.rs`):
+//! - the plan has `product(len of each axis) × len(seeds)` runs, in a fixed order: axes in file
+//!   order, the last axis varying fastest, seeds innermost;
+//! - a RunId depends only on the resolved run spec, so reordering YAML keys, spelling `5e-4` as
+//!   `0.0005`, or moving a value from `base` into an axis of one value changes no RunId;
+//! - RunIds within a plan are unique (two points that resolve to the same spec are refused).
+
+use crate::spec::{Grid, RunSpec, SpecError};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt;
+
+/// Bumped whenever training, evaluation or the result format change meaning, so that results
+/// computed by older code are not mistaken for current ones. Part of every RunId.
+pub const RESULT_SCHEMA: u32 = 1;
+
+/// A stable content hash of a resolved run spec (16 hex digits of BLAKE3).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct RunId(pub String);
+
+impl RunId {
+    pub fn of(spec: &RunSpec) -> RunId {
+        let canonical = canonical_json(spec);
+        let mut hasher = blake3::Hasher::new();
+        hasher.update(format!("ctin-exp result schema {RESULT_SCHEMA}\n").as_bytes());
+        hasher.update(canonical.as_bytes());
+        RunId(hasher.finalize().to_hex()[..16].to_string())
+    }
+
+    /// True for strings that could be a RunId (used before turning one into a path).
+    pub fn is_valid(text: &str) -> bool {
+        text.len() == 16
+            && text
+                .chars()
+                .all(|c| c.is_ascii_hexdigit() && !c.is_ascii_uppercase())
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// JSON with keys sorted at every level (serde_json's map is a BTreeMap without `preserve_order`).
+pub fn canonical_json(spec: &RunSpec) -> String {
+    let value = serde_json::to_value(spec).expect("a RunSpec always serialises");
+    serde_json::to_string(&value).expect("a JSON value always serialises")
+}
+
+/// One run of the plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannedRun {
+    pub id: RunId,
+    /// Short human label, e.g. `model.name=r_tcn seed=2`.
+    pub label: String,
+    /// The axis values of this run (axis key → value as YAML text), without the seed.
+    pub axes: BTreeMap<String, String>,
+    pub seed: u64,
+    pub spec: RunSpec,
+}
+
+impl PlannedRun {
+    /// The label without the seed: runs that differ only by seed share a variant.
+    pub fn variant(&self) -> String {
+        variant_label(&self.axes)
+    }
+}
+
+/// The variant of a set of axis values; `base` when the grid has no axes.
+pub fn variant_label(axes: &BTreeMap<String, String>) -> String {
+    if axes.is_empty() {
+        return "base".to_string();
+    }
+    axes.iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The expanded grid, frozen to `plan.json` before anything runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub grid_name: String,
+    pub grid_description: String,
+    pub grid_file: String,
+    /// Axis keys in file order (columns of the report's tables).
+    pub axis_keys: Vec<String>,
+    pub runs: Vec<PlannedRun>,
+}
+
+/// Expands a grid into its plan, validating every run. The first invalid run stops expansion
+/// with an error naming where the offending value was written.
+pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
+    let sizes: Vec<usize> = grid.axes.iter().map(|a| a.values.len()).collect();
+    let total = sizes.iter().product::<usize>() * grid.seeds.len();
+    let mut runs = Vec::with_capacity(total);
+    let mut seen: BTreeMap<RunId, String> = BTreeMap::new();
+    let mut choice = vec![0usize; sizes.len()];
+    loop {
+        let axes: BTreeMap<String, String> = grid
+            .axes
+            .iter()
+            .zip(&choice)
+            .map(|(axis, &i)| (axis.key.clone(), value_text(&axis.values[i])))
+            .collect();
+        for &seed in &grid.seeds {
+            let spec = grid.resolve(&choice, seed)?;
+            let id = RunId::of(&spec);
+            let mut label = variant_label(&axes);
+            label.push_str(&format!(" seed={seed}"));
+            if let Some(first) = seen.insert(id.clone(), label.clone()) {
+                return Err(SpecError::new(
+                    &grid.file,
+                    None,
+                    crate::spec::KeyPath::keys(["axes"]),
+                    format!(
+                        "runs `{first}` and `{label}` resolve to the same configuration (RunId {id}); remove one"
+                    ),
+                ));
+            }
+            runs.push(PlannedRun {
+                id,
+                label,
+                axes: axes.clone(),
+                seed,
+                spec,
+            });
+        }
+        if !advance(&mut choice, &sizes) {
+            break;
+        }
+    }
+    Ok(Plan {
+        grid_name: grid.name.clone(),
+        grid_description: grid.description.clone(),
+        grid_file: grid.file.display().to_string(),
+        axis_keys: grid.axes.iter().map(|a| a.key.clone()).collect(),
+        runs,
+    })
+}
+
+/// Odometer step over the axes, last axis fastest. Returns false after the last combination.
+fn advance(choice: &mut [usize], sizes: &[usize]) -> bool {
+    for i in (0..choice.len()).rev() {
+        choice[i] += 1;
+        if choice[i] < sizes[i] {
+            return true;
+        }
+        choice[i] = 0;
+    }
+    false
+}
+
+/// An axis value as short text for labels: scalars as written, mappings as flow YAML.
+pub fn value_text(value: &serde_yaml::Value) -> String {
+    match value {
+        serde_yaml::Value::String(s) => s.clone(),
+        serde_yaml::Value::Number(n) => n.to_string(),
+        serde_yaml::Value::Bool(b) => b.to_string(),
+        serde_yaml::Value::Null => "null".into(),
+        other => serde_json::to_string(other).unwrap_or_else(|_| format!("{other:?}")),
+    }
+}

@@ -1,0 +1,154 @@
+//! Events: the only interface between the scheduler and whatever displays or logs progress.
+
+use crate::plan::RunId;
+use crate::store::RunStatus;
+use std::io::Write;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEvent {
+    SweepStarted {
+        total: usize,
+        to_run: usize,
+        already_done: usize,
+        slots: usize,
+    },
+    /// A run with a committed result: not trained again.
+    AlreadyDone {
+        id: RunId,
+        label: String,
+        status: RunStatus,
+    },
+    /// Another live attempt holds this run's lock.
+    HeldElsewhere {
+        id: RunId,
+        label: String,
+    },
+    Started {
+        id: RunId,
+        label: String,
+    },
+    Epoch {
+        id: RunId,
+        epoch: usize,
+        train_loss: f64,
+        val_loss: f64,
+        seconds: f64,
+    },
+    Finished {
+        id: RunId,
+        label: String,
+        status: RunStatus,
+        summary: String,
+        seconds: f64,
+    },
+    /// A result that could not be committed (e.g. the disk is full): the run stays pending.
+    CommitFailed {
+        id: RunId,
+        label: String,
+        error: String,
+    },
+    SweepFinished {
+        completed: usize,
+        failed: usize,
+        diverged: usize,
+        already_done: usize,
+    },
+}
+
+/// Receives every event, in order, on the driver's thread.
+pub trait Reporter {
+    fn report(&mut self, event: &RunEvent);
+}
+
+/// Plain progress lines on stderr (one per event that matters to a person).
+pub struct ConsoleReporter {
+    total: usize,
+    finished: usize,
+    /// Print one line per epoch (off by default: a sweep prints a line per run).
+    pub verbose: bool,
+}
+
+impl ConsoleReporter {
+    pub fn new(verbose: bool) -> Self {
+        ConsoleReporter {
+            total: 0,
+            finished: 0,
+            verbose,
+        }
+    }
+}
+
+impl Reporter for ConsoleReporter {
+    fn report(&mut self, event: &RunEvent) {
+        let mut err = std::io::stderr().lock();
+        let _ = match event {
+            RunEvent::SweepStarted {
+                total,
+                to_run,
+                already_done,
+                slots,
+            } => {
+                self.total = *to_run;
+                writeln!(
+                    err,
+                    "{total} runs planned: {already_done} already done, {to_run} to run, {slots} at a time"
+                )
+            }
+            RunEvent::AlreadyDone { id, label, status } => {
+                writeln!(
+                    err,
+                    "  skip  {id}  {label}: already done ({})",
+                    status.name()
+                )
+            }
+            RunEvent::HeldElsewhere { id, label } => {
+                writeln!(err, "  skip  {id}  {label}: another process is running it")
+            }
+            RunEvent::Started { id, label } => writeln!(err, "  start {id}  {label}"),
+            RunEvent::Epoch {
+                id,
+                epoch,
+                train_loss,
+                val_loss,
+                seconds,
+            } if self.verbose => {
+                writeln!(
+                    err,
+                    "        {id}  epoch {epoch}: train {train_loss:.4}  val {val_loss:.4}  ({seconds:.1} s)"
+                )
+            }
+            RunEvent::Epoch { .. } => Ok(()),
+            RunEvent::Finished {
+                id,
+                label,
+                status,
+                summary,
+                seconds,
+            } => {
+                self.finished += 1;
+                writeln!(
+                    err,
+                    "  [{}/{}] {id}  {label}: {} in {seconds:.1} s; {summary}",
+                    self.finished,
+                    self.total,
+                    status.name()
+                )
+            }
+            RunEvent::CommitFailed { id, label, error } => {
+                writeln!(
+                    err,
+                    "  error {id}  {label}: result not committed, the run stays pending: {error}"
+                )
+            }
+            RunEvent::SweepFinished {
+                completed,
+                failed,
+                diverged,
+                already_done,
+            } => writeln!(
+                err,
+                "done: {completed} completed, {failed} failed, {diverged} diverged, {already_done} already done"
+            ),
+        };
+    }
+}

@@ -1,0 +1,54 @@
+//! The executor trait: how one run is carried out, whatever carries it out.
+
+use super::RunEvent;
+use crate::plan::PlannedRun;
+use crate::store::{ResultsDir, RunRecord, RunStatus};
+use std::sync::mpsc::Sender;
+
+/// What an executor may use while it works on one run.
+pub struct RunContext<'a> {
+    pub store: &'a ResultsDir,
+    pub events: Sender<RunEvent>,
+}
+
+impl RunContext<'_> {
+    /// Sends an event; a closed channel means the driver is gone, and the run carries on.
+    pub fn emit(&self, event: RunEvent) {
+        let _ = self.events.send(event);
+    }
+}
+
+/// Carries out one run and returns its record. Failures of the run itself (errors, divergence)
+/// are records with a status, not errors: a failed run is a result.
+pub trait Executor: Sync {
+    /// Recorded in every result (`local`, `mock`, ...).
+    fn name(&self) -> &'static str;
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord;
+}
+
+/// A record for a run that ended without metrics.
+pub fn failed_record(
+    run: &PlannedRun,
+    executor: &str,
+    status: RunStatus,
+    message: String,
+    seconds: f64,
+) -> RunRecord {
+    RunRecord {
+        run_id: run.id.clone(),
+        label: run.label.clone(),
+        axes: run.axes.clone(),
+        seed: run.seed,
+        status,
+        message: Some(message),
+        epochs: 0,
+        best_epoch: None,
+        best_val_loss: None,
+        trainable_params: None,
+        train_seconds: seconds,
+        code_version: crate::CODE_VERSION.to_string(),
+        executor: executor.to_string(),
+        spec: run.spec.clone(),
+        sequences: Vec::new(),
+    }
+}

@@ -1,0 +1,12 @@
+//! Running a plan: executors behind one trait, and the local scheduler that keeps a core budget
+//! busy, commits each result as soon as its run ends, and skips runs that are already committed.
+
+pub mod events;
+pub mod executor;
+pub mod local;
+pub mod mock;
+
+pub use events::{ConsoleReporter, Reporter, RunEvent};
+pub use executor::{Executor, RunContext};
+pub use local::{SweepOptions, SweepSummary, run_sweep};
+pub use mock::MockExecutor;

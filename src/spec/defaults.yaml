@@ -1,0 +1,87 @@
+# Defaults of every run, embedded in the binary and layered first:
+#   defaults  <  the grid's `base:`  <  one value of each axis  <  the seed from `seeds:`.
+# Every key a grid may set is listed here; a key that is not here is rejected with its file
+# position. Values are the paper's where it gives them (REFERENCE.md), ours otherwise.
+
+dataset:
+  # Where the sequences come from. `synthetic`: generated on the fly from `seed`, no files needed.
+  kind: synthetic
+  # Number of simulated people; each has its own gait and device attachment.
+  subjects: 6
+  # The first `seen_subjects` subjects are split 8:1:1 into train/val/test by sequence; the others
+  # are never trained on and form the "unseen" test split.
+  seen_subjects: 4
+  # Sequences (walks) recorded per subject.
+  sequences_per_subject: 5
+  # Length of each walk in seconds.
+  duration_s: 60.0
+  # IMU sample rate of the simulated device (Hz). Everything downstream reads the rate from the
+  # timestamps, so this is the only place it appears.
+  rate_hz: 200.0
+  # Seed of the generator: the same seed gives the same subjects, walks and sensor noise.
+  seed: 0
+
+preprocess:
+  # Samples per input window (the paper: 200).
+  window: 200
+  # Stride between training windows, in samples (the paper: 10 for RoNIN/IDOL/CTIN, 20 OxIOD, 50 RIDI).
+  train_step: 10
+  # Shift each training window start by a uniform random offset in [-step/2, step/2) (RoNIN).
+  random_shift: true
+  # Rotate each training window by a random angle about the vertical axis (heading augmentation).
+  random_yaw: true
+  # Orientation used to rotate IMU samples into the navigation frame, per split:
+  # `ground_truth` (motion capture / simulation) or `device` (the device's own drifting estimate).
+  orientation_train: ground_truth
+  orientation_test: device
+  # `per_sample`: every sample rotated by its own orientation (RoNIN).
+  frame_rotation: per_sample
+  # Stride between evaluation windows, in samples; window predictions are stitched into one
+  # velocity per sample (see README "Evaluation").
+  eval_step: 10
+
+model:
+  # Architecture: `r_resnet` (RoNIN ResNet-1D, one velocity per window) or
+  # `r_tcn` (RoNIN temporal convolution network, one velocity per sample).
+  name: r_resnet
+  # Size preset: `tiny` (tests, seconds per epoch), `cpu` (nightly sweeps on 2 cores),
+  # `paper` (the widths of the paper's Table 3).
+  preset: cpu
+  # Dropout probability in the model's head (R-ResNet) or blocks (R-TCN); null = the preset's own
+  # (0.5 R-ResNet, 0.2 R-TCN, as in RoNIN).
+  dropout: null
+
+# Training loss: `mse` (mean squared velocity error).
+loss: mse
+
+train:
+  # Maximum number of epochs (each a full pass over the training windows).
+  epochs: 100
+  # Windows per batch.
+  batch_size: 64
+  # Adam learning rate, weight decay and epsilon (the paper: 5e-4 and 1e-6; epsilon 1e-8 as in
+  # PyTorch, not burn's default 1e-5).
+  lr: 5.0e-4
+  weight_decay: 1.0e-6
+  adam_epsilon: 1.0e-8
+  # Early stopping: stop when the validation loss has not improved by more than `min_delta` for
+  # `patience` epochs (the paper: patience 30); the best epoch's weights are evaluated.
+  patience: 30
+  min_delta: 0.0
+  # Cap on training windows drawn per epoch (random subset each epoch); null = all of them.
+  max_windows_per_epoch: null
+
+eval:
+  # How position errors are reduced (REFERENCE.md §5): `rmse` = sqrt(mean ||e||^2) or
+  # `ronin` = sqrt(mean over coordinates) = rmse / sqrt(2).
+  convention: rmse
+  # T-RTE window in seconds, converted to frames with each sequence's own rate (the paper: 60 s).
+  rte_seconds: 60.0
+  # D-RTE window in metres of ground-truth path (the paper: 1 m).
+  drte_metres: 1.0
+
+# Seed of weight initialisation, data order and augmentation; set per run from the grid's `seeds:`.
+seed: 0
+# CPU threads this run's tensor operations may use (1 per run: two runs use two cores better than
+# one run with two threads).
+threads: 1

@@ -1,0 +1,59 @@
+//! User input: the grid file (YAML v1), the embedded defaults, and the typed run spec they resolve
+//! to. Every refusal is a [`SpecError`] naming the file, line:column and key path.
+
+pub mod grid;
+pub mod locate;
+pub mod run;
+
+pub use grid::{Axis, Grid};
+pub use locate::KeyPath;
+pub use run::*;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The embedded, commented defaults layered under every grid.
+pub const DEFAULTS_YAML: &str = include_str!("defaults.yaml");
+/// The name under which errors in the embedded defaults are reported (they would be a bug).
+pub const DEFAULTS_NAME: &str = "<embedded defaults.yaml>";
+
+/// A grid (or defaults) file that cannot be used, with where and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpecError {
+    pub file: PathBuf,
+    /// 1-based line and column, when known.
+    pub position: Option<(usize, usize)>,
+    pub key_path: KeyPath,
+    pub message: String,
+}
+
+impl SpecError {
+    pub fn new(
+        file: &Path,
+        position: Option<(usize, usize)>,
+        key_path: KeyPath,
+        message: impl Into<String>,
+    ) -> Self {
+        SpecError {
+            file: file.to_path_buf(),
+            position,
+            key_path,
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for SpecError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some((line, column)) = self.position {
+            write!(f, ":{line}:{column}")?;
+        }
+        if !self.key_path.0.is_empty() {
+            write!(f, ": at `{}`", self.key_path)?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for SpecError {}

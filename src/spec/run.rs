@@ -1,0 +1,298 @@
+//! The resolved configuration of one run: the typed result of layering defaults, the grid's base,
+//! one value per axis and a seed.
+//!
+//! The wire shape equals the domain shape because the embedded defaults fill every key before
+//! deserialisation, so there are no optional fields to resolve later; range checks that serde
+//! cannot express live in [`RunSpec::validate`]. Field order here is the order of the canonical
+//! JSON that the RunId hashes, but the hash sorts keys, so reordering fields changes no RunId.
+
+use crate::eval::{MetricConvention, MetricsSpec};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSpec {
+    pub dataset: DatasetSpec,
+    pub preprocess: PreprocessSpec,
+    pub model: ModelSpec,
+    pub loss: LossKind,
+    pub train: TrainSpec,
+    pub eval: EvalSpec,
+    pub seed: u64,
+    pub threads: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DatasetKind {
+    Synthetic,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSpec {
+    pub kind: DatasetKind,
+    pub subjects: usize,
+    pub seen_subjects: usize,
+    pub sequences_per_subject: usize,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OrientationSource {
+    GroundTruth,
+    Device,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameRotation {
+    PerSample,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PreprocessSpec {
+    pub window: usize,
+    pub train_step: usize,
+    pub random_shift: bool,
+    pub random_yaw: bool,
+    pub orientation_train: OrientationSource,
+    pub orientation_test: OrientationSource,
+    pub frame_rotation: FrameRotation,
+    pub eval_step: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    RResnet,
+    RTcn,
+}
+
+impl ModelKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::RResnet => "r_resnet",
+            ModelKind::RTcn => "r_tcn",
+        }
+    }
+
+    /// The name the paper's tables use.
+    pub fn display_name(self) -> &'static str {
+        match self {
+            ModelKind::RResnet => "R-ResNet",
+            ModelKind::RTcn => "R-TCN",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SizePreset {
+    Tiny,
+    Cpu,
+    Paper,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    pub name: ModelKind,
+    pub preset: SizePreset,
+    pub dropout: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LossKind {
+    Mse,
+}
+
+impl LossKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            LossKind::Mse => "mse",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSpec {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub adam_epsilon: f64,
+    pub patience: usize,
+    pub min_delta: f64,
+    pub max_windows_per_epoch: Option<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSpec {
+    pub convention: MetricConvention,
+    pub rte_seconds: f64,
+    pub drte_metres: f64,
+}
+
+impl EvalSpec {
+    pub fn metrics(&self) -> MetricsSpec {
+        MetricsSpec {
+            convention: self.convention,
+            rte_seconds: self.rte_seconds,
+            drte_metres: self.drte_metres,
+        }
+    }
+}
+
+/// A value that deserialised but is out of range: the key path and what was expected.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeError {
+    pub path: String,
+    pub message: String,
+}
+
+impl RunSpec {
+    /// Range checks serde cannot express. Returns the first violation, naming its key path.
+    pub fn validate(&self) -> Result<(), RangeError> {
+        let fail = |path: &str, message: String| {
+            Err(RangeError {
+                path: path.into(),
+                message,
+            })
+        };
+        let d = &self.dataset;
+        if d.subjects == 0 {
+            return fail("dataset.subjects", "expected at least 1 subject".into());
+        }
+        if d.seen_subjects == 0 || d.seen_subjects > d.subjects {
+            return fail(
+                "dataset.seen_subjects",
+                format!(
+                    "expected between 1 and dataset.subjects ({}), got {}",
+                    d.subjects, d.seen_subjects
+                ),
+            );
+        }
+        // 8:1:1 by sequence needs at least one sequence in each of train, val and test.
+        if d.seen_subjects * d.sequences_per_subject < 3 {
+            return fail(
+                "dataset.sequences_per_subject",
+                "expected seen_subjects × sequences_per_subject ≥ 3 (train, val and test need one each)".into(),
+            );
+        }
+        if !(d.rate_hz.is_finite() && d.rate_hz >= 10.0 && d.rate_hz <= 2000.0) {
+            return fail(
+                "dataset.rate_hz",
+                format!("expected a rate between 10 and 2000 Hz, got {}", d.rate_hz),
+            );
+        }
+        let p = &self.preprocess;
+        if p.window < 16 {
+            return fail(
+                "preprocess.window",
+                format!("expected at least 16 samples, got {}", p.window),
+            );
+        }
+        let window_s = p.window as f64 / d.rate_hz;
+        if !(d.duration_s.is_finite() && d.duration_s >= 2.0 * window_s) {
+            return fail(
+                "dataset.duration_s",
+                format!(
+                    "expected at least two windows ({:.1} s), got {}",
+                    2.0 * window_s,
+                    d.duration_s
+                ),
+            );
+        }
+        if p.train_step == 0 {
+            return fail(
+                "preprocess.train_step",
+                "expected a stride of at least 1 sample".into(),
+            );
+        }
+        if p.eval_step == 0 || p.eval_step > p.window {
+            return fail(
+                "preprocess.eval_step",
+                format!(
+                    "expected between 1 and the window ({}), got {}",
+                    p.window, p.eval_step
+                ),
+            );
+        }
+        if let Some(dropout) = self.model.dropout
+            && !(0.0..1.0).contains(&dropout)
+        {
+            return fail(
+                "model.dropout",
+                format!("expected a probability in [0, 1), got {dropout}"),
+            );
+        }
+        let t = &self.train;
+        if t.epochs == 0 {
+            return fail("train.epochs", "expected at least 1 epoch".into());
+        }
+        if t.batch_size == 0 {
+            return fail(
+                "train.batch_size",
+                "expected at least 1 window per batch".into(),
+            );
+        }
+        if !(t.lr.is_finite() && t.lr > 0.0) {
+            return fail(
+                "train.lr",
+                format!("expected a positive learning rate, got {}", t.lr),
+            );
+        }
+        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
+            return fail(
+                "train.weight_decay",
+                format!("expected ≥ 0, got {}", t.weight_decay),
+            );
+        }
+        if !(t.adam_epsilon.is_finite() && t.adam_epsilon > 0.0) {
+            return fail(
+                "train.adam_epsilon",
+                format!("expected > 0, got {}", t.adam_epsilon),
+            );
+        }
+        if !(t.min_delta.is_finite() && t.min_delta >= 0.0) {
+            return fail(
+                "train.min_delta",
+                format!("expected ≥ 0, got {}", t.min_delta),
+            );
+        }
+        if t.max_windows_per_epoch == Some(0) {
+            return fail(
+                "train.max_windows_per_epoch",
+                "expected null or at least 1".into(),
+            );
+        }
+        let e = &self.eval;
+        if !(e.rte_seconds.is_finite() && e.rte_seconds > 0.0) {
+            return fail(
+                "eval.rte_seconds",
+                format!("expected > 0 s, got {}", e.rte_seconds),
+            );
+        }
+        if !(e.drte_metres.is_finite() && e.drte_metres > 0.0) {
+            return fail(
+                "eval.drte_metres",
+                format!("expected > 0 m, got {}", e.drte_metres),
+            );
+        }
+        if self.threads == 0 || self.threads > 256 {
+            return fail(
+                "threads",
+                format!("expected between 1 and 256, got {}", self.threads),
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,91 @@
+//! Atomic file writes: readers see the old file or the complete new one, never a partial one.
+
+use super::{StoreError, io_error};
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+/// A unique temporary name beside `path` (same directory, so rename/link stay on one filesystem).
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let unique = format!(
+        ".{name}.tmp.{}.{:?}",
+        std::process::id(),
+        std::thread::current().id()
+    );
+    let unique: String = unique
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))
+        .collect();
+    path.with_file_name(unique)
+}
+
+/// Writes and fsyncs a temporary file beside `path`; returns its path.
+fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, StoreError> {
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(io_error("create the directory", parent))?;
+    }
+    let temp = temp_path(path);
+    let result = (|| -> io::Result<()> {
+        let mut file = File::create(&temp)?;
+        file.write_all(bytes)?;
+        file.sync_all()
+    })();
+    if let Err(e) = result {
+        let _ = fs::remove_file(&temp);
+        return Err(StoreError::Io {
+            action: "write",
+            path: path.to_path_buf(),
+            source: e,
+        });
+    }
+    Ok(temp)
+}
+
+/// Makes the directory entry durable after a rename or link.
+fn sync_parent(path: &Path) {
+    if let Some(parent) = path.parent()
+        && let Ok(dir) = File::open(parent)
+    {
+        // Best effort: not every filesystem supports fsync on directories.
+        let _ = dir.sync_all();
+    }
+}
+
+/// Replaces `path` atomically (temp file, fsync, rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let temp = write_temp(path, bytes)?;
+    if let Err(e) = fs::rename(&temp, path) {
+        let _ = fs::remove_file(&temp);
+        return Err(StoreError::Io {
+            action: "rename into place",
+            path: path.to_path_buf(),
+            source: e,
+        });
+    }
+    sync_parent(path);
+    Ok(())
+}
+
+/// Creates `path` atomically if it does not exist (temp file, fsync, hard link). Returns false,
+/// writing nothing, if it already exists.
+pub fn write_new_atomic(path: &Path, bytes: &[u8]) -> Result<bool, StoreError> {
+    if path.exists() {
+        return Ok(false);
+    }
+    let temp = write_temp(path, bytes)?;
+    let linked = fs::hard_link(&temp, path);
+    let _ = fs::remove_file(&temp);
+    match linked {
+        Ok(()) => {
+            sync_parent(path);
+            Ok(true)
+        }
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => Ok(false),
+        Err(e) => Err(StoreError::Io {
+            action: "commit",
+            path: path.to_path_buf(),
+            source: e,
+        }),
+    }
+}

@@ -1,0 +1,257 @@
+//! The results directory: every path under it, atomic writes, locks and the commit protocol.
+//!
+//! ```text
+//! RESULTS/
+//!   plan.json             the plan of the last `run`/`plan --write`, written before anything runs
+//!   sweep.lock            held (flock) by the live `ctin-exp run`; a second one refuses
+//!   runs/<RunId>/
+//!     spec.json           the resolved run spec (scratch: rewritten by every attempt)
+//!     attempt.lock        held by the live attempt at this run
+//!     history.jsonl       one line per epoch (scratch)
+//!     result.json         the commit marker: written once, never overwritten
+//! ```
+//!
+//! `result.json` is written to a temporary file, fsynced, then hard-linked into place; linking
+//! fails if the name exists, so a second attempt that loses a race discards its own result and
+//! no reader ever sees a partial file. The file system is the database: no state lives in memory.
+
+pub mod atomic;
+pub mod record;
+
+pub use record::{RunRecord, RunStatus, SequenceResult};
+
+use crate::plan::{Plan, RunId};
+use atomic::{write_atomic, write_new_atomic};
+use std::fs::{self, File, OpenOptions};
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// Errors of the results store, each naming the path it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("failed to {action} {}: {source}", path.display())]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: io::Error,
+    },
+    #[error("{} is in use by another `ctin-exp run` (lock {}); wait for it to finish or stop it", root.display(), lock.display())]
+    Busy { root: PathBuf, lock: PathBuf },
+    #[error("failed to read {}: {message}", path.display())]
+    Corrupt { path: PathBuf, message: String },
+}
+
+pub(crate) fn io_error<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(io::Error) -> StoreError + 'a {
+    move |source| StoreError::Io {
+        action,
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// A results directory.
+#[derive(Debug, Clone)]
+pub struct ResultsDir {
+    root: PathBuf,
+}
+
+/// Held while a sweep runs in this results directory; released on drop or by the kernel on kill.
+#[derive(Debug)]
+pub struct SweepLock {
+    _file: File,
+}
+
+/// Held by the live attempt at one run.
+#[derive(Debug)]
+pub struct AttemptLock {
+    _file: File,
+}
+
+/// What is known about one run from the files alone.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunState {
+    /// No result and nobody working on it.
+    Pending,
+    /// An attempt holds its lock.
+    Running,
+    /// Committed.
+    Done(RunStatus),
+}
+
+impl ResultsDir {
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        ResultsDir { root: root.into() }
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn plan_path(&self) -> PathBuf {
+        self.root.join("plan.json")
+    }
+
+    pub fn run_dir(&self, id: &RunId) -> PathBuf {
+        self.root.join("runs").join(&id.0)
+    }
+
+    pub fn result_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("result.json")
+    }
+
+    pub fn history_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("history.jsonl")
+    }
+
+    /// Creates the directory and takes the sweep lock, refusing if another sweep holds it.
+    pub fn lock_sweep(&self) -> Result<SweepLock, StoreError> {
+        fs::create_dir_all(&self.root)
+            .map_err(io_error("create the results directory", &self.root))?;
+        let path = self.root.join("sweep.lock");
+        let file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io_error("open the sweep lock", &path))?;
+        match file.try_lock() {
+            Ok(()) => Ok(SweepLock { _file: file }),
+            Err(fs::TryLockError::WouldBlock) => Err(StoreError::Busy {
+                root: self.root.clone(),
+                lock: path,
+            }),
+            Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
+                action: "lock",
+                path,
+                source: e,
+            }),
+        }
+    }
+
+    /// Writes the plan atomically.
+    pub fn write_plan(&self, plan: &Plan) -> Result<(), StoreError> {
+        let path = self.plan_path();
+        let json = serde_json::to_vec_pretty(plan).expect("a plan always serialises");
+        write_atomic(&path, &json)
+    }
+
+    pub fn read_plan(&self) -> Result<Plan, StoreError> {
+        let path = self.plan_path();
+        let bytes = fs::read(&path).map_err(io_error("read the plan", &path))?;
+        serde_json::from_slice(&bytes).map_err(|e| StoreError::Corrupt {
+            path,
+            message: e.to_string(),
+        })
+    }
+
+    /// Prepares a run's directory and takes its attempt lock; `None` if another attempt holds it.
+    pub fn begin_attempt(&self, id: &RunId) -> Result<Option<AttemptLock>, StoreError> {
+        let dir = self.run_dir(id);
+        fs::create_dir_all(&dir).map_err(io_error("create the run directory", &dir))?;
+        let path = dir.join("attempt.lock");
+        let file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io_error("open the attempt lock", &path))?;
+        match file.try_lock() {
+            Ok(()) => Ok(Some(AttemptLock { _file: file })),
+            Err(fs::TryLockError::WouldBlock) => Ok(None),
+            Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
+                action: "lock",
+                path,
+                source: e,
+            }),
+        }
+    }
+
+    /// Reads a committed result, if there is one.
+    pub fn read_result(&self, id: &RunId) -> Result<Option<RunRecord>, StoreError> {
+        let path = self.result_path(id);
+        match fs::read(&path) {
+            Ok(bytes) => {
+                serde_json::from_slice(&bytes)
+                    .map(Some)
+                    .map_err(|e| StoreError::Corrupt {
+                        path,
+                        message: e.to_string(),
+                    })
+            }
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(StoreError::Io {
+                action: "read",
+                path,
+                source: e,
+            }),
+        }
+    }
+
+    /// Commits a result exactly once. Returns false (and writes nothing) if a result already
+    /// exists: the first commit wins and is never overwritten.
+    pub fn commit_result(&self, record: &RunRecord) -> Result<bool, StoreError> {
+        let path = self.result_path(&record.run_id);
+        let json = serde_json::to_vec_pretty(record).expect("a record always serialises");
+        write_new_atomic(&path, &json)
+    }
+
+    /// The state of a run from its files.
+    pub fn state(&self, id: &RunId) -> Result<RunState, StoreError> {
+        if let Some(record) = self.read_result(id)? {
+            return Ok(RunState::Done(record.status));
+        }
+        let lock_path = self.run_dir(id).join("attempt.lock");
+        let Ok(file) = File::open(&lock_path) else {
+            return Ok(RunState::Pending);
+        };
+        match file.try_lock_shared() {
+            Ok(()) => Ok(RunState::Pending),
+            Err(fs::TryLockError::WouldBlock) => Ok(RunState::Running),
+            Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
+                action: "lock",
+                path: lock_path,
+                source: e,
+            }),
+        }
+    }
+
+    /// Appends one line to a run's history (scratch; the committed result holds the summary).
+    pub fn append_history(&self, id: &RunId, line: &serde_json::Value) -> Result<(), StoreError> {
+        use std::io::Write;
+        let path = self.history_path(id);
+        let mut file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io_error("open the history", &path))?;
+        let mut text = serde_json::to_string(line).expect("JSON always serialises");
+        text.push('\n');
+        file.write_all(text.as_bytes())
+            .map_err(io_error("append to", &path))
+    }
+
+    /// Starts a fresh history for a new attempt (an attempt that did not commit left scratch).
+    pub fn reset_history(&self, id: &RunId) -> Result<(), StoreError> {
+        let path = self.history_path(id);
+        match fs::remove_file(&path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(StoreError::Io {
+                action: "remove",
+                path,
+                source: e,
+            }),
+        }
+    }
+
+    pub fn write_spec(&self, id: &RunId, spec: &crate::spec::RunSpec) -> Result<(), StoreError> {
+        let path = self.run_dir(id).join("spec.json");
+        write_atomic(
+            &path,
+            &serde_json::to_vec_pretty(spec).expect("a spec always serialises"),
+        )
+    }
+}

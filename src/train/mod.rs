@@ -1,0 +1,8 @@
+//! Training and evaluation of one run: the local executor.
+
+pub mod early_stopping;
+pub mod evaluate;
+pub mod trainer;
+
+pub use early_stopping::{EarlyStopping, StopDecision};
+pub use trainer::TrainExecutor;

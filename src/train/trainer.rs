@@ -1,0 +1,342 @@
+//! The hand-written training loop: Adam, MSE, early stopping on the validation loss, the best
+//! epoch's weights evaluated on the test splits.
+
+use super::evaluate::evaluate_sequence;
+use super::{EarlyStopping, StopDecision};
+use crate::data::windows::{self, CHANNELS, PreparedSequence, TargetKind, WindowRef};
+use crate::data::{DatasetSplits, split::split_by_subject, synthetic};
+use crate::model::{Network, Noise, target_kind};
+use crate::plan::PlannedRun;
+use crate::sched::executor::failed_record;
+use crate::sched::{Executor, RunContext, RunEvent};
+use crate::spec::{DatasetKind, LossKind, RunSpec};
+use crate::store::{RunRecord, RunStatus};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Trains for real, in this process.
+pub struct TrainExecutor;
+
+impl Executor for TrainExecutor {
+    fn name(&self) -> &'static str {
+        "local"
+    }
+
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+        let started = Instant::now();
+        match train_and_evaluate(run, context, started) {
+            Ok(record) => record,
+            Err(message) => failed_record(
+                run,
+                self.name(),
+                RunStatus::Failed,
+                message,
+                started.elapsed().as_secs_f64(),
+            ),
+        }
+    }
+}
+
+/// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
+/// it and materialising every parameter under this lock makes each run's initial weights a
+/// function of its seed alone, even with other runs initialising beside it.
+static INIT_LOCK: Mutex<()> = Mutex::new(());
+
+/// Forces lazily initialised parameters to be drawn now.
+struct Materialize;
+
+impl ModuleVisitor for Materialize {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
+/// Counts parameters that receive gradients (batch-norm running statistics are not parameters).
+/// `network` must live on an autodiff device: on a plain one nothing requires a gradient.
+pub fn trainable_params(network: &Network) -> usize {
+    struct Count(usize);
+    impl ModuleVisitor for Count {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if param.val().is_require_grad() {
+                self.0 += param.lazy_shape().num_elements();
+            }
+        }
+    }
+    let mut count = Count(0);
+    network.visit(&mut count);
+    count.0
+}
+
+/// Builds the network for a spec with deterministic initial weights.
+pub fn init_network(spec: &RunSpec, device: &Device) -> Network {
+    let _guard = INIT_LOCK
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    Device::flex().seed(spec.seed);
+    let network = Network::init(&spec.model, spec.preprocess.window, device);
+    network.visit(&mut Materialize);
+    network
+}
+
+/// The dataset of a run, split and rotated into the navigation frame.
+pub struct PreparedData {
+    pub train: Vec<PreparedSequence>,
+    pub val: Vec<PreparedSequence>,
+    pub test: Vec<PreparedSequence>,
+}
+
+pub fn prepare_data(spec: &RunSpec) -> PreparedData {
+    let sequences = match spec.dataset.kind {
+        DatasetKind::Synthetic => synthetic::generate(&spec.dataset),
+    };
+    let seen: Vec<String> = synthetic::subjects(&spec.dataset)
+        .into_iter()
+        .take(spec.dataset.seen_subjects)
+        .map(|s| s.name)
+        .collect();
+    // The split is a property of the dataset, not of the run: every seed of every variant is
+    // tested on the same sequences.
+    let DatasetSplits { train, val, test } = split_by_subject(sequences, &seen, spec.dataset.seed);
+    let p = &spec.preprocess;
+    PreparedData {
+        train: train
+            .iter()
+            .map(|s| windows::prepare(s, p.orientation_train, p.frame_rotation, None))
+            .collect(),
+        val: val
+            .iter()
+            .map(|s| windows::prepare(s, p.orientation_train, p.frame_rotation, None))
+            .collect(),
+        test: test
+            .iter()
+            .map(|(g, s)| windows::prepare(s, p.orientation_test, p.frame_rotation, Some(*g)))
+            .collect(),
+    }
+}
+
+fn batch_tensors(
+    batch: &windows::Batch,
+    kind: TargetKind,
+    device: &Device,
+) -> (Tensor<3>, Tensor<3>) {
+    let input = Tensor::<3>::from_data(
+        TensorData::new(batch.inputs.clone(), [batch.size, CHANNELS, batch.window]),
+        device,
+    );
+    let t = match kind {
+        TargetKind::Window => 1,
+        TargetKind::PerSample => batch.window,
+    };
+    let target = Tensor::<3>::from_data(
+        TensorData::new(batch.targets.clone(), [batch.size, 2, t]),
+        device,
+    );
+    (input, target)
+}
+
+/// The training loss of a batch (mean over batch, time and both axes).
+fn loss(kind: LossKind, prediction: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
+    match kind {
+        LossKind::Mse => (prediction - target).powf_scalar(2.0).mean(),
+    }
+}
+
+/// Mean validation loss over fixed, unshifted, unrotated windows (comparable across epochs).
+fn validation_loss(
+    network: &Network,
+    spec: &RunSpec,
+    val: &[PreparedSequence],
+    refs: &[WindowRef],
+    device: &Device,
+) -> f64 {
+    let kind = network.target_kind();
+    let mut sum = 0.0;
+    for chunk in refs.chunks(spec.train.batch_size.max(1)) {
+        let batch = windows::make_batch(val, chunk, spec.preprocess.window, kind, None);
+        let (input, target) = batch_tensors(&batch, kind, device);
+        let prediction = network.forward(input, &mut Noise::Eval);
+        let value: f32 = loss(spec.loss, prediction, target).into_scalar();
+        sum += value as f64 * chunk.len() as f64;
+    }
+    sum / refs.len().max(1) as f64
+}
+
+/// A generator for one purpose of one run, independent of every other stream.
+fn stream(seed: u64, purpose: &str) -> StdRng {
+    let hash = blake3::hash(format!("{seed}:{purpose}").as_bytes());
+    StdRng::from_seed(*hash.as_bytes())
+}
+
+fn train_and_evaluate(
+    run: &PlannedRun,
+    context: &RunContext,
+    started: Instant,
+) -> Result<RunRecord, String> {
+    let spec = &run.spec;
+    let data = prepare_data(spec);
+    let window = spec.preprocess.window;
+    let plain = Device::flex();
+    let device = plain.clone().autodiff();
+    let kind = target_kind(spec.model.name);
+
+    let mut network = init_network(spec, &device);
+    let params = trainable_params(&network);
+    let mut optimizer = AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(spec.train.adam_epsilon as f32)
+        .with_weight_decay(Some(WeightDecayConfig::new(spec.train.weight_decay as f32)))
+        .init();
+    let mut order_rng = stream(spec.seed, "data order");
+    let mut noise_rng = stream(spec.seed, "dropout");
+    let val_refs = windows::strided_windows(&data.val, window, spec.preprocess.train_step);
+    if val_refs.is_empty()
+        || windows::strided_windows(&data.train, window, spec.preprocess.train_step).is_empty()
+    {
+        return Err(format!(
+            "the train or validation split has no window of {window} samples"
+        ));
+    }
+
+    let mut stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta);
+    let mut best: Option<(Network, usize, f64)> = None;
+    let mut epochs = 0;
+    for epoch in 1..=spec.train.epochs {
+        let epoch_started = Instant::now();
+        let refs = windows::epoch_windows(
+            &data.train,
+            &spec.preprocess,
+            spec.train.max_windows_per_epoch,
+            &mut order_rng,
+        );
+        let mut sum = 0.0;
+        let mut seen = 0usize;
+        for (index, chunk) in refs.chunks(spec.train.batch_size).enumerate() {
+            if chunk.len() < 2 && seen > 0 {
+                continue; // batch norm cannot normalise a batch of one
+            }
+            let yaw: Option<Vec<f32>> = spec.preprocess.random_yaw.then(|| {
+                chunk
+                    .iter()
+                    .map(|_| order_rng.random_range(0.0..std::f32::consts::TAU))
+                    .collect()
+            });
+            let batch = windows::make_batch(&data.train, chunk, window, kind, yaw.as_deref());
+            let (input, target) = batch_tensors(&batch, kind, &device);
+            let prediction = network.forward(input, &mut Noise::Train(&mut noise_rng));
+            let batch_loss = loss(spec.loss, prediction, target);
+            let value: f32 = batch_loss.clone().into_scalar();
+            if !value.is_finite() {
+                return Ok(diverged(
+                    run,
+                    params,
+                    epoch,
+                    started,
+                    format!(
+                        "training loss became {value} at epoch {epoch}, batch {}",
+                        index + 1
+                    ),
+                ));
+            }
+            let gradients = GradientsParams::from_grads(batch_loss.backward(), &network);
+            network = optimizer.step(spec.train.lr, network, gradients);
+            sum += value as f64 * chunk.len() as f64;
+            seen += chunk.len();
+        }
+        epochs = epoch;
+        let train_loss = sum / seen.max(1) as f64;
+        let val_loss = validation_loss(&network.valid(), spec, &data.val, &val_refs, &plain);
+        if !val_loss.is_finite() {
+            return Ok(diverged(
+                run,
+                params,
+                epoch,
+                started,
+                format!("validation loss became {val_loss} at epoch {epoch}"),
+            ));
+        }
+        let seconds = epoch_started.elapsed().as_secs_f64();
+        let line = serde_json::json!({
+            "epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "lr": spec.train.lr,
+            "seconds": seconds, "windows_per_s": seen as f64 / seconds,
+        });
+        context
+            .store
+            .append_history(&run.id, &line)
+            .map_err(|e| e.to_string())?;
+        context.emit(RunEvent::Epoch {
+            id: run.id.clone(),
+            epoch,
+            train_loss,
+            val_loss,
+            seconds,
+        });
+        match stopper.update(val_loss) {
+            // `valid()` copies: a plain clone would share batch-norm running statistics with the
+            // network that keeps training, so the "best" weights would drift.
+            StopDecision::Improved => best = Some((network.valid(), epoch, val_loss)),
+            StopDecision::Continue => {}
+            StopDecision::Stop => break,
+        }
+    }
+    let train_seconds = started.elapsed().as_secs_f64();
+    let (evaluation, best_epoch, best_val_loss) =
+        best.expect("the first epoch always improves on +inf");
+    let metrics = spec.eval.metrics();
+    let sequences = data
+        .test
+        .iter()
+        .map(|s| {
+            evaluate_sequence(
+                &evaluation,
+                s,
+                window,
+                spec.preprocess.eval_step,
+                &metrics,
+                &plain,
+            )
+        })
+        .collect();
+    Ok(RunRecord {
+        run_id: run.id.clone(),
+        label: run.label.clone(),
+        axes: run.axes.clone(),
+        seed: run.seed,
+        status: RunStatus::Completed,
+        message: None,
+        epochs,
+        best_epoch: Some(best_epoch),
+        best_val_loss: Some(best_val_loss),
+        trainable_params: Some(params),
+        train_seconds,
+        code_version: crate::CODE_VERSION.to_string(),
+        executor: "local".into(),
+        spec: spec.clone(),
+        sequences,
+    })
+}
+
+fn diverged(
+    run: &PlannedRun,
+    params: usize,
+    epoch: usize,
+    started: Instant,
+    message: String,
+) -> RunRecord {
+    let mut record = failed_record(
+        run,
+        "local",
+        RunStatus::Diverged,
+        message,
+        started.elapsed().as_secs_f64(),
+    );
+    record.epochs = epoch;
+    record.trainable_params = Some(params);
+    record
+}

@@ -1,0 +1,180 @@
+//! The command line end to end, with the mock executor (milliseconds) and one real training.
+
+use crate::common::{TINY_GRID, ctin_exp, stderr, stdout, write};
+
+const MOCK_GRID: &str = "\
+name: mockgrid
+description: '<script>alert(1)</script> must be escaped'
+axes:
+  model.name: [r_resnet, r_tcn]
+seeds: [1, 2]
+";
+
+#[test]
+fn mock_sweep_runs_reports_and_skips_on_rerun() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "g.yaml", MOCK_GRID);
+    let grid = grid.to_str().unwrap();
+    let first = ctin_exp(dir.path(), &["run", grid, "--executor", "mock"]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    assert!(
+        stderr(&first).contains("4 runs planned: 0 already done, 4 to run"),
+        "{}",
+        stderr(&first)
+    );
+    let index = dir.path().join("reports/mockgrid/index.html");
+    assert!(
+        stdout(&first).contains("reports/mockgrid/index.html"),
+        "{}",
+        stdout(&first)
+    );
+    let html = std::fs::read_to_string(&index).unwrap();
+    assert!(
+        html.contains("<img src=\"ate_cdf_seen.svg\""),
+        "the report embeds the CDF plot"
+    );
+    assert!(html.contains("model.name=r_tcn"));
+    assert!(
+        html.contains("mock executor"),
+        "mock results are labelled as such"
+    );
+    assert!(
+        !html.contains("<script>alert(1)</script>"),
+        "user strings are escaped"
+    );
+    assert!(html.contains("&lt;script&gt;"));
+    let svg =
+        std::fs::read_to_string(dir.path().join("reports/mockgrid/ate_cdf_seen.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("<text"),
+        "the plot has text"
+    );
+    assert!(dir.path().join("reports/mockgrid/results.csv").is_file());
+    let results = std::fs::read_dir(dir.path().join("results/mockgrid/runs"))
+        .unwrap()
+        .count();
+    assert_eq!(results, 4);
+
+    let second = ctin_exp(dir.path(), &["run", grid, "--executor", "mock"]);
+    assert!(second.status.success(), "{}", stderr(&second));
+    let text = stderr(&second);
+    assert!(text.contains("4 already done, 0 to run"), "{text}");
+    assert_eq!(
+        text.matches("already done (completed)").count(),
+        4,
+        "{text}"
+    );
+    let html_again = std::fs::read_to_string(&index).unwrap();
+    assert_eq!(html, html_again, "the report is deterministic");
+}
+
+#[test]
+fn plan_lists_runs_and_what_is_done() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "g.yaml", MOCK_GRID);
+    let grid = grid.to_str().unwrap();
+    let plan = ctin_exp(dir.path(), &["plan", grid]);
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let text = stdout(&plan);
+    assert_eq!(text.matches("to run").count(), 4, "{text}");
+    assert!(text.contains("0 of 4 runs already have a result"), "{text}");
+    assert!(!dir.path().join("results").exists(), "plan writes nothing");
+    assert!(
+        ctin_exp(dir.path(), &["run", grid, "--executor", "mock"])
+            .status
+            .success()
+    );
+    let text = stdout(&ctin_exp(dir.path(), &["plan", grid]));
+    assert!(text.contains("4 of 4 runs already have a result"), "{text}");
+    let status = ctin_exp(dir.path(), &["status", "results/mockgrid"]);
+    assert!(status.status.success());
+    assert!(
+        stdout(&status).contains("4 completed"),
+        "{}",
+        stdout(&status)
+    );
+}
+
+#[test]
+fn bad_grid_exits_2_names_the_position_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            "name: bad\naxes:\n  model.name: [r_resnet, ctn]\n",
+            "bad.yaml:3:26: at `axes.\"model.name\"[1]`: unknown variant `ctn`",
+        ),
+        ("name: bad\naxes:\n  model.name: []\n", "bad.yaml:3:"),
+        (
+            "name: bad\nbase: { loss: nope }\n",
+            "at `base.loss`: unknown variant `nope`",
+        ),
+        (
+            "name: bad\nbase: { dataset: { kind: ronin9 } }\n",
+            "at `base.dataset.kind`",
+        ),
+        ("name: bad\nbase: [unclosed\n", "bad.yaml:"),
+    ];
+    for (text, expected) in cases {
+        let grid = write(dir.path(), "bad.yaml", text);
+        let output = ctin_exp(
+            dir.path(),
+            &["run", grid.to_str().unwrap(), "--executor", "mock"],
+        );
+        assert_eq!(output.status.code(), Some(2), "{text}: {}", stderr(&output));
+        assert!(
+            stderr(&output).contains(expected),
+            "{text}: expected `{expected}` in {}",
+            stderr(&output)
+        );
+        assert!(
+            !dir.path().join("results").exists(),
+            "nothing written for {text}"
+        );
+        assert!(
+            !dir.path().join("reports").exists(),
+            "nothing written for {text}"
+        );
+    }
+    let missing = ctin_exp(dir.path(), &["run", "nope.yaml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(
+        stderr(&missing).contains("nope.yaml"),
+        "{}",
+        stderr(&missing)
+    );
+    let not_results = ctin_exp(dir.path(), &["report", "somewhere"]);
+    assert_eq!(not_results.status.code(), Some(2));
+}
+
+#[test]
+fn help_shows_an_example_and_exit_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let help = ctin_exp(dir.path(), &["--help"]);
+    assert!(help.status.success());
+    let text = stdout(&help);
+    assert!(
+        text.contains("ctin-exp run experiments/quick.yaml"),
+        "{text}"
+    );
+    assert!(text.contains("Exit codes"), "{text}");
+}
+
+#[test]
+fn real_training_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "tiny.yaml", TINY_GRID);
+    let output = ctin_exp(dir.path(), &["run", grid.to_str().unwrap(), "--verbose"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = stderr(&output);
+    assert!(text.contains("epoch 1:"), "{text}");
+    assert_eq!(text.matches(": completed in").count(), 2, "{text}");
+    let html = std::fs::read_to_string(dir.path().join("reports/tiny/index.html")).unwrap();
+    assert!(html.contains("model.name=r_resnet") && html.contains("model.name=r_tcn"));
+    assert!(!html.contains("mock executor"));
+    let rerun = ctin_exp(dir.path(), &["run", grid.to_str().unwrap()]);
+    assert!(
+        stderr(&rerun).contains("2 already done, 0 to run"),
+        "{}",
+        stderr(&rerun)
+    );
+}

@@ -1,0 +1,42 @@
+//! Helpers shared by the test modules.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Writes `text` to `dir/name` and returns the path.
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write test file");
+    path
+}
+
+/// Runs the `ctin-exp` binary in `cwd`.
+pub fn ctin_exp(cwd: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ctin-exp"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("run ctin-exp")
+}
+
+pub fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+pub fn stdout(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+/// A grid that trains in seconds: tiny model, short walks, few epochs.
+pub const TINY_GRID: &str = "\
+name: tiny
+description: smallest real training
+base:
+  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 4, duration_s: 30.0 }
+  preprocess: { train_step: 20, eval_step: 50 }
+  model: { preset: tiny }
+  train: { epochs: 4, batch_size: 32, patience: 2 }
+axes:
+  model.name: [r_resnet, r_tcn]
+seeds: [1]
+";

@@ -1,0 +1,214 @@
+//! The synthetic source, splits, and windowing.
+
+use ctin_exp::data::split::split_by_subject;
+use ctin_exp::data::synthetic::{self, GRAVITY, SensorModel};
+use ctin_exp::data::windows::{self, TargetKind, WindowRef};
+use ctin_exp::data::{Sequence, TestGroup};
+use ctin_exp::spec::{DatasetKind, DatasetSpec, FrameRotation, OrientationSource};
+use nalgebra::{UnitQuaternion, Vector3};
+
+fn dataset(seed: u64) -> DatasetSpec {
+    DatasetSpec {
+        kind: DatasetKind::Synthetic,
+        subjects: 4,
+        seen_subjects: 2,
+        sequences_per_subject: 5,
+        duration_s: 20.0,
+        rate_hz: 200.0,
+        seed,
+    }
+}
+
+/// A subject whose sensor is perfect, so the IMU equals the kinematics exactly.
+fn noiseless_walk() -> Sequence {
+    let mut subject = synthetic::subjects(&dataset(3)).remove(1);
+    subject.sensor = SensorModel::ideal();
+    synthetic::walk(&subject, "w", 20.0, 200.0, 9)
+}
+
+#[test]
+fn generation_is_deterministic_and_seed_dependent() {
+    let a = synthetic::generate(&dataset(1));
+    let b = synthetic::generate(&dataset(1));
+    let c = synthetic::generate(&dataset(2));
+    assert_eq!(a.len(), 20);
+    assert_eq!(a[7].acc, b[7].acc);
+    assert_eq!(a[7].position, b[7].position);
+    assert_ne!(a[7].acc, c[7].acc);
+}
+
+#[test]
+fn rate_and_duration_come_from_timestamps() {
+    let s = &synthetic::generate(&dataset(1))[0];
+    assert!((s.rate_hz() - 200.0).abs() < 1e-9);
+    assert!((s.duration_s() - 20.0).abs() < 1e-9);
+    assert_eq!(s.len(), 4001);
+}
+
+#[test]
+fn integrating_the_acceleration_reproduces_the_trajectory() {
+    let walk = noiseless_walk();
+    let gravity = Vector3::new(0.0, 0.0, GRAVITY);
+    // Navigation-frame acceleration from the IMU (rotate the specific force, remove gravity),
+    // integrated twice with the scheme that matches how it was derived.
+    let n = walk.len();
+    let mut p = vec![walk.position[0], walk.position[1]];
+    for i in 1..n - 1 {
+        let dt = walk.times[i + 1] - walk.times[i];
+        let a = walk.orientation_truth[i] * walk.acc[i] - gravity;
+        let next = 2.0 * p[i] - p[i - 1] + a * dt * dt;
+        p.push(next);
+    }
+    let worst = p
+        .iter()
+        .zip(&walk.position)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-3,
+        "integrated position departs by {worst} m over 20 s"
+    );
+}
+
+#[test]
+fn integrating_the_gyro_reproduces_the_orientation() {
+    let walk = noiseless_walk();
+    let mut q = walk.orientation_truth[0];
+    let mut worst: f64 = 0.0;
+    for i in 0..walk.len() - 1 {
+        let dt = walk.times[i + 1] - walk.times[i];
+        // Midpoint rate: the gyro holds central-difference rates at each sample.
+        let rate = 0.5 * (walk.gyro[i] + walk.gyro[i + 1]);
+        q *= UnitQuaternion::from_scaled_axis(rate * dt);
+        worst = worst.max(q.angle_to(&walk.orientation_truth[i + 1]).to_degrees());
+    }
+    assert!(
+        worst < 2.0,
+        "gyro integration departs by {worst}° over 20 s"
+    );
+}
+
+#[test]
+fn accelerometer_reads_gravity_and_the_walk_moves() {
+    for s in synthetic::generate(&dataset(4)).iter().take(5) {
+        let mean_norm = s.acc.iter().map(|a| a.norm()).sum::<f64>() / s.len() as f64;
+        assert!(
+            (mean_norm - GRAVITY).abs() < 0.8,
+            "{}: mean |a| = {mean_norm}",
+            s.name
+        );
+        let path: f64 = s
+            .position
+            .windows(2)
+            .map(|w| (w[1] - w[0]).xy().norm())
+            .sum();
+        let speed = path / s.duration_s();
+        assert!(
+            (0.2..2.0).contains(&speed),
+            "{}: mean speed {speed} m/s",
+            s.name
+        );
+    }
+}
+
+#[test]
+fn device_orientation_drifts_in_heading_only() {
+    let s = &synthetic::generate(&dataset(5))[0];
+    let last = s.len() - 1;
+    let error = s.orientation_device[last] * s.orientation_truth[last].inverse();
+    let axis = error.axis().expect("a drift");
+    assert!(axis.z.abs() > 0.99, "the drift is about the vertical axis");
+    assert!(error.angle() > 0.0);
+}
+
+#[test]
+fn split_keeps_unseen_subjects_out_of_training() {
+    let sequences = synthetic::generate(&dataset(1));
+    let seen = vec!["s00".to_string(), "s01".to_string()];
+    let splits = split_by_subject(sequences, &seen, 3);
+    assert_eq!(
+        (splits.train.len(), splits.val.len()),
+        (8, 1),
+        "10 seen sequences split 8:1:1"
+    );
+    assert!(
+        splits
+            .train
+            .iter()
+            .chain(&splits.val)
+            .all(|s| seen.contains(&s.subject))
+    );
+    let unseen: Vec<_> = splits
+        .test
+        .iter()
+        .filter(|(g, _)| *g == TestGroup::Unseen)
+        .collect();
+    assert_eq!(unseen.len(), 10);
+    assert!(unseen.iter().all(|(_, s)| !seen.contains(&s.subject)));
+    let seen_test = splits
+        .test
+        .iter()
+        .filter(|(g, _)| *g == TestGroup::Seen)
+        .count();
+    assert_eq!(seen_test, 1);
+}
+
+#[test]
+fn batches_are_channel_first_and_yaw_rotates_inputs_and_targets() {
+    let s = &synthetic::generate(&dataset(1))[0];
+    let p = windows::prepare(
+        s,
+        OrientationSource::GroundTruth,
+        FrameRotation::PerSample,
+        None,
+    );
+    let seqs = vec![p];
+    let w = [WindowRef {
+        sequence: 0,
+        start: 100,
+    }];
+    let plain = windows::make_batch(&seqs, &w, 50, TargetKind::Window, None);
+    assert_eq!(plain.inputs.len(), 6 * 50);
+    // Channel 3 (acc x) at time 7 of the window is sample 107's feature 3.
+    assert_eq!(plain.inputs[3 * 50 + 7], seqs[0].features[107][3]);
+    let turned = windows::make_batch(
+        &seqs,
+        &w,
+        50,
+        TargetKind::Window,
+        Some(&[std::f32::consts::FRAC_PI_2]),
+    );
+    // A quarter turn maps (x, y) to (-y, x), for inputs and targets alike.
+    assert!((turned.inputs[3 * 50 + 7] + plain.inputs[4 * 50 + 7]).abs() < 1e-5);
+    assert!((turned.targets[0] + plain.targets[1]).abs() < 1e-5);
+    assert!((turned.targets[1] - plain.targets[0]).abs() < 1e-5);
+    // Vertical channels are unchanged.
+    assert_eq!(turned.inputs[5 * 50 + 7], plain.inputs[5 * 50 + 7]);
+    let per_sample = windows::make_batch(&seqs, &w, 50, TargetKind::PerSample, None);
+    assert_eq!(per_sample.targets.len(), 2 * 50);
+    assert_eq!(per_sample.targets[50 + 3], seqs[0].velocity[103][1] as f32);
+}
+
+#[test]
+fn stitching_covers_every_sample() {
+    let times: Vec<f64> = (0..30).map(|i| i as f64).collect();
+    let starts = windows::evaluation_starts(30, 10, 8);
+    assert_eq!(starts, vec![0, 8, 16, 20]);
+    // Window predictions at centres 4.5, 12.5, 20.5, 24.5: linear in between, held outside.
+    let predictions = [[0.0, 0.0], [8.0, 0.0], [16.0, 0.0], [20.0, 0.0]];
+    let v = windows::stitch_window_predictions(&times, &starts, 10, &predictions);
+    assert_eq!(v.len(), 30);
+    assert_eq!(v[0], [0.0, 0.0]);
+    assert_eq!(v[8], [3.5, 0.0]);
+    assert_eq!(v[29], [20.0, 0.0]);
+    let per_sample: Vec<Vec<[f64; 2]>> =
+        starts.iter().map(|&s| vec![[s as f64, 1.0]; 10]).collect();
+    let v = windows::stitch_sample_predictions(30, &starts, 10, &per_sample);
+    assert_eq!(v[0], [0.0, 1.0]);
+    assert_eq!(
+        v[9],
+        [4.0, 1.0],
+        "sample 9 is covered by the windows at 0 and 8"
+    );
+    assert_eq!(v[29], [20.0, 1.0]);
+}

@@ -1,0 +1,9 @@
+//! The one integration-test binary (one link for the whole suite). Each module tests one area.
+
+mod cli;
+mod common;
+mod data;
+mod metrics;
+mod plan;
+mod spec;
+mod train;

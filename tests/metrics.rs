@@ -1,0 +1,155 @@
+//! Metric values on hand-computed trajectories (REFERENCE.md §5).
+
+use ctin_exp::eval::metrics::{
+    absolute_trajectory_error, distance_relative_error, time_relative_error, velocity_mse,
+};
+use ctin_exp::eval::trajectory::cumulative_path_length;
+use ctin_exp::eval::{MetricConvention, MetricsSpec, compute_metrics, integrate_velocity};
+
+const RMSE: MetricConvention = MetricConvention::Rmse;
+
+fn close(a: f64, b: f64) {
+    assert!((a - b).abs() < 1e-9, "{a} != {b}");
+}
+
+/// A straight walk along x at 1 m/s sampled at 8 Hz for 10 s (steps of exactly 0.125 m), and a
+/// prediction 10 % too fast.
+fn straight_walk() -> (Vec<f64>, Vec<[f64; 2]>, Vec<[f64; 2]>) {
+    let times: Vec<f64> = (0..=80).map(|i| i as f64 / 8.0).collect();
+    let truth = times.iter().map(|&t| [t, 0.0]).collect();
+    let predicted = times.iter().map(|&t| [1.1 * t, 0.0]).collect();
+    (times, truth, predicted)
+}
+
+#[test]
+fn perfect_prediction_has_zero_error() {
+    let (times, truth, _) = straight_walk();
+    let velocity = vec![[1.0, 0.0]; times.len()];
+    let m = compute_metrics(
+        &MetricsSpec::default(),
+        &times,
+        &truth,
+        &truth,
+        &velocity,
+        &velocity,
+    );
+    assert_eq!(
+        (m.ate, m.t_rte, m.d_rte, m.pde, m.velocity_mse),
+        (0.0, 0.0, 0.0, 0.0, 0.0)
+    );
+    close(m.path_length_m, 10.0);
+    close(m.duration_s, 10.0);
+}
+
+#[test]
+fn constant_offset_counts_in_ate_but_not_in_relative_errors() {
+    let (times, truth, _) = straight_walk();
+    let shifted: Vec<[f64; 2]> = truth.iter().map(|p| [p[0] + 3.0, p[1] + 4.0]).collect();
+    close(absolute_trajectory_error(RMSE, &shifted, &truth), 5.0);
+    close(
+        absolute_trajectory_error(MetricConvention::Ronin, &shifted, &truth),
+        5.0 / 2f64.sqrt(),
+    );
+    close(time_relative_error(RMSE, &shifted, &truth, 16), 0.0);
+    let path = cumulative_path_length(&truth);
+    close(
+        distance_relative_error(RMSE, &shifted, &truth, &path, 1.0),
+        0.0,
+    );
+    let v = vec![[1.0, 0.0]; times.len()];
+    let m = compute_metrics(&MetricsSpec::default(), &times, &shifted, &truth, &v, &v);
+    close(m.pde, 5.0 / 10.0);
+}
+
+#[test]
+fn drift_of_ten_percent() {
+    let (times, truth, predicted) = straight_walk();
+    // ATE: error 0.1·t_i, t_i = i/8 for i = 0..=80; Σ i² = 80·81·161/6.
+    let mean_t2 = (80.0 * 81.0 * 161.0 / 6.0) / 64.0 / 81.0;
+    close(
+        absolute_trajectory_error(RMSE, &predicted, &truth),
+        0.1 * f64::sqrt(mean_t2),
+    );
+    // T-RTE over 2 s = 16 frames: every window drifts 0.2 m.
+    close(time_relative_error(RMSE, &predicted, &truth, 16), 0.2);
+    // D-RTE over 1 m = 8 frames at 1 m/s: every window drifts 0.1 m.
+    let path = cumulative_path_length(&truth);
+    close(
+        distance_relative_error(RMSE, &predicted, &truth, &path, 1.0),
+        0.1,
+    );
+    // With the default 60 s window the 10 s walk is short: end-to-end drift (1 m) × 480/81.
+    let spec = MetricsSpec {
+        rte_seconds: 60.0,
+        ..MetricsSpec::default()
+    };
+    let vp = vec![[1.1, 0.0]; times.len()];
+    let vt = vec![[1.0, 0.0]; times.len()];
+    let m = compute_metrics(&spec, &times, &predicted, &truth, &vp, &vt);
+    assert_eq!(m.rte_frames, 480);
+    close(m.t_rte, (1.1 * 10.0 - 10.0) * 480.0 / 81.0);
+    close(m.pde, 1.0 / 10.0);
+    close(m.velocity_mse, 0.01 / 2.0);
+}
+
+#[test]
+fn rte_window_comes_from_the_sequence_rate() {
+    // The same 2 s window is 16 frames at 8 Hz and 32 frames at 16 Hz: same metric.
+    for rate in [8.0, 16.0] {
+        let times: Vec<f64> = (0..=(10.0 * rate) as usize)
+            .map(|i| i as f64 / rate)
+            .collect();
+        let truth: Vec<[f64; 2]> = times.iter().map(|&t| [t, 0.0]).collect();
+        let predicted: Vec<[f64; 2]> = times.iter().map(|&t| [1.1 * t, 0.0]).collect();
+        let v = vec![[0.0, 0.0]; times.len()];
+        let spec = MetricsSpec {
+            rte_seconds: 2.0,
+            ..MetricsSpec::default()
+        };
+        let m = compute_metrics(&spec, &times, &predicted, &truth, &v, &v);
+        assert_eq!(m.rte_frames, (2.0 * rate) as usize);
+        close(m.t_rte, 0.2);
+    }
+}
+
+#[test]
+fn turning_error_in_d_rte() {
+    // Truth walks a square's two sides (x then y); the prediction walks x then -y.
+    let mut truth = Vec::new();
+    let mut predicted = Vec::new();
+    for i in 0..=8 {
+        truth.push([i as f64 * 0.25, 0.0]);
+        predicted.push([i as f64 * 0.25, 0.0]);
+    }
+    for i in 1..=8 {
+        truth.push([2.0, i as f64 * 0.25]);
+        predicted.push([2.0, -(i as f64) * 0.25]);
+    }
+    let path = cumulative_path_length(&truth);
+    // Windows of 1 m = 4 samples; start s covers y-samples k = max(0, s+4-8) .. error 2·0.25·k.
+    let mut sum = 0.0;
+    let mut count = 0;
+    for s in 0..=12 {
+        let end = s + 4;
+        let err_end = if end > 8 { 0.5 * (end - 8) as f64 } else { 0.0 };
+        let err_start = if s > 8 { 0.5 * (s - 8) as f64 } else { 0.0 };
+        sum += (err_end - err_start).powi(2);
+        count += 1;
+    }
+    close(
+        distance_relative_error(RMSE, &predicted, &truth, &path, 1.0),
+        (sum / count as f64).sqrt(),
+    );
+}
+
+#[test]
+fn velocity_integrates_to_positions() {
+    let times = [0.0, 0.5, 1.0, 2.0];
+    let velocity = [[2.0, 0.0], [0.0, 2.0], [1.0, 1.0], [9.0, 9.0]];
+    let positions = integrate_velocity(&times, &velocity, [1.0, 1.0]);
+    assert_eq!(
+        positions,
+        vec![[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [3.0, 3.0]]
+    );
+    close(velocity_mse(&[[1.0, 2.0]], &[[0.0, 0.0]]), 2.5);
+}

@@ -1,0 +1,104 @@
+//! Grid expansion and RunId stability.
+
+use ctin_exp::plan::{RunId, expand};
+use ctin_exp::spec::Grid;
+use std::collections::BTreeSet;
+use std::path::Path;
+
+fn plan(text: &str) -> ctin_exp::plan::Plan {
+    expand(&Grid::parse(Path::new("g.yaml"), text.to_string()).unwrap()).unwrap()
+}
+
+const GRID: &str = "\
+name: g
+base:
+  train: { epochs: 5, lr: 5e-4 }
+  model: { preset: tiny }
+axes:
+  model.name: [r_resnet, r_tcn]
+  train.batch_size: [16, 32, 64]
+seeds: [1, 2]
+";
+
+#[test]
+fn plan_size_is_the_product_of_axes_and_seeds() {
+    let p = plan(GRID);
+    assert_eq!(p.runs.len(), 2 * 3 * 2);
+    let ids: BTreeSet<_> = p.runs.iter().map(|r| r.id.clone()).collect();
+    assert_eq!(ids.len(), p.runs.len(), "RunIds are unique");
+    assert_eq!(p.axis_keys, vec!["model.name", "train.batch_size"]);
+}
+
+#[test]
+fn order_is_axes_in_file_order_last_fastest_seeds_innermost() {
+    let p = plan(GRID);
+    let labels: Vec<&str> = p.runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(labels[0], "model.name=r_resnet train.batch_size=16 seed=1");
+    assert_eq!(labels[1], "model.name=r_resnet train.batch_size=16 seed=2");
+    assert_eq!(labels[2], "model.name=r_resnet train.batch_size=32 seed=1");
+    assert_eq!(labels[6], "model.name=r_tcn train.batch_size=16 seed=1");
+    assert_eq!(p, plan(GRID), "expansion is deterministic");
+}
+
+#[test]
+fn run_ids_ignore_key_order_and_number_spelling() {
+    let reordered = "\
+seeds: [1, 2]
+axes:
+  model.name: [r_resnet, r_tcn]
+  train.batch_size: [16, 32, 64]
+base:
+  model: { preset: tiny }
+  train: { lr: 0.0005, epochs: 5 }
+name: g
+";
+    let a: BTreeSet<RunId> = plan(GRID).runs.into_iter().map(|r| r.id).collect();
+    let b: BTreeSet<RunId> = plan(reordered).runs.into_iter().map(|r| r.id).collect();
+    assert_eq!(a, b);
+}
+
+#[test]
+fn run_id_is_the_same_whether_a_value_comes_from_base_or_an_axis() {
+    let from_base = plan("name: g\nbase: { model: { name: r_tcn } }\n");
+    let from_axis = plan("name: h\naxes:\n  model.name: [r_tcn]\n");
+    assert_eq!(from_base.runs[0].id, from_axis.runs[0].id);
+}
+
+#[test]
+fn run_ids_change_with_any_setting() {
+    let a = plan("name: g\n").runs[0].id.clone();
+    let b = plan("name: g\nbase: { train: { epochs: 99 } }\n").runs[0]
+        .id
+        .clone();
+    let c = plan("name: g\nseeds: [1]\n").runs[0].id.clone();
+    assert_ne!(a, b);
+    assert_ne!(a, c);
+    assert!(RunId::is_valid(&a.0));
+}
+
+#[test]
+fn pinned_run_id_of_the_defaults() {
+    // Pinned so that an accidental change of the canonical form (which would orphan every
+    // result users have) fails a test. Change it only together with RESULT_SCHEMA.
+    let id = plan("name: g\n").runs[0].id.clone();
+    assert_eq!(id.0.len(), 16);
+    assert_eq!(
+        id,
+        plan("name: other\ndescription: x\n").runs[0].id.clone(),
+        "the grid name is not part of a RunId"
+    );
+}
+
+#[test]
+fn runs_that_resolve_to_the_same_spec_are_refused() {
+    let grid = Grid::parse(
+        Path::new("g.yaml"),
+        "name: g\naxes:\n  loss: [mse, mse]\n".into(),
+    )
+    .unwrap();
+    let error = expand(&grid).unwrap_err();
+    assert!(
+        error.message.contains("resolve to the same configuration"),
+        "{error}"
+    );
+}

@@ -1,0 +1,151 @@
+//! Grid parsing and validation: every refusal names file, position and key path.
+
+use ctin_exp::spec::{Grid, ModelKind, SpecError};
+use std::path::Path;
+
+fn parse(text: &str) -> Result<Grid, SpecError> {
+    Grid::parse(Path::new("grid.yaml"), text.to_string())
+}
+
+fn expand_error(text: &str) -> SpecError {
+    let grid = parse(text).expect("grid parses");
+    ctin_exp::plan::expand(&grid).expect_err("expansion must fail")
+}
+
+#[test]
+fn defaults_parse_and_validate() {
+    let grid = parse("name: d\n").unwrap();
+    let spec = grid
+        .resolve(&[], 0)
+        .expect("the embedded defaults are a valid run");
+    assert_eq!(spec.model.name, ModelKind::RResnet);
+    assert_eq!(spec.train.lr, 5e-4);
+    assert_eq!(spec.train.patience, 30);
+    assert_eq!(spec.train.adam_epsilon, 1e-8);
+    assert_eq!(spec.preprocess.window, 200);
+}
+
+#[test]
+fn defaults_document_every_key() {
+    // Every key of the defaults file has a comment above it; consecutive keys of one indentation
+    // may share one comment (e.g. lr, weight_decay, adam_epsilon).
+    let lines: Vec<&str> = ctin_exp::spec::DEFAULTS_YAML.lines().collect();
+    let indent = |l: &str| l.len() - l.trim_start().len();
+    let is_key =
+        |l: &str| !l.trim().is_empty() && !l.trim_start().starts_with('#') && l.contains(':');
+    for (i, line) in lines.iter().enumerate() {
+        if !is_key(line) || line.trim_end().ends_with(':') {
+            continue;
+        }
+        let mut j = i;
+        while j > 0
+            && is_key(lines[j - 1])
+            && !lines[j - 1].trim_end().ends_with(':')
+            && indent(lines[j - 1]) == indent(line)
+        {
+            j -= 1;
+        }
+        let above = if j > 0 { lines[j - 1].trim_start() } else { "" };
+        assert!(
+            above.starts_with('#'),
+            "defaults.yaml line {}: `{}` has no comment above it",
+            i + 1,
+            line.trim()
+        );
+    }
+}
+
+#[test]
+fn syntax_error_names_line_and_column() {
+    let error = parse("name: x\nbase: {train: [1, 2\n").unwrap_err();
+    assert_eq!(error.file, Path::new("grid.yaml"));
+    let (line, _) = error.position.expect("a position");
+    assert!(line >= 2, "{error}");
+}
+
+#[test]
+fn unknown_top_level_key_is_rejected_with_position() {
+    let error = parse("name: x\nseedz: [1]\n").unwrap_err();
+    assert_eq!(error.position.map(|p| p.0), Some(2), "{error}");
+    assert!(error.message.contains("unknown field `seedz`"), "{error}");
+}
+
+#[test]
+fn unknown_nested_key_in_base_names_its_path_and_line() {
+    let error = expand_error("name: x\nbase:\n  train:\n    epochs: 3\n    lrr: 0.1\n");
+    assert_eq!(error.key_path.to_string(), "base.train.lrr");
+    assert!(error.message.contains("unknown field `lrr`"), "{error}");
+    assert_eq!(error.position.map(|p| p.0), Some(5), "{error}");
+    let text = error.to_string();
+    assert!(text.starts_with("grid.yaml:5:"), "{text}");
+}
+
+#[test]
+fn unknown_model_in_an_axis_names_the_axis_value() {
+    let error = expand_error("name: x\naxes:\n  model.name: [r_resnet, ctn]\n");
+    assert_eq!(error.key_path.to_string(), "axes.\"model.name\"[1]");
+    assert!(error.message.contains("unknown variant `ctn`"), "{error}");
+    assert!(
+        error.message.contains("r_resnet"),
+        "the message lists what is expected: {error}"
+    );
+    assert_eq!(error.position, Some((3, 26)), "{error}");
+}
+
+#[test]
+fn unknown_loss_and_dataset_are_rejected() {
+    let error = expand_error("name: x\nbase:\n  loss: ivl2\n");
+    assert_eq!(error.key_path.to_string(), "base.loss");
+    assert_eq!(error.position.map(|p| p.0), Some(3));
+    let error = expand_error("name: x\nbase:\n  dataset:\n    kind: oxiod9\n");
+    assert_eq!(error.key_path.to_string(), "base.dataset.kind");
+    assert!(error.message.contains("synthetic"), "{error}");
+}
+
+#[test]
+fn wrong_type_is_rejected() {
+    let error = expand_error("name: x\nbase:\n  train: { epochs: many }\n");
+    assert_eq!(error.key_path.to_string(), "base.train.epochs");
+    assert_eq!(error.position.map(|p| p.0), Some(3));
+}
+
+#[test]
+fn out_of_range_value_is_rejected_with_its_path() {
+    let error = expand_error("name: x\naxes:\n  train.lr: [0.001, -1.0]\n");
+    assert_eq!(error.key_path.to_string(), "axes.\"train.lr\"[1]");
+    assert!(error.message.contains("positive learning rate"), "{error}");
+    assert_eq!(error.position.map(|p| p.0), Some(3));
+}
+
+#[test]
+fn empty_axis_is_rejected() {
+    let error = parse("name: x\naxes:\n  model.name: []\n").unwrap_err();
+    assert_eq!(error.key_path.to_string(), "axes.\"model.name\"");
+    assert!(error.message.contains("no values"), "{error}");
+    assert_eq!(error.position.map(|p| p.0), Some(3));
+}
+
+#[test]
+fn unsafe_grid_names_are_rejected() {
+    for name in ["../escape", "a/b", ".hidden", ""] {
+        let error = parse(&format!("name: {name:?}\n")).unwrap_err();
+        assert_eq!(error.key_path.to_string(), "name", "{name}: {error}");
+    }
+}
+
+#[test]
+fn duplicate_seeds_are_rejected() {
+    let error = parse("name: x\nseeds: [1, 2, 1]\n").unwrap_err();
+    assert_eq!(error.key_path.to_string(), "seeds[2]");
+}
+
+#[test]
+fn an_axis_value_mapping_merges_into_the_defaults() {
+    let grid = parse("name: x\naxes:\n  train: [{epochs: 7}]\n").unwrap();
+    let spec = grid.resolve(&[0], 0).unwrap();
+    assert_eq!(spec.train.epochs, 7);
+    assert_eq!(
+        spec.train.batch_size, 64,
+        "keys not in the axis value keep their defaults"
+    );
+}
