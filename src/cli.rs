@@ -17,7 +17,8 @@ Exit codes:
   0  success: every run completed (or was already done)
   1  an unexpected error (I/O, a bug); the message says what failed
   2  invalid input: the grid file, a command-line argument, or a results directory that is not one
-  3  the sweep ended but some runs failed or diverged (their results are recorded)
+  3  the sweep ended but some runs failed or diverged (their results are recorded),
+     or have no result (running elsewhere, or the result could not be written)
   4  the results directory is in use by another `ctin-exp run`";
 
 #[derive(Debug, Parser)]

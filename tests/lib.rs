@@ -5,5 +5,6 @@ mod common;
 mod data;
 mod metrics;
 mod plan;
+mod sched;
 mod spec;
 mod train;

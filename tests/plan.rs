@@ -81,7 +81,7 @@ fn pinned_run_id_of_the_defaults() {
     // Pinned so that an accidental change of the canonical form (which would orphan every
     // result users have) fails a test. Change it only together with RESULT_SCHEMA.
     let id = plan("name: g\n").runs[0].id.clone();
-    assert_eq!(id.0.len(), 16);
+    assert_eq!(id.0, "95fc405b00772e50");
     assert_eq!(
         id,
         plan("name: other\ndescription: x\n").runs[0].id.clone(),
@@ -101,4 +101,21 @@ fn runs_that_resolve_to_the_same_spec_are_refused() {
         error.message.contains("resolve to the same configuration"),
         "{error}"
     );
+}
+
+#[test]
+fn every_grid_in_experiments_plans() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            let plan = ctin_exp::app::load_plan(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(!plan.runs.is_empty(), "{}", path.display());
+            count += 1;
+        }
+    }
+    assert!(count >= 1);
+    let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml")).unwrap();
+    assert_eq!(quick.runs.len(), 4, "quick.yaml: 2 models × 2 seeds");
 }

@@ -17,6 +17,9 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
 /// Any of the architectures, behind one type so the training loop is written once.
+// A handful of these exist per run, so the variants' size difference costs nothing; boxing would
+// need a `Module` impl for `Box`.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Network {
     ResNet(resnet1d::ResNet1d),

@@ -251,7 +251,8 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
             "T-RTE window".into(),
             distinct(&|s| {
                 format!(
-                    "{} s = {} frames at {} Hz",
+                    "{} s = {} frames at {} Hz; a sequence shorter than that counts its \
+                     end-to-end drift × window / length",
                     s.eval.rte_seconds,
                     (s.eval.rte_seconds * s.dataset.rate_hz).round(),
                     s.dataset.rate_hz
@@ -270,14 +271,15 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
             "orientation source".into(),
             distinct(&|s| {
                 format!(
-                    "train/val: {:?}, test: {:?}",
-                    s.preprocess.orientation_train, s.preprocess.orientation_test
+                    "train/val: {}, test: {}",
+                    word(&s.preprocess.orientation_train),
+                    word(&s.preprocess.orientation_test)
                 )
             }),
         ),
         (
             "frame rotation".into(),
-            distinct(&|s| format!("{:?}", s.preprocess.frame_rotation)),
+            distinct(&|s| word(&s.preprocess.frame_rotation)),
         ),
         (
             "window".into(),
@@ -290,22 +292,21 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
         ),
         (
             "model size preset".into(),
-            distinct(&|s| format!("{:?}", s.model.preset).to_lowercase()),
+            distinct(&|s| word(&s.model.preset)),
         ),
         (
             "dataset".into(),
             distinct(&|s| {
                 let d = &s.dataset;
                 format!(
-                    "{:?}: {} subjects ({} seen), {} × {} s per subject, seed {}",
-                    d.kind,
+                    "{}: {} subjects ({} seen), {} × {} s per subject, seed {}",
+                    word(&d.kind),
                     d.subjects,
                     d.seen_subjects,
                     d.sequences_per_subject,
                     d.duration_s,
                     d.seed
                 )
-                .to_lowercase()
             }),
         ),
         (
@@ -317,6 +318,15 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
             ),
         ),
     ]
+}
+
+/// An enum value as users write it in grids (`ground_truth`, not `GroundTruth`).
+fn word<T: Serialize>(value: &T) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(text)) => text,
+        Ok(other) => other.to_string(),
+        Err(_) => String::new(),
+    }
 }
 
 fn summary_groups(rows: &[analysis::SummaryRow]) -> Vec<SummaryGroup> {

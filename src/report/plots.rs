@@ -55,6 +55,8 @@ pub fn cdf_svg(
             .configure_mesh()
             .x_desc(x_label)
             .y_desc("fraction of sequences")
+            .light_line_style(RGBColor(242, 242, 242))
+            .bold_line_style(RGBColor(215, 215, 215))
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(|e| e.to_string())?;
