@@ -109,8 +109,8 @@ fn bad_grid_exits_2_names_the_position_and_writes_nothing() {
             "at `base.loss`: unknown variant `nope`",
         ),
         (
-            "name: bad\nbase: { dataset: { kind: ronin9 } }\n",
-            "at `base.dataset.kind`",
+            "name: bad\nbase: { dataset: { format: ronin9 } }\n",
+            "at `base.dataset.format`",
         ),
         ("name: bad\nbase: [unclosed\n", "bad.yaml:"),
     ];

@@ -4,19 +4,19 @@ use ctin_exp::data::split::split_by_subject;
 use ctin_exp::data::synthetic::{self, GRAVITY, SensorModel};
 use ctin_exp::data::windows::{self, TargetKind, WindowRef};
 use ctin_exp::data::{Sequence, TestGroup};
-use ctin_exp::spec::{DatasetKind, DatasetSpec, FrameRotation, OrientationSource};
+use ctin_exp::spec::{DatasetSpec, FrameRotation, Grid, OrientationSource};
 use nalgebra::{UnitQuaternion, Vector3};
+use std::path::Path;
 
 fn dataset(seed: u64) -> DatasetSpec {
-    DatasetSpec {
-        kind: DatasetKind::Synthetic,
-        subjects: 4,
-        seen_subjects: 2,
-        sequences_per_subject: 5,
-        duration_s: 20.0,
-        rate_hz: 200.0,
-        seed,
-    }
+    let text = format!(
+        "name: d\nbase:\n  dataset: {{ subjects: 4, seen_subjects: 2, sequences_per_subject: 5, duration_s: 20.0, seed: {seed} }}\n"
+    );
+    Grid::parse(Path::new("d.yaml"), text)
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset
 }
 
 /// A subject whose sensor is perfect, so the IMU equals the kinematics exactly.
@@ -115,7 +115,7 @@ fn accelerometer_reads_gravity_and_the_walk_moves() {
 fn device_orientation_drifts_in_heading_only() {
     let s = &synthetic::generate(&dataset(5))[0];
     let last = s.len() - 1;
-    let error = s.orientation_device[last] * s.orientation_truth[last].inverse();
+    let error = s.orientation_device.as_ref().unwrap()[last] * s.orientation_truth[last].inverse();
     let axis = error.axis().expect("a drift");
     assert!(axis.z.abs() > 0.99, "the drift is about the vertical axis");
     assert!(error.angle() > 0.0);
@@ -125,7 +125,7 @@ fn device_orientation_drifts_in_heading_only() {
 fn split_keeps_unseen_subjects_out_of_training() {
     let sequences = synthetic::generate(&dataset(1));
     let seen = vec!["s00".to_string(), "s01".to_string()];
-    let splits = split_by_subject(sequences, &seen, 3);
+    let splits = split_by_subject(sequences, &seen, 3).unwrap();
     assert_eq!(
         (splits.train.len(), splits.val.len()),
         (8, 1),
@@ -161,7 +161,8 @@ fn batches_are_channel_first_and_yaw_rotates_inputs_and_targets() {
         OrientationSource::GroundTruth,
         FrameRotation::PerSample,
         None,
-    );
+    )
+    .unwrap();
     let seqs = vec![p];
     let w = [WindowRef {
         sequence: 0,

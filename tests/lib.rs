@@ -3,6 +3,7 @@
 mod cli;
 mod common;
 mod data;
+mod loaders;
 mod metrics;
 mod plan;
 mod sched;

@@ -97,8 +97,8 @@ fn unknown_loss_and_dataset_are_rejected() {
     let error = expand_error("name: x\nbase:\n  loss: ivl2\n");
     assert_eq!(error.key_path.to_string(), "base.loss");
     assert_eq!(error.position.map(|p| p.0), Some(3));
-    let error = expand_error("name: x\nbase:\n  dataset:\n    kind: oxiod9\n");
-    assert_eq!(error.key_path.to_string(), "base.dataset.kind");
+    let error = expand_error("name: x\nbase:\n  dataset:\n    format: oxiod9\n");
+    assert_eq!(error.key_path.to_string(), "base.dataset.format");
     assert!(error.message.contains("synthetic"), "{error}");
 }
 

@@ -1,10 +1,16 @@
-//! Data: the [`Sequence`] every source produces, the synthetic pedestrian source, splits, and the
-//! windows that models train and are evaluated on.
+//! Data: the [`Sequence`] every source produces (the synthetic pedestrian source, loaders for
+//! the RoNIN and ASL layouts), validation, splits, and the windows that models train and are
+//! evaluated on.
 
+pub mod asl;
+pub mod ronin;
 pub mod sequence;
+pub mod source;
 pub mod split;
 pub mod synthetic;
+pub mod validate;
 pub mod windows;
 
 pub use sequence::Sequence;
 pub use split::{DatasetSplits, TestGroup};
+pub use validate::DataError;

@@ -22,8 +22,9 @@ pub struct Sequence {
     pub acc: Vec<Vector3<f64>>,
     /// Ground-truth orientation (motion capture or simulation).
     pub orientation_truth: Vec<UnitQuaternion<f64>>,
-    /// The device's own orientation estimate (drifts in heading, like a game rotation vector).
-    pub orientation_device: Vec<UnitQuaternion<f64>>,
+    /// The device's own orientation estimate (drifts in heading, like a game rotation vector),
+    /// aligned to the ground truth at the first sample; `None` where the format has none.
+    pub orientation_device: Option<Vec<UnitQuaternion<f64>>>,
     /// Ground-truth position, metres.
     pub position: Vec<Vector3<f64>>,
 }

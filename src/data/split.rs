@@ -34,8 +34,13 @@ pub struct DatasetSplits {
 }
 
 /// Splits sequences of `seen` subjects 8:1:1 by sequence (shuffled with `seed`, at least one in
-/// each part), and puts every sequence of the other subjects in the unseen test group.
-pub fn split_by_subject(sequences: Vec<Sequence>, seen: &[String], seed: u64) -> DatasetSplits {
+/// each part), and puts every sequence of the other subjects in the unseen test group. Fails
+/// with fewer than three seen sequences.
+pub fn split_by_subject(
+    sequences: Vec<Sequence>,
+    seen: &[String],
+    seed: u64,
+) -> Result<DatasetSplits, String> {
     let (mut seen_sequences, unseen): (Vec<_>, Vec<_>) = sequences
         .into_iter()
         .partition(|s| seen.contains(&s.subject));
@@ -59,9 +64,9 @@ pub fn split_by_subject(sequences: Vec<Sequence>, seen: &[String], seed: u64) ->
     let mut unseen = unseen;
     unseen.sort_by(|a, b| a.name.cmp(&b.name));
     test.extend(unseen.into_iter().map(|s| (TestGroup::Unseen, s)));
-    DatasetSplits {
+    Ok(DatasetSplits {
         train: seen_sequences,
         val: rest,
         test,
-    }
+    })
 }

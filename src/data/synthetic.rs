@@ -301,7 +301,7 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
     // The device's estimate: truth with a heading error that drifts linearly plus a random walk.
     let yaw_walk = Normal::new(0.0, 0.002 * dt.sqrt()).expect("positive walk");
     let mut yaw_error = 0.0;
-    let orientation_device = (0..n)
+    let orientation_device: Vec<UnitQuaternion<f64>> = (0..n)
         .map(|i| {
             let error = UnitQuaternion::from_axis_angle(
                 &Vector3::z_axis(),
@@ -320,7 +320,7 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
         gyro,
         acc,
         orientation_truth,
-        orientation_device,
+        orientation_device: Some(orientation_device),
         position,
     }
 }

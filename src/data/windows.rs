@@ -43,16 +43,23 @@ impl PreparedSequence {
     }
 }
 
-/// Rotates IMU samples into the navigation frame with the chosen orientation source.
+/// Rotates IMU samples into the navigation frame with the chosen orientation source. Fails if
+/// the device orientation is asked for and the sequence has none.
 pub fn prepare(
     sequence: &Sequence,
     orientation: OrientationSource,
     rotation: FrameRotation,
     group: Option<TestGroup>,
-) -> PreparedSequence {
+) -> Result<PreparedSequence, String> {
     let orientations = match orientation {
         OrientationSource::GroundTruth => &sequence.orientation_truth,
-        OrientationSource::Device => &sequence.orientation_device,
+        OrientationSource::Device => sequence.orientation_device.as_ref().ok_or_else(|| {
+            format!(
+                "sequence {} has no device orientation estimate; set preprocess.orientation_train and \
+                 preprocess.orientation_test to ground_truth",
+                sequence.name
+            )
+        })?,
     };
     let features = match rotation {
         FrameRotation::PerSample => (0..sequence.len())
@@ -65,7 +72,7 @@ pub fn prepare(
             })
             .collect(),
     };
-    PreparedSequence {
+    Ok(PreparedSequence {
         name: sequence.name.clone(),
         subject: sequence.subject.clone(),
         attachment: sequence.attachment.clone(),
@@ -74,7 +81,7 @@ pub fn prepare(
         features,
         velocity: sequence.velocity_xy(),
         positions: sequence.positions_xy(),
-    }
+    })
 }
 
 /// Where a window starts: which sequence and which sample.

@@ -22,11 +22,16 @@ pub const RESULT_SCHEMA: u32 = 1;
 pub struct RunId(pub String);
 
 impl RunId {
-    pub fn of(spec: &RunSpec) -> RunId {
+    /// The id of a spec; `data_fingerprint` identifies a file dataset's contents (see
+    /// [`crate::data::source::fingerprint`]), so a changed dataset never reuses old results.
+    pub fn of(spec: &RunSpec, data_fingerprint: Option<&str>) -> RunId {
         let canonical = canonical_json(spec);
         let mut hasher = blake3::Hasher::new();
         hasher.update(format!("ctin-exp result schema {RESULT_SCHEMA}\n").as_bytes());
         hasher.update(canonical.as_bytes());
+        if let Some(fingerprint) = data_fingerprint {
+            hasher.update(format!("\ndata {fingerprint}").as_bytes());
+        }
         RunId(hasher.finalize().to_hex()[..16].to_string())
     }
 
@@ -61,6 +66,8 @@ pub struct PlannedRun {
     pub axes: BTreeMap<String, String>,
     pub seed: u64,
     pub spec: RunSpec,
+    /// Fingerprint of a file dataset's contents (`None` for the synthetic source).
+    pub data_fingerprint: Option<String>,
 }
 
 impl PlannedRun {
@@ -93,8 +100,10 @@ pub struct Plan {
 }
 
 /// Expands a grid into its plan, validating every run. The first invalid run stops expansion
-/// with an error naming where the offending value was written.
+/// with an error naming where the offending value was written. File datasets must exist: their
+/// folders are listed and fingerprinted here (once per folder).
 pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
+    let mut fingerprints: BTreeMap<(String, String), String> = BTreeMap::new();
     let sizes: Vec<usize> = grid.axes.iter().map(|a| a.values.len()).collect();
     let total = sizes.iter().product::<usize>() * grid.seeds.len();
     let mut runs = Vec::with_capacity(total);
@@ -109,7 +118,28 @@ pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
             .collect();
         for &seed in &grid.seeds {
             let spec = grid.resolve(&choice, seed)?;
-            let id = RunId::of(&spec);
+            let data_fingerprint = match &spec.dataset.root {
+                None => None,
+                Some(root) => {
+                    let key = (spec.dataset.format.name().to_string(), root.clone());
+                    if !fingerprints.contains_key(&key) {
+                        let fingerprint = crate::data::source::fingerprint(
+                            std::path::Path::new(root),
+                            spec.dataset.format,
+                        )
+                        .map_err(|e| {
+                            grid.error_at(
+                                &choice,
+                                crate::spec::KeyPath::keys(["dataset", "root"]),
+                                e.to_string(),
+                            )
+                        })?;
+                        fingerprints.insert(key.clone(), fingerprint);
+                    }
+                    fingerprints.get(&key).cloned()
+                }
+            };
+            let id = RunId::of(&spec, data_fingerprint.as_deref());
             let mut label = variant_label(&axes);
             label.push_str(&format!(" seed={seed}"));
             if let Some(first) = seen.insert(id.clone(), label.clone()) {
@@ -128,6 +158,7 @@ pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
                 axes: axes.clone(),
                 seed,
                 spec,
+                data_fingerprint,
             });
         }
         if !advance(&mut choice, &sizes) {

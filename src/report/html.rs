@@ -298,9 +298,21 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
             "dataset".into(),
             distinct(&|s| {
                 let d = &s.dataset;
+                if let Some(root) = &d.root {
+                    let unseen = if d.unseen_subjects.is_empty() {
+                        "none".to_string()
+                    } else {
+                        d.unseen_subjects.join(", ")
+                    };
+                    return format!(
+                        "{} at {root}; unseen subjects: {unseen}; split seed {}",
+                        word(&d.format),
+                        d.seed
+                    );
+                }
                 format!(
                     "{}: {} subjects ({} seen), {} × {} s per subject, seed {}",
-                    word(&d.kind),
+                    word(&d.format),
                     d.subjects,
                     d.seen_subjects,
                     d.sequences_per_subject,

@@ -49,6 +49,7 @@ pub fn failed_record(
         code_version: crate::CODE_VERSION.to_string(),
         executor: executor.to_string(),
         spec: run.spec.clone(),
+        data_fingerprint: run.data_fingerprint.clone(),
         sequences: Vec::new(),
     }
 }

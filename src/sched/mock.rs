@@ -101,6 +101,7 @@ impl Executor for MockExecutor {
             code_version: crate::CODE_VERSION.to_string(),
             executor: self.name().to_string(),
             spec: run.spec.clone(),
+            data_fingerprint: run.data_fingerprint.clone(),
             sequences,
         }
     }

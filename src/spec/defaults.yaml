@@ -4,9 +4,26 @@
 # position. Values are the paper's where it gives them (REFERENCE.md), ours otherwise.
 
 dataset:
-  # Where the sequences come from. `synthetic`: generated on the fly from `seed`, no files needed.
-  kind: synthetic
-  # Number of simulated people; each has its own gait and device attachment.
+  # Where the sequences come from: `synthetic` (generated on the fly from `seed`, no files),
+  # `ronin` (RoNIN layout: one folder per sequence with data.hdf5 + info.json), or `asl`
+  # (TUM-VI / EuRoC layout: one folder per recording with mav0/imu0/data.csv + ground truth).
+  format: synthetic
+  # The dataset's folder for `ronin` and `asl` (relative paths from the current directory);
+  # null for `synthetic`.
+  root: null
+  # Regular expression with one capture group that extracts the subject from a sequence's folder
+  # name; null = the format's rule (`ronin`: `^(.+)_[^_]+$`, so a001_2 -> a001; `asl`:
+  # `^(?:dataset-)?([^_]+)`, so dataset-room1_512_16 -> room1).
+  subject_pattern: null
+  # Subjects of a file dataset that are never trained on: the "unseen" test group. The other
+  # subjects' sequences are split 8:1:1 into train/val/test.
+  unseen_subjects: []
+  # Ground truth is never interpolated across a gap longer than this (s): recordings are split
+  # there (motion-capture occlusions).
+  max_gap_s: 0.25
+  # Segments shorter than this after splitting are dropped (s).
+  min_segment_s: 20.0
+  # Synthetic source: number of simulated people; each has its own gait and device attachment.
   subjects: 6
   # The first `seen_subjects` subjects are split 8:1:1 into train/val/test by sequence; the others
   # are never trained on and form the "unseen" test split.
@@ -18,7 +35,8 @@ dataset:
   # IMU sample rate of the simulated device (Hz). Everything downstream reads the rate from the
   # timestamps, so this is the only place it appears.
   rate_hz: 200.0
-  # Seed of the generator: the same seed gives the same subjects, walks and sensor noise.
+  # Seed of the synthetic generator (the same seed gives the same subjects, walks and sensor
+  # noise) and of the train/val/test split of every format.
   seed: 0
 
 preprocess:

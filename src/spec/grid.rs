@@ -181,7 +181,7 @@ impl Grid {
 
     /// Maps a path in the resolved run config back to where the user wrote that value: an axis
     /// value if an axis set it, else the grid's base, else the key's parent in the file.
-    fn error_at(&self, choice: &[usize], run_path: KeyPath, message: String) -> SpecError {
+    pub fn error_at(&self, choice: &[usize], run_path: KeyPath, message: String) -> SpecError {
         let keys: Vec<&str> = run_path
             .0
             .iter()

@@ -24,14 +24,44 @@ pub struct RunSpec {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum DatasetKind {
+pub enum DatasetFormat {
+    /// Generated from `seed`; no files.
     Synthetic,
+    /// RoNIN layout: one folder per sequence with `data.hdf5` and `info.json`.
+    Ronin,
+    /// ASL layout (TUM-VI, EuRoC): one folder per recording with `mav0/imu0/data.csv` and
+    /// `mav0/mocap0/data.csv` or `mav0/state_groundtruth_estimate0/data.csv`.
+    Asl,
+}
+
+impl DatasetFormat {
+    pub fn name(self) -> &'static str {
+        match self {
+            DatasetFormat::Synthetic => "synthetic",
+            DatasetFormat::Ronin => "ronin",
+            DatasetFormat::Asl => "asl",
+        }
+    }
+
+    /// The subject of a sequence folder when the grid gives no `subject_pattern`: RoNIN names
+    /// sequences `<subject>_<n>`; ASL folders `dataset-<subject>_...`.
+    pub fn default_subject_pattern(self) -> &'static str {
+        match self {
+            DatasetFormat::Synthetic | DatasetFormat::Ronin => "^(.+)_[^_]+$",
+            DatasetFormat::Asl => "^(?:dataset-)?([^_]+)",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetSpec {
-    pub kind: DatasetKind,
+    pub format: DatasetFormat,
+    pub root: Option<String>,
+    pub subject_pattern: Option<String>,
+    pub unseen_subjects: Vec<String>,
+    pub max_gap_s: f64,
+    pub min_segment_s: f64,
     pub subjects: usize,
     pub seen_subjects: usize,
     pub sequences_per_subject: usize,
@@ -168,6 +198,62 @@ impl RunSpec {
             })
         };
         let d = &self.dataset;
+        match (d.format, &d.root) {
+            (DatasetFormat::Synthetic, Some(_)) => {
+                return fail(
+                    "dataset.root",
+                    "the synthetic source reads no files: expected null".into(),
+                );
+            }
+            (DatasetFormat::Synthetic, None) if !d.unseen_subjects.is_empty() => {
+                return fail(
+                    "dataset.unseen_subjects",
+                    "the synthetic source makes subjects after `seen_subjects` unseen: expected []"
+                        .into(),
+                );
+            }
+            (format, None) if format != DatasetFormat::Synthetic => {
+                return fail(
+                    "dataset.root",
+                    format!(
+                        "format {} reads files: expected the dataset's folder",
+                        format.name()
+                    ),
+                );
+            }
+            _ => {}
+        }
+        if let Some(pattern) = &d.subject_pattern {
+            match regex::Regex::new(pattern) {
+                Ok(re) if re.captures_len() == 2 => {}
+                Ok(_) => {
+                    return fail(
+                        "dataset.subject_pattern",
+                        format!(
+                            "expected exactly one capture group (the subject), got {pattern:?}"
+                        ),
+                    );
+                }
+                Err(e) => {
+                    return fail(
+                        "dataset.subject_pattern",
+                        format!("not a regular expression: {e}"),
+                    );
+                }
+            }
+        }
+        if !(d.max_gap_s.is_finite() && d.max_gap_s > 0.0) {
+            return fail(
+                "dataset.max_gap_s",
+                format!("expected > 0 s, got {}", d.max_gap_s),
+            );
+        }
+        if !(d.min_segment_s.is_finite() && d.min_segment_s > 0.0) {
+            return fail(
+                "dataset.min_segment_s",
+                format!("expected > 0 s, got {}", d.min_segment_s),
+            );
+        }
         if d.subjects == 0 {
             return fail("dataset.subjects", "expected at least 1 subject".into());
         }

@@ -62,5 +62,7 @@ pub struct RunRecord {
     /// Which executor produced it (`local` trains for real; `mock` fabricates for tests).
     pub executor: String,
     pub spec: RunSpec,
+    /// Fingerprint of the file dataset the run read (`None` for the synthetic source).
+    pub data_fingerprint: Option<String>,
     pub sequences: Vec<SequenceResult>,
 }

@@ -4,12 +4,12 @@
 use super::evaluate::evaluate_sequence;
 use super::{EarlyStopping, StopDecision};
 use crate::data::windows::{self, CHANNELS, PreparedSequence, TargetKind, WindowRef};
-use crate::data::{DatasetSplits, split::split_by_subject, synthetic};
+use crate::data::{DatasetSplits, Sequence, source, split::split_by_subject};
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::failed_record;
 use crate::sched::{Executor, RunContext, RunEvent};
-use crate::spec::{DatasetKind, LossKind, RunSpec};
+use crate::spec::{LossKind, RunSpec};
 use crate::store::{RunRecord, RunStatus};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
@@ -91,33 +91,29 @@ pub struct PreparedData {
     pub test: Vec<PreparedSequence>,
 }
 
-pub fn prepare_data(spec: &RunSpec) -> PreparedData {
-    let sequences = match spec.dataset.kind {
-        DatasetKind::Synthetic => synthetic::generate(&spec.dataset),
-    };
-    let seen: Vec<String> = synthetic::subjects(&spec.dataset)
-        .into_iter()
-        .take(spec.dataset.seen_subjects)
-        .map(|s| s.name)
-        .collect();
+pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
+    let dataset = source::load(&spec.dataset).map_err(|e| e.to_string())?;
     // The split is a property of the dataset, not of the run: every seed of every variant is
     // tested on the same sequences.
-    let DatasetSplits { train, val, test } = split_by_subject(sequences, &seen, spec.dataset.seed);
+    let DatasetSplits { train, val, test } =
+        split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?;
     let p = &spec.preprocess;
-    PreparedData {
+    let prepare =
+        |s: &Sequence, source, group| windows::prepare(s, source, p.frame_rotation, group);
+    Ok(PreparedData {
         train: train
             .iter()
-            .map(|s| windows::prepare(s, p.orientation_train, p.frame_rotation, None))
-            .collect(),
+            .map(|s| prepare(s, p.orientation_train, None))
+            .collect::<Result<_, _>>()?,
         val: val
             .iter()
-            .map(|s| windows::prepare(s, p.orientation_train, p.frame_rotation, None))
-            .collect(),
+            .map(|s| prepare(s, p.orientation_train, None))
+            .collect::<Result<_, _>>()?,
         test: test
             .iter()
-            .map(|(g, s)| windows::prepare(s, p.orientation_test, p.frame_rotation, Some(*g)))
-            .collect(),
-    }
+            .map(|(g, s)| prepare(s, p.orientation_test, Some(*g)))
+            .collect::<Result<_, _>>()?,
+    })
 }
 
 fn batch_tensors(
@@ -179,7 +175,7 @@ fn train_and_evaluate(
     started: Instant,
 ) -> Result<RunRecord, String> {
     let spec = &run.spec;
-    let data = prepare_data(spec);
+    let data = prepare_data(spec)?;
     let window = spec.preprocess.window;
     let plain = Device::flex();
     let device = plain.clone().autodiff();
@@ -318,6 +314,7 @@ fn train_and_evaluate(
         code_version: crate::CODE_VERSION.to_string(),
         executor: "local".into(),
         spec: spec.clone(),
+        data_fingerprint: run.data_fingerprint.clone(),
         sequences,
     })
 }

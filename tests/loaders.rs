@@ -1,0 +1,413 @@
+//! Dataset loaders on fixture files the tests write themselves (including corrupt ones), and on
+//! the real TUM-VI recordings in `../shared/datasets/` in both layouts.
+
+use ctin_exp::data::synthetic;
+use ctin_exp::data::{Sequence, asl, ronin, source};
+use ctin_exp::spec::{DatasetFormat, Grid};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+const T0_NS: i64 = 1_500_000_000_000_000_000;
+
+/// A 50 s synthetic walk, the ground truth of which has a 1 s occlusion at 25 s.
+fn walk() -> Sequence {
+    let text =
+        "name: d\nbase:\n  dataset: { subjects: 1, seen_subjects: 1, sequences_per_subject: 3 }\n";
+    let spec = Grid::parse(Path::new("d.yaml"), text.into())
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset;
+    let subject = synthetic::subjects(&spec).remove(0);
+    synthetic::walk(&subject, "w", 50.0, 200.0, 1)
+}
+
+fn ns(t: f64) -> i64 {
+    T0_NS + (t * 1e9).round() as i64
+}
+
+/// Writes `walk` in the ASL layout under `root/name`, ground truth at 100 Hz with a gap.
+fn write_asl(
+    root: &Path,
+    name: &str,
+    walk: &Sequence,
+    edit: impl Fn(&mut String, &mut String),
+) -> PathBuf {
+    let folder = root.join(name);
+    std::fs::create_dir_all(folder.join("mav0/imu0")).unwrap();
+    std::fs::create_dir_all(folder.join("mav0/mocap0")).unwrap();
+    let mut imu = String::from(
+        "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n",
+    );
+    for i in 0..walk.len() {
+        let (g, a) = (walk.gyro[i], walk.acc[i]);
+        writeln!(
+            imu,
+            "{},{},{},{},{},{},{}",
+            ns(walk.times[i]),
+            g.x,
+            g.y,
+            g.z,
+            a.x,
+            a.y,
+            a.z
+        )
+        .unwrap();
+    }
+    let mut mocap = String::from(
+        "#timestamp [ns], p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z []\n",
+    );
+    for i in (0..walk.len()).step_by(2) {
+        let t = walk.times[i];
+        if (25.0..26.0).contains(&t) {
+            continue; // an occlusion
+        }
+        let (p, q) = (walk.position[i], walk.orientation_truth[i]);
+        writeln!(
+            mocap,
+            "{}, {}, {}, {}, {}, {}, {}, {}",
+            ns(t),
+            p.x,
+            p.y,
+            p.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k
+        )
+        .unwrap();
+    }
+    edit(&mut imu, &mut mocap);
+    std::fs::write(folder.join("mav0/imu0/data.csv"), imu).unwrap();
+    std::fs::write(folder.join("mav0/mocap0/data.csv"), mocap).unwrap();
+    folder
+}
+
+const RULES: asl::SegmentRules = asl::SegmentRules {
+    max_gap_s: 0.25,
+    min_segment_s: 20.0,
+};
+
+#[test]
+fn asl_recording_splits_at_the_occlusion_and_matches_the_walk() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = walk();
+    let folder = write_asl(dir.path(), "dataset-room9_512_16", &w, |_, _| {});
+    let sequences = asl::load(&folder, "dataset-room9_512_16", "room9", RULES).unwrap();
+    assert_eq!(sequences.len(), 2, "one occlusion, two segments");
+    assert_eq!(sequences[0].name, "dataset-room9_512_16_seg0");
+    let first = &sequences[0];
+    assert!(
+        (first.rate_hz() - 200.0).abs() < 0.01,
+        "rate from timestamps: {}",
+        first.rate_hz()
+    );
+    assert!(first.times[first.len() - 1] < 25.0 && sequences[1].times[0] > 26.0 - 0.02);
+    // Ground truth at 100 Hz interpolated back to 200 Hz: within millimetres of the truth.
+    let worst = first
+        .position
+        .iter()
+        .zip(&w.position)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 5e-3, "interpolated position off by {worst} m");
+    assert!(
+        first.orientation_device.is_none(),
+        "the ASL layout has no device orientation"
+    );
+    assert_eq!(first.acc[10], w.acc[10]);
+}
+
+fn asl_error(edit: impl Fn(&mut String, &mut String)) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = write_asl(dir.path(), "dataset-room9", &walk(), edit);
+    asl::load(&folder, "dataset-room9", "room9", RULES)
+        .unwrap_err()
+        .to_string()
+}
+
+/// Replaces line `n` (0-based, header included) of `text` with `f(line)`.
+fn edit_line(text: &mut String, n: usize, f: impl Fn(&str) -> String) {
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines[n] = f(&lines[n]);
+    *text = lines.join("\n") + "\n";
+}
+
+#[test]
+fn asl_refuses_broken_files_naming_file_field_and_line() {
+    let swap = |imu: &mut String, _: &mut String| {
+        let lines: Vec<&str> = imu.lines().collect();
+        let (a, b) = (lines[100].to_string(), lines[101].to_string());
+        edit_line(imu, 100, |_| b.clone());
+        edit_line(imu, 101, |_| a.clone());
+    };
+    let e = asl_error(swap);
+    assert!(
+        e.contains("imu0/data.csv: timestamp: row 101: decreasing timestamp"),
+        "{e}"
+    );
+
+    let e = asl_error(|imu, _| {
+        edit_line(imu, 50, |l| {
+            l.split(',').take(4).collect::<Vec<_>>().join(",") + ",NaN,1,2"
+        })
+    });
+    assert!(
+        e.contains("imu0/data.csv: acc: row 50: value is NaN"),
+        "{e}"
+    );
+
+    let e = asl_error(|imu, _| {
+        edit_line(imu, 7, |l| {
+            l.split(',').take(3).collect::<Vec<_>>().join(",")
+        })
+    });
+    assert!(
+        e.contains("imu0/data.csv") && e.contains("line 8") && e.contains("expected 7"),
+        "{e}"
+    );
+
+    let e = asl_error(|imu, _| edit_line(imu, 9, |l| l.replacen(',', ",abc", 1)));
+    assert!(e.contains("line 10") && e.contains("not a number"), "{e}");
+
+    // Acceleration in g instead of m/s².
+    let in_g = |imu: &mut String, _: &mut String| {
+        let converted: Vec<String> = imu
+            .lines()
+            .enumerate()
+            .map(|(i, line)| {
+                if i == 0 {
+                    return line.to_string();
+                }
+                let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
+                for f in &mut fields[4..7] {
+                    *f = (f.parse::<f64>().unwrap() / 9.81).to_string();
+                }
+                fields.join(",")
+            })
+            .collect();
+        *imu = converted.join("\n") + "\n";
+    };
+    let e = asl_error(in_g);
+    assert!(e.contains("looks like it is in g"), "{e}");
+
+    // Quaternions written x, y, z, w.
+    let xyzw = |_: &mut String, mocap: &mut String| {
+        let converted: Vec<String> = mocap
+            .lines()
+            .enumerate()
+            .map(|(i, line)| {
+                if i == 0 {
+                    return line.to_string();
+                }
+                let f: Vec<&str> = line.split(", ").collect();
+                format!(
+                    "{}, {}, {}, {}, {}, {}, {}, {}",
+                    f[0], f[1], f[2], f[3], f[5], f[6], f[7], f[4]
+                )
+            })
+            .collect();
+        *mocap = converted.join("\n") + "\n";
+    };
+    let e = asl_error(xyzw);
+    assert!(
+        e.contains("mocap0/data.csv: quaternion: rotating the accelerometer"),
+        "{e}"
+    );
+    assert!(e.contains("w, x, y, z order"), "{e}");
+
+    let e = asl_error(|_, mocap| edit_line(mocap, 5, |l| l.replacen(", 0.", ", 3.", 5)));
+    assert!(
+        e.contains("mocap0/data.csv: quaternion: row 5: quaternion norm"),
+        "{e}"
+    );
+
+    let e = asl_error(|imu, _| *imu = imu.lines().next().unwrap().to_string() + "\n");
+    assert!(e.contains("no data rows"), "{e}");
+}
+
+/// Writes `walk` in the RoNIN layout under `root/name`.
+fn write_ronin(root: &Path, name: &str, walk: &Sequence, truncate: bool, info: &str) -> PathBuf {
+    use hdf5_pure::FileBuilder;
+    let folder = root.join(name);
+    std::fs::create_dir_all(&folder).unwrap();
+    let n = walk.len() as u64;
+    let flat3 =
+        |v: &[nalgebra::Vector3<f64>]| v.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+    let flat4 = |v: &[nalgebra::UnitQuaternion<f64>]| {
+        v.iter()
+            .flat_map(|q| [q.w, q.i, q.j, q.k])
+            .collect::<Vec<f64>>()
+    };
+    let times: Vec<f64> = walk.times.iter().map(|t| 1.5e9 + t).collect();
+    let mut builder = FileBuilder::new();
+    let mut synced = builder.create_group("synced");
+    synced
+        .create_dataset("time")
+        .with_f64_data(&times)
+        .with_shape(&[n])
+        .with_chunks(&[512])
+        .with_deflate(4);
+    for (dataset, values) in [
+        ("gyro", flat3(&walk.gyro)),
+        ("gyro_uncalib", flat3(&walk.gyro)),
+        ("acce", flat3(&walk.acc)),
+    ] {
+        synced
+            .create_dataset(dataset)
+            .with_f64_data(&values)
+            .with_shape(&[n, 3])
+            .with_chunks(&[512, 3])
+            .with_deflate(4);
+    }
+    let device = flat4(walk.orientation_device.as_ref().unwrap());
+    synced
+        .create_dataset("game_rv")
+        .with_f64_data(&device)
+        .with_shape(&[n, 4])
+        .with_chunks(&[512, 4])
+        .with_deflate(4);
+    builder.add_group(synced.finish());
+    let mut pose = builder.create_group("pose");
+    pose.create_dataset("tango_pos")
+        .with_f64_data(&flat3(&walk.position))
+        .with_shape(&[n, 3])
+        .with_chunks(&[512, 3])
+        .with_deflate(4);
+    pose.create_dataset("tango_ori")
+        .with_f64_data(&flat4(&walk.orientation_truth))
+        .with_shape(&[n, 4])
+        .with_chunks(&[512, 4])
+        .with_deflate(4);
+    builder.add_group(pose.finish());
+    let mut bytes = builder.finish().unwrap();
+    if truncate {
+        bytes.truncate(bytes.len() / 2);
+    }
+    std::fs::write(folder.join("data.hdf5"), bytes).unwrap();
+    std::fs::write(folder.join("info.json"), info).unwrap();
+    folder
+}
+
+const INFO: &str = r#"{"imu_init_gyro_bias": [0, 0, 0], "imu_acce_bias": [0, 0, 0], "imu_acce_scale": [1, 1, 1], "start_frame": 0, "device": "synthetic"}"#;
+
+#[test]
+fn ronin_sequence_round_trips_and_applies_calibration() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = walk();
+    let folder = write_ronin(dir.path(), "a001_1", &w, false, INFO);
+    let s = ronin::load(&folder, "a001_1", "a001").unwrap();
+    assert_eq!(s.len(), w.len());
+    assert_eq!(s.position, w.position);
+    assert_eq!(s.acc, w.acc);
+    assert!((s.rate_hz() - 200.0).abs() < 1e-6);
+    // The device orientation is aligned to the truth at the first sample.
+    let device = s.orientation_device.as_ref().unwrap();
+    assert!(device[0].angle_to(&s.orientation_truth[0]) < 1e-9);
+
+    let calibrated = r#"{"imu_init_gyro_bias": [0.1, 0, 0], "imu_acce_bias": [0, 0, 0.5], "imu_acce_scale": [1, 1, 2], "start_frame": 10}"#;
+    let folder = write_ronin(dir.path(), "a001_2", &w, false, calibrated);
+    let c = ronin::load(&folder, "a001_2", "a001").unwrap();
+    assert_eq!(c.len(), w.len() - 10, "start_frame drops samples");
+    assert!((c.gyro[0].x - (w.gyro[10].x - 0.1)).abs() < 1e-12);
+    assert!((c.acc[0].z - 2.0 * (w.acc[10].z - 0.5)).abs() < 1e-12);
+    assert_eq!(c.times[0], 0.0);
+}
+
+#[test]
+fn ronin_refuses_broken_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = walk();
+    let truncated = write_ronin(dir.path(), "a002_1", &w, true, INFO);
+    let e = ronin::load(&truncated, "a002_1", "a002")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("a002_1/data.hdf5"), "{e}");
+
+    let folder = write_ronin(
+        dir.path(),
+        "a002_2",
+        &w,
+        false,
+        r#"{"imu_acce_bias": [0, 0, 0]}"#,
+    );
+    let e = ronin::load(&folder, "a002_2", "a002")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("info.json") && e.contains("imu_init_gyro_bias"),
+        "{e}"
+    );
+
+    let garbage = dir.path().join("a002_3");
+    std::fs::create_dir_all(&garbage).unwrap();
+    std::fs::write(garbage.join("data.hdf5"), b"not an hdf5 file at all").unwrap();
+    std::fs::write(garbage.join("info.json"), INFO).unwrap();
+    let e = ronin::load(&garbage, "a002_3", "a002")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a readable HDF5 file"), "{e}");
+}
+
+fn shared_datasets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets")
+}
+
+#[test]
+fn tumvi_loads_in_both_layouts_with_the_same_trajectories() {
+    let root = shared_datasets();
+    assert!(
+        root.is_dir(),
+        "the TUM-VI recordings are expected at {} (CI has them)",
+        root.display()
+    );
+    let grid = |format: &str, folder: &str, pattern: &str| {
+        let text = format!(
+            "name: t\nbase:\n  dataset: {{ format: {format}, root: {:?}, subject_pattern: {pattern:?} }}\n  preprocess: {{ orientation_test: ground_truth }}\n",
+            root.join(folder).display().to_string()
+        );
+        Grid::parse(Path::new("t.yaml"), text)
+            .unwrap()
+            .resolve(&[], 0)
+            .unwrap()
+            .dataset
+    };
+    let ronin = source::load(&grid("ronin", "tumvi-room-ronin", "^tumvi_(room[0-9]+)_")).unwrap();
+    let asl = source::load(&grid("asl", "tumvi-room-asl", "^dataset-(room[0-9]+)_")).unwrap();
+    assert_eq!(
+        ronin.seen_subjects,
+        vec!["room1", "room2", "room3", "room4"]
+    );
+    assert_eq!(asl.seen_subjects, ronin.seen_subjects);
+    assert_eq!(
+        asl.sequences.len(),
+        ronin.sequences.len(),
+        "the same occlusion gaps split the rooms"
+    );
+    for (a, r) in asl.sequences.iter().zip(&ronin.sequences) {
+        assert_eq!(a.subject, r.subject);
+        assert!(
+            (a.rate_hz() - 199.4).abs() < 1.0,
+            "{}: {} Hz",
+            a.name,
+            a.rate_hz()
+        );
+        assert!(
+            (a.duration_s() - r.duration_s()).abs() < 0.05,
+            "{} vs {}",
+            a.name,
+            r.name
+        );
+        let n = a.len().min(r.len());
+        let worst = (0..n)
+            .map(|i| (a.position[i] - r.position[i]).norm())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 0.01,
+            "{} vs {}: positions differ by {worst} m",
+            a.name,
+            r.name
+        );
+    }
+    assert_eq!(DatasetFormat::Asl.name(), "asl");
+}
