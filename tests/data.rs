@@ -2,7 +2,7 @@
 
 use ctin_exp::data::split::split_by_subject;
 use ctin_exp::data::synthetic::{self, GRAVITY, SensorModel};
-use ctin_exp::data::windows::{self, TargetKind, WindowRef};
+use ctin_exp::data::windows::{self, Augmentation, TargetKind, WindowRef};
 use ctin_exp::data::{Sequence, TestGroup};
 use ctin_exp::spec::{DatasetSpec, FrameRotation, Grid, OrientationSource};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -177,7 +177,10 @@ fn batches_are_channel_first_and_yaw_rotates_inputs_and_targets() {
         &w,
         50,
         TargetKind::Window,
-        Some(&[std::f32::consts::FRAC_PI_2]),
+        Some(&[Augmentation {
+            yaw: std::f32::consts::FRAC_PI_2,
+            ..Augmentation::default()
+        }]),
     );
     // A quarter turn maps (x, y) to (-y, x), for inputs and targets alike.
     assert!((turned.inputs[3 * 50 + 7] + plain.inputs[4 * 50 + 7]).abs() < 1e-5);
@@ -212,4 +215,89 @@ fn stitching_covers_every_sample() {
         "sample 9 is covered by the windows at 0 and 8"
     );
     assert_eq!(v[29], [20.0, 1.0]);
+}
+
+#[test]
+fn window_start_rotation_uses_the_first_orientation_of_the_window() {
+    let s = &synthetic::generate(&dataset(2))[1];
+    let per_sample = windows::prepare(
+        s,
+        OrientationSource::GroundTruth,
+        FrameRotation::PerSample,
+        None,
+    )
+    .unwrap();
+    let at_start = windows::prepare(
+        s,
+        OrientationSource::GroundTruth,
+        FrameRotation::WindowStart,
+        None,
+    )
+    .unwrap();
+    // The first sample of a window is rotated by its own orientation either way.
+    let (a, b) = (
+        per_sample.window_sample(300, 0),
+        at_start.window_sample(300, 0),
+    );
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-4),
+        "{a:?} vs {b:?}"
+    );
+    // Later samples use the start's orientation: rotating back by it recovers the body frame.
+    let later = at_start.window_sample(300, 150);
+    let body = s.orientation_truth[300].inverse()
+        * nalgebra::Vector3::new(later[3] as f64, later[4] as f64, later[5] as f64);
+    assert!((body - s.acc[450]).norm() < 1e-3);
+    assert!(
+        per_sample.window_sample(300, 150) != later,
+        "the device turns within the window"
+    );
+}
+
+#[test]
+fn bias_perturbation_shifts_every_sample_of_a_window() {
+    let s = &synthetic::generate(&dataset(1))[0];
+    let p = windows::prepare(
+        s,
+        OrientationSource::GroundTruth,
+        FrameRotation::PerSample,
+        None,
+    )
+    .unwrap();
+    let seqs = vec![p];
+    let w = [WindowRef {
+        sequence: 0,
+        start: 40,
+    }];
+    let plain = windows::make_batch(&seqs, &w, 20, TargetKind::Window, None);
+    let bias = Augmentation {
+        yaw: 0.0,
+        gyro_bias: [0.01, 0.02, 0.03],
+        acc_bias: [0.1, 0.2, -0.2],
+    };
+    let biased = windows::make_batch(&seqs, &w, 20, TargetKind::Window, Some(&[bias]));
+    for t in 0..20 {
+        for (c, expected) in [0.01f32, 0.02, 0.03, 0.1, 0.2, -0.2]
+            .into_iter()
+            .enumerate()
+        {
+            let delta = biased.inputs[c * 20 + t] - plain.inputs[c * 20 + t];
+            assert!((delta - expected).abs() < 1e-5);
+        }
+    }
+    assert_eq!(plain.targets, biased.targets, "biases leave targets alone");
+    // Draws stay within the configured half-widths.
+    let spec = Grid::parse(Path::new("d.yaml"), "name: d\n".into())
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .preprocess;
+    let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(1);
+    for _ in 0..200 {
+        let a = Augmentation::draw(&spec, &mut rng);
+        assert!(
+            a.acc_bias.iter().all(|b| b.abs() <= 0.2)
+                && a.gyro_bias.iter().all(|b| b.abs() <= 0.05)
+        );
+    }
 }

@@ -4,6 +4,7 @@
 
 use super::{Sequence, TestGroup};
 use crate::spec::{FrameRotation, OrientationSource, PreprocessSpec};
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
@@ -28,12 +29,31 @@ pub struct PreparedSequence {
     pub attachment: String,
     pub group: Option<TestGroup>,
     pub times: Vec<f64>,
+    /// `per_sample`: gyro ‖ acc rotated by each sample's own orientation.
+    /// `window_start`: body-frame gyro ‖ acc, rotated per window when batching.
     pub features: Vec<[f32; CHANNELS]>,
+    /// The selected orientation per sample (`window_start` only; empty otherwise).
+    pub orientation: Vec<UnitQuaternion<f32>>,
+    pub rotation: FrameRotation,
     pub velocity: Vec<[f64; 2]>,
     pub positions: Vec<[f64; 2]>,
 }
 
 impl PreparedSequence {
+    /// Navigation-frame sample `start + t` of the window starting at `start`.
+    pub fn window_sample(&self, start: usize, t: usize) -> [f32; CHANNELS] {
+        let f = self.features[start + t];
+        match self.rotation {
+            FrameRotation::PerSample => f,
+            FrameRotation::WindowStart => {
+                let r = &self.orientation[start];
+                let g = r * Vector3::new(f[0], f[1], f[2]);
+                let a = r * Vector3::new(f[3], f[4], f[5]);
+                [g.x, g.y, g.z, a.x, a.y, a.z]
+            }
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.times.len()
     }
@@ -61,16 +81,29 @@ pub fn prepare(
             )
         })?,
     };
-    let features = match rotation {
-        FrameRotation::PerSample => (0..sequence.len())
-            .map(|i| {
-                let g = orientations[i] * sequence.gyro[i];
-                let a = orientations[i] * sequence.acc[i];
-                [
-                    g.x as f32, g.y as f32, g.z as f32, a.x as f32, a.y as f32, a.z as f32,
-                ]
-            })
-            .collect(),
+    let pack = |g: Vector3<f64>, a: Vector3<f64>| {
+        [
+            g.x as f32, g.y as f32, g.z as f32, a.x as f32, a.y as f32, a.z as f32,
+        ]
+    };
+    let (features, window_orientation) = match rotation {
+        FrameRotation::PerSample => {
+            let rotated = (0..sequence.len())
+                .map(|i| {
+                    pack(
+                        orientations[i] * sequence.gyro[i],
+                        orientations[i] * sequence.acc[i],
+                    )
+                })
+                .collect();
+            (rotated, Vec::new())
+        }
+        FrameRotation::WindowStart => {
+            let body = (0..sequence.len())
+                .map(|i| pack(sequence.gyro[i], sequence.acc[i]))
+                .collect();
+            (body, orientations.iter().map(|q| q.cast::<f32>()).collect())
+        }
     };
     Ok(PreparedSequence {
         name: sequence.name.clone(),
@@ -79,6 +112,8 @@ pub fn prepare(
         group,
         times: sequence.times.clone(),
         features,
+        orientation: window_orientation,
+        rotation,
         velocity: sequence.velocity_xy(),
         positions: sequence.positions_xy(),
     })
@@ -146,14 +181,59 @@ pub struct Batch {
     pub targets: Vec<f32>,
 }
 
-/// Builds a batch. `yaw[i]`, when given, rotates window i about the vertical axis (features and
-/// targets alike: gyro and acc xy, velocity xy), the heading augmentation of RoNIN and CTIN.
+/// Training-time perturbation of one window.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Augmentation {
+    /// Rotation about the vertical axis (rad), of features and targets alike.
+    pub yaw: f32,
+    /// Added to every navigation-frame gyro (rad/s) and acc (m/s²) sample of the window.
+    pub gyro_bias: [f32; 3],
+    pub acc_bias: [f32; 3],
+}
+
+impl Augmentation {
+    /// Draws the augmentation a spec asks for: a uniform heading when `random_yaw`, biases
+    /// uniform in ±`bias_gyro` / ±`bias_acc` per axis.
+    pub fn draw(spec: &PreprocessSpec, rng: &mut StdRng) -> Augmentation {
+        let mut uniform = |half: f64| {
+            if half > 0.0 {
+                rng.random_range(-half..half) as f32
+            } else {
+                0.0
+            }
+        };
+        let gyro_bias = [
+            uniform(spec.bias_gyro),
+            uniform(spec.bias_gyro),
+            uniform(spec.bias_gyro),
+        ];
+        let acc_bias = [
+            uniform(spec.bias_acc),
+            uniform(spec.bias_acc),
+            uniform(spec.bias_acc),
+        ];
+        let yaw = if spec.random_yaw {
+            rng.random_range(0.0..std::f32::consts::TAU)
+        } else {
+            0.0
+        };
+        Augmentation {
+            yaw,
+            gyro_bias,
+            acc_bias,
+        }
+    }
+}
+
+/// Builds a batch. `augment[i]`, when given, perturbs window i: biases added to the
+/// navigation-frame samples, then a rotation about the vertical axis of features and targets
+/// alike (gyro and acc xy, velocity xy), the heading augmentation of RoNIN and CTIN.
 pub fn make_batch(
     sequences: &[PreparedSequence],
     windows: &[WindowRef],
     window: usize,
     target: TargetKind,
-    yaw: Option<&[f32]>,
+    augment: Option<&[Augmentation]>,
 ) -> Batch {
     let b = windows.len();
     let mut inputs = vec![0f32; b * CHANNELS * window];
@@ -164,11 +244,23 @@ pub fn make_batch(
     let mut targets = vec![0f32; b * target_len];
     for (i, w) in windows.iter().enumerate() {
         let sequence = &sequences[w.sequence];
-        let (sin, cos) = yaw.map(|y| y[i].sin_cos()).unwrap_or((0.0, 1.0));
+        let aug = augment.map(|a| a[i]).unwrap_or_default();
+        let (sin, cos) = aug.yaw.sin_cos();
         let rotate = |x: f32, y: f32| (cos * x - sin * y, sin * x + cos * y);
+        let bias = [
+            aug.gyro_bias[0],
+            aug.gyro_bias[1],
+            aug.gyro_bias[2],
+            aug.acc_bias[0],
+            aug.acc_bias[1],
+            aug.acc_bias[2],
+        ];
         let base = i * CHANNELS * window;
         for t in 0..window {
-            let f = sequence.features[w.start + t];
+            let mut f = sequence.window_sample(w.start, t);
+            for (value, b) in f.iter_mut().zip(bias) {
+                *value += b;
+            }
             let (gx, gy) = rotate(f[0], f[1]);
             let (ax, ay) = rotate(f[3], f[4]);
             for (c, value) in [gx, gy, f[2], ax, ay, f[5]].into_iter().enumerate() {

@@ -52,8 +52,14 @@ preprocess:
   # `ground_truth` (motion capture / simulation) or `device` (the device's own drifting estimate).
   orientation_train: ground_truth
   orientation_test: device
-  # `per_sample`: every sample rotated by its own orientation (RoNIN).
+  # `per_sample`: every sample rotated by its own orientation (RoNIN); `window_start`: every
+  # sample of a window rotated by the orientation at the window's start (the CTIN paper).
   frame_rotation: per_sample
+  # Bias perturbation of training windows: a constant added to each navigation-frame axis, uniform
+  # in [-bias_acc, bias_acc] m/s² and [-bias_gyro, bias_gyro] rad/s (the paper: 0.2 and 0.05);
+  # 0 disables it.
+  bias_acc: 0.2
+  bias_gyro: 0.05
   # Stride between evaluation windows, in samples; window predictions are stitched into one
   # velocity per sample (see README "Evaluation").
   eval_step: 10

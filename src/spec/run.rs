@@ -80,7 +80,10 @@ pub enum OrientationSource {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FrameRotation {
+    /// Every sample rotated by its own orientation (RoNIN).
     PerSample,
+    /// Every sample of a window rotated by the orientation at the window's start (the paper).
+    WindowStart,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +96,8 @@ pub struct PreprocessSpec {
     pub orientation_train: OrientationSource,
     pub orientation_test: OrientationSource,
     pub frame_rotation: FrameRotation,
+    pub bias_acc: f64,
+    pub bias_gyro: f64,
     pub eval_step: usize,
 }
 
@@ -296,6 +301,17 @@ impl RunSpec {
                     d.duration_s
                 ),
             );
+        }
+        for (key, value) in [
+            ("preprocess.bias_acc", p.bias_acc),
+            ("preprocess.bias_gyro", p.bias_gyro),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return fail(
+                    key,
+                    format!("expected a half-width ≥ 0 (0 disables), got {value}"),
+                );
+            }
         }
         if p.train_step == 0 {
             return fail(

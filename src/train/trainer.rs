@@ -3,7 +3,7 @@
 
 use super::evaluate::evaluate_sequence;
 use super::{EarlyStopping, StopDecision};
-use crate::data::windows::{self, CHANNELS, PreparedSequence, TargetKind, WindowRef};
+use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::data::{DatasetSplits, Sequence, source, split::split_by_subject};
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
@@ -15,8 +15,8 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -217,13 +217,11 @@ fn train_and_evaluate(
             if chunk.len() < 2 && seen > 0 {
                 continue; // batch norm cannot normalise a batch of one
             }
-            let yaw: Option<Vec<f32>> = spec.preprocess.random_yaw.then(|| {
-                chunk
-                    .iter()
-                    .map(|_| order_rng.random_range(0.0..std::f32::consts::TAU))
-                    .collect()
-            });
-            let batch = windows::make_batch(&data.train, chunk, window, kind, yaw.as_deref());
+            let augment: Vec<Augmentation> = chunk
+                .iter()
+                .map(|_| Augmentation::draw(&spec.preprocess, &mut order_rng))
+                .collect();
+            let batch = windows::make_batch(&data.train, chunk, window, kind, Some(&augment));
             let (input, target) = batch_tensors(&batch, kind, &device);
             let prediction = network.forward(input, &mut Noise::Train(&mut noise_rng));
             let batch_loss = loss(spec.loss, prediction, target);
