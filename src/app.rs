@@ -1,7 +1,7 @@
 //! The commands, as library functions: the binary parses arguments, calls one of these, prints
 //! the error chain and exits with [`AppError::exit_code`].
 
-use crate::cli::{Cli, Command, ExecutorChoice, Locations};
+use crate::cli::{Cli, Command, DataCommand, ExecutorChoice, Locations};
 use crate::plan::{self, Plan};
 use crate::report::html::ReportError;
 use crate::sched::{ConsoleReporter, Executor, MockExecutor, SweepOptions, run_sweep};
@@ -32,6 +32,12 @@ pub enum AppError {
     NotResults { path: PathBuf, why: String },
     #[error("invalid argument: {0}")]
     Usage(String),
+    /// A dataset that fails its checks.
+    #[error("{0}")]
+    Data(String),
+    /// A file that could not be written.
+    #[error("{0}")]
+    Write(String),
     #[error(
         "{failed} run(s) failed and {diverged} diverged; their results are recorded (see the report)"
     )]
@@ -43,12 +49,15 @@ pub enum AppError {
 impl AppError {
     pub fn exit_code(&self) -> i32 {
         match self {
-            AppError::Spec(_) | AppError::NotResults { .. } | AppError::Usage(_) => {
-                exit::INVALID_INPUT
-            }
+            AppError::Spec(_)
+            | AppError::NotResults { .. }
+            | AppError::Usage(_)
+            | AppError::Data(_) => exit::INVALID_INPUT,
             AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
             AppError::RunsFailed { .. } => exit::RUNS_FAILED,
-            AppError::Store(_) | AppError::Report(_) | AppError::Output(_) => exit::INTERNAL,
+            AppError::Store(_) | AppError::Report(_) | AppError::Output(_) | AppError::Write(_) => {
+                exit::INTERNAL
+            }
         }
     }
 }
@@ -86,7 +95,177 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             print_report_location(&output)
         }
         Command::Status { results } => status(&results),
+        Command::Data { command } => match command {
+            DataCommand::Synth { out, grid, seed } => data_synth(&out, grid.as_deref(), seed),
+            DataCommand::Inspect {
+                path,
+                subject_pattern,
+            } => data_inspect(&path, subject_pattern.as_deref()),
+        },
     }
+}
+
+/// Writes the synthetic dataset to `out` in the RoNIN layout: into a temporary sibling folder
+/// first, renamed into place at the end, so an interrupted run leaves no partial dataset.
+fn data_synth(out: &Path, grid: Option<&Path>, seed: Option<u64>) -> Result<(), AppError> {
+    if out.exists() {
+        return Err(AppError::Usage(format!(
+            "{} exists; choose a new folder",
+            out.display()
+        )));
+    }
+    let grid = match grid {
+        Some(file) => Grid::load(file)?,
+        None => Grid::parse(Path::new("<defaults>"), "name: synth\n".into())?,
+    };
+    let mut spec = grid.resolve(&vec![0; grid.axes.len()], 0)?.dataset;
+    if spec.format != crate::spec::DatasetFormat::Synthetic {
+        return Err(AppError::Usage(format!(
+            "the grid's dataset is {}, not synthetic",
+            spec.format.name()
+        )));
+    }
+    if let Some(seed) = seed {
+        spec.seed = seed;
+    }
+    let name = out
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("synthetic");
+    let partial = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
+    let sequences = crate::data::synthetic::generate(&spec);
+    for sequence in &sequences {
+        crate::data::ronin::write(&partial.join(&sequence.name), sequence)
+            .map_err(|e| AppError::Write(e.to_string()))?;
+    }
+    std::fs::rename(&partial, out).map_err(|e| {
+        AppError::Write(format!(
+            "failed to move {} to {}: {e}",
+            partial.display(),
+            out.display()
+        ))
+    })?;
+    let mut stdout = std::io::stdout().lock();
+    let seen: Vec<String> = crate::data::synthetic::subjects(&spec)
+        .into_iter()
+        .take(spec.seen_subjects)
+        .map(|s| s.name)
+        .collect();
+    writeln!(
+        stdout,
+        "wrote {} sequences of {} s to {} (RoNIN layout); seen subjects: {}; use it with\n  dataset: {{ format: ronin, root: {}, unseen_subjects: [...] }}",
+        sequences.len(),
+        spec.duration_s,
+        out.display(),
+        seen.join(", "),
+        out.display()
+    )?;
+    Ok(())
+}
+
+/// Inspects one sequence folder or a dataset root; exits with INVALID_INPUT if any check fails.
+fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppError> {
+    use crate::data::{asl, ronin, source};
+    use crate::spec::DatasetFormat;
+    let (format, folders) = if path.join("data.hdf5").is_file() {
+        (DatasetFormat::Ronin, vec![path.to_path_buf()])
+    } else if asl::is_recording(path) {
+        (DatasetFormat::Asl, vec![path.to_path_buf()])
+    } else if let Ok(folders) = source::sequence_folders(path, DatasetFormat::Ronin) {
+        (DatasetFormat::Ronin, folders)
+    } else if let Ok(folders) = source::sequence_folders(path, DatasetFormat::Asl) {
+        (DatasetFormat::Asl, folders)
+    } else {
+        return Err(AppError::Data(format!(
+            "{}: no RoNIN (data.hdf5 + info.json) or ASL (mav0/imu0/data.csv + ground truth) sequence found",
+            path.display()
+        )));
+    };
+    let pattern = subject_pattern.unwrap_or(format.default_subject_pattern());
+    let pattern = regex::Regex::new(pattern)
+        .map_err(|e| AppError::Usage(format!("--subject-pattern: {e}")))?;
+    let rules = asl::SegmentRules {
+        max_gap_s: 0.25,
+        min_segment_s: 20.0,
+    };
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "{}: format {}, {} folder(s)",
+        path.display(),
+        format.name(),
+        folders.len()
+    )?;
+    writeln!(
+        out,
+        "  {:<28} {:<10} {:>8} {:>8} {:>9} {:>8}  device orientation",
+        "sequence", "subject", "samples", "rate Hz", "length s", "path m"
+    )?;
+    let mut failures = 0;
+    let mut subjects = std::collections::BTreeSet::new();
+    for folder in &folders {
+        let name = folder
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default()
+            .to_string();
+        let subject = pattern
+            .captures(&name)
+            .and_then(|c| c.get(1))
+            .map(|m| m.as_str().to_string())
+            .unwrap_or_else(|| name.clone());
+        let loaded = match format {
+            DatasetFormat::Ronin => ronin::load(folder, &name, &subject).map(|s| vec![s]),
+            _ => asl::load(folder, &name, &subject, rules),
+        };
+        match loaded {
+            Ok(sequences) => {
+                for s in sequences {
+                    let path_m: f64 = s
+                        .position
+                        .windows(2)
+                        .map(|w| (w[1] - w[0]).xy().norm())
+                        .sum();
+                    let device = if s.orientation_device.is_some() {
+                        "yes"
+                    } else {
+                        "no"
+                    };
+                    writeln!(
+                        out,
+                        "  {:<28} {:<10} {:>8} {:>8.1} {:>9.1} {:>8.1}  {device}",
+                        s.name,
+                        s.subject,
+                        s.len(),
+                        s.rate_hz(),
+                        s.duration_s(),
+                        path_m
+                    )?;
+                    subjects.insert(s.subject.clone());
+                }
+            }
+            Err(e) => {
+                failures += 1;
+                writeln!(out, "  {name:<28} FAILED: {e}")?;
+            }
+        }
+    }
+    writeln!(
+        out,
+        "subjects: {}",
+        subjects.into_iter().collect::<Vec<_>>().join(", ")
+    )?;
+    if failures > 0 {
+        return Err(AppError::Data(format!(
+            "{failures} of {} folder(s) failed the checks (see above)",
+            folders.len()
+        )));
+    }
+    writeln!(
+        out,
+        "all checks passed: monotonic timestamps, finite values, m/s² units, unit quaternions in w,x,y,z order, matching lengths"
+    )?;
+    Ok(())
 }
 
 fn default_results_dir(grid_name: &str) -> PathBuf {

@@ -71,6 +71,38 @@ pub enum Command {
     /// Show the state of each run of a results directory.
     #[command(after_help = "Example:\n  ctin-exp status results/quick")]
     Status { results: PathBuf },
+    /// Datasets: write the synthetic source to disk, or check a folder of recordings.
+    Data {
+        #[command(subcommand)]
+        command: DataCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DataCommand {
+    /// Write the synthetic dataset in the RoNIN layout (one folder per sequence).
+    #[command(
+        after_help = "Example:\n  ctin-exp data synth datasets/synthetic --grid experiments/quick.yaml"
+    )]
+    Synth {
+        /// Folder to create (it must not exist yet).
+        out: PathBuf,
+        /// Take the `dataset:` settings from this grid's base (default: the embedded defaults).
+        #[arg(long)]
+        grid: Option<PathBuf>,
+        /// Override the generator's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// Check a sequence folder or a dataset root (RoNIN or ASL layout): format, rate, duration,
+    /// subjects, and every validation check, per sequence.
+    #[command(after_help = "Example:\n  ctin-exp data inspect ../shared/datasets/tumvi-room-asl")]
+    Inspect {
+        path: PathBuf,
+        /// Subject pattern (one capture group) applied to folder names.
+        #[arg(long)]
+        subject_pattern: Option<String>,
+    },
 }
 
 #[derive(Debug, clap::Args)]

@@ -178,3 +178,90 @@ fn real_training_end_to_end() {
         stderr(&rerun)
     );
 }
+
+#[test]
+fn synthetic_dataset_on_disk_inspects_and_trains_as_ronin() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = "name: synth\nbase:\n  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 4, duration_s: 30.0 }\n";
+    let grid = write(dir.path(), "synth.yaml", source);
+    let synth = ctin_exp(
+        dir.path(),
+        &["data", "synth", "walks", "--grid", grid.to_str().unwrap()],
+    );
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    assert_eq!(
+        std::fs::read_dir(dir.path().join("walks")).unwrap().count(),
+        12
+    );
+    let again = ctin_exp(dir.path(), &["data", "synth", "walks"]);
+    assert_eq!(
+        again.status.code(),
+        Some(2),
+        "an existing folder is never overwritten"
+    );
+
+    let inspect = ctin_exp(dir.path(), &["data", "inspect", "walks"]);
+    assert!(inspect.status.success(), "{}", stderr(&inspect));
+    let text = stdout(&inspect);
+    assert!(
+        text.contains("format ronin, 12 folder(s)") && text.contains("subjects: s00, s01, s02"),
+        "{text}"
+    );
+    assert!(text.contains("all checks passed"), "{text}");
+
+    let train = "\
+name: ondisk
+base:
+  dataset: { format: ronin, root: walks, unseen_subjects: [s02] }
+  preprocess: { train_step: 20, eval_step: 50 }
+  model: { preset: tiny }
+  train: { epochs: 2, batch_size: 32 }
+";
+    let grid = write(dir.path(), "ondisk.yaml", train);
+    let run = ctin_exp(dir.path(), &["run", grid.to_str().unwrap()]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let html = std::fs::read_to_string(dir.path().join("reports/ondisk/index.html")).unwrap();
+    assert!(
+        html.contains("ronin at walks; unseen subjects: s02"),
+        "the conventions name the dataset"
+    );
+    assert!(html.contains("unseen test subjects"));
+
+    // A changed file changes the dataset fingerprint, hence the RunId: nothing stale is reused.
+    let before = stdout(&ctin_exp(dir.path(), &["plan", grid.to_str().unwrap()]));
+    std::fs::write(dir.path().join("walks/s00_w0/info.json"), "{\"imu_init_gyro_bias\": [0,0,0], \"imu_acce_bias\": [0,0,0], \"imu_acce_scale\": [1,1,1]}").unwrap();
+    let after = stdout(&ctin_exp(dir.path(), &["plan", grid.to_str().unwrap()]));
+    assert!(
+        before.contains("done (completed)") && after.contains("to run"),
+        "{before}\n{after}"
+    );
+
+    std::fs::write(dir.path().join("walks/s01_w1/data.hdf5"), b"garbage").unwrap();
+    let broken = ctin_exp(dir.path(), &["data", "inspect", "walks"]);
+    assert_eq!(broken.status.code(), Some(2));
+    assert!(
+        stdout(&broken).contains("s01_w1                       FAILED"),
+        "{}",
+        stdout(&broken)
+    );
+    assert!(
+        stderr(&broken).contains("1 of 12 folder(s) failed"),
+        "{}",
+        stderr(&broken)
+    );
+
+    let missing = write(
+        dir.path(),
+        "missing.yaml",
+        "name: m\nbase:\n  dataset: { format: asl, root: nowhere }\n",
+    );
+    let plan = ctin_exp(dir.path(), &["plan", missing.to_str().unwrap()]);
+    assert_eq!(plan.status.code(), Some(2));
+    let text = stderr(&plan);
+    assert!(
+        text.contains("missing.yaml:3:")
+            && text.contains("at `base.dataset.root`")
+            && text.contains("nowhere"),
+        "{text}"
+    );
+}

@@ -226,65 +226,16 @@ fn asl_refuses_broken_files_naming_file_field_and_line() {
     assert!(e.contains("no data rows"), "{e}");
 }
 
-/// Writes `walk` in the RoNIN layout under `root/name`.
+/// Writes `walk` in the RoNIN layout under `root/name` (optionally cut in half), with `info`.
 fn write_ronin(root: &Path, name: &str, walk: &Sequence, truncate: bool, info: &str) -> PathBuf {
-    use hdf5_pure::FileBuilder;
     let folder = root.join(name);
-    std::fs::create_dir_all(&folder).unwrap();
-    let n = walk.len() as u64;
-    let flat3 =
-        |v: &[nalgebra::Vector3<f64>]| v.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
-    let flat4 = |v: &[nalgebra::UnitQuaternion<f64>]| {
-        v.iter()
-            .flat_map(|q| [q.w, q.i, q.j, q.k])
-            .collect::<Vec<f64>>()
-    };
-    let times: Vec<f64> = walk.times.iter().map(|t| 1.5e9 + t).collect();
-    let mut builder = FileBuilder::new();
-    let mut synced = builder.create_group("synced");
-    synced
-        .create_dataset("time")
-        .with_f64_data(&times)
-        .with_shape(&[n])
-        .with_chunks(&[512])
-        .with_deflate(4);
-    for (dataset, values) in [
-        ("gyro", flat3(&walk.gyro)),
-        ("gyro_uncalib", flat3(&walk.gyro)),
-        ("acce", flat3(&walk.acc)),
-    ] {
-        synced
-            .create_dataset(dataset)
-            .with_f64_data(&values)
-            .with_shape(&[n, 3])
-            .with_chunks(&[512, 3])
-            .with_deflate(4);
-    }
-    let device = flat4(walk.orientation_device.as_ref().unwrap());
-    synced
-        .create_dataset("game_rv")
-        .with_f64_data(&device)
-        .with_shape(&[n, 4])
-        .with_chunks(&[512, 4])
-        .with_deflate(4);
-    builder.add_group(synced.finish());
-    let mut pose = builder.create_group("pose");
-    pose.create_dataset("tango_pos")
-        .with_f64_data(&flat3(&walk.position))
-        .with_shape(&[n, 3])
-        .with_chunks(&[512, 3])
-        .with_deflate(4);
-    pose.create_dataset("tango_ori")
-        .with_f64_data(&flat4(&walk.orientation_truth))
-        .with_shape(&[n, 4])
-        .with_chunks(&[512, 4])
-        .with_deflate(4);
-    builder.add_group(pose.finish());
-    let mut bytes = builder.finish().unwrap();
+    let mut shifted = walk.clone();
+    shifted.times = walk.times.iter().map(|t| 1.5e9 + t).collect(); // epochs, as real files have
+    ronin::write(&folder, &shifted).unwrap();
     if truncate {
-        bytes.truncate(bytes.len() / 2);
+        let bytes = std::fs::read(folder.join("data.hdf5")).unwrap();
+        std::fs::write(folder.join("data.hdf5"), &bytes[..bytes.len() / 2]).unwrap();
     }
-    std::fs::write(folder.join("data.hdf5"), bytes).unwrap();
     std::fs::write(folder.join("info.json"), info).unwrap();
     folder
 }

@@ -165,3 +165,81 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     check_sequence(&path, &sequence)?;
     Ok(sequence)
 }
+
+/// Writes a sequence in the RoNIN layout (`folder/data.hdf5` with gzip-compressed datasets and
+/// `folder/info.json` with neutral calibration), as `ctin-exp data synth` does.
+pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
+    use hdf5_pure::FileBuilder;
+    std::fs::create_dir_all(folder)
+        .map_err(|e| DataError::new(folder, "folder", format!("failed to create: {e}")))?;
+    let n = sequence.len() as u64;
+    let flat3 = |v: &[Vector3<f64>]| v.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+    let flat4 = |v: &[nalgebra::UnitQuaternion<f64>]| {
+        v.iter()
+            .flat_map(|q| [q.w, q.i, q.j, q.k])
+            .collect::<Vec<f64>>()
+    };
+    let chunk = n.clamp(1, 1024);
+    let mut builder = FileBuilder::new();
+    let mut synced = builder.create_group("synced");
+    synced
+        .create_dataset("time")
+        .with_f64_data(&sequence.times)
+        .with_shape(&[n])
+        .with_chunks(&[chunk])
+        .with_deflate(4);
+    for (name, values) in [
+        ("gyro", flat3(&sequence.gyro)),
+        ("gyro_uncalib", flat3(&sequence.gyro)),
+        ("acce", flat3(&sequence.acc)),
+    ] {
+        synced
+            .create_dataset(name)
+            .with_f64_data(&values)
+            .with_shape(&[n, 3])
+            .with_chunks(&[chunk, 3])
+            .with_deflate(4);
+    }
+    let device = sequence
+        .orientation_device
+        .as_deref()
+        .unwrap_or(&sequence.orientation_truth);
+    synced
+        .create_dataset("game_rv")
+        .with_f64_data(&flat4(device))
+        .with_shape(&[n, 4])
+        .with_chunks(&[chunk, 4])
+        .with_deflate(4);
+    builder.add_group(synced.finish());
+    let mut pose = builder.create_group("pose");
+    pose.create_dataset("tango_pos")
+        .with_f64_data(&flat3(&sequence.position))
+        .with_shape(&[n, 3])
+        .with_chunks(&[chunk, 3])
+        .with_deflate(4);
+    pose.create_dataset("tango_ori")
+        .with_f64_data(&flat4(&sequence.orientation_truth))
+        .with_shape(&[n, 4])
+        .with_chunks(&[chunk, 4])
+        .with_deflate(4);
+    builder.add_group(pose.finish());
+    let path = folder.join("data.hdf5");
+    let bytes = builder
+        .finish()
+        .map_err(|e| DataError::new(&path, "data.hdf5", format!("failed to encode: {e}")))?;
+    crate::store::atomic::write_atomic(&path, &bytes)
+        .map_err(|e| DataError::new(&path, "data.hdf5", e.to_string()))?;
+    let info = serde_json::json!({
+        "source": "ctin-exp synthetic pedestrian source",
+        "device": sequence.attachment,
+        "imu_init_gyro_bias": [0.0, 0.0, 0.0],
+        "imu_acce_bias": [0.0, 0.0, 0.0],
+        "imu_acce_scale": [1.0, 1.0, 1.0],
+        "start_frame": 0,
+        "length": sequence.duration_s(),
+    });
+    let info_path = folder.join("info.json");
+    let text = serde_json::to_vec_pretty(&info).expect("JSON always serialises");
+    crate::store::atomic::write_atomic(&info_path, &text)
+        .map_err(|e| DataError::new(&info_path, "info.json", e.to_string()))
+}
