@@ -35,21 +35,8 @@ pub fn failed_record(
     seconds: f64,
 ) -> RunRecord {
     RunRecord {
-        run_id: run.id.clone(),
-        label: run.label.clone(),
-        axes: run.axes.clone(),
-        seed: run.seed,
-        status,
         message: Some(message),
-        epochs: 0,
-        best_epoch: None,
-        best_val_loss: None,
-        trainable_params: None,
         train_seconds: seconds,
-        code_version: crate::CODE_VERSION.to_string(),
-        executor: executor.to_string(),
-        spec: run.spec.clone(),
-        data_fingerprint: run.data_fingerprint.clone(),
-        sequences: Vec::new(),
+        ..RunRecord::for_run(run, executor, status)
     }
 }

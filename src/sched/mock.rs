@@ -87,22 +87,12 @@ impl Executor for MockExecutor {
             }
         }
         RunRecord {
-            run_id: run.id.clone(),
-            label: run.label.clone(),
-            axes: run.axes.clone(),
-            seed: run.seed,
-            status: RunStatus::Completed,
-            message: None,
             epochs: self.epochs,
             best_epoch: Some(self.epochs),
             best_val_loss: Some(val),
             trainable_params: Some(1000),
-            train_seconds: 0.0,
-            code_version: crate::CODE_VERSION.to_string(),
-            executor: self.name().to_string(),
-            spec: run.spec.clone(),
-            data_fingerprint: run.data_fingerprint.clone(),
             sequences,
+            ..RunRecord::for_run(run, self.name(), RunStatus::Completed)
         }
     }
 }

@@ -66,3 +66,28 @@ pub struct RunRecord {
     pub data_fingerprint: Option<String>,
     pub sequences: Vec<SequenceResult>,
 }
+
+impl RunRecord {
+    /// The record of `run` as `executor` ended it with `status`, before any metrics: the identity
+    /// fields copied from the plan, counters empty. Callers fill in what the run produced.
+    pub fn for_run(run: &crate::plan::PlannedRun, executor: &str, status: RunStatus) -> RunRecord {
+        RunRecord {
+            run_id: run.id.clone(),
+            label: run.label.clone(),
+            axes: run.axes.clone(),
+            seed: run.seed,
+            status,
+            message: None,
+            epochs: 0,
+            best_epoch: None,
+            best_val_loss: None,
+            trainable_params: None,
+            train_seconds: 0.0,
+            code_version: crate::CODE_VERSION.to_string(),
+            executor: executor.to_string(),
+            spec: run.spec.clone(),
+            data_fingerprint: run.data_fingerprint.clone(),
+            sequences: Vec::new(),
+        }
+    }
+}

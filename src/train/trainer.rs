@@ -298,22 +298,13 @@ fn train_and_evaluate(
         })
         .collect();
     Ok(RunRecord {
-        run_id: run.id.clone(),
-        label: run.label.clone(),
-        axes: run.axes.clone(),
-        seed: run.seed,
-        status: RunStatus::Completed,
-        message: None,
         epochs,
         best_epoch: Some(best_epoch),
         best_val_loss: Some(best_val_loss),
         trainable_params: Some(params),
         train_seconds,
-        code_version: crate::CODE_VERSION.to_string(),
-        executor: "local".into(),
-        spec: spec.clone(),
-        data_fingerprint: run.data_fingerprint.clone(),
         sequences,
+        ..RunRecord::for_run(run, "local", RunStatus::Completed)
     })
 }
 
