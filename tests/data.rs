@@ -159,6 +159,7 @@ fn batches_are_channel_first_and_yaw_rotates_inputs_and_targets() {
     let p = windows::prepare(
         s,
         OrientationSource::GroundTruth,
+        20.0,
         FrameRotation::PerSample,
         None,
     )
@@ -223,6 +224,7 @@ fn window_start_rotation_uses_the_first_orientation_of_the_window() {
     let per_sample = windows::prepare(
         s,
         OrientationSource::GroundTruth,
+        20.0,
         FrameRotation::PerSample,
         None,
     )
@@ -230,6 +232,7 @@ fn window_start_rotation_uses_the_first_orientation_of_the_window() {
     let at_start = windows::prepare(
         s,
         OrientationSource::GroundTruth,
+        20.0,
         FrameRotation::WindowStart,
         None,
     )
@@ -260,6 +263,7 @@ fn bias_perturbation_shifts_every_sample_of_a_window() {
     let p = windows::prepare(
         s,
         OrientationSource::GroundTruth,
+        20.0,
         FrameRotation::PerSample,
         None,
     )
@@ -300,4 +304,72 @@ fn bias_perturbation_shifts_every_sample_of_a_window() {
                 && a.gyro_bias.iter().all(|b| b.abs() <= 0.05)
         );
     }
+}
+
+#[test]
+fn device_if_accurate_falls_back_to_the_truth_when_the_estimate_drifted() {
+    let mut s = synthetic::generate(&dataset(1)).remove(0);
+    let prepare = |s: &Sequence| {
+        windows::prepare(
+            s,
+            OrientationSource::DeviceIfAccurate,
+            20.0,
+            FrameRotation::PerSample,
+            None,
+        )
+        .unwrap()
+    };
+    let truth = windows::prepare(
+        &s,
+        OrientationSource::GroundTruth,
+        20.0,
+        FrameRotation::PerSample,
+        None,
+    )
+    .unwrap();
+    let device = windows::prepare(
+        &s,
+        OrientationSource::Device,
+        20.0,
+        FrameRotation::PerSample,
+        None,
+    )
+    .unwrap();
+    let drift = windows::final_heading_error_deg(&s, s.orientation_device.as_ref().unwrap());
+    assert!(
+        drift < 20.0,
+        "a 20 s synthetic walk drifts a few degrees, got {drift}"
+    );
+    assert_eq!(prepare(&s).features, device.features);
+    // Make the estimate drift 45° by the end: the rule takes the ground truth instead.
+    let n = s.len();
+    let drifted: Vec<_> = s
+        .orientation_truth
+        .iter()
+        .enumerate()
+        .map(|(i, q)| {
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::z_axis(),
+                0.785 * i as f64 / n as f64,
+            ) * q
+        })
+        .collect();
+    s.orientation_device = Some(drifted);
+    assert_eq!(prepare(&s).features, truth.features);
+    s.orientation_device = None;
+    assert_eq!(
+        prepare(&s).features,
+        truth.features,
+        "no estimate: the truth"
+    );
+    assert!(
+        windows::prepare(
+            &s,
+            OrientationSource::Device,
+            20.0,
+            FrameRotation::PerSample,
+            None
+        )
+        .is_err()
+    );
 }

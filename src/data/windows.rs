@@ -68,18 +68,29 @@ impl PreparedSequence {
 pub fn prepare(
     sequence: &Sequence,
     orientation: OrientationSource,
+    device_max_error_deg: f64,
     rotation: FrameRotation,
     group: Option<TestGroup>,
 ) -> Result<PreparedSequence, String> {
+    let missing_device = || {
+        format!(
+            "sequence {} has no device orientation estimate; set preprocess.orientation_train and \
+             preprocess.orientation_test to ground_truth",
+            sequence.name
+        )
+    };
     let orientations = match orientation {
         OrientationSource::GroundTruth => &sequence.orientation_truth,
-        OrientationSource::Device => sequence.orientation_device.as_ref().ok_or_else(|| {
-            format!(
-                "sequence {} has no device orientation estimate; set preprocess.orientation_train and \
-                 preprocess.orientation_test to ground_truth",
-                sequence.name
-            )
-        })?,
+        OrientationSource::Device => sequence
+            .orientation_device
+            .as_ref()
+            .ok_or_else(missing_device)?,
+        OrientationSource::DeviceIfAccurate => match &sequence.orientation_device {
+            Some(device) if final_heading_error_deg(sequence, device) < device_max_error_deg => {
+                device
+            }
+            _ => &sequence.orientation_truth,
+        },
     };
     let pack = |g: Vector3<f64>, a: Vector3<f64>| {
         [
@@ -117,6 +128,15 @@ pub fn prepare(
         velocity: sequence.velocity_xy(),
         positions: sequence.positions_xy(),
     })
+}
+
+/// Angle between the device's and the true orientation at the last sample, in degrees (both
+/// are aligned at the first sample, so this is the accumulated drift).
+pub fn final_heading_error_deg(sequence: &Sequence, device: &[UnitQuaternion<f64>]) -> f64 {
+    let last = sequence.len() - 1;
+    device[last]
+        .angle_to(&sequence.orientation_truth[last])
+        .to_degrees()
 }
 
 /// Where a window starts: which sequence and which sample.

@@ -49,9 +49,13 @@ preprocess:
   # Rotate each training window by a random angle about the vertical axis (heading augmentation).
   random_yaw: true
   # Orientation used to rotate IMU samples into the navigation frame, per split:
-  # `ground_truth` (motion capture / simulation) or `device` (the device's own drifting estimate).
+  # `ground_truth` (motion capture / simulation), `device` (the device's own drifting estimate),
+  # or `device_if_accurate` (RoNIN's rule: the device estimate where its heading error at the end
+  # of the sequence is below `device_max_error_deg`, else the ground truth).
   orientation_train: ground_truth
   orientation_test: device
+  # Threshold of `device_if_accurate`, in degrees (RoNIN: 20).
+  device_max_error_deg: 20.0
   # `per_sample`: every sample rotated by its own orientation (RoNIN); `window_start`: every
   # sample of a window rotated by the orientation at the window's start (the CTIN paper).
   frame_rotation: per_sample

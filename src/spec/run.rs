@@ -75,6 +75,9 @@ pub struct DatasetSpec {
 pub enum OrientationSource {
     GroundTruth,
     Device,
+    /// RoNIN's rule for train/val: the device estimate where its heading error at the end of the
+    /// sequence is below `preprocess.device_max_error_deg`, else the ground truth.
+    DeviceIfAccurate,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -95,6 +98,7 @@ pub struct PreprocessSpec {
     pub random_yaw: bool,
     pub orientation_train: OrientationSource,
     pub orientation_test: OrientationSource,
+    pub device_max_error_deg: f64,
     pub frame_rotation: FrameRotation,
     pub bias_acc: f64,
     pub bias_gyro: f64,

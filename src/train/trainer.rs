@@ -98,8 +98,9 @@ pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
     let DatasetSplits { train, val, test } =
         split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?;
     let p = &spec.preprocess;
-    let prepare =
-        |s: &Sequence, source, group| windows::prepare(s, source, p.frame_rotation, group);
+    let prepare = |s: &Sequence, source, group| {
+        windows::prepare(s, source, p.device_max_error_deg, p.frame_rotation, group)
+    };
     Ok(PreparedData {
         train: train
             .iter()
