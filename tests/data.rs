@@ -373,3 +373,42 @@ fn device_if_accurate_falls_back_to_the_truth_when_the_estimate_drifted() {
         .is_err()
     );
 }
+
+#[test]
+fn split_lists_assign_sequences_by_name_and_refuse_unknown_names() {
+    use ctin_exp::data::split::split_by_lists;
+    let dir = tempfile::tempdir().unwrap();
+    let sequences = synthetic::generate(&dataset(1));
+    std::fs::write(
+        dir.path().join("list_train.txt"),
+        "# RoNIN style\ns00_w0\ns00_w1\n\ns01_w0/\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("list_val.txt"), "s00_w2\n").unwrap();
+    std::fs::write(dir.path().join("list_test_seen.txt"), "s01_w1\n").unwrap();
+    std::fs::write(dir.path().join("list_test_unseen.txt"), "s03_w0\ns03_w4\n").unwrap();
+    let splits = split_by_lists(sequences.clone(), dir.path()).unwrap();
+    let names = |v: &[Sequence]| v.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&splits.train), vec!["s00_w0", "s00_w1", "s01_w0"]);
+    assert_eq!(names(&splits.val), vec!["s00_w2"]);
+    let test: Vec<(TestGroup, String)> = splits
+        .test
+        .iter()
+        .map(|(g, s)| (*g, s.name.clone()))
+        .collect();
+    assert_eq!(
+        test,
+        vec![
+            (TestGroup::Seen, "s01_w1".into()),
+            (TestGroup::Unseen, "s03_w0".into()),
+            (TestGroup::Unseen, "s03_w4".into())
+        ]
+    );
+
+    std::fs::write(dir.path().join("list_val.txt"), "s00_w2\ns09_w9\n").unwrap();
+    let error = split_by_lists(sequences, dir.path()).err().unwrap();
+    assert!(
+        error.contains("list_val.txt:2: no sequence \"s09_w9\""),
+        "{error}"
+    );
+}

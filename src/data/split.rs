@@ -70,3 +70,67 @@ pub fn split_by_subject(
         test,
     })
 }
+
+/// The RoNIN list files a `split_lists` folder holds, and where each puts its sequences.
+pub const LIST_FILES: [(&str, Option<TestGroup>, usize); 4] = [
+    ("list_train.txt", None, 0),
+    ("list_val.txt", None, 1),
+    ("list_test_seen.txt", Some(TestGroup::Seen), 2),
+    ("list_test_unseen.txt", Some(TestGroup::Unseen), 2),
+];
+
+/// Splits by RoNIN-style list files in `folder`: one sequence name per line (blank lines and
+/// `#` comments ignored). Sequences not listed are left out; a listed name that does not exist
+/// is refused with the list file and line. Missing list files are empty lists, but train and
+/// validation must each have a sequence.
+pub fn split_by_lists(
+    sequences: Vec<Sequence>,
+    folder: &std::path::Path,
+) -> Result<DatasetSplits, String> {
+    let mut by_name: std::collections::BTreeMap<String, Sequence> =
+        sequences.into_iter().map(|s| (s.name.clone(), s)).collect();
+    let mut parts: [Vec<(Option<TestGroup>, Sequence)>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+    for (file, group, part) in LIST_FILES {
+        let path = folder.join(file);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(format!("{}: failed to read: {e}", path.display())),
+        };
+        for (line, name) in text.lines().enumerate() {
+            let name = name.split('#').next().unwrap_or_default().trim();
+            if name.is_empty() {
+                continue;
+            }
+            // RoNIN's lists may carry a folder prefix or a trailing slash: match the last component.
+            let name = name
+                .trim_end_matches('/')
+                .rsplit('/')
+                .next()
+                .unwrap_or(name);
+            let sequence = by_name.remove(name).ok_or_else(|| {
+                format!(
+                    "{}:{}: no sequence {name:?} in the dataset (or it is listed twice)",
+                    path.display(),
+                    line + 1
+                )
+            })?;
+            parts[part].push((group, sequence));
+        }
+    }
+    let [train, val, test] = parts;
+    if train.is_empty() || val.is_empty() {
+        return Err(format!(
+            "{}: list_train.txt and list_val.txt must each name at least one sequence",
+            folder.display()
+        ));
+    }
+    Ok(DatasetSplits {
+        train: train.into_iter().map(|(_, s)| s).collect(),
+        val: val.into_iter().map(|(_, s)| s).collect(),
+        test: test
+            .into_iter()
+            .map(|(g, s)| (g.expect("test lists carry a group"), s))
+            .collect(),
+    })
+}

@@ -18,6 +18,10 @@ dataset:
   # Subjects of a file dataset that are never trained on: the "unseen" test group. The other
   # subjects' sequences are split 8:1:1 into train/val/test.
   unseen_subjects: []
+  # A folder of RoNIN-style split lists (list_train.txt, list_val.txt, list_test_seen.txt,
+  # list_test_unseen.txt: one sequence name per line) that replace the split by subject; null =
+  # split by subject. Relative paths from the current directory.
+  split_lists: null
   # Ground truth is never interpolated across a gap longer than this (s): recordings are split
   # there (motion-capture occlusions).
   max_gap_s: 0.25

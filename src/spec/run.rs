@@ -60,6 +60,7 @@ pub struct DatasetSpec {
     pub root: Option<String>,
     pub subject_pattern: Option<String>,
     pub unseen_subjects: Vec<String>,
+    pub split_lists: Option<String>,
     pub max_gap_s: f64,
     pub min_segment_s: f64,
     pub subjects: usize,
@@ -231,6 +232,12 @@ impl RunSpec {
                 );
             }
             _ => {}
+        }
+        if d.split_lists.is_some() && d.format == DatasetFormat::Synthetic {
+            return fail(
+                "dataset.split_lists",
+                "the synthetic source splits by subject: expected null".into(),
+            );
         }
         if let Some(pattern) = &d.subject_pattern {
             match regex::Regex::new(pattern) {

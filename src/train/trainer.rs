@@ -3,8 +3,9 @@
 
 use super::evaluate::evaluate_sequence;
 use super::{EarlyStopping, StopDecision};
+use crate::data::split::{split_by_lists, split_by_subject};
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
-use crate::data::{DatasetSplits, Sequence, source, split::split_by_subject};
+use crate::data::{DatasetSplits, Sequence, source};
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::failed_record;
@@ -95,8 +96,10 @@ pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
     let dataset = source::load(&spec.dataset).map_err(|e| e.to_string())?;
     // The split is a property of the dataset, not of the run: every seed of every variant is
     // tested on the same sequences.
-    let DatasetSplits { train, val, test } =
-        split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?;
+    let DatasetSplits { train, val, test } = match &spec.dataset.split_lists {
+        Some(folder) => split_by_lists(dataset.sequences, std::path::Path::new(folder))?,
+        None => split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?,
+    };
     let p = &spec.preprocess;
     let prepare = |s: &Sequence, source, group| {
         windows::prepare(s, source, p.device_max_error_deg, p.frame_rotation, group)
