@@ -101,6 +101,21 @@ pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
         None => split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?,
     };
     let p = &spec.preprocess;
+    // Every sequence must hold at least one window: evaluation covers a test sequence with
+    // windows, and a shorter one would have no prediction at all.
+    if let Some(short) = train
+        .iter()
+        .chain(&val)
+        .chain(test.iter().map(|(_, s)| s))
+        .find(|s| s.len() < p.window)
+    {
+        return Err(format!(
+            "sequence {} has {} samples, fewer than preprocess.window ({}); drop it or use a smaller window",
+            short.name,
+            short.len(),
+            p.window
+        ));
+    }
     let prepare = |s: &Sequence, source, group| {
         windows::prepare(s, source, p.device_max_error_deg, p.frame_rotation, group)
     };
