@@ -153,18 +153,15 @@ fn split_keeps_unseen_subjects_out_of_training() {
     assert_eq!(seen_test, 1);
 }
 
+/// Sequence `index` of the synthetic dataset with `seed`, rotated by the ground truth.
+fn prepared(seed: u64, index: usize, rotation: FrameRotation) -> windows::PreparedSequence {
+    let s = &synthetic::generate(&dataset(seed))[index];
+    windows::prepare(s, OrientationSource::GroundTruth, 20.0, rotation, None).unwrap()
+}
+
 #[test]
 fn batches_are_channel_first_and_yaw_rotates_inputs_and_targets() {
-    let s = &synthetic::generate(&dataset(1))[0];
-    let p = windows::prepare(
-        s,
-        OrientationSource::GroundTruth,
-        20.0,
-        FrameRotation::PerSample,
-        None,
-    )
-    .unwrap();
-    let seqs = vec![p];
+    let seqs = vec![prepared(1, 0, FrameRotation::PerSample)];
     let w = [WindowRef {
         sequence: 0,
         start: 100,
@@ -259,16 +256,7 @@ fn window_start_rotation_uses_the_first_orientation_of_the_window() {
 
 #[test]
 fn bias_perturbation_shifts_every_sample_of_a_window() {
-    let s = &synthetic::generate(&dataset(1))[0];
-    let p = windows::prepare(
-        s,
-        OrientationSource::GroundTruth,
-        20.0,
-        FrameRotation::PerSample,
-        None,
-    )
-    .unwrap();
-    let seqs = vec![p];
+    let seqs = vec![prepared(1, 0, FrameRotation::PerSample)];
     let w = [WindowRef {
         sequence: 0,
         start: 40,
