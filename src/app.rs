@@ -165,19 +165,33 @@ fn data_synth(out: &Path, grid: Option<&Path>, seed: Option<u64>) -> Result<(), 
 
 /// Inspects one sequence folder or a dataset root; exits with INVALID_INPUT if any check fails.
 fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppError> {
-    use crate::data::{asl, ronin, source};
+    use crate::data::{asl, ridi, ronin, source};
     use crate::spec::DatasetFormat;
-    let (format, folders) = if path.join("data.hdf5").is_file() {
-        (DatasetFormat::Ronin, vec![path.to_path_buf()])
-    } else if asl::is_recording(path) {
-        (DatasetFormat::Asl, vec![path.to_path_buf()])
-    } else if let Ok(folders) = source::sequence_folders(path, DatasetFormat::Ronin) {
-        (DatasetFormat::Ronin, folders)
-    } else if let Ok(folders) = source::sequence_folders(path, DatasetFormat::Asl) {
-        (DatasetFormat::Asl, folders)
-    } else {
+    const FORMATS: [DatasetFormat; 3] = [
+        DatasetFormat::Ronin,
+        DatasetFormat::Ridi,
+        DatasetFormat::Asl,
+    ];
+    let is_sequence = |format: DatasetFormat| match format {
+        DatasetFormat::Ronin => path.join("data.hdf5").is_file(),
+        DatasetFormat::Ridi => ridi::data_file(path).is_file(),
+        _ => asl::is_recording(path),
+    };
+    let single = FORMATS
+        .into_iter()
+        .find(|&f| is_sequence(f))
+        .map(|f| (f, vec![path.to_path_buf()]));
+    let root = || {
+        FORMATS.into_iter().find_map(|f| {
+            source::sequence_folders(path, f)
+                .ok()
+                .map(|folders| (f, folders))
+        })
+    };
+    let Some((format, folders)) = single.or_else(root) else {
         return Err(AppError::Data(format!(
-            "{}: no RoNIN (data.hdf5 + info.json) or ASL (mav0/imu0/data.csv + ground truth) sequence found",
+            "{}: no RoNIN (data.hdf5 + info.json), RIDI (processed/data.csv) or ASL (mav0/imu0/data.csv + \
+             ground truth) sequence found",
             path.display()
         )));
     };
@@ -216,6 +230,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
             .unwrap_or_else(|| name.clone());
         let loaded = match format {
             DatasetFormat::Ronin => ronin::load(folder, &name, &subject).map(|s| vec![s]),
+            DatasetFormat::Ridi => ridi::load(folder, &name, &subject).map(|s| vec![s]),
             _ => asl::load(folder, &name, &subject, rules),
         };
         match loaded {

@@ -362,3 +362,103 @@ fn tumvi_loads_in_both_layouts_with_the_same_trajectories() {
     }
     assert_eq!(DatasetFormat::Asl.name(), "asl");
 }
+
+/// Writes `walk` in the RIDI layout under `root/name/processed/data.csv`, with a pandas index
+/// column, the columns RIDI has, and `edit` applied to the text.
+fn write_ridi(root: &Path, name: &str, walk: &Sequence, edit: impl Fn(&mut String)) -> PathBuf {
+    let folder = root.join(name);
+    std::fs::create_dir_all(folder.join("processed")).unwrap();
+    let mut text = String::from(
+        ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,linacce_x,linacce_y,linacce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
+    );
+    let device = walk.orientation_device.as_ref().unwrap();
+    for (i, r) in device.iter().enumerate() {
+        let (g, a, p, q) = (
+            walk.gyro[i],
+            walk.acc[i],
+            walk.position[i],
+            walk.orientation_truth[i],
+        );
+        writeln!(
+            text,
+            "{i},{},{},{},{},{},{},{},0,0,0,{},{},{},{},{},{},{},{},{},{},{}",
+            ns(walk.times[i]),
+            g.x,
+            g.y,
+            g.z,
+            a.x,
+            a.y,
+            a.z,
+            p.x,
+            p.y,
+            p.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+            r.w,
+            r.i,
+            r.j,
+            r.k
+        )
+        .unwrap();
+    }
+    edit(&mut text);
+    std::fs::write(folder.join("processed/data.csv"), text).unwrap();
+    folder
+}
+
+#[test]
+fn ridi_sequence_loads_by_column_name_and_refuses_broken_files() {
+    use ctin_exp::data::ridi;
+    let dir = tempfile::tempdir().unwrap();
+    let w = walk();
+    let folder = write_ridi(dir.path(), "dan_bag1", &w, |_| {});
+    let s = ridi::load(&folder, "dan_bag1", "dan").unwrap();
+    assert_eq!((s.len(), s.attachment.as_str()), (w.len(), "bag"));
+    assert!((s.rate_hz() - 200.0).abs() < 0.01);
+    let worst = s
+        .position
+        .iter()
+        .zip(&w.position)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9);
+    assert!(s.orientation_device.as_ref().unwrap()[0].angle_to(&s.orientation_truth[0]) < 1e-9);
+
+    let folder = write_ridi(dir.path(), "dan_bag2", &w, |t| {
+        *t = t.replacen(",rv_z", ",rv_q", 1)
+    });
+    let e = ridi::load(&folder, "dan_bag2", "dan")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("dan_bag2/processed/data.csv: rv_z: missing column"),
+        "{e}"
+    );
+    let folder = write_ridi(dir.path(), "dan_bag3", &w, |t| {
+        edit_line(t, 9, |l| l.replacen(",0,0,0,", ",0,0,0,x", 1))
+    });
+    let e = ridi::load(&folder, "dan_bag3", "dan")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pos_x: line 10:") && e.contains("not a number"),
+        "{e}"
+    );
+
+    // A grid can train on it: the root lists RIDI folders, subjects from the names.
+    let spec_text = format!(
+        "name: r\nbase:\n  dataset: {{ format: ridi, root: {:?} }}\n",
+        dir.path().display().to_string()
+    );
+    std::fs::remove_dir_all(dir.path().join("dan_bag2")).unwrap();
+    std::fs::remove_dir_all(dir.path().join("dan_bag3")).unwrap();
+    let spec = Grid::parse(Path::new("r.yaml"), spec_text)
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset;
+    let loaded = source::load(&spec).unwrap();
+    assert_eq!(loaded.seen_subjects, vec!["dan"]);
+}

@@ -3,6 +3,7 @@
 //! evaluated on.
 
 pub mod asl;
+pub mod ridi;
 pub mod ronin;
 pub mod sequence;
 pub mod source;

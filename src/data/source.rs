@@ -3,7 +3,7 @@
 //! changed files are never mistaken for the ones a result was computed from.
 
 use super::validate::DataError;
-use super::{Sequence, asl, ronin, synthetic};
+use super::{Sequence, asl, ridi, ronin, synthetic};
 use crate::spec::{DatasetFormat, DatasetSpec};
 use std::path::{Path, PathBuf};
 
@@ -60,6 +60,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
         };
         match spec.format {
             DatasetFormat::Ronin => sequences.push(ronin::load(&folder, &name, &subject)?),
+            DatasetFormat::Ridi => sequences.push(ridi::load(&folder, &name, &subject)?),
             DatasetFormat::Asl => sequences.extend(asl::load(&folder, &name, &subject, rules)?),
             DatasetFormat::Synthetic => unreachable!(),
         }
@@ -93,6 +94,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
 pub fn sequence_folders(root: &Path, format: DatasetFormat) -> Result<Vec<PathBuf>, DataError> {
     let is_sequence = |p: &Path| match format {
         DatasetFormat::Ronin => p.join("data.hdf5").is_file(),
+        DatasetFormat::Ridi => ridi::data_file(p).is_file(),
         DatasetFormat::Asl => asl::is_recording(p),
         DatasetFormat::Synthetic => false,
     };
@@ -106,6 +108,7 @@ pub fn sequence_folders(root: &Path, format: DatasetFormat) -> Result<Vec<PathBu
     if folders.is_empty() {
         let expected = match format {
             DatasetFormat::Ronin => "sub-folders with data.hdf5 and info.json",
+            DatasetFormat::Ridi => "sub-folders with processed/data.csv",
             _ => "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv",
         };
         return Err(DataError::new(

@@ -5,15 +5,17 @@
 
 dataset:
   # Where the sequences come from: `synthetic` (generated on the fly from `seed`, no files),
-  # `ronin` (RoNIN layout: one folder per sequence with data.hdf5 + info.json), or `asl`
-  # (TUM-VI / EuRoC layout: one folder per recording with mav0/imu0/data.csv + ground truth).
+  # `ronin` (RoNIN layout: one folder per sequence with data.hdf5 + info.json), `ridi` (RIDI
+  # layout: one folder per sequence with processed/data.csv), or `asl` (TUM-VI / EuRoC layout:
+  # one folder per recording with mav0/imu0/data.csv + ground truth).
   format: synthetic
   # The dataset's folder for `ronin` and `asl` (relative paths from the current directory);
   # null for `synthetic`.
   root: null
   # Regular expression with one capture group that extracts the subject from a sequence's folder
-  # name; null = the format's rule (`ronin`: `^(.+)_[^_]+$`, so a001_2 -> a001; `asl`:
-  # `^(?:dataset-)?([^_]+)`, so dataset-room1_512_16 -> room1).
+  # name; null = the format's rule (`ronin`: `^(.+)_[^_]+$`, so a001_2 -> a001; `ridi`:
+  # `^([^_]+)_`, so dan_bag1 -> dan; `asl`: `^(?:dataset-)?([^_]+)`, so dataset-room1_512_16 ->
+  # room1).
   subject_pattern: null
   # Subjects of a file dataset that are never trained on: the "unseen" test group. The other
   # subjects' sequences are split 8:1:1 into train/val/test.

@@ -29,6 +29,8 @@ pub enum DatasetFormat {
     Synthetic,
     /// RoNIN layout: one folder per sequence with `data.hdf5` and `info.json`.
     Ronin,
+    /// RIDI layout: one folder per sequence with `processed/data.csv`.
+    Ridi,
     /// ASL layout (TUM-VI, EuRoC): one folder per recording with `mav0/imu0/data.csv` and
     /// `mav0/mocap0/data.csv` or `mav0/state_groundtruth_estimate0/data.csv`.
     Asl,
@@ -39,6 +41,7 @@ impl DatasetFormat {
         match self {
             DatasetFormat::Synthetic => "synthetic",
             DatasetFormat::Ronin => "ronin",
+            DatasetFormat::Ridi => "ridi",
             DatasetFormat::Asl => "asl",
         }
     }
@@ -49,6 +52,7 @@ impl DatasetFormat {
         match self {
             DatasetFormat::Synthetic | DatasetFormat::Ronin => "^(.+)_[^_]+$",
             DatasetFormat::Asl => "^(?:dataset-)?([^_]+)",
+            DatasetFormat::Ridi => "^([^_]+)_",
         }
     }
 }

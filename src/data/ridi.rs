@@ -1,0 +1,124 @@
+//! The RIDI layout: one folder per sequence, `<subject>_<attachment><n>/processed/data.csv`
+//! (pandas index column first; `time` in ns; `gyro_*` rad/s; `acce_*` m/s² including gravity;
+//! `pos_*` m and `ori_w..z` from Tango, the ground truth; `rv_w..z` the device's rotation vector).
+//! Columns are found by name, so extra columns (`linacce_*`, `grav_*`, `magnet_*`) are ignored.
+
+use super::Sequence;
+use super::validate::{
+    DataError, check_gravity_alignment, check_quaternions, check_sequence, check_times,
+    quaternion_wxyz,
+};
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+
+/// The data file of a RIDI sequence folder.
+pub fn data_file(folder: &Path) -> PathBuf {
+    folder.join("processed/data.csv")
+}
+
+const COLUMNS: [&str; 18] = [
+    "time", "gyro_x", "gyro_y", "gyro_z", "acce_x", "acce_y", "acce_z", "pos_x", "pos_y", "pos_z",
+    "ori_w", "ori_x", "ori_y", "ori_z", "rv_w", "rv_x", "rv_y", "rv_z",
+];
+
+/// The attachment of a RIDI sequence name: `dan_bag1` → `bag`.
+pub fn attachment_of(name: &str) -> String {
+    let after = name.split_once('_').map(|(_, rest)| rest).unwrap_or("");
+    let word: String = after
+        .chars()
+        .take_while(|c| c.is_ascii_alphabetic())
+        .collect();
+    if word.is_empty() {
+        "unknown".into()
+    } else {
+        word
+    }
+}
+
+/// Loads one RIDI sequence folder.
+pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataError> {
+    let path = data_file(folder);
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(&path)
+        .map_err(|e| DataError::new(&path, "data.csv", format!("failed to open: {e}")))?;
+    let header = reader
+        .headers()
+        .map_err(|e| DataError::new(&path, "header", e.to_string()))?
+        .clone();
+    let mut index = [0usize; COLUMNS.len()];
+    for (slot, column) in index.iter_mut().zip(COLUMNS) {
+        *slot = header.iter().position(|h| h == column).ok_or_else(|| {
+            DataError::new(
+                &path,
+                column,
+                format!(
+                    "missing column; expected {} in the header",
+                    COLUMNS.join(", ")
+                ),
+            )
+        })?;
+    }
+    let mut rows: Vec<[f64; COLUMNS.len()]> = Vec::new();
+    for (i, record) in reader.records().enumerate() {
+        let line = i + 2;
+        let record =
+            record.map_err(|e| DataError::new(&path, "data.csv", format!("line {line}: {e}")))?;
+        let mut row = [0.0; COLUMNS.len()];
+        for (k, (&c, column)) in index.iter().zip(COLUMNS).enumerate() {
+            let text = record.get(c).unwrap_or("");
+            row[k] = text.parse().map_err(|_| {
+                DataError::new(
+                    &path,
+                    column,
+                    format!("line {line}: {text:?} is not a number"),
+                )
+            })?;
+        }
+        rows.push(row);
+    }
+    if rows.len() < 2 {
+        return Err(DataError::new(&path, "data.csv", "fewer than 2 data rows"));
+    }
+    let t0 = rows[0][0];
+    let times: Vec<f64> = rows.iter().map(|r| (r[0] - t0) * 1e-9).collect();
+    check_times(&path, "time", &times)?;
+    let quaternion = |r: &[f64; COLUMNS.len()], at: usize| [r[at], r[at + 1], r[at + 2], r[at + 3]];
+    let truth: Vec<[f64; 4]> = rows.iter().map(|r| quaternion(r, 10)).collect();
+    let device: Vec<[f64; 4]> = rows.iter().map(|r| quaternion(r, 14)).collect();
+    check_quaternions(&path, "ori_w..ori_z", "w, x, y, z", &truth)?;
+    check_quaternions(&path, "rv_w..rv_z", "w, x, y, z", &device)?;
+    let orientation_truth: Vec<_> = truth.iter().map(|q| quaternion_wxyz(*q)).collect();
+    let device: Vec<_> = device.iter().map(|q| quaternion_wxyz(*q)).collect();
+    // The rotation vector's heading starts at an arbitrary zero: align it to the truth at the start.
+    let align = orientation_truth[0] * device[0].inverse();
+    let sequence = Sequence {
+        name: name.to_string(),
+        subject: subject.to_string(),
+        attachment: attachment_of(name),
+        times,
+        gyro: rows
+            .iter()
+            .map(|r| Vector3::new(r[1], r[2], r[3]))
+            .collect(),
+        acc: rows
+            .iter()
+            .map(|r| Vector3::new(r[4], r[5], r[6]))
+            .collect(),
+        orientation_truth,
+        orientation_device: Some(device.iter().map(|q| align * q).collect()),
+        position: rows
+            .iter()
+            .map(|r| Vector3::new(r[7], r[8], r[9]))
+            .collect(),
+    };
+    check_gravity_alignment(
+        &path,
+        "ori_w..ori_z",
+        "w, x, y, z",
+        &sequence.orientation_truth,
+        &sequence.acc,
+    )?;
+    check_sequence(&path, &sequence)?;
+    Ok(sequence)
+}
