@@ -133,6 +133,17 @@ fn edit_line(text: &mut String, n: usize, f: impl Fn(&str) -> String) {
     *text = lines.join("\n") + "\n";
 }
 
+/// Rewrites every data row of `text` (the header line is kept) with `f`.
+fn edit_rows(text: &mut String, f: impl Fn(&str) -> String) {
+    let mut lines = text.lines();
+    let mut out = lines.next().unwrap_or_default().to_string() + "\n";
+    for line in lines {
+        out.push_str(&f(line));
+        out.push('\n');
+    }
+    *text = out;
+}
+
 #[test]
 fn asl_refuses_broken_files_naming_file_field_and_line() {
     let swap = |imu: &mut String, _: &mut String| {
@@ -172,42 +183,23 @@ fn asl_refuses_broken_files_naming_file_field_and_line() {
 
     // Acceleration in g instead of m/s².
     let in_g = |imu: &mut String, _: &mut String| {
-        let converted: Vec<String> = imu
-            .lines()
-            .enumerate()
-            .map(|(i, line)| {
-                if i == 0 {
-                    return line.to_string();
-                }
-                let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
-                for f in &mut fields[4..7] {
-                    *f = (f.parse::<f64>().unwrap() / 9.81).to_string();
-                }
-                fields.join(",")
-            })
-            .collect();
-        *imu = converted.join("\n") + "\n";
+        edit_rows(imu, |line| {
+            let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
+            for f in &mut fields[4..7] {
+                *f = (f.parse::<f64>().unwrap() / 9.81).to_string();
+            }
+            fields.join(",")
+        })
     };
     let e = asl_error(in_g);
     assert!(e.contains("looks like it is in g"), "{e}");
 
     // Quaternions written x, y, z, w.
     let xyzw = |_: &mut String, mocap: &mut String| {
-        let converted: Vec<String> = mocap
-            .lines()
-            .enumerate()
-            .map(|(i, line)| {
-                if i == 0 {
-                    return line.to_string();
-                }
-                let f: Vec<&str> = line.split(", ").collect();
-                format!(
-                    "{}, {}, {}, {}, {}, {}, {}, {}",
-                    f[0], f[1], f[2], f[3], f[5], f[6], f[7], f[4]
-                )
-            })
-            .collect();
-        *mocap = converted.join("\n") + "\n";
+        edit_rows(mocap, |line| {
+            let f: Vec<&str> = line.split(", ").collect();
+            [f[0], f[1], f[2], f[3], f[5], f[6], f[7], f[4]].join(", ")
+        })
     };
     let e = asl_error(xyzw);
     assert!(

@@ -176,8 +176,9 @@ pub fn metric_by_variant(
     Ok(out)
 }
 
-/// Writes the results table as CSV.
-pub fn write_csv(table: &mut DataFrame, path: &std::path::Path) -> PolarsResult<()> {
-    let mut file = std::fs::File::create(path)?;
-    CsvWriter::new(&mut file).finish(table)
+/// The results table as CSV bytes (written by the caller with the store's atomic write).
+pub fn csv_bytes(table: &mut DataFrame) -> PolarsResult<Vec<u8>> {
+    let mut bytes = Vec::new();
+    CsvWriter::new(&mut bytes).finish(table)?;
+    Ok(bytes)
 }

@@ -9,8 +9,7 @@
 
 use super::Sequence;
 use super::validate::{
-    DataError, check_gravity_alignment, check_quaternions, check_sequence, check_times,
-    quaternion_wxyz,
+    DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
@@ -190,14 +189,12 @@ pub fn load(
                 orientation_device: None,
                 position,
             };
-            check_gravity_alignment(
-                &gt_file,
-                "quaternion",
-                "w, x, y, z",
-                &sequence.orientation_truth,
-                &sequence.acc,
-            )?;
-            check_sequence(&imu_file, &sequence)?;
+            let origin = OrientationOrigin {
+                file: &gt_file,
+                truth: "quaternion",
+                device: "",
+            };
+            check_sequence(&imu_file, &sequence, origin)?;
             sequences.push(sequence);
         }
         start = end;

@@ -4,9 +4,9 @@
 //! Columns are found by name, so extra columns (`linacce_*`, `grav_*`, `magnet_*`) are ignored.
 
 use super::Sequence;
+use super::sequence::align_to_truth;
 use super::validate::{
-    DataError, check_gravity_alignment, check_quaternions, check_sequence, check_times,
-    quaternion_wxyz,
+    DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
@@ -89,9 +89,10 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     check_quaternions(&path, "ori_w..ori_z", "w, x, y, z", &truth)?;
     check_quaternions(&path, "rv_w..rv_z", "w, x, y, z", &device)?;
     let orientation_truth: Vec<_> = truth.iter().map(|q| quaternion_wxyz(*q)).collect();
-    let device: Vec<_> = device.iter().map(|q| quaternion_wxyz(*q)).collect();
-    // The rotation vector's heading starts at an arbitrary zero: align it to the truth at the start.
-    let align = orientation_truth[0] * device[0].inverse();
+    let device = align_to_truth(
+        orientation_truth[0],
+        device.iter().map(|q| quaternion_wxyz(*q)).collect(),
+    );
     let sequence = Sequence {
         name: name.to_string(),
         subject: subject.to_string(),
@@ -106,19 +107,17 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
             .map(|r| Vector3::new(r[4], r[5], r[6]))
             .collect(),
         orientation_truth,
-        orientation_device: Some(device.iter().map(|q| align * q).collect()),
+        orientation_device: Some(device),
         position: rows
             .iter()
             .map(|r| Vector3::new(r[7], r[8], r[9]))
             .collect(),
     };
-    check_gravity_alignment(
-        &path,
-        "ori_w..ori_z",
-        "w, x, y, z",
-        &sequence.orientation_truth,
-        &sequence.acc,
-    )?;
-    check_sequence(&path, &sequence)?;
+    let origin = OrientationOrigin {
+        file: &path,
+        truth: "ori_w..ori_z",
+        device: "rv_w..rv_z",
+    };
+    check_sequence(&path, &sequence, origin)?;
     Ok(sequence)
 }

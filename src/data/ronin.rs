@@ -7,9 +7,9 @@
 //! (its heading starts at an arbitrary zero). Quaternions are stored w, x, y, z.
 
 use super::Sequence;
+use super::sequence::align_to_truth;
 use super::validate::{
-    DataError, check_gravity_alignment, check_quaternions, check_sequence, check_times,
-    quaternion_wxyz,
+    DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
 use nalgebra::Vector3;
 use serde::Deserialize;
@@ -133,8 +133,10 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     let acce_bias = Vector3::from(info.imu_acce_bias);
     let acce_scale = Vector3::from(info.imu_acce_scale);
     let orientation_truth: Vec<_> = truth.iter().map(|q| quaternion_wxyz(*q)).collect();
-    let device: Vec<_> = grv.iter().map(|q| quaternion_wxyz(*q)).collect();
-    let align = orientation_truth[0] * device[0].inverse();
+    let device = align_to_truth(
+        orientation_truth[0],
+        grv.iter().map(|q| quaternion_wxyz(*q)).collect(),
+    );
     let sequence = Sequence {
         name: name.to_string(),
         subject: subject.to_string(),
@@ -149,20 +151,15 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
             .map(|r| acce_scale.component_mul(&(vector(r) - acce_bias)))
             .collect(),
         orientation_truth,
-        orientation_device: Some(device.iter().map(|q| align * q).collect()),
+        orientation_device: Some(device),
         position: position[keep].iter().map(vector).collect(),
     };
-    check_gravity_alignment(
-        &path,
-        "pose/tango_ori",
-        "w, x, y, z",
-        &sequence.orientation_truth,
-        &sequence.acc,
-    )?;
-    if let Some(device) = &sequence.orientation_device {
-        check_gravity_alignment(&path, "synced/game_rv", "w, x, y, z", device, &sequence.acc)?;
-    }
-    check_sequence(&path, &sequence)?;
+    let origin = OrientationOrigin {
+        file: &path,
+        truth: "pose/tango_ori",
+        device: "synced/game_rv",
+    };
+    check_sequence(&path, &sequence, origin)?;
     Ok(sequence)
 }
 

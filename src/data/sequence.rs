@@ -67,3 +67,17 @@ impl Sequence {
             .collect()
     }
 }
+
+/// A device orientation estimate rotated about the vertical so that it agrees with the ground
+/// truth at the first sample: game rotation vectors start their heading at an arbitrary zero
+/// (RoNIN aligns them the same way).
+pub fn align_to_truth(
+    truth_at_start: UnitQuaternion<f64>,
+    device: Vec<UnitQuaternion<f64>>,
+) -> Vec<UnitQuaternion<f64>> {
+    let Some(first) = device.first() else {
+        return device;
+    };
+    let align = truth_at_start * first.inverse();
+    device.into_iter().map(|q| align * q).collect()
+}

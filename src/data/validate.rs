@@ -157,7 +157,21 @@ pub fn check_gravity_alignment(
 
 /// A full sequence: lengths agree, IMU finite, positions finite, orientations consistent with
 /// gravity.
-pub fn check_sequence(file: &Path, sequence: &Sequence) -> Result<(), DataError> {
+/// Where a sequence's orientations were read from, so that errors name that file and field.
+#[derive(Debug, Clone, Copy)]
+pub struct OrientationOrigin<'a> {
+    pub file: &'a Path,
+    /// Field of the ground-truth orientation, e.g. `pose/tango_ori`.
+    pub truth: &'a str,
+    /// Field of the device estimate, e.g. `synced/game_rv` (unused where there is none).
+    pub device: &'a str,
+}
+
+pub fn check_sequence(
+    file: &Path,
+    sequence: &Sequence,
+    origin: OrientationOrigin,
+) -> Result<(), DataError> {
     let n = sequence.len();
     let lengths = [
         ("gyro", sequence.gyro.len()),
@@ -178,21 +192,16 @@ pub fn check_sequence(file: &Path, sequence: &Sequence) -> Result<(), DataError>
     check_finite(file, "gyro", &sequence.gyro)?;
     check_acceleration_units(file, "acc", &sequence.acc)?;
     check_finite(file, "position", &sequence.position)?;
+    let order = "w, x, y, z";
     check_gravity_alignment(
-        file,
-        "orientation",
-        "w, x, y, z",
+        origin.file,
+        origin.truth,
+        order,
         &sequence.orientation_truth,
         &sequence.acc,
     )?;
     if let Some(device) = &sequence.orientation_device {
-        check_gravity_alignment(
-            file,
-            "device orientation",
-            "w, x, y, z",
-            device,
-            &sequence.acc,
-        )?;
+        check_gravity_alignment(origin.file, origin.device, order, device, &sequence.acc)?;
     }
     Ok(())
 }

@@ -177,9 +177,9 @@ pub fn render_report(
     for figure in &context.figures {
         write_atomic(&out_dir.join(&figure.file), figure.svg.as_bytes())?;
     }
-    analysis::write_csv(&mut table, &out_dir.join("results.csv.tmp"))?;
-    std::fs::rename(out_dir.join("results.csv.tmp"), out_dir.join("results.csv")).map_err(
-        crate::store::io_error("write", &out_dir.join("results.csv")),
+    write_atomic(
+        &out_dir.join("results.csv"),
+        &analysis::csv_bytes(&mut table)?,
     )?;
     let json = serde_json::to_vec_pretty(&context).expect("the context always serialises");
     write_atomic(&out_dir.join("context.json"), &json)?;

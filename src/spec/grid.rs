@@ -209,11 +209,16 @@ impl Grid {
     }
 }
 
-/// The embedded defaults as a YAML tree. They are parsed on every call; they are small, and a
-/// parse failure is caught by the test suite (`defaults_parse_and_validate`).
+/// The embedded defaults as a YAML tree, parsed once per process (a 10,000-run plan resolves
+/// 10,000 times). A parse failure is caught by the test suite (`defaults_parse_and_validate`).
 pub fn defaults_value() -> Value {
-    serde_yaml::from_str(DEFAULTS_YAML)
-        .unwrap_or_else(|e| panic!("{DEFAULTS_NAME} does not parse: {e}"))
+    static DEFAULTS: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    DEFAULTS
+        .get_or_init(|| {
+            serde_yaml::from_str(DEFAULTS_YAML)
+                .unwrap_or_else(|e| panic!("{DEFAULTS_NAME} does not parse: {e}"))
+        })
+        .clone()
 }
 
 /// Deep merge: mappings merge key by key, anything else replaces.

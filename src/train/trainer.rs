@@ -135,23 +135,21 @@ pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
     })
 }
 
+/// Moves a batch's buffers into tensors (no copy on the training hot path).
 fn batch_tensors(
-    batch: &windows::Batch,
+    batch: windows::Batch,
     kind: TargetKind,
     device: &Device,
 ) -> (Tensor<3>, Tensor<3>) {
     let input = Tensor::<3>::from_data(
-        TensorData::new(batch.inputs.clone(), [batch.size, CHANNELS, batch.window]),
+        TensorData::new(batch.inputs, [batch.size, CHANNELS, batch.window]),
         device,
     );
     let t = match kind {
         TargetKind::Window => 1,
         TargetKind::PerSample => batch.window,
     };
-    let target = Tensor::<3>::from_data(
-        TensorData::new(batch.targets.clone(), [batch.size, 2, t]),
-        device,
-    );
+    let target = Tensor::<3>::from_data(TensorData::new(batch.targets, [batch.size, 2, t]), device);
     (input, target)
 }
 
@@ -174,7 +172,7 @@ fn validation_loss(
     let mut sum = 0.0;
     for chunk in refs.chunks(spec.train.batch_size.max(1)) {
         let batch = windows::make_batch(val, chunk, spec.preprocess.window, kind, None);
-        let (input, target) = batch_tensors(&batch, kind, device);
+        let (input, target) = batch_tensors(batch, kind, device);
         let prediction = network.forward(input, &mut Noise::Eval);
         let value: f32 = loss(spec.loss, prediction, target).into_scalar();
         sum += value as f64 * chunk.len() as f64;
@@ -241,7 +239,7 @@ fn train_and_evaluate(
                 .map(|_| Augmentation::draw(&spec.preprocess, &mut order_rng))
                 .collect();
             let batch = windows::make_batch(&data.train, chunk, window, kind, Some(&augment));
-            let (input, target) = batch_tensors(&batch, kind, &device);
+            let (input, target) = batch_tensors(batch, kind, &device);
             let prediction = network.forward(input, &mut Noise::Train(&mut noise_rng));
             let batch_loss = loss(spec.loss, prediction, target);
             let value: f32 = batch_loss.clone().into_scalar();
