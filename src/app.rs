@@ -2,6 +2,7 @@
 //! the error chain and exits with [`AppError::exit_code`].
 
 use crate::cli::{Cli, Command, DataCommand, ExecutorChoice, Locations};
+use crate::data::cache::DatasetCache;
 use crate::plan::{self, Plan};
 use crate::report::html::ReportError;
 use crate::sched::{ConsoleReporter, Executor, MockExecutor, SweepOptions, run_sweep};
@@ -71,9 +72,12 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             jobs,
             executor,
             verbose,
+            cache,
         } => {
             let executor: Box<dyn Executor> = match executor {
-                ExecutorChoice::Local => Box::new(TrainExecutor),
+                ExecutorChoice::Local => {
+                    Box::new(TrainExecutor::new(DatasetCache::new(cache.folder())))
+                }
                 ExecutorChoice::Mock => Box::new(MockExecutor::default()),
             };
             run_grid(&grid, &locations, jobs, executor.as_ref(), verbose)
@@ -101,6 +105,7 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
                 path,
                 subject_pattern,
             } => data_inspect(&path, subject_pattern.as_deref()),
+            DataCommand::List { manifests, cache } => data_list(&manifests, cache.folder()),
         },
     }
 }
@@ -163,36 +168,18 @@ fn data_synth(out: &Path, grid: Option<&Path>, seed: Option<u64>) -> Result<(), 
     Ok(())
 }
 
-/// Inspects one sequence folder or a dataset root; exits with INVALID_INPUT if any check fails.
+/// Inspects one recording or a dataset root; exits with INVALID_INPUT if any check fails.
 fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppError> {
-    use crate::data::{asl, ridi, ronin, source};
-    use crate::spec::DatasetFormat;
-    const FORMATS: [DatasetFormat; 3] = [
-        DatasetFormat::Ronin,
-        DatasetFormat::Ridi,
-        DatasetFormat::Asl,
-    ];
-    let is_sequence = |format: DatasetFormat| match format {
-        DatasetFormat::Ronin => path.join("data.hdf5").is_file(),
-        DatasetFormat::Ridi => ridi::data_file(path).is_file(),
-        _ => asl::is_recording(path),
-    };
-    let single = FORMATS
-        .into_iter()
-        .find(|&f| is_sequence(f))
-        .map(|f| (f, vec![path.to_path_buf()]));
-    let root = || {
-        FORMATS.into_iter().find_map(|f| {
-            source::sequence_folders(path, f)
-                .ok()
-                .map(|folders| (f, folders))
-        })
-    };
-    let Some((format, folders)) = single.or_else(root) else {
+    use crate::data::{asl, source};
+    let Some((format, recordings)) = source::detect(path) else {
+        let expected: Vec<String> = source::FILE_FORMATS
+            .iter()
+            .map(|&f| format!("{} ({})", f.name(), source::expected_layout(f)))
+            .collect();
         return Err(AppError::Data(format!(
-            "{}: no RoNIN (data.hdf5 + info.json), RIDI (processed/data.csv) or ASL (mav0/imu0/data.csv + \
-             ground truth) sequence found",
-            path.display()
+            "{}: no recording found; expected one of: {}",
+            path.display(),
+            expected.join("; ")
         )));
     };
     let pattern = subject_pattern.unwrap_or(format.default_subject_pattern());
@@ -205,10 +192,10 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "{}: format {}, {} folder(s)",
+        "{}: format {}, {} recording(s)",
         path.display(),
         format.name(),
-        folders.len()
+        recordings.len()
     )?;
     writeln!(
         out,
@@ -217,23 +204,10 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     )?;
     let mut failures = 0;
     let mut subjects = std::collections::BTreeSet::new();
-    for folder in &folders {
-        let name = folder
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or_default()
-            .to_string();
-        let subject = pattern
-            .captures(&name)
-            .and_then(|c| c.get(1))
-            .map(|m| m.as_str().to_string())
-            .unwrap_or_else(|| name.clone());
-        let loaded = match format {
-            DatasetFormat::Ronin => ronin::load(folder, &name, &subject).map(|s| vec![s]),
-            DatasetFormat::Ridi => ridi::load(folder, &name, &subject).map(|s| vec![s]),
-            _ => asl::load(folder, &name, &subject, rules),
-        };
-        match loaded {
+    for recording in &recordings {
+        let name = &recording.name;
+        let subject = source::subject_of(&pattern, name).unwrap_or_else(|| name.clone());
+        match source::load_recording(recording, format, &subject, rules) {
             Ok(sequences) => {
                 for s in sequences {
                     let path_m: f64 = s
@@ -272,14 +246,105 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     )?;
     if failures > 0 {
         return Err(AppError::Data(format!(
-            "{failures} of {} folder(s) failed the checks (see above)",
-            folders.len()
+            "{failures} of {} recording(s) failed the checks (see above)",
+            recordings.len()
         )));
     }
     writeln!(
         out,
-        "all checks passed: monotonic timestamps, finite values, m/s² units, unit quaternions in w,x,y,z order, matching lengths"
+        "all checks passed: monotonic timestamps, finite values, m/s² units, unit quaternions in the documented order, matching lengths"
     )?;
+    Ok(())
+}
+
+/// Lists the manifests of `folder` with what is found at their roots, and the cache's contents.
+fn data_list(folder: &Path, cache: Option<PathBuf>) -> Result<(), AppError> {
+    use crate::data::source;
+    use crate::spec::manifest;
+    let mut out = std::io::stdout().lock();
+    let manifests = manifest::list(folder);
+    writeln!(
+        out,
+        "{}: {} dataset manifest(s)",
+        folder.display(),
+        manifests.len()
+    )?;
+    writeln!(
+        out,
+        "  {:<14} {:<9} {:>7} {:>5}  {:<34} root",
+        "name", "format", "rate Hz", "step", "orientation train / test"
+    )?;
+    let mut broken = 0;
+    for (file, parsed) in manifests {
+        let m = match parsed {
+            Ok(m) => m,
+            Err(e) => {
+                broken += 1;
+                writeln!(out, "  INVALID {e}")?;
+                continue;
+            }
+        };
+        let name = |s: crate::spec::OrientationSource| {
+            serde_json::to_value(s)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default()
+        };
+        let orientation = format!(
+            "{} / {}",
+            name(m.orientation.train),
+            name(m.orientation.test)
+        );
+        let rate = m
+            .rate_hz
+            .map(|r| format!("{r}"))
+            .unwrap_or_else(|| "-".into());
+        let root = match &m.root {
+            None => "(generated)".to_string(),
+            Some(root) => {
+                let path = manifest::normalise(&file.parent().unwrap_or(Path::new("")).join(root));
+                match source::discover(&path, m.format) {
+                    Ok(found) => format!("{} ({} recordings)", path.display(), found.len()),
+                    Err(_) if !path.exists() => format!("{} (missing)", path.display()),
+                    Err(e) => format!("{} ({})", path.display(), e.message),
+                }
+            }
+        };
+        writeln!(
+            out,
+            "  {:<14} {:<9} {:>7} {:>5}  {:<34} {root}",
+            m.name,
+            m.format.name(),
+            rate,
+            m.train_step,
+            orientation
+        )?;
+    }
+    match cache {
+        None => writeln!(out, "cache: off")?,
+        Some(dir) => {
+            let entries: Vec<u64> = std::fs::read_dir(&dir)
+                .into_iter()
+                .flatten()
+                .filter_map(Result::ok)
+                .filter(|e| e.path().extension().is_some_and(|x| x == "bin"))
+                .filter_map(|e| e.metadata().ok().map(|m| m.len()))
+                .collect();
+            writeln!(
+                out,
+                "cache: {} ({} decoded dataset(s), {:.1} MiB)",
+                dir.display(),
+                entries.len(),
+                entries.iter().sum::<u64>() as f64 / (1024.0 * 1024.0)
+            )?;
+        }
+    }
+    if broken > 0 {
+        return Err(AppError::Data(format!(
+            "{broken} manifest(s) in {} do not parse (see above)",
+            folder.display()
+        )));
+    }
     Ok(())
 }
 

@@ -46,6 +46,8 @@ pub enum Command {
         /// Print one line per epoch.
         #[arg(long, short)]
         verbose: bool,
+        #[command(flatten)]
+        cache: CacheOptions,
     },
     /// Dry run: list every run with its id and whether a result exists. Writes nothing.
     #[command(after_help = "Example:\n  ctin-exp plan experiments/quick.yaml")]
@@ -94,15 +96,48 @@ pub enum DataCommand {
         #[arg(long)]
         seed: Option<u64>,
     },
-    /// Check a sequence folder or a dataset root (RoNIN or ASL layout): format, rate, duration,
-    /// subjects, and every validation check, per sequence.
+    /// Check one recording or a dataset root (RoNIN, RIDI, ASL, OxIOD or IDOL layout): format,
+    /// rate, duration, subjects, and every validation check, per sequence.
     #[command(after_help = "Example:\n  ctin-exp data inspect ../shared/datasets/tumvi-room-asl")]
     Inspect {
         path: PathBuf,
-        /// Subject pattern (one capture group) applied to folder names.
+        /// Subject pattern (one capture group) applied to sequence names.
         #[arg(long)]
         subject_pattern: Option<String>,
     },
+    /// List the dataset manifests (and whether their files are there) and the decoded-dataset cache.
+    #[command(after_help = "Example:\n  ctin-exp data list --manifests datasets")]
+    List {
+        /// Folder of manifests (`<name>.yaml`).
+        #[arg(long, default_value = "datasets")]
+        manifests: PathBuf,
+        #[command(flatten)]
+        cache: CacheOptions,
+    },
+}
+
+/// Where decoded datasets are cached between runs and sweeps.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CacheOptions {
+    /// Cache folder (default: $XDG_CACHE_HOME/ctin-exp/datasets or ~/.cache/ctin-exp/datasets).
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    /// Keep decoded datasets in memory only (runs of this sweep still share them).
+    #[arg(long, conflicts_with = "cache_dir")]
+    pub no_cache: bool,
+}
+
+impl CacheOptions {
+    /// The on-disk cache folder these options select, if any.
+    pub fn folder(&self) -> Option<PathBuf> {
+        if self.no_cache {
+            None
+        } else {
+            self.cache_dir
+                .clone()
+                .or_else(crate::data::cache::default_folder)
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]

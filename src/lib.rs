@@ -8,6 +8,7 @@
 
 pub mod analysis;
 pub mod app;
+pub mod baselines;
 pub mod cli;
 pub mod data;
 pub mod eval;

@@ -1,5 +1,6 @@
 //! The one integration-test binary (one link for the whole suite). Each module tests one area.
 
+mod baselines;
 mod cli;
 mod common;
 mod data;

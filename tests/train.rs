@@ -105,7 +105,7 @@ fn train_tiny(model: &str) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value
         store: &store,
         events: sender,
     };
-    let record = ctin_exp::train::TrainExecutor.execute(run, &context);
+    let record = ctin_exp::train::TrainExecutor::default().execute(run, &context);
     let history = std::fs::read_to_string(store.history_path(&run.id))
         .unwrap()
         .lines()

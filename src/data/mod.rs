@@ -1,8 +1,11 @@
 //! Data: the [`Sequence`] every source produces (the synthetic pedestrian source, loaders for
-//! the RoNIN and ASL layouts), validation, splits, and the windows that models train and are
+//! the RoNIN, RIDI, ASL, OxIOD and IDOL layouts), validation, splits, and the windows that models train and are
 //! evaluated on.
 
 pub mod asl;
+pub mod cache;
+pub mod idol;
+pub mod oxiod;
 pub mod ridi;
 pub mod ronin;
 pub mod sequence;

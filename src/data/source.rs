@@ -3,7 +3,7 @@
 //! changed files are never mistaken for the ones a result was computed from.
 
 use super::validate::DataError;
-use super::{Sequence, asl, ridi, ronin, synthetic};
+use super::{Sequence, asl, idol, oxiod, ridi, ronin, synthetic};
 use crate::spec::{DatasetFormat, DatasetSpec};
 use std::path::{Path, PathBuf};
 
@@ -12,6 +12,206 @@ use std::path::{Path, PathBuf};
 pub struct LoadedDataset {
     pub sequences: Vec<Sequence>,
     pub seen_subjects: Vec<String>,
+}
+
+/// One recording on disk: a sequence folder (RoNIN, RIDI, ASL), an `imuK.csv` (OxIOD) or a
+/// Feather file (IDOL). An ASL recording may give several sequences (split at gaps).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    pub path: PathBuf,
+    /// The name the subject pattern is matched against and the sequences are named after.
+    pub name: String,
+    /// How the device was carried, where the layout says (OxIOD's top folder).
+    pub attachment: Option<String>,
+}
+
+/// Formats that store recordings on disk, in the order `data inspect` tries them.
+pub const FILE_FORMATS: [DatasetFormat; 5] = [
+    DatasetFormat::Ronin,
+    DatasetFormat::Ridi,
+    DatasetFormat::Asl,
+    DatasetFormat::Oxiod,
+    DatasetFormat::Idol,
+];
+
+/// What a dataset root of `format` must contain (for "not found" messages).
+pub fn expected_layout(format: DatasetFormat) -> &'static str {
+    match format {
+        DatasetFormat::Ronin => "sub-folders with data.hdf5 and info.json",
+        DatasetFormat::Ridi => "sub-folders with processed/data.csv",
+        DatasetFormat::Asl => "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv",
+        DatasetFormat::Oxiod => "<group>/<dataN>/syn/imuK.csv with viK.csv beside it",
+        DatasetFormat::Idol => "*.feather files (building<N>/<subset>/...)",
+        DatasetFormat::Synthetic => "nothing (generated)",
+    }
+}
+
+/// True if `folder` itself is one recording of a folder-per-sequence format.
+fn is_sequence_folder(folder: &Path, format: DatasetFormat) -> bool {
+    match format {
+        DatasetFormat::Ronin => folder.join("data.hdf5").is_file(),
+        DatasetFormat::Ridi => ridi::data_file(folder).is_file(),
+        DatasetFormat::Asl => asl::is_recording(folder),
+        DatasetFormat::Oxiod | DatasetFormat::Idol | DatasetFormat::Synthetic => false,
+    }
+}
+
+fn file_name(path: &Path) -> String {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default()
+        .to_string()
+}
+
+/// The recordings under `root`, sorted by path.
+pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, DataError> {
+    let recordings: Vec<Recording> = match format {
+        DatasetFormat::Oxiod => oxiod::recordings(root)
+            .into_iter()
+            .map(|path| Recording {
+                name: oxiod::sequence_name(root, &path),
+                attachment: path
+                    .strip_prefix(root)
+                    .ok()
+                    .and_then(|p| p.components().next())
+                    .filter(|_| path.parent().and_then(Path::parent) != Some(root))
+                    .map(|c| c.as_os_str().to_string_lossy().into_owned()),
+                path,
+            })
+            .collect(),
+        DatasetFormat::Idol => idol::recordings(root)
+            .into_iter()
+            .map(|path| Recording {
+                name: idol::sequence_name(root, &path),
+                attachment: None,
+                path,
+            })
+            .collect(),
+        _ => {
+            let entries = std::fs::read_dir(root).map_err(|e| {
+                DataError::new(root, "dataset.root", format!("failed to list: {e}"))
+            })?;
+            let mut folders: Vec<PathBuf> = entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| is_sequence_folder(p, format))
+                .collect();
+            folders.sort();
+            folders
+                .into_iter()
+                .map(|path| Recording {
+                    name: file_name(&path),
+                    attachment: None,
+                    path,
+                })
+                .collect()
+        }
+    };
+    if recordings.is_empty() {
+        if !root.is_dir() {
+            return Err(DataError::new(
+                root,
+                "dataset.root",
+                "not a folder; expected the dataset's root folder",
+            ));
+        }
+        return Err(DataError::new(
+            root,
+            "dataset.root",
+            format!("no sequence found; expected {}", expected_layout(format)),
+        ));
+    }
+    Ok(recordings)
+}
+
+/// The format and recordings of `path`: one recording (a sequence folder, an OxIOD `imuK.csv`,
+/// an IDOL Feather file) or a dataset root. `None` if no format recognises it.
+pub fn detect(path: &Path) -> Option<(DatasetFormat, Vec<Recording>)> {
+    let single = |format: DatasetFormat, name: String| {
+        Some((
+            format,
+            vec![Recording {
+                path: path.to_path_buf(),
+                name,
+                attachment: None,
+            }],
+        ))
+    };
+    if let Some(format) = FILE_FORMATS
+        .into_iter()
+        .find(|&f| is_sequence_folder(path, f))
+    {
+        return single(format, file_name(path));
+    }
+    if path.is_file() {
+        if oxiod::vicon_file(path).is_some_and(|vi| vi.is_file()) {
+            return single(DatasetFormat::Oxiod, file_name(path).replace(".csv", ""));
+        }
+        if path.extension().is_some_and(|e| e == "feather") {
+            return single(DatasetFormat::Idol, idol::sequence_name(path, path));
+        }
+        return None;
+    }
+    FILE_FORMATS
+        .into_iter()
+        .find_map(|f| discover(path, f).ok().map(|found| (f, found)))
+}
+
+/// The subject of a recording from its name, or `None` if the pattern does not match.
+pub fn subject_of(pattern: &regex::Regex, name: &str) -> Option<String> {
+    pattern
+        .captures(name)
+        .and_then(|c| c.get(1))
+        .map(|m| m.as_str().to_string())
+}
+
+/// Decodes and validates one recording.
+pub fn load_recording(
+    recording: &Recording,
+    format: DatasetFormat,
+    subject: &str,
+    rules: asl::SegmentRules,
+) -> Result<Vec<Sequence>, DataError> {
+    let (path, name) = (&recording.path, recording.name.as_str());
+    match format {
+        DatasetFormat::Ronin => ronin::load(path, name, subject).map(|s| vec![s]),
+        DatasetFormat::Ridi => ridi::load(path, name, subject).map(|s| vec![s]),
+        DatasetFormat::Asl => asl::load(path, name, subject, rules),
+        DatasetFormat::Oxiod => {
+            let attachment = recording.attachment.as_deref().unwrap_or("unknown");
+            oxiod::load(path, name, subject, attachment).map(|s| vec![s])
+        }
+        DatasetFormat::Idol => idol::load(path, name, subject).map(|s| vec![s]),
+        DatasetFormat::Synthetic => unreachable!("the synthetic source has no recordings"),
+    }
+}
+
+/// The files a recording is read from (for the fingerprint).
+fn files_of(recording: &Recording, format: DatasetFormat) -> Vec<PathBuf> {
+    match format {
+        DatasetFormat::Oxiod => vec![
+            recording.path.clone(),
+            oxiod::vicon_file(&recording.path).unwrap_or_default(),
+        ],
+        DatasetFormat::Idol => vec![recording.path.clone()],
+        _ => {
+            let mut files = Vec::new();
+            let mut stack = vec![recording.path.clone()];
+            while let Some(dir) = stack.pop() {
+                for path in std::fs::read_dir(&dir)
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                {
+                    if path.is_dir() {
+                        stack.push(path);
+                    } else {
+                        files.push(path);
+                    }
+                }
+            }
+            files
+        }
+    }
 }
 
 /// Loads every sequence of the dataset a spec names, validated.
@@ -42,29 +242,21 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
         min_segment_s: spec.min_segment_s,
     };
     let mut sequences = Vec::new();
-    for folder in sequence_folders(&root, spec.format)? {
-        let name = folder
-            .file_name()
-            .and_then(|n| n.to_str())
-            .unwrap_or_default()
-            .to_string();
-        let subject = match pattern.captures(&name).and_then(|c| c.get(1)) {
-            Some(m) => m.as_str().to_string(),
-            None => {
-                return Err(DataError::new(
-                    &folder,
-                    "dataset.subject_pattern",
-                    format!("folder name {name:?} does not match {:?}", pattern.as_str()),
-                ));
-            }
+    for recording in discover(&root, spec.format)? {
+        let Some(subject) = subject_of(&pattern, &recording.name) else {
+            return Err(DataError::new(
+                &recording.path,
+                "dataset.subject_pattern",
+                format!(
+                    "sequence name {:?} does not match {:?}",
+                    recording.name,
+                    pattern.as_str()
+                ),
+            ));
         };
-        match spec.format {
-            DatasetFormat::Ronin => sequences.push(ronin::load(&folder, &name, &subject)?),
-            DatasetFormat::Ridi => sequences.push(ridi::load(&folder, &name, &subject)?),
-            DatasetFormat::Asl => sequences.extend(asl::load(&folder, &name, &subject, rules)?),
-            DatasetFormat::Synthetic => unreachable!(),
-        }
+        sequences.extend(load_recording(&recording, spec.format, &subject, rules)?);
     }
+    check_rate(&root, spec, &sequences)?;
     let mut subjects: Vec<String> = sequences.iter().map(|s| s.subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
@@ -80,6 +272,21 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
             ));
         }
     }
+    if let Some(expected) = &spec.expected_subjects {
+        let missing: Vec<&String> = expected.iter().filter(|s| !subjects.contains(s)).collect();
+        let extra: Vec<&String> = subjects.iter().filter(|s| !expected.contains(s)).collect();
+        if !missing.is_empty() || !extra.is_empty() {
+            return Err(DataError::new(
+                &root,
+                "dataset.expected_subjects",
+                format!(
+                    "the files give subjects {}; expected {} (missing: {missing:?}, unexpected: {extra:?})",
+                    subjects.join(", "),
+                    expected.join(", ")
+                ),
+            ));
+        }
+    }
     let seen_subjects = subjects
         .into_iter()
         .filter(|s| !spec.unseen_subjects.contains(s))
@@ -90,34 +297,28 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
     })
 }
 
-/// The folders under `root` that hold one recording each, sorted by name.
-pub fn sequence_folders(root: &Path, format: DatasetFormat) -> Result<Vec<PathBuf>, DataError> {
-    let is_sequence = |p: &Path| match format {
-        DatasetFormat::Ronin => p.join("data.hdf5").is_file(),
-        DatasetFormat::Ridi => ridi::data_file(p).is_file(),
-        DatasetFormat::Asl => asl::is_recording(p),
-        DatasetFormat::Synthetic => false,
+/// Every sequence's measured rate within 5 % of `dataset.expected_rate_hz`, where set (a
+/// manifest states it): rates come from the timestamps, and a mismatch means the wrong files or
+/// timestamps in the wrong unit.
+fn check_rate(root: &Path, spec: &DatasetSpec, sequences: &[Sequence]) -> Result<(), DataError> {
+    let Some(expected) = spec.expected_rate_hz else {
+        return Ok(());
     };
-    let entries = std::fs::read_dir(root)
-        .map_err(|e| DataError::new(root, "dataset.root", format!("failed to list: {e}")))?;
-    let mut folders: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| is_sequence(p))
-        .collect();
-    folders.sort();
-    if folders.is_empty() {
-        let expected = match format {
-            DatasetFormat::Ronin => "sub-folders with data.hdf5 and info.json",
-            DatasetFormat::Ridi => "sub-folders with processed/data.csv",
-            _ => "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv",
-        };
-        return Err(DataError::new(
+    match sequences
+        .iter()
+        .find(|s| (s.rate_hz() / expected - 1.0).abs() > 0.05)
+    {
+        Some(s) => Err(DataError::new(
             root,
-            "dataset.root",
-            format!("no sequence found; expected {expected}"),
-        ));
+            "dataset.expected_rate_hz",
+            format!(
+                "sequence {} is sampled at {:.1} Hz (from its timestamps); expected {expected} Hz",
+                s.name,
+                s.rate_hz()
+            ),
+        )),
+        None => Ok(()),
     }
-    Ok(folders)
 }
 
 /// A fingerprint of a file dataset: every file's relative path, size, and the hash of its first
@@ -125,21 +326,12 @@ pub fn sequence_folders(root: &Path, format: DatasetFormat) -> Result<Vec<PathBu
 /// appends and most edits, without reading gigabytes at every plan.
 pub fn fingerprint(root: &Path, format: DatasetFormat) -> Result<String, DataError> {
     let mut hasher = blake3::Hasher::new();
-    let mut stack = sequence_folders(root, format)?;
-    let mut files = Vec::new();
-    while let Some(path) = stack.pop() {
-        let entries = std::fs::read_dir(&path)
-            .map_err(|e| DataError::new(&path, "dataset.root", format!("failed to list: {e}")))?;
-        for entry in entries.filter_map(Result::ok) {
-            let p = entry.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                files.push(p);
-            }
-        }
-    }
+    let mut files: Vec<PathBuf> = discover(root, format)?
+        .iter()
+        .flat_map(|r| files_of(r, format))
+        .collect();
     files.sort();
+    files.dedup();
     for file in files {
         let relative = file.strip_prefix(root).unwrap_or(&file);
         hasher.update(relative.to_string_lossy().as_bytes());

@@ -211,6 +211,22 @@ fn smooth(signal: &mut [f64], dt: f64, tau: f64) {
 
 /// Simulates one walk of `subject`.
 pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: u64) -> Sequence {
+    walk_with_steps(subject, name, duration_s, rate_hz, seed).0
+}
+
+/// Gait amplitude (0 standing, 1 walking at full stride) from which a gait cycle counts as a
+/// step in [`walk_with_steps`]: below it the bounce is too faint to be a footfall.
+pub const STEP_AMPLITUDE: f64 = 0.3;
+
+/// [`walk`], and the times of the walker's steps: the foot strikes at the bottom of each bounce
+/// (gait phase π mod 2π) while the gait amplitude is at least [`STEP_AMPLITUDE`].
+pub fn walk_with_steps(
+    subject: &Subject,
+    name: &str,
+    duration_s: f64,
+    rate_hz: f64,
+    seed: u64,
+) -> (Sequence, Vec<f64>) {
     let mut rng = StdRng::seed_from_u64(seed);
     let dt = 1.0 / rate_hz;
     let n = (duration_s * rate_hz).round() as usize + 1;
@@ -233,6 +249,7 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
     let mut amplitude = Vec::with_capacity(n);
     let mut position = Vec::with_capacity(n);
     let (mut psi, mut phi, mut horizontal) = (heading0, 0.0_f64, start.xy());
+    let mut steps = Vec::new();
     for i in 0..n {
         let factor = speed_factor[i];
         // Walking faster means longer and somewhat quicker steps; the gait fades out in a stop.
@@ -250,7 +267,12 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
         amplitude.push(amp);
         horizontal += forward * (factor * nominal * dt);
         psi += yaw_rate[i] * dt;
-        phi += TAU * step_hz * dt;
+        let next = phi + TAU * step_hz * dt;
+        let strikes = |p: f64| ((p - PI) / TAU).floor();
+        if strikes(next) > strikes(phi) && amp >= STEP_AMPLITUDE {
+            steps.push(times[i]);
+        }
+        phi = next;
     }
 
     // Device orientation: heading of the walker, the attachment's pose, and its motion with the gait.
@@ -312,7 +334,7 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
         })
         .collect();
 
-    Sequence {
+    let sequence = Sequence {
         name: name.to_string(),
         subject: subject.name.clone(),
         attachment: subject.attachment.name().to_string(),
@@ -322,7 +344,8 @@ pub fn walk(subject: &Subject, name: &str, duration_s: f64, rate_hz: f64, seed: 
         orientation_truth,
         orientation_device: Some(orientation_device),
         position,
-    }
+    };
+    (sequence, steps)
 }
 
 /// Body → navigation rotation of the device for a walker heading `psi` at gait phase `phi`.

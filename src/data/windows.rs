@@ -63,15 +63,13 @@ impl PreparedSequence {
     }
 }
 
-/// Rotates IMU samples into the navigation frame with the chosen orientation source. Fails if
-/// the device orientation is asked for and the sequence has none.
-pub fn prepare(
+/// The orientation per sample that `source` selects (the Rotation Matrix Selector). Fails if the
+/// device orientation is asked for and the sequence has none.
+pub fn select_orientation(
     sequence: &Sequence,
-    orientation: OrientationSource,
+    source: OrientationSource,
     device_max_error_deg: f64,
-    rotation: FrameRotation,
-    group: Option<TestGroup>,
-) -> Result<PreparedSequence, String> {
+) -> Result<&[UnitQuaternion<f64>], String> {
     let missing_device = || {
         format!(
             "sequence {} has no device orientation estimate; set preprocess.orientation_train and \
@@ -79,7 +77,7 @@ pub fn prepare(
             sequence.name
         )
     };
-    let orientations = match orientation {
+    Ok(match source {
         OrientationSource::GroundTruth => &sequence.orientation_truth,
         OrientationSource::Device => sequence
             .orientation_device
@@ -91,7 +89,18 @@ pub fn prepare(
             }
             _ => &sequence.orientation_truth,
         },
-    };
+    })
+}
+
+/// Rotates IMU samples into the navigation frame with the chosen orientation source.
+pub fn prepare(
+    sequence: &Sequence,
+    orientation: OrientationSource,
+    device_max_error_deg: f64,
+    rotation: FrameRotation,
+    group: Option<TestGroup>,
+) -> Result<PreparedSequence, String> {
+    let orientations = select_orientation(sequence, orientation, device_max_error_deg)?;
     let pack = |g: Vector3<f64>, a: Vector3<f64>| {
         [
             g.x as f32, g.y as f32, g.z as f32, a.x as f32, a.y as f32, a.z as f32,

@@ -31,6 +31,6 @@ pub fn cumulative_path_length(positions: &[[f64; 2]]) -> Vec<f64> {
     out
 }
 
-pub(crate) fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }

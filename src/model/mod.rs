@@ -38,6 +38,10 @@ impl Network {
                 let config = tcn::TcnConfig::preset(spec.preset, spec.dropout);
                 Network::Tcn(config.init(device))
             }
+            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => unreachable!(
+                "{} is a non-learned baseline: the trainer runs it without a network",
+                spec.name.name()
+            ),
         }
     }
 
@@ -64,7 +68,7 @@ impl Network {
 /// What a model predicts per window, known before building it (for batching).
 pub fn target_kind(kind: ModelKind) -> TargetKind {
     match kind {
-        ModelKind::RResnet => TargetKind::Window,
-        ModelKind::RTcn => TargetKind::PerSample,
+        ModelKind::RResnet | ModelKind::Ridi => TargetKind::Window,
+        ModelKind::RTcn | ModelKind::Sins | ModelKind::Pdr => TargetKind::PerSample,
     }
 }

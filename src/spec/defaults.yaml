@@ -4,18 +4,25 @@
 # position. Values are the paper's where it gives them (REFERENCE.md), ours otherwise.
 
 dataset:
+  # A dataset manifest (datasets/<name>.yaml): a name looks in the `datasets/` folder beside the
+  # grid's folder, then in ./datasets; a path (with `/` or ending in .yaml) is relative to the
+  # grid file. Its settings (format, root, rate, subjects, orientation rule, window step) come
+  # before the grid's own: base and axes override them. null = no manifest.
+  manifest: null
   # Where the sequences come from: `synthetic` (generated on the fly from `seed`, no files),
   # `ronin` (RoNIN layout: one folder per sequence with data.hdf5 + info.json), `ridi` (RIDI
-  # layout: one folder per sequence with processed/data.csv), or `asl` (TUM-VI / EuRoC layout:
-  # one folder per recording with mav0/imu0/data.csv + ground truth).
+  # layout: one folder per sequence with processed/data.csv), `asl` (TUM-VI / EuRoC layout:
+  # one folder per recording with mav0/imu0/data.csv + ground truth), `oxiod` (OxIOD layout:
+  # <group>/<dataN>/syn/imuK.csv + viK.csv) or `idol` (IDOL layout: *.feather files).
   format: synthetic
-  # The dataset's folder for `ronin` and `asl` (relative paths from the current directory);
-  # null for `synthetic`.
+  # The dataset's folder for every format but `synthetic` (relative paths from the current
+  # directory; in a manifest, from the manifest's folder); null for `synthetic`.
   root: null
-  # Regular expression with one capture group that extracts the subject from a sequence's folder
-  # name; null = the format's rule (`ronin`: `^(.+)_[^_]+$`, so a001_2 -> a001; `ridi`:
-  # `^([^_]+)_`, so dan_bag1 -> dan; `asl`: `^(?:dataset-)?([^_]+)`, so dataset-room1_512_16 ->
-  # room1).
+  # Regular expression with one capture group that extracts the subject from a sequence's name;
+  # null = the format's rule (`ronin`: `^(.+)_[^_]+$`, so a001_2 -> a001; `ridi`: `^([^_]+)_`, so
+  # dan_bag1 -> dan; `asl`: `^(?:dataset-)?([^_]+)`, so dataset-room1_512_16 -> room1; `oxiod`:
+  # `^(?:multi users-)?([^-_]+)`, so handheld-data1_imu2 -> handheld and multi users-user3_imu1 ->
+  # user3; `idol`: `^([^-]+)`, so building1-known-walk3 -> building1).
   subject_pattern: null
   # Subjects of a file dataset that are never trained on: the "unseen" test group. The other
   # subjects' sequences are split 8:1:1 into train/val/test.
@@ -29,6 +36,12 @@ dataset:
   max_gap_s: 0.25
   # Segments shorter than this after splitting are dropped (s).
   min_segment_s: 20.0
+  # The rate every sequence must show in its timestamps (within 5 %), or null for no check. A
+  # manifest sets it, so that wrong files or timestamps in the wrong unit are refused.
+  expected_rate_hz: null
+  # The subjects the files must give, exactly, or null for no check. A manifest sets it, so that
+  # an incomplete copy of a dataset is refused rather than silently trained on.
+  expected_subjects: null
   # Synthetic source: number of simulated people; each has its own gait and device attachment.
   subjects: 6
   # The first `seen_subjects` subjects are split 8:1:1 into train/val/test by sequence; the others
@@ -76,7 +89,9 @@ preprocess:
 
 model:
   # Architecture: `r_resnet` (RoNIN ResNet-1D, one velocity per window) or
-  # `r_tcn` (RoNIN temporal convolution network, one velocity per sample).
+  # `r_tcn` (RoNIN temporal convolution network, one velocity per sample); or a non-learned
+  # baseline (knobs under `baseline:`): `sins` (strap-down integration), `pdr` (step detection x
+  # stride along the device heading) or `ridi` (regression of velocity from IMU windows).
   name: r_resnet
   # Size preset: `tiny` (tests, seconds per epoch), `cpu` (nightly sweeps on 2 cores),
   # `paper` (the widths of the paper's Table 3).
@@ -113,6 +128,45 @@ eval:
   rte_seconds: 60.0
   # D-RTE window in metres of ground-truth path (the paper: 1 m).
   drte_metres: 1.0
+
+# The non-learned baselines (`model.name: sins | pdr | ridi`), evaluated on the same test
+# sequences with the same metrics as the networks.
+baseline:
+  sins:
+    # `selected`: rotate the specific force with the orientation `preprocess.orientation_test`
+    # selects; `gyro`: integrate the gyro from that orientation's first sample.
+    attitude: selected
+    # Gravity removed in the navigation frame (m/s², along +Z).
+    gravity: 9.81
+  pdr:
+    # Metres per detected step (the paper: 0.67).
+    stride_m: 0.67
+    # Cut-off of the low-pass filter on |a| before peak detection (Hz; Adaptiv: about 3.7).
+    lowpass_hz: 3.7
+    # Accepted time between steps, in seconds (a step cadence of 0.5 to 4 steps per second).
+    min_step_s: 0.25
+    max_step_s: 2.0
+    # Smallest peak-to-trough swing of the filtered |a| that can be a step (m/s²).
+    min_jerk: 0.6
+    # Recent steps whose median pace and swing the next step must fit (Adaptiv: 20).
+    history: 20
+    # Seconds at the start over which the device heading is aligned to the ground-truth walking
+    # direction (a phone in a pocket does not point where its carrier walks); 0 = no alignment,
+    # the device's x axis is taken as the walking direction.
+    align_seconds: 5.0
+  ridi:
+    # Random Fourier features approximating the RBF kernel of RIDI's support-vector regression
+    # (kernel ridge regression on them scales to every training window; exact SVR does not).
+    features: 512
+    # RBF kernel bandwidth, in units of the standardised feature vector's norm.
+    bandwidth: 1.0
+    # Ridge penalty of the least-squares fit.
+    ridge: 0.001
+    # Training windows used at most (drawn evenly from the train split).
+    max_train_windows: 20000
+    # One regressor per device attachment where the dataset labels attachments (RIDI), plus a
+    # pooled one for attachments never seen in training.
+    per_attachment: true
 
 # Seed of weight initialisation, data order and augmentation; set per run from the grid's `seeds:`.
 seed: 0

@@ -9,10 +9,13 @@
 //! ```
 
 use super::locate::{KeyPath, Segment, key_text, locate};
+use super::manifest::{self, Manifest};
 use super::{DEFAULTS_NAME, DEFAULTS_YAML, RunSpec, SpecError};
 use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 /// The grid file as written (unknown top-level keys rejected).
 #[derive(Debug, Deserialize)]
@@ -52,6 +55,9 @@ pub struct Grid {
     pub base: Value,
     pub axes: Vec<Axis>,
     pub seeds: Vec<u64>,
+    /// Dataset manifests already read, as config layers, by reference: a 10,000-run plan
+    /// resolves 10,000 times and reads each manifest once.
+    manifests: Arc<Mutex<HashMap<String, Value>>>,
 }
 
 impl Grid {
@@ -146,22 +152,25 @@ impl Grid {
             axes,
             seeds: wire.seeds,
             source,
+            manifests: Arc::default(),
         })
     }
 
     /// Resolves one point of the grid: defaults ⊕ base ⊕ the chosen value of each axis ⊕ seed.
     /// `choice[i]` indexes `self.axes[i].values`.
+    /// A `dataset.manifest` chosen by the base or an axis adds the manifest's layer between the
+    /// defaults and the base.
     pub fn resolve(&self, choice: &[usize], seed: u64) -> Result<RunSpec, SpecError> {
-        let mut config = defaults_value();
-        merge(&mut config, self.base.clone());
-        for (axis, &index) in self.axes.iter().zip(choice) {
-            set_path(&mut config, &axis.path, axis.values[index].clone());
+        let mut config = self.layers(None, choice, seed);
+        let reference = config
+            .get("dataset")
+            .and_then(|d| d.get("manifest"))
+            .and_then(Value::as_str)
+            .map(str::to_string);
+        if let Some(reference) = reference {
+            let layer = self.manifest_layer(&reference, choice)?;
+            config = self.layers(Some(layer), choice, seed);
         }
-        set_path(
-            &mut config,
-            &["seed".to_string()],
-            Value::Number(seed.into()),
-        );
 
         let spec: RunSpec = serde_path_to_error::deserialize(config).map_err(|e| {
             let path = KeyPath::from_serde_path(e.path());
@@ -177,6 +186,39 @@ impl Grid {
             self.error_at(choice, path, e.message)
         })?;
         Ok(spec)
+    }
+
+    /// defaults ⊕ manifest ⊕ base ⊕ axis values ⊕ seed.
+    fn layers(&self, manifest: Option<Value>, choice: &[usize], seed: u64) -> Value {
+        let mut config = defaults_value();
+        if let Some(layer) = manifest {
+            merge(&mut config, layer);
+        }
+        merge(&mut config, self.base.clone());
+        for (axis, &index) in self.axes.iter().zip(choice) {
+            set_path(&mut config, &axis.path, axis.values[index].clone());
+        }
+        set_path(
+            &mut config,
+            &["seed".to_string()],
+            Value::Number(seed.into()),
+        );
+        config
+    }
+
+    /// The config layer of the manifest `reference`, read once per grid.
+    fn manifest_layer(&self, reference: &str, choice: &[usize]) -> Result<Value, SpecError> {
+        let mut cache = self.manifests.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(layer) = cache.get(reference) {
+            return Ok(layer.clone());
+        }
+        let file = manifest::find(reference, &self.file).map_err(|message| {
+            self.error_at(choice, KeyPath::keys(["dataset", "manifest"]), message)
+        })?;
+        let parsed = Manifest::load(&file)?;
+        let layer = parsed.overlay(file.parent().unwrap_or(Path::new("")));
+        cache.insert(reference.to_string(), layer.clone());
+        Ok(layer)
     }
 
     /// Maps a path in the resolved run config back to where the user wrote that value: an axis

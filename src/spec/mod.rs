@@ -1,8 +1,9 @@
-//! User input: the grid file (YAML v1), the embedded defaults, and the typed run spec they resolve
+//! User input: the grid file (YAML v1), the embedded defaults, dataset manifests, and the typed run spec they resolve
 //! to. Every refusal is a [`SpecError`] naming the file, line:column and key path.
 
 pub mod grid;
 pub mod locate;
+pub mod manifest;
 pub mod run;
 
 pub use grid::{Axis, Grid};

@@ -18,6 +18,7 @@ pub struct RunSpec {
     pub loss: LossKind,
     pub train: TrainSpec,
     pub eval: EvalSpec,
+    pub baseline: BaselineSpec,
     pub seed: u64,
     pub threads: usize,
 }
@@ -34,6 +35,10 @@ pub enum DatasetFormat {
     /// ASL layout (TUM-VI, EuRoC): one folder per recording with `mav0/imu0/data.csv` and
     /// `mav0/mocap0/data.csv` or `mav0/state_groundtruth_estimate0/data.csv`.
     Asl,
+    /// OxIOD layout: `<group>/<dataN>/syn/imuK.csv` + `viK.csv`, one sequence per K.
+    Oxiod,
+    /// IDOL layout: one Feather (Arrow IPC) file per sequence.
+    Idol,
 }
 
 impl DatasetFormat {
@@ -43,16 +48,22 @@ impl DatasetFormat {
             DatasetFormat::Ronin => "ronin",
             DatasetFormat::Ridi => "ridi",
             DatasetFormat::Asl => "asl",
+            DatasetFormat::Oxiod => "oxiod",
+            DatasetFormat::Idol => "idol",
         }
     }
 
-    /// The subject of a sequence folder when the grid gives no `subject_pattern`: RoNIN names
-    /// sequences `<subject>_<n>`; ASL folders `dataset-<subject>_...`.
+    /// The subject of a sequence when the grid gives no `subject_pattern`: RoNIN names
+    /// sequences `<subject>_<n>`; ASL folders `dataset-<subject>_...`; OxIOD sequences are named
+    /// `<group>-<dataN>_imuK` (the group, or `userN` under `multi users`); IDOL sequences
+    /// `<building>-<subset>-<file>` (the building).
     pub fn default_subject_pattern(self) -> &'static str {
         match self {
             DatasetFormat::Synthetic | DatasetFormat::Ronin => "^(.+)_[^_]+$",
             DatasetFormat::Asl => "^(?:dataset-)?([^_]+)",
             DatasetFormat::Ridi => "^([^_]+)_",
+            DatasetFormat::Oxiod => "^(?:multi users-)?([^-_]+)",
+            DatasetFormat::Idol => "^([^-]+)",
         }
     }
 }
@@ -60,6 +71,7 @@ impl DatasetFormat {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetSpec {
+    pub manifest: Option<String>,
     pub format: DatasetFormat,
     pub root: Option<String>,
     pub subject_pattern: Option<String>,
@@ -67,6 +79,8 @@ pub struct DatasetSpec {
     pub split_lists: Option<String>,
     pub max_gap_s: f64,
     pub min_segment_s: f64,
+    pub expected_rate_hz: Option<f64>,
+    pub expected_subjects: Option<Vec<String>>,
     pub subjects: usize,
     pub seen_subjects: usize,
     pub sequences_per_subject: usize,
@@ -115,6 +129,12 @@ pub struct PreprocessSpec {
 pub enum ModelKind {
     RResnet,
     RTcn,
+    /// Strap-down integration (no learning).
+    Sins,
+    /// Pedestrian dead reckoning: steps × stride along the device heading (no learning).
+    Pdr,
+    /// RIDI: regression of heading-frame velocity from IMU windows, then integration.
+    Ridi,
 }
 
 impl ModelKind {
@@ -122,6 +142,9 @@ impl ModelKind {
         match self {
             ModelKind::RResnet => "r_resnet",
             ModelKind::RTcn => "r_tcn",
+            ModelKind::Sins => "sins",
+            ModelKind::Pdr => "pdr",
+            ModelKind::Ridi => "ridi",
         }
     }
 
@@ -130,8 +153,65 @@ impl ModelKind {
         match self {
             ModelKind::RResnet => "R-ResNet",
             ModelKind::RTcn => "R-TCN",
+            ModelKind::Sins => "SINS",
+            ModelKind::Pdr => "PDR",
+            ModelKind::Ridi => "RIDI",
         }
     }
+
+    /// True for the neural networks trained by gradient descent; false for the baselines of
+    /// `baseline.*`, which have no weights, loss or epochs.
+    pub fn is_network(self) -> bool {
+        matches!(self, ModelKind::RResnet | ModelKind::RTcn)
+    }
+}
+
+/// Knobs of the non-learned baselines (`model.name: sins | pdr | ridi`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaselineSpec {
+    pub sins: SinsSpec,
+    pub pdr: PdrSpec,
+    pub ridi: RidiSpec,
+}
+
+/// Which orientation SINS rotates the specific force with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SinsAttitude {
+    /// The orientation `preprocess.orientation_test` selects, sample by sample.
+    Selected,
+    /// Integrated from the gyro, starting at the selected orientation's first sample.
+    Gyro,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SinsSpec {
+    pub attitude: SinsAttitude,
+    pub gravity: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PdrSpec {
+    pub stride_m: f64,
+    pub lowpass_hz: f64,
+    pub min_step_s: f64,
+    pub max_step_s: f64,
+    pub min_jerk: f64,
+    pub history: usize,
+    pub align_seconds: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RidiSpec {
+    pub features: usize,
+    pub bandwidth: f64,
+    pub ridge: f64,
+    pub max_train_windows: usize,
+    pub per_attachment: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -3,9 +3,10 @@
 
 use super::evaluate::evaluate_sequence;
 use super::{EarlyStopping, StopDecision};
+use crate::data::cache::DatasetCache;
 use crate::data::split::{split_by_lists, split_by_subject};
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
-use crate::data::{DatasetSplits, Sequence, source};
+use crate::data::{DatasetSplits, Sequence};
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::failed_record;
@@ -21,8 +22,17 @@ use rand::rngs::StdRng;
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// Trains for real, in this process.
-pub struct TrainExecutor;
+/// Trains for real, in this process. Runs share decoded datasets through `cache`.
+#[derive(Debug, Default)]
+pub struct TrainExecutor {
+    pub cache: DatasetCache,
+}
+
+impl TrainExecutor {
+    pub fn new(cache: DatasetCache) -> Self {
+        TrainExecutor { cache }
+    }
+}
 
 impl Executor for TrainExecutor {
     fn name(&self) -> &'static str {
@@ -31,7 +41,7 @@ impl Executor for TrainExecutor {
 
     fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
         let started = Instant::now();
-        match train_and_evaluate(run, context, started) {
+        match train_and_evaluate(run, context, &self.cache, started) {
             Ok(record) => record,
             Err(message) => failed_record(
                 run,
@@ -92,14 +102,20 @@ pub struct PreparedData {
     pub test: Vec<PreparedSequence>,
 }
 
-pub fn prepare_data(spec: &RunSpec) -> Result<PreparedData, String> {
-    let dataset = source::load(&spec.dataset).map_err(|e| e.to_string())?;
+/// The run's dataset (through the cache), split into train / val / test.
+pub fn split_data(spec: &RunSpec, cache: &DatasetCache) -> Result<DatasetSplits, String> {
+    let (dataset, _) = cache.load(&spec.dataset).map_err(|e| e.to_string())?;
+    let sequences = dataset.sequences.clone();
     // The split is a property of the dataset, not of the run: every seed of every variant is
     // tested on the same sequences.
-    let DatasetSplits { train, val, test } = match &spec.dataset.split_lists {
-        Some(folder) => split_by_lists(dataset.sequences, std::path::Path::new(folder))?,
-        None => split_by_subject(dataset.sequences, &dataset.seen_subjects, spec.dataset.seed)?,
-    };
+    match &spec.dataset.split_lists {
+        Some(folder) => split_by_lists(sequences, std::path::Path::new(folder)),
+        None => split_by_subject(sequences, &dataset.seen_subjects, spec.dataset.seed),
+    }
+}
+
+pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData, String> {
+    let DatasetSplits { train, val, test } = split_data(spec, cache)?;
     let p = &spec.preprocess;
     // Every sequence must hold at least one window: evaluation covers a test sequence with
     // windows, and a shorter one would have no prediction at all.
@@ -189,10 +205,20 @@ fn stream(seed: u64, purpose: &str) -> StdRng {
 fn train_and_evaluate(
     run: &PlannedRun,
     context: &RunContext,
+    cache: &DatasetCache,
     started: Instant,
 ) -> Result<RunRecord, String> {
     let spec = &run.spec;
-    let data = prepare_data(spec)?;
+    if !spec.model.name.is_network() {
+        let splits = split_data(spec, cache)?;
+        let outcome = crate::baselines::run(spec, &splits)?;
+        return Ok(RunRecord {
+            train_seconds: outcome.fit_seconds,
+            sequences: outcome.sequences,
+            ..RunRecord::for_run(run, "local", RunStatus::Completed)
+        });
+    }
+    let data = prepare_data(spec, cache)?;
     let window = spec.preprocess.window;
     let plain = Device::flex();
     let device = plain.clone().autodiff();

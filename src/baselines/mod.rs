@@ -1,0 +1,191 @@
+//! The non-learned baselines of the paper's Table 2: SINS, PDR and RIDI. A grid names them as
+//! `model.name: sins | pdr | ridi`; they run on the same test sequences as the networks and give
+//! the same per-sequence metrics, so their rows sit in the same tables and figures.
+
+pub mod pdr;
+pub mod ridi;
+pub mod sins;
+
+use crate::data::windows::{evaluation_starts, select_orientation, stitch_window_predictions};
+use crate::data::{DatasetSplits, Sequence, TestGroup};
+use crate::eval::{MetricsSpec, compute_metrics, integrate_velocity};
+use crate::spec::{ModelKind, RunSpec};
+use crate::store::SequenceResult;
+use nalgebra::{UnitQuaternion, Vector3};
+use std::time::Instant;
+
+/// The body axis whose navigation-frame direction is the most horizontal on average: the axis
+/// that points where the device "faces" (x for a phone held in front, z for one upright in a
+/// pocket or on the chest). Its horizontal direction is the device heading.
+pub fn flattest_axis(orientation: &[UnitQuaternion<f64>]) -> Vector3<f64> {
+    let flatness = |axis: &Vector3<f64>| {
+        orientation
+            .iter()
+            .map(|q| (q * axis).xy().norm())
+            .sum::<f64>()
+    };
+    // On a tie (a phone lying flat has x and y equally horizontal) the earlier axis wins: x,
+    // the axis a device estimate's heading conventionally refers to.
+    let mut best = Vector3::x();
+    for axis in [Vector3::y(), Vector3::z()] {
+        if flatness(&axis) > flatness(&best) + 1e-9 * orientation.len() as f64 {
+            best = axis;
+        }
+    }
+    best
+}
+
+/// The heading (rad, from +x towards +y) of body `axis` under orientation `q`.
+pub fn heading_of(q: &UnitQuaternion<f64>, axis: &Vector3<f64>) -> f64 {
+    let d = (q * axis).xy();
+    d.y.atan2(d.x)
+}
+
+/// Forward differences of positions (the last repeated): the velocity whose forward-Euler
+/// integration gives those positions back, so the velocity metric and the trajectory agree.
+pub fn velocity_of(times: &[f64], positions: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let n = times.len();
+    let mut velocity: Vec<[f64; 2]> = (0..n.saturating_sub(1))
+        .map(|i| {
+            let dt = times[i + 1] - times[i];
+            [
+                (positions[i + 1][0] - positions[i][0]) / dt,
+                (positions[i + 1][1] - positions[i][1]) / dt,
+            ]
+        })
+        .collect();
+    let last = velocity.last().copied().unwrap_or([0.0, 0.0]);
+    velocity.push(last);
+    velocity
+}
+
+/// What a baseline run produced: per test sequence results, and how long fitting took (RIDI).
+pub struct BaselineOutcome {
+    pub sequences: Vec<SequenceResult>,
+    pub fit_seconds: f64,
+}
+
+/// Runs the baseline `spec.model.name` on `splits`: fits it on the training split where it
+/// learns (RIDI), then tracks every test sequence.
+pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, String> {
+    let p = &spec.preprocess;
+    let metrics = spec.eval.metrics();
+    let started = Instant::now();
+    let ridi = match spec.model.name {
+        ModelKind::Ridi => {
+            let oriented: Vec<ridi::Oriented> = splits
+                .train
+                .iter()
+                .map(|s| {
+                    select_orientation(s, p.orientation_train, p.device_max_error_deg)
+                        .map(|o| ridi::Oriented::new(s, o))
+                })
+                .collect::<Result<_, _>>()?;
+            Some(ridi::Ridi::train(
+                &spec.baseline.ridi,
+                &oriented,
+                p.window,
+                p.train_step,
+                spec.seed,
+            )?)
+        }
+        _ => None,
+    };
+    let fit_seconds = started.elapsed().as_secs_f64();
+    let sequences = splits
+        .test
+        .iter()
+        .map(|(group, sequence)| {
+            let orientation =
+                select_orientation(sequence, p.orientation_test, p.device_max_error_deg)?;
+            let begun = Instant::now();
+            let positions = track(spec, ridi.as_ref(), sequence, orientation)?;
+            let inference_s = begun.elapsed().as_secs_f64();
+            Ok(result(&metrics, *group, sequence, &positions, inference_s))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(BaselineOutcome {
+        sequences,
+        fit_seconds,
+    })
+}
+
+/// The 2-D trajectory of one test sequence under the run's baseline.
+fn track(
+    spec: &RunSpec,
+    ridi: Option<&ridi::Ridi>,
+    sequence: &Sequence,
+    orientation: &[UnitQuaternion<f64>],
+) -> Result<Vec<[f64; 2]>, String> {
+    let truth = sequence.positions_xy();
+    Ok(match spec.model.name {
+        ModelKind::Sins => {
+            let dt = sequence.times[1] - sequence.times[0];
+            let start_velocity = (sequence.position[1] - sequence.position[0]) / dt;
+            sins::integrate(
+                &spec.baseline.sins,
+                &sequence.times,
+                &sequence.gyro,
+                &sequence.acc,
+                orientation,
+                sequence.position[0],
+                start_velocity,
+            )
+            .iter()
+            .map(|p| [p.x, p.y])
+            .collect()
+        }
+        ModelKind::Pdr => {
+            pdr::track(
+                &spec.baseline.pdr,
+                &sequence.times,
+                &sequence.acc,
+                orientation,
+                &truth,
+            )
+            .0
+        }
+        ModelKind::Ridi => {
+            let model = ridi.expect("RIDI is fitted before tracking");
+            let window = spec.preprocess.window;
+            let starts = evaluation_starts(sequence.len(), window, spec.preprocess.eval_step);
+            if starts.is_empty() {
+                return Err(format!(
+                    "sequence {} has {} samples, fewer than preprocess.window ({window})",
+                    sequence.name,
+                    sequence.len()
+                ));
+            }
+            let input = ridi::Oriented::new(sequence, orientation);
+            let per_window = model.predict(&input, &starts, window);
+            let velocity = stitch_window_predictions(&sequence.times, &starts, window, &per_window);
+            integrate_velocity(&sequence.times, &velocity, truth[0])
+        }
+        other => unreachable!("{} is a network, not a baseline", other.name()),
+    })
+}
+
+fn result(
+    metrics: &MetricsSpec,
+    group: TestGroup,
+    sequence: &Sequence,
+    positions: &[[f64; 2]],
+    inference_s: f64,
+) -> SequenceResult {
+    let velocity = velocity_of(&sequence.times, positions);
+    SequenceResult {
+        sequence: sequence.name.clone(),
+        subject: sequence.subject.clone(),
+        attachment: sequence.attachment.clone(),
+        group,
+        metrics: compute_metrics(
+            metrics,
+            &sequence.times,
+            positions,
+            &sequence.positions_xy(),
+            &velocity,
+            &sequence.velocity_xy(),
+        ),
+        inference_s,
+    }
+}

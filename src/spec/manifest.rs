@@ -1,0 +1,235 @@
+//! Dataset manifests (`datasets/<name>.yaml`): what a dataset is (format, where its files are,
+//! its rate and subjects) and how the paper prepares it (orientation source per split, training
+//! window step). A grid names one with `dataset.manifest`; the manifest becomes a layer of the
+//! run config between the embedded defaults and the grid's base.
+//!
+//! ```text
+//! name: ridi
+//! format: ridi
+//! root: ridi                 # relative to this file's folder
+//! rate_hz: 200
+//! orientation: { train: device, test: device }
+//! train_step: 50
+//! ```
+
+use super::locate::KeyPath;
+use super::{DatasetFormat, OrientationSource, SpecError};
+use serde::Deserialize;
+use serde_yaml::{Mapping, Value};
+use std::path::{Component, Path, PathBuf};
+
+/// The orientation source per split (the paper's Rotation Matrix Selector).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OrientationRule {
+    pub train: OrientationSource,
+    pub test: OrientationSource,
+}
+
+/// One manifest file as written.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub format: DatasetFormat,
+    /// Relative to the manifest's folder; `null` for the synthetic source.
+    #[serde(default)]
+    pub root: Option<String>,
+    /// The rate the files' timestamps must show; `null` for no check.
+    #[serde(default)]
+    pub rate_hz: Option<f64>,
+    /// The subjects the files must give; `null` for no check.
+    #[serde(default)]
+    pub subjects: Option<Vec<String>>,
+    #[serde(default)]
+    pub unseen_subjects: Vec<String>,
+    #[serde(default)]
+    pub subject_pattern: Option<String>,
+    /// RoNIN-style split lists, relative to the manifest's folder.
+    #[serde(default)]
+    pub split_lists: Option<String>,
+    pub orientation: OrientationRule,
+    pub train_step: usize,
+}
+
+impl Manifest {
+    /// Reads and parses a manifest; errors name the file, line and key.
+    pub fn load(file: &Path) -> Result<Manifest, SpecError> {
+        let text = std::fs::read_to_string(file).map_err(|e| {
+            SpecError::new(
+                file,
+                None,
+                KeyPath::default(),
+                format!("failed to read the dataset manifest: {e}"),
+            )
+        })?;
+        let deserializer = serde_yaml::Deserializer::from_str(&text);
+        let manifest: Manifest = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let key_path = KeyPath::from_serde_path(e.path());
+            let inner = e.into_inner();
+            let position = inner.location().map(|l| (l.line(), l.column()));
+            let message = inner.to_string();
+            let message = match message.rfind(" at line ") {
+                Some(i) => message[..i].to_string(),
+                None => message,
+            };
+            SpecError::new(file, position, key_path, message)
+        })?;
+        if manifest.train_step == 0 {
+            return Err(SpecError::new(
+                file,
+                None,
+                KeyPath::keys(["train_step"]),
+                "expected a window step of at least 1 sample",
+            ));
+        }
+        Ok(manifest)
+    }
+
+    /// The manifest as a run-config layer; relative paths become relative to the current
+    /// directory by way of `folder` (the manifest's folder).
+    pub fn overlay(&self, folder: &Path) -> Value {
+        let relative = |p: &str| Value::String(normalise(&folder.join(p)).display().to_string());
+        let mut dataset = Mapping::new();
+        let put = |map: &mut Mapping, key: &str, value: Value| {
+            map.insert(Value::String(key.into()), value);
+        };
+        put(
+            &mut dataset,
+            "format",
+            Value::String(self.format.name().into()),
+        );
+        put(
+            &mut dataset,
+            "root",
+            self.root.as_deref().map(relative).unwrap_or(Value::Null),
+        );
+        put(
+            &mut dataset,
+            "expected_rate_hz",
+            self.rate_hz.map(Value::from).unwrap_or(Value::Null),
+        );
+        put(
+            &mut dataset,
+            "expected_subjects",
+            match &self.subjects {
+                Some(list) => {
+                    Value::Sequence(list.iter().map(|s| Value::from(s.as_str())).collect())
+                }
+                None => Value::Null,
+            },
+        );
+        put(
+            &mut dataset,
+            "unseen_subjects",
+            Value::Sequence(
+                self.unseen_subjects
+                    .iter()
+                    .map(|s| Value::from(s.as_str()))
+                    .collect(),
+            ),
+        );
+        if let Some(pattern) = &self.subject_pattern {
+            put(
+                &mut dataset,
+                "subject_pattern",
+                Value::from(pattern.as_str()),
+            );
+        }
+        if let Some(lists) = &self.split_lists {
+            put(&mut dataset, "split_lists", relative(lists));
+        }
+        let source =
+            |s: OrientationSource| serde_yaml::to_value(s).expect("an enum serialises to a string");
+        let mut preprocess = Mapping::new();
+        put(
+            &mut preprocess,
+            "orientation_train",
+            source(self.orientation.train),
+        );
+        put(
+            &mut preprocess,
+            "orientation_test",
+            source(self.orientation.test),
+        );
+        put(&mut preprocess, "train_step", Value::from(self.train_step));
+        let mut layer = Mapping::new();
+        put(&mut layer, "dataset", Value::Mapping(dataset));
+        put(&mut layer, "preprocess", Value::Mapping(preprocess));
+        Value::Mapping(layer)
+    }
+}
+
+/// Where `dataset.manifest: <reference>` points, for a grid in `grid_file`: a path (containing
+/// `/` or ending in `.yaml`) relative to the grid's folder, or a name looked up as
+/// `<grid folder>/../datasets/<name>.yaml`, then `./datasets/<name>.yaml`.
+pub fn find(reference: &str, grid_file: &Path) -> Result<PathBuf, String> {
+    let grid_folder = grid_file.parent().unwrap_or(Path::new(""));
+    let candidates: Vec<PathBuf> = if reference.contains('/') || reference.ends_with(".yaml") {
+        vec![grid_folder.join(reference)]
+    } else {
+        let file = format!("{reference}.yaml");
+        vec![
+            grid_folder.join("..").join("datasets").join(&file),
+            Path::new("datasets").join(&file),
+        ]
+    };
+    candidates
+        .iter()
+        .map(|c| normalise(c))
+        .find(|c| c.is_file())
+        .ok_or_else(|| {
+            let tried: Vec<String> = candidates
+                .iter()
+                .map(|c| normalise(c).display().to_string())
+                .collect();
+            format!(
+                "no dataset manifest {reference:?}; looked for {} (`ctin-exp data list` shows the manifests)",
+                tried.join(" and ")
+            )
+        })
+}
+
+/// The manifests in `folder` (`*.yaml`), sorted by file name, each parsed or with its error.
+pub fn list(folder: &Path) -> Vec<(PathBuf, Result<Manifest, SpecError>)> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(folder)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| {
+            let parsed = Manifest::load(&f);
+            (f, parsed)
+        })
+        .collect()
+}
+
+/// `a/b/../c/./d` → `a/c/d`, without touching the file system (the path may not exist yet, and
+/// a canonical absolute path would make run ids depend on where the project is checked out).
+pub fn normalise(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for component in path.components() {
+        match component {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                let can_pop = matches!(out.components().next_back(), Some(Component::Normal(_)));
+                if can_pop {
+                    out.pop();
+                } else {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    if out.as_os_str().is_empty() {
+        out.push(".");
+    }
+    out
+}
