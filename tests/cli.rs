@@ -204,7 +204,7 @@ fn synthetic_dataset_on_disk_inspects_and_trains_as_ronin() {
     assert!(inspect.status.success(), "{}", stderr(&inspect));
     let text = stdout(&inspect);
     assert!(
-        text.contains("format ronin, 12 folder(s)") && text.contains("subjects: s00, s01, s02"),
+        text.contains("format ronin, 12 recording(s)") && text.contains("subjects: s00, s01, s02"),
         "{text}"
     );
     assert!(text.contains("all checks passed"), "{text}");
@@ -245,7 +245,7 @@ base:
         stdout(&broken)
     );
     assert!(
-        stderr(&broken).contains("1 of 12 folder(s) failed"),
+        stderr(&broken).contains("1 of 12 recording(s) failed"),
         "{}",
         stderr(&broken)
     );

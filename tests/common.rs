@@ -10,10 +10,15 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     path
 }
 
-/// Runs the `ctin-exp` binary in `cwd`.
+/// Runs the `ctin-exp` binary in `cwd`, its dataset cache in the system's temporary folder (never
+/// the user's own cache).
 pub fn ctin_exp(cwd: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ctin-exp"))
         .args(args)
+        .env(
+            "XDG_CACHE_HOME",
+            std::env::temp_dir().join("ctin-exp-tests"),
+        )
         .current_dir(cwd)
         .output()
         .expect("run ctin-exp")

@@ -5,6 +5,7 @@ mod cli;
 mod common;
 mod data;
 mod loaders;
+mod manifests;
 mod metrics;
 mod plan;
 mod sched;

@@ -454,3 +454,220 @@ fn ridi_sequence_loads_by_column_name_and_refuses_broken_files() {
     let loaded = source::load(&spec).unwrap();
     assert_eq!(loaded.seen_subjects, vec!["dan"]);
 }
+
+/// The TUM-VI-free fixtures of OxIOD: `root/<group>/<dataN>/syn/imu1.csv + vi1.csv`.
+fn oxiod_spec(root: &Path) -> ctin_exp::spec::DatasetSpec {
+    let text = format!(
+        "name: o\nbase:\n  dataset: {{ format: oxiod, root: {:?}, min_segment_s: 1.0 }}\n  preprocess: {{ orientation_test: device }}\n",
+        root.display().to_string()
+    );
+    Grid::parse(Path::new("o.yaml"), text)
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset
+}
+
+fn worst_position_error(a: &Sequence, b: &Sequence) -> f64 {
+    a.position
+        .iter()
+        .zip(&b.position)
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn oxiod_recordings_round_trip_through_core_motion_conventions() {
+    use ctin_exp::data::oxiod;
+    let dir = tempfile::tempdir().unwrap();
+    let w = walk();
+    oxiod::write(&dir.path().join("handheld/data1"), &w).unwrap();
+    oxiod::write(&dir.path().join("multi users/user2"), &w).unwrap();
+    let loaded = source::load(&oxiod_spec(dir.path())).unwrap();
+    let names: Vec<(&str, &str, &str)> = loaded
+        .sequences
+        .iter()
+        .map(|s| (s.name.as_str(), s.subject.as_str(), s.attachment.as_str()))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ("handheld-data1_imu1", "handheld", "handheld"),
+            ("multi users-user2_imu1", "user2", "multi users")
+        ]
+    );
+    let s = &loaded.sequences[0];
+    assert_eq!(s.len(), w.len());
+    assert!(worst_position_error(s, &w) < 1e-6);
+    let worst_acc = s
+        .acc
+        .iter()
+        .zip(&w.acc)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(worst_acc < 1e-5, "specific force differs by {worst_acc}");
+    let device = s.orientation_device.as_ref().unwrap();
+    let worst_device = device
+        .iter()
+        .zip(w.orientation_device.as_ref().unwrap())
+        .map(|(a, b)| a.angle_to(b))
+        .fold(0.0, f64::max);
+    assert!(
+        worst_device < 1e-6,
+        "attitude differs by {worst_device} rad"
+    );
+}
+
+#[test]
+fn oxiod_refuses_broken_files_naming_file_field_and_line() {
+    use ctin_exp::data::oxiod;
+    let w = walk();
+    let error = |edit: &dyn Fn(&Path)| {
+        let dir = tempfile::tempdir().unwrap();
+        let folder = dir.path().join("pocket/data1");
+        oxiod::write(&folder, &w).unwrap();
+        edit(&folder.join("syn"));
+        oxiod::load(&folder.join("syn/imu1.csv"), "p", "pocket", "pocket")
+            .unwrap_err()
+            .to_string()
+    };
+    let rewrite = |file: &Path, f: &dyn Fn(usize, &str) -> String| {
+        let text = std::fs::read_to_string(file).unwrap();
+        let lines: Vec<String> = text.lines().enumerate().map(|(i, l)| f(i, l)).collect();
+        std::fs::write(file, lines.join("\n") + "\n").unwrap();
+    };
+    // Accelerations already in m/s² (×9.8 once more when read as g).
+    let e = error(&|syn| {
+        rewrite(&syn.join("imu1.csv"), &|_, l| {
+            let mut v: Vec<String> = l.split(',').map(str::to_string).collect();
+            for value in &mut v[7..13] {
+                *value = format!("{}", value.parse::<f64>().unwrap() * 9.80665);
+            }
+            v.join(",")
+        })
+    });
+    assert!(e.contains("imu1.csv: acc: mean |a|"), "{e}");
+    // Quaternions written w, x, y, z instead of x, y, z, w.
+    let e = error(&|syn| {
+        rewrite(&syn.join("vi1.csv"), &|_, l| {
+            let v: Vec<&str> = l.split(',').collect();
+            [&v[..5], &[v[8], v[5], v[6], v[7]]].concat().join(",")
+        })
+    });
+    assert!(
+        e.contains("vi1.csv: rotation:") && e.contains("x, y, z, w"),
+        "{e}"
+    );
+    // A row fewer in the Vicon file than in the IMU file.
+    let e = error(&|syn| {
+        let text = std::fs::read_to_string(syn.join("vi1.csv")).unwrap();
+        let kept: Vec<&str> = text.lines().skip(1).collect();
+        std::fs::write(syn.join("vi1.csv"), kept.join("\n") + "\n").unwrap();
+    });
+    assert!(
+        e.contains("vi1.csv: rows:") && e.contains("synchronised"),
+        "{e}"
+    );
+    // A damaged number and a truncated last line.
+    let e = error(&|syn| {
+        rewrite(&syn.join("imu1.csv"), &|i, l| {
+            if i == 41 {
+                l.replacen(',', ",x", 1)
+            } else {
+                l.to_string()
+            }
+        })
+    });
+    assert!(
+        e.contains("line 42, column 2") && e.contains("not a number"),
+        "{e}"
+    );
+    let e = error(&|syn| {
+        let text = std::fs::read_to_string(syn.join("imu1.csv")).unwrap();
+        std::fs::write(syn.join("imu1.csv"), &text[..text.len() - 40]).unwrap();
+    });
+    assert!(e.contains("columns; expected 16"), "{e}");
+}
+
+/// A 50 s walk of a perfect sensor (levelling IDOL's world frame is then exact to the walk's
+/// mean acceleration).
+fn ideal_walk() -> Sequence {
+    let text = "name: d\nbase:\n  dataset: { subjects: 1, seen_subjects: 1 }\n";
+    let spec = Grid::parse(Path::new("d.yaml"), text.into())
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset;
+    let mut subject = synthetic::subjects(&spec).remove(0);
+    subject.sensor = synthetic::SensorModel::ideal();
+    synthetic::walk(&subject, "w", 50.0, 100.0, 1)
+}
+
+#[test]
+fn idol_feather_files_load_with_the_world_frame_levelled() {
+    use ctin_exp::data::idol;
+    use nalgebra::{UnitQuaternion, Vector3};
+    let dir = tempfile::tempdir().unwrap();
+    let w = ideal_walk();
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2);
+    idol::write(&dir.path().join("building1/known/walk3.feather"), &w, tilt).unwrap();
+    let text = format!(
+        "name: i\nbase:\n  dataset: {{ format: idol, root: {:?} }}\n",
+        dir.path().display().to_string()
+    );
+    let spec = Grid::parse(Path::new("i.yaml"), text)
+        .unwrap()
+        .resolve(&[], 0)
+        .unwrap()
+        .dataset;
+    let loaded = source::load(&spec).unwrap();
+    let s = &loaded.sequences[0];
+    assert_eq!(
+        (s.name.as_str(), s.subject.as_str()),
+        ("building1-known-walk3", "building1")
+    );
+    assert!((s.rate_hz() - 100.0).abs() < 1e-6);
+    let worst = worst_position_error(s, &w);
+    assert!(worst < 0.1, "levelled positions depart by {worst} m");
+    let angle = s.orientation_truth[0].angle_to(&w.orientation_truth[0]);
+    assert!(angle < 0.005, "levelled orientation off by {angle} rad");
+}
+
+#[test]
+fn idol_refuses_files_arrow_cannot_read_or_that_lack_columns() {
+    use ctin_exp::data::idol;
+    use nalgebra::UnitQuaternion;
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("walk.feather");
+    idol::write(&file, &ideal_walk(), UnitQuaternion::identity()).unwrap();
+    assert!(idol::load(&file, "walk", "b").is_ok());
+    let bytes = std::fs::read(&file).unwrap();
+
+    let refusal = |file: &Path| match idol::load(file, "walk", "b") {
+        Ok(s) => panic!("a broken file loaded ({} samples)", s.len()),
+        Err(e) => e.to_string(),
+    };
+    // Rewritten in place: the reader must not see the file as it was before.
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let e = refusal(&file);
+    assert!(e.contains("walk.feather: feather:"), "{e}");
+    std::fs::write(&file, b"not arrow at all").unwrap();
+    let e = refusal(&file);
+    assert!(e.contains("walk.feather: feather:"), "{e}");
+
+    // A file whose column is renamed.
+    let renamed = String::from_utf8_lossy(&bytes).contains("processedPosZ");
+    assert!(renamed, "column names are stored as text in the schema");
+    // The schema is stored twice (after the magic and in the footer): rename it in both.
+    let patched: Vec<u8> = {
+        let needle = b"processedPosZ";
+        let mut out = bytes.clone();
+        while let Some(at) = out.windows(needle.len()).position(|w| w == needle) {
+            out[at + needle.len() - 1] = b'Q';
+        }
+        out
+    };
+    std::fs::write(&file, patched).unwrap();
+    let e = refusal(&file);
+    assert!(e.contains("processedPosZ: missing column"), "{e}");
+}

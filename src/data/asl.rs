@@ -193,6 +193,7 @@ pub fn load(
                 file: &gt_file,
                 truth: "quaternion",
                 device: "",
+                order: "w, x, y, z",
             };
             check_sequence(&imu_file, &sequence, origin)?;
             sequences.push(sequence);

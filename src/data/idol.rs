@@ -144,7 +144,8 @@ pub fn load(file: &Path, name: &str, subject: &str) -> Result<Sequence, DataErro
         .map(|(q, a)| (q * a) / a.norm().max(1e-9))
         .collect();
     let mean_up = unit_up.iter().sum::<Vector3<f64>>() / n.max(1) as f64;
-    if !(mean_up.norm() >= 0.8) {
+    // `is_nan` too: a NaN resultant (NaN in the file) is refused, not let through.
+    if mean_up.norm().is_nan() || mean_up.norm() < 0.8 {
         return Err(DataError::new(
             file,
             "orientW..orientZ",
@@ -177,6 +178,7 @@ pub fn load(file: &Path, name: &str, subject: &str) -> Result<Sequence, DataErro
         file,
         truth: "orientW..orientZ",
         device: "",
+        order: "w, x, y, z",
     };
     check_sequence(file, &sequence, origin)?;
     Ok(sequence)
@@ -212,14 +214,11 @@ pub fn write(file: &Path, sequence: &Sequence, tilt: UnitQuaternion<f64>) -> Res
     for axis in ["X", "Y", "Z"] {
         columns.push(Column::new(format!("iphoneMag{axis}").into(), vec![0.0; n]));
     }
-    let parts: [(&str, fn(&UnitQuaternion<f64>) -> f64); 4] = [
-        ("W", |q| q.w),
-        ("X", |q| q.i),
-        ("Y", |q| q.j),
-        ("Z", |q| q.k),
-    ];
-    for (axis, part) in parts {
-        let values: Vec<f64> = orientation.iter().map(part).collect();
+    for (k, axis) in ["W", "X", "Y", "Z"].iter().enumerate() {
+        let values: Vec<f64> = orientation
+            .iter()
+            .map(|q| [q.w, q.i, q.j, q.k][k])
+            .collect();
         columns.push(Column::new(format!("orient{axis}").into(), values));
     }
     for (k, axis) in ["X", "Y", "Z"].iter().enumerate() {

@@ -212,6 +212,7 @@ pub fn load(
         file: &vi_file,
         truth: "rotation",
         device: "roll, pitch, yaw",
+        order: "x, y, z, w",
     };
     check_sequence(imu_file, &sequence, origin)?;
     Ok(sequence)
@@ -229,10 +230,10 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
         .as_ref()
         .unwrap_or(&sequence.orientation_truth);
     let (mut imu, mut vi) = (String::new(), String::new());
-    for i in 0..sequence.len() {
-        let (roll, pitch, yaw) = attitude_angles(&device[i]);
+    for (i, attitude) in device.iter().enumerate() {
+        let (roll, pitch, yaw) = attitude_angles(attitude);
         // Gravity in the body frame (down, in g) and the rest of the specific force.
-        let down = device[i].inverse_transform_vector(&Vector3::new(0.0, 0.0, -1.0));
+        let down = attitude.inverse_transform_vector(&Vector3::new(0.0, 0.0, -1.0));
         let user = -sequence.acc[i] / STANDARD_GRAVITY - down;
         let w = sequence.gyro[i];
         let _ = writeln!(

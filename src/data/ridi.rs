@@ -117,6 +117,7 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
         file: &path,
         truth: "ori_w..ori_z",
         device: "rv_w..rv_z",
+        order: "w, x, y, z",
     };
     check_sequence(&path, &sequence, origin)?;
     Ok(sequence)

@@ -158,6 +158,7 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
         file: &path,
         truth: "pose/tango_ori",
         device: "synced/game_rv",
+        order: "w, x, y, z",
     };
     check_sequence(&path, &sequence, origin)?;
     Ok(sequence)

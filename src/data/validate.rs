@@ -165,6 +165,8 @@ pub struct OrientationOrigin<'a> {
     pub truth: &'a str,
     /// Field of the device estimate, e.g. `synced/game_rv` (unused where there is none).
     pub device: &'a str,
+    /// The quaternion component order the file stores, for the message if the check fails.
+    pub order: &'a str,
 }
 
 pub fn check_sequence(
@@ -192,7 +194,7 @@ pub fn check_sequence(
     check_finite(file, "gyro", &sequence.gyro)?;
     check_acceleration_units(file, "acc", &sequence.acc)?;
     check_finite(file, "position", &sequence.position)?;
-    let order = "w, x, y, z";
+    let order = origin.order;
     check_gravity_alignment(
         origin.file,
         origin.truth,
