@@ -1,0 +1,228 @@
+//! The benchmark suite (`cargo bench --bench suite`): figures measured on this machine, never
+//! asserted in tests (it is shared and noisy). Prints a table and writes
+//! `reports/bench/data.json`.
+//!
+//! `data`: decoding and windowing a 10-minute 200 Hz walk in every on-disk format: the time to
+//! load and validate it, to rotate it into the navigation frame (both frame rotations), and to
+//! build every training window of one epoch (window 200, step 10) as model input batches.
+
+use ctin_exp::data::windows::{self, TargetKind};
+use ctin_exp::data::{Sequence, idol, oxiod, ronin, source, synthetic};
+use ctin_exp::spec::{DatasetFormat, FrameRotation, Grid, OrientationSource};
+use std::path::Path;
+use std::time::Instant;
+
+/// Median wall time of `repeats` calls, in milliseconds.
+fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
+    let mut times: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let started = Instant::now();
+            f();
+            started.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn ten_minute_walk() -> Sequence {
+    let text = "name: bench\nbase:\n  dataset: { subjects: 1, seen_subjects: 1 }\n";
+    let spec = Grid::parse(Path::new("bench.yaml"), text.into())
+        .expect("bench grid")
+        .resolve(&[], 0)
+        .expect("bench spec")
+        .dataset;
+    let subject = synthetic::subjects(&spec).remove(0);
+    synthetic::walk(&subject, "s00_w0", 600.0, 200.0, 7)
+}
+
+/// Writes `walk` under `root` in `format`; returns the dataset root to load.
+fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::path::PathBuf {
+    let dir = root.join(format.name());
+    match format {
+        DatasetFormat::Ronin => ronin::write(&dir.join("s00_w0"), walk).expect("write RoNIN"),
+        DatasetFormat::Oxiod => {
+            oxiod::write(&dir.join("handheld/data1"), walk).expect("write OxIOD")
+        }
+        DatasetFormat::Idol => idol::write(
+            &dir.join("building1/known/s00_w0.feather"),
+            walk,
+            nalgebra::UnitQuaternion::identity(),
+        )
+        .expect("write IDOL"),
+        DatasetFormat::Ridi => {
+            // RIDI's columns by name: time (ns), gyro, acce, pos, ori (truth), rv (device).
+            let folder = dir.join("s00_handheld1/processed");
+            std::fs::create_dir_all(&folder).expect("create RIDI folder");
+            let mut text = String::from(
+                ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
+            );
+            let device = walk
+                .orientation_device
+                .as_ref()
+                .expect("synthetic has a device estimate");
+            for i in 0..walk.len() {
+                let (g, a, p) = (walk.gyro[i], walk.acc[i], walk.position[i]);
+                let (q, r) = (walk.orientation_truth[i], device[i]);
+                text.push_str(&format!(
+                    "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                    (walk.times[i] * 1e9).round() as i64,
+                    g.x,
+                    g.y,
+                    g.z,
+                    a.x,
+                    a.y,
+                    a.z,
+                    p.x,
+                    p.y,
+                    p.z,
+                    q.w,
+                    q.i,
+                    q.j,
+                    q.k,
+                    r.w,
+                    r.i,
+                    r.j,
+                    r.k
+                ));
+            }
+            std::fs::write(folder.join("data.csv"), text).expect("write RIDI");
+        }
+        _ => unreachable!("no writer benchmarked for {}", format.name()),
+    }
+    dir
+}
+
+fn main() {
+    let walk = ten_minute_walk();
+    let scratch = std::env::temp_dir().join(format!("ctin-exp-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let mut rows = Vec::new();
+    println!(
+        "data: one {:.0} s walk at {:.0} Hz ({} samples); median of 5 (ms)",
+        walk.duration_s(),
+        walk.rate_hz(),
+        walk.len()
+    );
+    println!(
+        "  {:<8} {:>10} {:>12} {:>14} {:>16} {:>14}",
+        "format", "file MiB", "decode", "rotate", "epoch windows", "total"
+    );
+    for format in [
+        DatasetFormat::Ronin,
+        DatasetFormat::Ridi,
+        DatasetFormat::Oxiod,
+        DatasetFormat::Idol,
+    ] {
+        let root = write_dataset(&scratch, format, &walk);
+        let bytes: u64 = walkdir(&root);
+        let recordings = source::discover(&root, format).expect("discover");
+        let rules = ctin_exp::data::asl::SegmentRules {
+            max_gap_s: 0.25,
+            min_segment_s: 20.0,
+        };
+        let mut loaded = Vec::new();
+        let decode = median_ms(5, || {
+            loaded = source::load_recording(&recordings[0], format, "s00", rules).expect("decode");
+        });
+        let sequence = &loaded[0];
+        let mut prepared = None;
+        let rotate = median_ms(5, || {
+            prepared = Some(
+                windows::prepare(
+                    sequence,
+                    OrientationSource::GroundTruth,
+                    20.0,
+                    FrameRotation::PerSample,
+                    None,
+                )
+                .expect("prepare"),
+            );
+        });
+        let prepared = vec![prepared.expect("prepared")];
+        let refs = windows::strided_windows(&prepared, 200, 10);
+        let batches = median_ms(5, || {
+            for chunk in refs.chunks(64) {
+                std::hint::black_box(windows::make_batch(
+                    &prepared,
+                    chunk,
+                    200,
+                    TargetKind::PerSample,
+                    None,
+                ));
+            }
+        });
+        let total = decode + rotate + batches;
+        println!(
+            "  {:<8} {:>10.1} {:>12.1} {:>14.1} {:>16.1} {:>14.1}",
+            format.name(),
+            bytes as f64 / (1024.0 * 1024.0),
+            decode,
+            rotate,
+            batches,
+            total
+        );
+        rows.push(serde_json::json!({
+            "format": format.name(), "file_bytes": bytes, "samples": sequence.len(),
+            "decode_ms": decode, "rotate_ms": rotate, "epoch_windows_ms": batches,
+            "windows": refs.len(), "total_ms": total,
+        }));
+    }
+    let window_start = {
+        let mut prepared = None;
+        let ms = median_ms(5, || {
+            prepared = Some(
+                windows::prepare(
+                    &walk,
+                    OrientationSource::Device,
+                    20.0,
+                    FrameRotation::WindowStart,
+                    None,
+                )
+                .expect("prepare"),
+            );
+        });
+        let prepared = vec![prepared.expect("prepared")];
+        let refs = windows::strided_windows(&prepared, 200, 10);
+        let batches = median_ms(5, || {
+            for chunk in refs.chunks(64) {
+                std::hint::black_box(windows::make_batch(
+                    &prepared,
+                    chunk,
+                    200,
+                    TargetKind::PerSample,
+                    None,
+                ));
+            }
+        });
+        println!("  window_start rotation: prepare {ms:.1} ms, epoch windows {batches:.1} ms");
+        serde_json::json!({ "prepare_ms": ms, "epoch_windows_ms": batches })
+    };
+    let _ = std::fs::remove_dir_all(&scratch);
+    let report = serde_json::json!({ "data": rows, "window_start": window_start });
+    let out = Path::new("reports/bench");
+    std::fs::create_dir_all(out).expect("create reports/bench");
+    std::fs::write(
+        out.join("data.json"),
+        serde_json::to_string_pretty(&report).expect("json"),
+    )
+    .expect("write reports/bench/data.json");
+    println!("wrote reports/bench/data.json");
+}
+
+/// Total size of the files under `dir`.
+fn walkdir(dir: &Path) -> u64 {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .filter_map(Result::ok)
+        .map(|e| {
+            let p = e.path();
+            if p.is_dir() {
+                walkdir(&p)
+            } else {
+                e.metadata().map(|m| m.len()).unwrap_or(0)
+            }
+        })
+        .sum()
+}
