@@ -61,9 +61,9 @@ fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::pa
                 .orientation_device
                 .as_ref()
                 .expect("synthetic has a device estimate");
-            for i in 0..walk.len() {
+            for (i, r) in device.iter().enumerate() {
                 let (g, a, p) = (walk.gyro[i], walk.acc[i], walk.position[i]);
-                let (q, r) = (walk.orientation_truth[i], device[i]);
+                let q = walk.orientation_truth[i];
                 text.push_str(&format!(
                     "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                     (walk.times[i] * 1e9).round() as i64,
