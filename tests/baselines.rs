@@ -29,11 +29,15 @@ fn times(seconds: f64) -> Vec<f64> {
         .collect()
 }
 
-/// A phone held level, facing `heading`, while its carrier walks straight at `speed` with
+/// A phone held level, facing `heading`, while its carrier walks straight at 1.2 m/s with
 /// `step_hz` steps per second: |a| bounces once per step, the orientation is constant.
 fn straight_walk(seconds: f64, step_hz: f64, heading: f64) -> Sequence {
+    walk_at(seconds, step_hz, heading, 1.2)
+}
+
+/// [`straight_walk`] at `speed` m/s.
+fn walk_at(seconds: f64, step_hz: f64, heading: f64, speed: f64) -> Sequence {
     let t = times(seconds);
-    let speed = 1.2;
     let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading);
     let forward = Vector3::new(heading.cos(), heading.sin(), 0.0);
     let bounce = 0.03;
@@ -260,4 +264,61 @@ fn on_the_synthetic_source_sins_drifts_badly_pdr_is_roughly_right_and_ridi_learn
     assert!(ate["sins"] > 3.0 * ate["pdr"], "{ate:?}");
     assert!(ate["pdr"] < 10.0, "{ate:?}");
     assert!(ate["ridi"] < ate["pdr"], "{ate:?}");
+}
+
+#[test]
+fn ridi_learns_speed_in_the_heading_frame_and_keeps_still_devices_still() {
+    use ctin_exp::baselines::ridi::{Oriented, Ridi};
+    let s = spec("");
+    // Training: straight walks at four speeds (cadence rising with speed, 0.6 m per step) in
+    // four headings, and devices standing still.
+    let mut train: Vec<Sequence> = Vec::new();
+    for (k, speed) in [0.8, 1.0, 1.2, 1.4].into_iter().enumerate() {
+        for heading in [0.0, 1.5, 3.0, 4.5] {
+            train.push(walk_at(30.0, speed / 0.6, heading + 0.2 * k as f64, speed));
+        }
+    }
+    for rate in [0.0, 0.4, 0.8, -0.5] {
+        train.push(turning_in_place(30.0, rate));
+    }
+    let oriented: Vec<Oriented> = train
+        .iter()
+        .map(|q| Oriented::new(q, &q.orientation_truth))
+        .collect();
+    let model = Ridi::train(&s.baseline.ridi, &oriented, 200, 10, 1).unwrap();
+    let track = |walk: &Sequence| {
+        let input = Oriented::new(walk, &walk.orientation_truth);
+        let starts = ctin_exp::data::windows::evaluation_starts(walk.len(), 200, 10);
+        let per_window = model.predict(&input, &starts, 200);
+        let velocity = ctin_exp::data::windows::stitch_window_predictions(
+            &walk.times,
+            &starts,
+            200,
+            &per_window,
+        );
+        ctin_exp::eval::integrate_velocity(&walk.times, &velocity, walk.positions_xy()[0])
+    };
+
+    // A constant-velocity walk in a heading and at a speed it never saw.
+    let walk = walk_at(20.0, 1.1 / 0.6, 2.2, 1.1);
+    let truth = walk.positions_xy();
+    let end = *track(&walk).last().unwrap();
+    let true_end = *truth.last().unwrap();
+    let travelled = distance(true_end, truth[0]);
+    assert!(
+        distance(end, true_end) < 0.1 * travelled,
+        "ends {} m from the truth after {travelled} m",
+        distance(end, true_end)
+    );
+    // Standing still, and turning in place at a rate it never saw: no walk.
+    for still in [turning_in_place(20.0, 0.0), turning_in_place(20.0, 0.6)] {
+        let end = *track(&still).last().unwrap();
+        let moved = distance(end, still.positions_xy()[0]);
+        assert!(
+            moved < 1.0,
+            "{} at {} rad/s: moved {moved} m standing still",
+            still.name,
+            still.gyro[0].z
+        );
+    }
 }

@@ -180,6 +180,40 @@ fn real_training_end_to_end() {
 }
 
 #[test]
+fn baselines_run_from_a_grid_and_their_trajectories_reach_the_report_beside_a_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(
+        dir.path(),
+        "b.yaml",
+        &TINY_GRID.replace("name: tiny", "name: b").replace(
+            "model.name: [r_resnet, r_tcn]",
+            "model.name: [sins, pdr, ridi, r_tcn]",
+        ),
+    );
+    let output = ctin_exp(dir.path(), &["run", grid.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert_eq!(stderr(&output).matches(": completed in").count(), 4);
+    let report = dir.path().join("reports/b");
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    for variant in ["sins", "pdr", "ridi", "r_tcn"] {
+        assert!(
+            html.contains(&format!("model.name={variant}")),
+            "{variant} missing"
+        );
+    }
+    for file in ["trajectory_seen_1.svg", "trajectory_unseen_1.svg"] {
+        assert!(html.contains(file), "{file} not in the report");
+        let svg = std::fs::read_to_string(report.join(file)).unwrap();
+        assert!(
+            svg.contains("ground truth")
+                && svg.contains("model.name=sins")
+                && svg.contains("model.name=r_tcn"),
+            "{file} lacks a series"
+        );
+    }
+}
+
+#[test]
 fn synthetic_dataset_on_disk_inspects_and_trains_as_ronin() {
     let dir = tempfile::tempdir().unwrap();
     let source = "name: synth\nbase:\n  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 4, duration_s: 30.0 }\n";

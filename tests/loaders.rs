@@ -357,46 +357,14 @@ fn tumvi_loads_in_both_layouts_with_the_same_trajectories() {
 
 /// Writes `walk` in the RIDI layout under `root/name/processed/data.csv`, with a pandas index
 /// column, the columns RIDI has, and `edit` applied to the text.
+/// Writes `walk` as a RIDI sequence folder `root/name`, its CSV text passed through `edit`.
 fn write_ridi(root: &Path, name: &str, walk: &Sequence, edit: impl Fn(&mut String)) -> PathBuf {
     let folder = root.join(name);
-    std::fs::create_dir_all(folder.join("processed")).unwrap();
-    let mut text = String::from(
-        ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,linacce_x,linacce_y,linacce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
-    );
-    let device = walk.orientation_device.as_ref().unwrap();
-    for (i, r) in device.iter().enumerate() {
-        let (g, a, p, q) = (
-            walk.gyro[i],
-            walk.acc[i],
-            walk.position[i],
-            walk.orientation_truth[i],
-        );
-        writeln!(
-            text,
-            "{i},{},{},{},{},{},{},{},0,0,0,{},{},{},{},{},{},{},{},{},{},{}",
-            ns(walk.times[i]),
-            g.x,
-            g.y,
-            g.z,
-            a.x,
-            a.y,
-            a.z,
-            p.x,
-            p.y,
-            p.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k,
-            r.w,
-            r.i,
-            r.j,
-            r.k
-        )
-        .unwrap();
-    }
+    ctin_exp::data::ridi::write(&folder, walk).unwrap();
+    let file = ctin_exp::data::ridi::data_file(&folder);
+    let mut text = std::fs::read_to_string(&file).unwrap();
     edit(&mut text);
-    std::fs::write(folder.join("processed/data.csv"), text).unwrap();
+    std::fs::write(&file, text).unwrap();
     folder
 }
 

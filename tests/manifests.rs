@@ -86,19 +86,24 @@ fn manifests_are_a_layer_under_the_base_and_can_be_an_axis() {
     );
 }
 
-#[test]
-fn a_missing_or_broken_manifest_is_refused_with_file_and_position() {
-    let dir = project();
-    let grid = write(
-        &dir.path().join("experiments"),
-        "g.yaml",
-        "name: g\nbase:\n  dataset:\n    manifest: nowhere\n",
-    );
-    let e = Grid::load(&grid)
+/// The error of resolving the grid `text`, written as `experiments/<name>` of `project`.
+fn resolve_error(project: &Path, name: &str, text: &str) -> String {
+    let grid = write(&project.join("experiments"), name, text);
+    Grid::load(&grid)
         .unwrap()
         .resolve(&[], 0)
         .unwrap_err()
-        .to_string();
+        .to_string()
+}
+
+#[test]
+fn a_missing_or_broken_manifest_is_refused_with_file_and_position() {
+    let dir = project();
+    let e = resolve_error(
+        dir.path(),
+        "g.yaml",
+        "name: g\nbase:\n  dataset:\n    manifest: nowhere\n",
+    );
     assert!(
         e.contains("g.yaml:4:") && e.contains("dataset.manifest"),
         "{e}"
@@ -113,16 +118,11 @@ fn a_missing_or_broken_manifest_is_refused_with_file_and_position() {
         "bad.yaml",
         "name: bad\nformat: ronin\nroot: x\norientation: { train: ground_truth, test: sideways }\ntrain_step: 10\n",
     );
-    let grid = write(
-        &dir.path().join("experiments"),
+    let e = resolve_error(
+        dir.path(),
         "b.yaml",
         "name: b\nbase:\n  dataset: { manifest: bad }\n",
     );
-    let e = Grid::load(&grid)
-        .unwrap()
-        .resolve(&[], 0)
-        .unwrap_err()
-        .to_string();
     assert!(
         e.contains("datasets/bad.yaml:4:") && e.contains("orientation.test"),
         "{e}"
@@ -130,13 +130,18 @@ fn a_missing_or_broken_manifest_is_refused_with_file_and_position() {
     assert!(e.contains("sideways"), "{e}");
 }
 
-#[test]
-fn a_manifests_rate_and_subjects_are_checked_against_the_files() {
-    let mut spec = Grid::load(Path::new("experiments/tumvi.yaml"))
+/// The dataset of `experiments/tumvi.yaml` (the TUM-VI manifest), resolved.
+fn tumvi_dataset() -> ctin_exp::spec::DatasetSpec {
+    Grid::load(Path::new("experiments/tumvi.yaml"))
         .unwrap()
         .resolve(&[0], 1)
         .unwrap()
-        .dataset;
+        .dataset
+}
+
+#[test]
+fn a_manifests_rate_and_subjects_are_checked_against_the_files() {
+    let mut spec = tumvi_dataset();
     spec.expected_rate_hz = Some(100.0);
     let e = source::load(&spec).unwrap_err().to_string();
     assert!(
@@ -213,11 +218,7 @@ fn the_cache_decodes_once_shares_in_memory_and_survives_processes_and_corruption
 #[test]
 fn nothing_is_cached_for_a_dataset_that_fails_its_checks() {
     let dir = tempfile::tempdir().unwrap();
-    let mut spec = Grid::load(Path::new("experiments/tumvi.yaml"))
-        .unwrap()
-        .resolve(&[0], 1)
-        .unwrap()
-        .dataset;
+    let mut spec = tumvi_dataset();
     spec.expected_subjects = Some(vec!["room9".into()]);
     let cache_dir = dir.path().join("cache");
     assert!(

@@ -37,7 +37,7 @@ fn forward_shape(kind: ModelKind, window: usize) -> [usize; 3] {
         preset: SizePreset::Tiny,
         dropout: None,
     };
-    let network = Network::init(&spec, window, &device);
+    let network = Network::init(&spec, window, 0, &device);
     let input = Tensor::<3>::from_data(
         TensorData::new(vec![0.1f32; 3 * 6 * window], [3, 6, window]),
         &device,

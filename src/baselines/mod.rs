@@ -10,7 +10,7 @@ use crate::data::windows::{evaluation_starts, select_orientation, stitch_window_
 use crate::data::{DatasetSplits, Sequence, TestGroup};
 use crate::eval::{MetricsSpec, compute_metrics, integrate_velocity};
 use crate::spec::{ModelKind, RunSpec};
-use crate::store::SequenceResult;
+use crate::store::{SequenceResult, SequenceTrajectory};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::time::Instant;
 
@@ -59,9 +59,11 @@ pub fn velocity_of(times: &[f64], positions: &[[f64; 2]]) -> Vec<[f64; 2]> {
     velocity
 }
 
-/// What a baseline run produced: per test sequence results, and how long fitting took (RIDI).
+/// What a baseline run produced: per test sequence results and trajectories, and how long
+/// fitting took (RIDI).
 pub struct BaselineOutcome {
     pub sequences: Vec<SequenceResult>,
+    pub trajectories: Vec<SequenceTrajectory>,
     pub fit_seconds: f64,
 }
 
@@ -92,7 +94,7 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
         _ => None,
     };
     let fit_seconds = started.elapsed().as_secs_f64();
-    let sequences = splits
+    let (sequences, trajectories) = splits
         .test
         .iter()
         .map(|(group, sequence)| {
@@ -103,9 +105,12 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
             let inference_s = begun.elapsed().as_secs_f64();
             Ok(result(&metrics, *group, sequence, &positions, inference_s))
         })
-        .collect::<Result<Vec<_>, String>>()?;
+        .collect::<Result<Vec<_>, String>>()?
+        .into_iter()
+        .unzip();
     Ok(BaselineOutcome {
         sequences,
+        trajectories,
         fit_seconds,
     })
 }
@@ -171,9 +176,12 @@ fn result(
     sequence: &Sequence,
     positions: &[[f64; 2]],
     inference_s: f64,
-) -> SequenceResult {
+) -> (SequenceResult, SequenceTrajectory) {
     let velocity = velocity_of(&sequence.times, positions);
-    SequenceResult {
+    let truth = sequence.positions_xy();
+    let trajectory =
+        SequenceTrajectory::thinned(&sequence.name, group, &sequence.times, positions, &truth);
+    let result = SequenceResult {
         sequence: sequence.name.clone(),
         subject: sequence.subject.clone(),
         attachment: sequence.attachment.clone(),
@@ -182,10 +190,11 @@ fn result(
             metrics,
             &sequence.times,
             positions,
-            &sequence.positions_xy(),
+            &truth,
             &velocity,
             &sequence.velocity_xy(),
         ),
         inference_s,
-    }
+    };
+    (result, trajectory)
 }

@@ -36,22 +36,10 @@ const COLUMNS: [&str; 14] = [
 
 /// Every `*.feather` file under `root` (any depth), sorted.
 pub fn recordings(root: &Path) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for path in entries.filter_map(|e| e.ok().map(|e| e.path())) {
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "feather") {
-                found.push(path);
-            }
-        }
-    }
-    found.sort();
-    found
+    super::files::files_under(root)
+        .into_iter()
+        .filter(|path| path.extension().is_some_and(|e| e == "feather"))
+        .collect()
 }
 
 /// The sequence name of a Feather file: its path under `root` without the extension, folders

@@ -4,6 +4,7 @@
 
 pub mod asl;
 pub mod cache;
+pub mod files;
 pub mod idol;
 pub mod oxiod;
 pub mod ridi;

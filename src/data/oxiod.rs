@@ -39,24 +39,16 @@ pub fn vicon_file(imu_file: &Path) -> Option<PathBuf> {
 
 /// Every `imuK.csv` under `root` (any depth) whose `viK.csv` exists, sorted.
 pub fn recordings(root: &Path) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for path in entries.filter_map(|e| e.ok().map(|e| e.path())) {
-            if path.is_dir() {
-                stack.push(path);
-            } else if dir.file_name().is_some_and(|n| n == "syn")
-                && vicon_file(&path).is_some_and(|vi| vi.is_file())
-            {
-                found.push(path);
-            }
-        }
-    }
-    found.sort();
-    found
+    super::files::files_under(root)
+        .into_iter()
+        .filter(|path| {
+            let in_syn = path
+                .parent()
+                .and_then(Path::file_name)
+                .is_some_and(|n| n == "syn");
+            in_syn && vicon_file(path).is_some_and(|vi| vi.is_file())
+        })
+        .collect()
 }
 
 /// The sequence name of an `imuK.csv`: the folders between `root` and `syn`, joined by `-`, then

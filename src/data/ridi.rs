@@ -122,3 +122,35 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     check_sequence(&path, &sequence, origin)?;
     Ok(sequence)
 }
+
+/// Writes `sequence` as `folder/processed/data.csv` (for fixtures and benchmarks): the columns
+/// this loader reads plus `linacce_*` as zeros, times in ns, the device estimate as `rv_*`.
+pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let path = data_file(folder);
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    let mut text = String::from(
+        ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,linacce_x,linacce_y,linacce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
+    );
+    let device = sequence
+        .orientation_device
+        .as_ref()
+        .unwrap_or(&sequence.orientation_truth);
+    for (i, r) in device.iter().enumerate() {
+        let (g, a, p, q) = (
+            sequence.gyro[i],
+            sequence.acc[i],
+            sequence.position[i],
+            sequence.orientation_truth[i],
+        );
+        let nanoseconds = (sequence.times[i] * 1e9).round() as i64;
+        let _ = writeln!(
+            text,
+            "{i},{nanoseconds},{},{},{},{},{},{},0,0,0,{},{},{},{},{},{},{},{},{},{},{}",
+            g.x, g.y, g.z, a.x, a.y, a.z, p.x, p.y, p.z, q.w, q.i, q.j, q.k, r.w, r.i, r.j, r.k
+        );
+    }
+    std::fs::write(path, text)
+}

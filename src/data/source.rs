@@ -193,24 +193,7 @@ fn files_of(recording: &Recording, format: DatasetFormat) -> Vec<PathBuf> {
             oxiod::vicon_file(&recording.path).unwrap_or_default(),
         ],
         DatasetFormat::Idol => vec![recording.path.clone()],
-        _ => {
-            let mut files = Vec::new();
-            let mut stack = vec![recording.path.clone()];
-            while let Some(dir) = stack.pop() {
-                for path in std::fs::read_dir(&dir)
-                    .into_iter()
-                    .flatten()
-                    .filter_map(|e| e.ok().map(|e| e.path()))
-                {
-                    if path.is_dir() {
-                        stack.push(path);
-                    } else {
-                        files.push(path);
-                    }
-                }
-            }
-            files
-        }
+        _ => super::files::files_under(&recording.path),
     }
 }
 

@@ -13,8 +13,9 @@ pub use dropout::Noise;
 
 use crate::data::windows::{CHANNELS, TargetKind};
 use crate::spec::{ModelKind, ModelSpec};
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::{Device, Tensor};
+use std::sync::Mutex;
 
 /// Any of the architectures, behind one type so the training loop is written once.
 // A handful of these exist per run, so the variants' size difference costs nothing; boxing would
@@ -26,9 +27,35 @@ pub enum Network {
     Tcn(tcn::Tcn),
 }
 
+/// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
+/// it and materialising every parameter under this lock makes a network's initial weights a
+/// function of its seed alone, even with other networks initialising beside it. Every network
+/// is built through [`Network::init`], so nothing draws from the generator outside the lock.
+static INIT_LOCK: Mutex<()> = Mutex::new(());
+
+/// Forces lazily initialised parameters to be drawn now (under [`INIT_LOCK`]).
+struct Materialize;
+
+impl ModuleVisitor for Materialize {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
 impl Network {
-    /// Builds the network a run spec names, for windows of `window` samples.
-    pub fn init(spec: &ModelSpec, window: usize, device: &Device) -> Network {
+    /// Builds the network a run spec names, for windows of `window` samples, its initial weights
+    /// drawn from `seed` alone.
+    pub fn init(spec: &ModelSpec, window: usize, seed: u64, device: &Device) -> Network {
+        let _guard = INIT_LOCK
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        Device::flex().seed(seed);
+        let network = Self::build(spec, window, device);
+        network.visit(&mut Materialize);
+        network
+    }
+
+    fn build(spec: &ModelSpec, window: usize, device: &Device) -> Network {
         match spec.name {
             ModelKind::RResnet => {
                 let config = resnet1d::ResNet1dConfig::preset(spec.preset, window, spec.dropout);

@@ -139,6 +139,7 @@ pub fn render_report(
             svg,
         });
     }
+    figures.extend(trajectory_figures(store, &records)?);
 
     let context = ReportContext {
         title: format!("ctin-exp report: {}", plan.grid_name),
@@ -190,6 +191,65 @@ pub fn render_report(
         runs_planned: plan.runs.len(),
         runs_committed: records.len(),
     })
+}
+
+/// Test sequences per group drawn as trajectory overlays.
+const TRAJECTORIES_PER_GROUP: usize = 2;
+
+/// Overlays of every variant's trajectory (its lowest seed's run) on the ground truth, for the
+/// first test sequences of each group. Runs without stored trajectories are left out.
+fn trajectory_figures(
+    store: &ResultsDir,
+    records: &[RunRecord],
+) -> Result<Vec<Figure>, ReportError> {
+    use crate::store::SequenceTrajectory;
+    use std::collections::BTreeMap;
+    // variant → (seed, trajectories) of its lowest seed with trajectories.
+    let mut chosen: BTreeMap<String, (u64, Vec<SequenceTrajectory>)> = BTreeMap::new();
+    for record in records.iter().filter(|r| r.status == RunStatus::Completed) {
+        let variant = crate::plan::variant_label(&record.axes);
+        if chosen
+            .get(&variant)
+            .is_some_and(|(seed, _)| *seed <= record.seed)
+        {
+            continue;
+        }
+        if let Some(file) = store.read_trajectories(&record.run_id)? {
+            chosen.insert(variant, (record.seed, file.sequences));
+        }
+    }
+    let mut figures = Vec::new();
+    for group in [crate::data::TestGroup::Seen, crate::data::TestGroup::Unseen] {
+        let names: BTreeSet<&str> = chosen
+            .values()
+            .flat_map(|(_, sequences)| sequences.iter())
+            .filter(|s| s.group == group)
+            .map(|s| s.sequence.as_str())
+            .collect();
+        for (k, name) in names.into_iter().take(TRAJECTORIES_PER_GROUP).enumerate() {
+            let mut truth: Option<&[[f64; 2]]> = None;
+            let mut series = Vec::new();
+            for (variant, (_, sequences)) in &chosen {
+                if let Some(s) = sequences.iter().find(|s| s.sequence == name) {
+                    truth.get_or_insert(&s.truth);
+                    series.push((variant.clone(), s.predicted.clone()));
+                }
+            }
+            let title = format!("Trajectories of {name} ({} test subject)", group.name());
+            let svg = plots::trajectory_svg(&title, truth.unwrap_or_default(), &series).map_err(
+                |message| ReportError::Figure {
+                    name: title.clone(),
+                    message,
+                },
+            )?;
+            figures.push(Figure {
+                title,
+                file: format!("trajectory_{}_{}.svg", group.name(), k + 1),
+                svg,
+            });
+        }
+    }
+    Ok(figures)
 }
 
 fn render_template(

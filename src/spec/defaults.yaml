@@ -159,9 +159,9 @@ baseline:
     # (kernel ridge regression on them scales to every training window; exact SVR does not).
     features: 512
     # RBF kernel bandwidth, in units of the standardised feature vector's norm.
-    bandwidth: 1.0
+    bandwidth: 0.5
     # Ridge penalty of the least-squares fit.
-    ridge: 0.001
+    ridge: 0.0001
     # Training windows used at most (drawn evenly from the train split).
     max_train_windows: 20000
     # One regressor per device attachment where the dataset labels attachments (RIDI), plus a

@@ -18,7 +18,9 @@
 pub mod atomic;
 pub mod record;
 
-pub use record::{RunRecord, RunStatus, SequenceResult};
+pub use record::{
+    RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S, TrajectoryFile,
+};
 
 use crate::plan::{Plan, RunId};
 use atomic::{write_atomic, write_new_atomic};
@@ -241,6 +243,37 @@ impl ResultsDir {
             Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
             Err(e) => Err(StoreError::Io {
                 action: "remove",
+                path,
+                source: e,
+            }),
+        }
+    }
+
+    pub fn trajectories_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("trajectories.json")
+    }
+
+    /// Writes a run's evaluated trajectories (atomically; before its result is committed).
+    pub fn write_trajectories(&self, id: &RunId, file: &TrajectoryFile) -> Result<(), StoreError> {
+        let bytes = serde_json::to_vec(file).expect("trajectories always serialise");
+        write_atomic(&self.trajectories_path(id), &bytes)
+    }
+
+    /// A run's trajectories, or `None` if it has none (mock, failed or older runs).
+    pub fn read_trajectories(&self, id: &RunId) -> Result<Option<TrajectoryFile>, StoreError> {
+        let path = self.trajectories_path(id);
+        match fs::read(&path) {
+            Ok(bytes) => {
+                serde_json::from_slice(&bytes)
+                    .map(Some)
+                    .map_err(|e| StoreError::Corrupt {
+                        path,
+                        message: e.to_string(),
+                    })
+            }
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(StoreError::Io {
+                action: "read",
                 path,
                 source: e,
             }),

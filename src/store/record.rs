@@ -91,3 +91,57 @@ impl RunRecord {
         }
     }
 }
+
+/// The evaluated trajectories of one run, `runs/<id>/trajectories.json`, written before the
+/// run's `result.json` (so a committed result has them), for the report's overlay figures.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrajectoryFile {
+    pub sequences: Vec<SequenceTrajectory>,
+}
+
+/// One test sequence's predicted and ground-truth 2-D trajectory, thinned to
+/// [`TRAJECTORY_STEP_S`] (enough for a figure; a full-rate copy would be as large as the data).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SequenceTrajectory {
+    pub sequence: String,
+    pub group: TestGroup,
+    pub times: Vec<f64>,
+    pub predicted: Vec<[f64; 2]>,
+    pub truth: Vec<[f64; 2]>,
+}
+
+/// Seconds between the kept samples of a stored trajectory.
+pub const TRAJECTORY_STEP_S: f64 = 0.2;
+
+impl SequenceTrajectory {
+    /// Keeps one sample every [`TRAJECTORY_STEP_S`] and the last one.
+    pub fn thinned(
+        sequence: &str,
+        group: TestGroup,
+        times: &[f64],
+        predicted: &[[f64; 2]],
+        truth: &[[f64; 2]],
+    ) -> SequenceTrajectory {
+        let mut keep = Vec::new();
+        let mut next = f64::NEG_INFINITY;
+        for (i, &t) in times.iter().enumerate() {
+            if t >= next {
+                keep.push(i);
+                next = t + TRAJECTORY_STEP_S;
+            }
+        }
+        if let (Some(&last), n) = (keep.last(), times.len())
+            && n > 0
+            && last != n - 1
+        {
+            keep.push(n - 1);
+        }
+        SequenceTrajectory {
+            sequence: sequence.to_string(),
+            group,
+            times: keep.iter().map(|&i| times[i]).collect(),
+            predicted: keep.iter().map(|&i| predicted[i]).collect(),
+            truth: keep.iter().map(|&i| truth[i]).collect(),
+        }
+    }
+}

@@ -4,7 +4,7 @@
 use crate::data::windows::{self, PreparedSequence, TargetKind, WindowRef};
 use crate::eval::{MetricsSpec, compute_metrics, integrate_velocity};
 use crate::model::{Network, Noise};
-use crate::store::SequenceResult;
+use crate::store::{SequenceResult, SequenceTrajectory};
 use burn::tensor::{Device, Tensor, TensorData};
 use std::time::Instant;
 
@@ -62,6 +62,7 @@ pub fn predict_velocity(
 }
 
 /// Evaluates one test sequence: predicted velocity integrated from the ground-truth start.
+/// Returns its metrics and its (thinned) trajectory.
 pub fn evaluate_sequence(
     network: &Network,
     sequence: &PreparedSequence,
@@ -69,7 +70,7 @@ pub fn evaluate_sequence(
     step: usize,
     metrics: &MetricsSpec,
     device: &Device,
-) -> SequenceResult {
+) -> (SequenceResult, SequenceTrajectory) {
     let started = Instant::now();
     let velocity = predict_velocity(network, sequence, window, step, device);
     let inference_s = started.elapsed().as_secs_f64();
@@ -82,12 +83,21 @@ pub fn evaluate_sequence(
         &velocity,
         &sequence.velocity,
     );
-    SequenceResult {
+    let group = sequence.group.expect("test sequences carry their group");
+    let trajectory = SequenceTrajectory::thinned(
+        &sequence.name,
+        group,
+        &sequence.times,
+        &positions,
+        &sequence.positions,
+    );
+    let result = SequenceResult {
         sequence: sequence.name.clone(),
         subject: sequence.subject.clone(),
         attachment: sequence.attachment.clone(),
-        group: sequence.group.expect("test sequences carry their group"),
+        group,
         metrics,
         inference_s,
-    }
+    };
+    (result, trajectory)
 }

@@ -12,14 +12,13 @@ use crate::plan::PlannedRun;
 use crate::sched::executor::failed_record;
 use crate::sched::{Executor, RunContext, RunEvent};
 use crate::spec::{LossKind, RunSpec};
-use crate::store::{RunRecord, RunStatus};
+use crate::store::{RunRecord, RunStatus, SequenceTrajectory, TrajectoryFile};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Trains for real, in this process. Runs share decoded datasets through `cache`.
@@ -54,20 +53,6 @@ impl Executor for TrainExecutor {
     }
 }
 
-/// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
-/// it and materialising every parameter under this lock makes each run's initial weights a
-/// function of its seed alone, even with other runs initialising beside it.
-static INIT_LOCK: Mutex<()> = Mutex::new(());
-
-/// Forces lazily initialised parameters to be drawn now.
-struct Materialize;
-
-impl ModuleVisitor for Materialize {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let _ = param.val();
-    }
-}
-
 /// Counts parameters that receive gradients (batch-norm running statistics are not parameters).
 /// `network` must live on an autodiff device: on a plain one nothing requires a gradient.
 pub fn trainable_params(network: &Network) -> usize {
@@ -86,13 +71,7 @@ pub fn trainable_params(network: &Network) -> usize {
 
 /// Builds the network for a spec with deterministic initial weights.
 pub fn init_network(spec: &RunSpec, device: &Device) -> Network {
-    let _guard = INIT_LOCK
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner());
-    Device::flex().seed(spec.seed);
-    let network = Network::init(&spec.model, spec.preprocess.window, device);
-    network.visit(&mut Materialize);
-    network
+    Network::init(&spec.model, spec.preprocess.window, spec.seed, device)
 }
 
 /// The dataset of a run, split and rotated into the navigation frame.
@@ -212,6 +191,7 @@ fn train_and_evaluate(
     if !spec.model.name.is_network() {
         let splits = split_data(spec, cache)?;
         let outcome = crate::baselines::run(spec, &splits)?;
+        write_trajectories(run, context, outcome.trajectories)?;
         return Ok(RunRecord {
             train_seconds: outcome.fit_seconds,
             sequences: outcome.sequences,
@@ -326,7 +306,7 @@ fn train_and_evaluate(
     let (evaluation, best_epoch, best_val_loss) =
         best.expect("the first epoch always improves on +inf");
     let metrics = spec.eval.metrics();
-    let sequences = data
+    let (sequences, trajectories): (Vec<_>, Vec<_>) = data
         .test
         .iter()
         .map(|s| {
@@ -339,7 +319,8 @@ fn train_and_evaluate(
                 &plain,
             )
         })
-        .collect();
+        .unzip();
+    write_trajectories(run, context, trajectories)?;
     Ok(RunRecord {
         epochs,
         best_epoch: Some(best_epoch),
@@ -349,6 +330,18 @@ fn train_and_evaluate(
         sequences,
         ..RunRecord::for_run(run, "local", RunStatus::Completed)
     })
+}
+
+/// Stores a run's evaluated trajectories before its result is committed.
+fn write_trajectories(
+    run: &PlannedRun,
+    context: &RunContext,
+    sequences: Vec<SequenceTrajectory>,
+) -> Result<(), String> {
+    context
+        .store
+        .write_trajectories(&run.id, &TrajectoryFile { sequences })
+        .map_err(|e| e.to_string())
 }
 
 fn diverged(

@@ -6,8 +6,9 @@
 //! load and validate it, to rotate it into the navigation frame (both frame rotations), and to
 //! build every training window of one epoch (window 200, step 10) as model input batches.
 
+use ctin_exp::data::windows::PreparedSequence;
 use ctin_exp::data::windows::{self, TargetKind};
-use ctin_exp::data::{Sequence, idol, oxiod, ronin, source, synthetic};
+use ctin_exp::data::{Sequence, idol, oxiod, ridi, ronin, source, synthetic};
 use ctin_exp::spec::{DatasetFormat, FrameRotation, Grid, OrientationSource};
 use std::path::Path;
 use std::time::Instant;
@@ -50,44 +51,7 @@ fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::pa
             nalgebra::UnitQuaternion::identity(),
         )
         .expect("write IDOL"),
-        DatasetFormat::Ridi => {
-            // RIDI's columns by name: time (ns), gyro, acce, pos, ori (truth), rv (device).
-            let folder = dir.join("s00_handheld1/processed");
-            std::fs::create_dir_all(&folder).expect("create RIDI folder");
-            let mut text = String::from(
-                ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
-            );
-            let device = walk
-                .orientation_device
-                .as_ref()
-                .expect("synthetic has a device estimate");
-            for (i, r) in device.iter().enumerate() {
-                let (g, a, p) = (walk.gyro[i], walk.acc[i], walk.position[i]);
-                let q = walk.orientation_truth[i];
-                text.push_str(&format!(
-                    "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                    (walk.times[i] * 1e9).round() as i64,
-                    g.x,
-                    g.y,
-                    g.z,
-                    a.x,
-                    a.y,
-                    a.z,
-                    p.x,
-                    p.y,
-                    p.z,
-                    q.w,
-                    q.i,
-                    q.j,
-                    q.k,
-                    r.w,
-                    r.i,
-                    r.j,
-                    r.k
-                ));
-            }
-            std::fs::write(folder.join("data.csv"), text).expect("write RIDI");
-        }
+        DatasetFormat::Ridi => ridi::write(&dir.join("s00_handheld1"), walk).expect("write RIDI"),
         _ => unreachable!("no writer benchmarked for {}", format.name()),
     }
     dir
@@ -139,19 +103,7 @@ fn main() {
                 .expect("prepare"),
             );
         });
-        let prepared = vec![prepared.expect("prepared")];
-        let refs = windows::strided_windows(&prepared, 200, 10);
-        let batches = median_ms(5, || {
-            for chunk in refs.chunks(64) {
-                std::hint::black_box(windows::make_batch(
-                    &prepared,
-                    chunk,
-                    200,
-                    TargetKind::PerSample,
-                    None,
-                ));
-            }
-        });
+        let (batches, window_count) = epoch_windows_ms(vec![prepared.expect("prepared")]);
         let total = decode + rotate + batches;
         println!(
             "  {:<8} {:>10.1} {:>12.1} {:>14.1} {:>16.1} {:>14.1}",
@@ -165,7 +117,7 @@ fn main() {
         rows.push(serde_json::json!({
             "format": format.name(), "file_bytes": bytes, "samples": sequence.len(),
             "decode_ms": decode, "rotate_ms": rotate, "epoch_windows_ms": batches,
-            "windows": refs.len(), "total_ms": total,
+            "windows": window_count, "total_ms": total,
         }));
     }
     let window_start = {
@@ -182,19 +134,7 @@ fn main() {
                 .expect("prepare"),
             );
         });
-        let prepared = vec![prepared.expect("prepared")];
-        let refs = windows::strided_windows(&prepared, 200, 10);
-        let batches = median_ms(5, || {
-            for chunk in refs.chunks(64) {
-                std::hint::black_box(windows::make_batch(
-                    &prepared,
-                    chunk,
-                    200,
-                    TargetKind::PerSample,
-                    None,
-                ));
-            }
-        });
+        let (batches, _) = epoch_windows_ms(vec![prepared.expect("prepared")]);
         println!("  window_start rotation: prepare {ms:.1} ms, epoch windows {batches:.1} ms");
         serde_json::json!({ "prepare_ms": ms, "epoch_windows_ms": batches })
     };
@@ -208,6 +148,24 @@ fn main() {
     )
     .expect("write reports/bench/data.json");
     println!("wrote reports/bench/data.json");
+}
+
+/// Median time to build every training window of one epoch (window 200, step 10) as batches of
+/// 64, and how many windows that is.
+fn epoch_windows_ms(prepared: Vec<PreparedSequence>) -> (f64, usize) {
+    let refs = windows::strided_windows(&prepared, 200, 10);
+    let ms = median_ms(5, || {
+        for chunk in refs.chunks(64) {
+            std::hint::black_box(windows::make_batch(
+                &prepared,
+                chunk,
+                200,
+                TargetKind::PerSample,
+                None,
+            ));
+        }
+    });
+    (ms, refs.len())
 }
 
 /// Total size of the files under `dir`.
