@@ -163,6 +163,15 @@ fn sins_drift_grows_with_sequence_length_on_the_synthetic_source() {
 }
 
 #[test]
+fn sins_follows_a_constant_velocity_walk() {
+    let walk = straight_walk(20.0, 2.0, 0.7);
+    let s = spec("baseline: { sins: { gravity: 9.81 } }");
+    let end = *sins_positions(&s, &walk).last().unwrap();
+    let error = (end - walk.position.last().unwrap()).xy().norm();
+    assert!(error < 0.05, "ends {error} m off after 24 m");
+}
+
+#[test]
 fn pdr_walks_a_straight_line_one_stride_per_step() {
     let s = spec("baseline: { pdr: { align_seconds: 0.0 } }\n");
     let walk = straight_walk(20.0, 2.0, 0.7);
