@@ -50,6 +50,23 @@ fn output_shapes() {
     assert_eq!(forward_shape(ModelKind::RResnet, 200), [3, 2, 1]);
     assert_eq!(forward_shape(ModelKind::RResnet, 64), [3, 2, 1]);
     assert_eq!(forward_shape(ModelKind::RTcn, 200), [3, 2, 200]);
+    assert_eq!(forward_shape(ModelKind::RLstm, 200), [3, 2, 200]);
+}
+
+#[test]
+fn paper_presets_have_the_papers_parameter_counts() {
+    // Table 3 of the paper, at window 200 (trainable parameters; batch-norm running statistics
+    // are not counted).
+    let device = Device::flex().autodiff();
+    for (kind, expected) in [(ModelKind::RResnet, 4_634_882), (ModelKind::RLstm, 205_832)] {
+        let spec = ModelSpec {
+            name: kind,
+            preset: SizePreset::Paper,
+            dropout: None,
+        };
+        let network = Network::init(&spec, 200, 0, &device);
+        assert_eq!(trainable_params(&network), expected, "{}", kind.name());
+    }
 }
 
 #[test]
@@ -89,11 +106,24 @@ fn initial_weights_depend_on_the_seed_only() {
 
 /// Trains one tiny run in a fresh results directory and returns its record and history.
 fn train_tiny(model: &str) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value>) {
+    train_tiny_with(model, "", "")
+}
+
+/// [`train_tiny`] with `train` settings added to the tiny grid's (e.g. `lr: 0.005, `) and lines
+/// added to its base (e.g. `  loss: ivl\n`).
+fn train_tiny_with(
+    model: &str,
+    train: &str,
+    base: &str,
+) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value>) {
     use ctin_exp::sched::{Executor, RunContext};
-    let text = crate::common::TINY_GRID.replace(
-        "model.name: [r_resnet, r_tcn]",
-        &format!("model.name: [{model}]"),
-    );
+    let text = crate::common::TINY_GRID
+        .replace(
+            "model.name: [r_resnet, r_tcn]",
+            &format!("model.name: [{model}]"),
+        )
+        .replace("train: { ", &format!("train: {{ {train}"))
+        .replace("base:\n", &format!("base:\n{base}"));
     let grid = Grid::parse(Path::new("tiny.yaml"), text).unwrap();
     let plan = ctin_exp::plan::expand(&grid).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -112,6 +142,30 @@ fn train_tiny(model: &str) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     (record, history)
+}
+
+#[test]
+fn r_lstm_trains_and_lowers_the_validation_loss() {
+    // A recurrent net learns slowly at lr 5e-4 in a few epochs; 5e-3 shows it learning.
+    let (record, history) = train_tiny_with("r_lstm", "lr: 0.005, ", "");
+    assert_eq!(
+        record.status,
+        ctin_exp::store::RunStatus::Completed,
+        "{:?}",
+        record.message
+    );
+    let first = history[0]["val_loss"].as_f64().unwrap();
+    let best = record.best_val_loss.unwrap();
+    let losses: Vec<(f64, f64)> = history
+        .iter()
+        .map(|h| {
+            (
+                h["train_loss"].as_f64().unwrap(),
+                h["val_loss"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert!(best < first, "best {best} vs first {first}: {losses:?}");
 }
 
 #[test]
@@ -138,4 +192,76 @@ fn training_lowers_the_validation_loss_and_is_deterministic() {
         assert_eq!(a.best_val_loss, b.best_val_loss);
         assert!(ates_a.iter().all(|x| x.is_finite() && *x > 0.0));
     }
+}
+
+#[test]
+fn losses_match_hand_computed_values() {
+    use ctin_exp::train::losses::{ivl, mse};
+    let device = Device::flex();
+    // One window of 3 samples: the x error is 1, 2, 3, the y error 0.
+    let prediction = Tensor::<3>::from_data(
+        TensorData::new(vec![1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0], [1, 2, 3]),
+        &device,
+    );
+    let target = Tensor::<3>::zeros([1, 2, 3], &device);
+    let value = |t: Tensor<1>| t.into_scalar::<f32>() as f64;
+    // MSE: (1 + 4 + 9) / 6.
+    assert!((value(mse(prediction.clone(), target.clone())) - 14.0 / 6.0).abs() < 1e-6);
+    // IVL: positions (1/3)(1, 3, 6) = 1/3, 1, 2 → Σp² = 1/9 + 1 + 4; plus Σe² = 14; both over 6.
+    let expected = (1.0 / 9.0 + 5.0) / 6.0 + 14.0 / 6.0;
+    assert!((value(ivl(prediction, target)) - expected).abs() < 1e-6);
+}
+
+#[test]
+fn ivl_gradient_matches_the_hand_derived_one() {
+    use ctin_exp::train::losses::ivl;
+    // d/dv̂_k of mean(p²) + mean(e²) with p_t = (1/T) Σ_{k≤t} e_k, over N = 2T elements:
+    // (2/N) (e_k + (1/T) Σ_{t≥k} p_t).
+    let device = Device::flex().autodiff();
+    let errors = [1.0f32, 2.0, 3.0];
+    let prediction = Tensor::<3>::from_data(
+        TensorData::new(vec![1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0], [1, 2, 3]),
+        &device,
+    )
+    .require_grad();
+    let target = Tensor::<3>::zeros([1, 2, 3], &device);
+    let gradients = ivl(prediction.clone(), target).backward();
+    let grad = prediction
+        .grad(&gradients)
+        .unwrap()
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let p = [1.0 / 3.0, 1.0, 2.0];
+    for k in 0..3 {
+        let tail: f64 = p[k..].iter().sum();
+        let expected = (2.0 / 6.0) * (errors[k] as f64 + tail / 3.0);
+        assert!(
+            (grad[k] as f64 - expected).abs() < 1e-5,
+            "d/dv{k}: {} vs {expected}",
+            grad[k]
+        );
+    }
+    assert!(grad[3..].iter().all(|g| g.abs() < 1e-9));
+}
+
+#[test]
+fn ivl_trains_a_per_sample_model_and_is_refused_for_a_per_window_one() {
+    let (record, history) = train_tiny_with("r_tcn", "", "  loss: ivl\n");
+    assert_eq!(
+        record.status,
+        ctin_exp::store::RunStatus::Completed,
+        "{:?}",
+        record.message
+    );
+    let first = history[0]["val_loss"].as_f64().unwrap();
+    assert!(record.best_val_loss.unwrap() < first);
+    let text = crate::common::TINY_GRID.replace("base:\n", "base:\n  loss: ivl\n");
+    let error = ctin_exp::plan::expand(&Grid::parse(Path::new("tiny.yaml"), text).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("tiny.yaml:") && error.contains("`ivl` integrates one velocity per sample"),
+        "{error}"
+    );
 }

@@ -3,9 +3,10 @@
 //!
 //! Every network maps a window `[B, 6, W]` (gyro ‖ acc, navigation frame, channels first) to
 //! velocities `[B, 2, T]`: `T = 1` for networks that predict one velocity per window (R-ResNet),
-//! `T = W` for those that predict one per sample (R-TCN).
+//! `T = W` for those that predict one per sample (R-TCN, R-LSTM).
 
 pub mod dropout;
+pub mod lstm;
 pub mod resnet1d;
 pub mod tcn;
 
@@ -25,6 +26,7 @@ use std::sync::Mutex;
 pub enum Network {
     ResNet(resnet1d::ResNet1d),
     Tcn(tcn::Tcn),
+    Lstm(lstm::RLstm),
 }
 
 /// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
@@ -65,6 +67,10 @@ impl Network {
                 let config = tcn::TcnConfig::preset(spec.preset, spec.dropout);
                 Network::Tcn(config.init(device))
             }
+            ModelKind::RLstm => {
+                let config = lstm::RLstmConfig::preset(spec.preset, spec.dropout);
+                Network::Lstm(config.init(device))
+            }
             ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => unreachable!(
                 "{} is a non-learned baseline: the trainer runs it without a network",
                 spec.name.name()
@@ -81,13 +87,14 @@ impl Network {
                 net.forward(input, noise).reshape([batch, 2, 1])
             }
             Network::Tcn(net) => net.forward(input, noise),
+            Network::Lstm(net) => net.forward(input, noise),
         }
     }
 
     pub fn target_kind(&self) -> TargetKind {
         match self {
             Network::ResNet(_) => TargetKind::Window,
-            Network::Tcn(_) => TargetKind::PerSample,
+            Network::Tcn(_) | Network::Lstm(_) => TargetKind::PerSample,
         }
     }
 }
@@ -96,6 +103,8 @@ impl Network {
 pub fn target_kind(kind: ModelKind) -> TargetKind {
     match kind {
         ModelKind::RResnet | ModelKind::Ridi => TargetKind::Window,
-        ModelKind::RTcn | ModelKind::Sins | ModelKind::Pdr => TargetKind::PerSample,
+        ModelKind::RTcn | ModelKind::RLstm | ModelKind::Sins | ModelKind::Pdr => {
+            TargetKind::PerSample
+        }
     }
 }

@@ -88,19 +88,23 @@ preprocess:
   eval_step: 10
 
 model:
-  # Architecture: `r_resnet` (RoNIN ResNet-1D, one velocity per window) or
-  # `r_tcn` (RoNIN temporal convolution network, one velocity per sample); or a non-learned
-  # baseline (knobs under `baseline:`): `sins` (strap-down integration), `pdr` (step detection x
-  # stride along the device heading) or `ridi` (regression of velocity from IMU windows).
+  # Architecture: `r_resnet` (RoNIN ResNet-1D, one velocity per window), `r_tcn` (RoNIN temporal
+  # convolution network, one velocity per sample) or `r_lstm` (RoNIN's 3 x 100 LSTM, one velocity
+  # per sample); or a non-learned baseline (knobs under `baseline:`): `sins` (strap-down
+  # integration), `pdr` (step detection x stride along the device heading) or `ridi` (regression
+  # of velocity from IMU windows).
   name: r_resnet
   # Size preset: `tiny` (tests, seconds per epoch), `cpu` (nightly sweeps on 2 cores),
   # `paper` (the widths of the paper's Table 3).
   preset: cpu
-  # Dropout probability in the model's head (R-ResNet) or blocks (R-TCN); null = the preset's own
-  # (0.5 R-ResNet, 0.2 R-TCN, as in RoNIN).
+  # Dropout probability in the model's head (R-ResNet), blocks (R-TCN) or between LSTM layers
+  # (R-LSTM); null = the preset's own (0.5 R-ResNet, 0.2 R-TCN, none R-LSTM, as in RoNIN).
   dropout: null
 
-# Training loss: `mse` (mean squared velocity error).
+# Training loss: `mse` (mean squared velocity error) or `ivl` (integral velocity loss: the error
+# of positions integrated over the window, in units of the window's duration, plus the velocity
+# error; models that predict one velocity per sample only). Every term is a mean over batch,
+# components and samples. The non-learned baselines ignore it.
 loss: mse
 
 train:

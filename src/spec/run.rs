@@ -129,6 +129,7 @@ pub struct PreprocessSpec {
 pub enum ModelKind {
     RResnet,
     RTcn,
+    RLstm,
     /// Strap-down integration (no learning).
     Sins,
     /// Pedestrian dead reckoning: steps × stride along the device heading (no learning).
@@ -142,6 +143,7 @@ impl ModelKind {
         match self {
             ModelKind::RResnet => "r_resnet",
             ModelKind::RTcn => "r_tcn",
+            ModelKind::RLstm => "r_lstm",
             ModelKind::Sins => "sins",
             ModelKind::Pdr => "pdr",
             ModelKind::Ridi => "ridi",
@@ -153,6 +155,7 @@ impl ModelKind {
         match self {
             ModelKind::RResnet => "R-ResNet",
             ModelKind::RTcn => "R-TCN",
+            ModelKind::RLstm => "R-LSTM",
             ModelKind::Sins => "SINS",
             ModelKind::Pdr => "PDR",
             ModelKind::Ridi => "RIDI",
@@ -162,7 +165,10 @@ impl ModelKind {
     /// True for the neural networks trained by gradient descent; false for the baselines of
     /// `baseline.*`, which have no weights, loss or epochs.
     pub fn is_network(self) -> bool {
-        matches!(self, ModelKind::RResnet | ModelKind::RTcn)
+        matches!(
+            self,
+            ModelKind::RResnet | ModelKind::RTcn | ModelKind::RLstm
+        )
     }
 }
 
@@ -234,12 +240,15 @@ pub struct ModelSpec {
 #[serde(rename_all = "snake_case")]
 pub enum LossKind {
     Mse,
+    /// Integral velocity loss; needs a model that predicts one velocity per sample.
+    Ivl,
 }
 
 impl LossKind {
     pub fn name(self) -> &'static str {
         match self {
             LossKind::Mse => "mse",
+            LossKind::Ivl => "ivl",
         }
     }
 }
@@ -316,6 +325,14 @@ impl RunSpec {
                 );
             }
             _ => {}
+        }
+        if self.loss == LossKind::Ivl && self.model.name == ModelKind::RResnet {
+            return fail(
+                "loss",
+                "`ivl` integrates one velocity per sample, and r_resnet predicts one per window: \
+                 expected `mse` with r_resnet, or a per-sample model (r_tcn, r_lstm) with `ivl`"
+                    .into(),
+            );
         }
         if d.split_lists.is_some() && d.format == DatasetFormat::Synthetic {
             return fail(

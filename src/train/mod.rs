@@ -2,6 +2,7 @@
 
 pub mod early_stopping;
 pub mod evaluate;
+pub mod losses;
 pub mod trainer;
 
 pub use early_stopping::{EarlyStopping, StopDecision};

@@ -2,6 +2,7 @@
 //! epoch's weights evaluated on the test splits.
 
 use super::evaluate::evaluate_sequence;
+use super::losses::loss;
 use super::{EarlyStopping, StopDecision};
 use crate::data::cache::DatasetCache;
 use crate::data::split::{split_by_lists, split_by_subject};
@@ -11,7 +12,7 @@ use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::failed_record;
 use crate::sched::{Executor, RunContext, RunEvent};
-use crate::spec::{LossKind, RunSpec};
+use crate::spec::RunSpec;
 use crate::store::{RunRecord, RunStatus, SequenceTrajectory, TrajectoryFile};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
@@ -149,12 +150,6 @@ fn batch_tensors(
 }
 
 /// The training loss of a batch (mean over batch, time and both axes).
-fn loss(kind: LossKind, prediction: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
-    match kind {
-        LossKind::Mse => (prediction - target).powf_scalar(2.0).mean(),
-    }
-}
-
 /// Mean validation loss over fixed, unshifted, unrotated windows (comparable across epochs).
 fn validation_loss(
     network: &Network,
