@@ -51,6 +51,8 @@ fn output_shapes() {
     assert_eq!(forward_shape(ModelKind::RResnet, 64), [3, 2, 1]);
     assert_eq!(forward_shape(ModelKind::RTcn, 200), [3, 2, 200]);
     assert_eq!(forward_shape(ModelKind::RLstm, 200), [3, 2, 200]);
+    assert_eq!(forward_shape(ModelKind::Ctin, 200), [3, 2, 200]);
+    assert_eq!(forward_shape(ModelKind::CtinConv, 64), [3, 2, 64]);
 }
 
 #[test]
@@ -67,6 +69,23 @@ fn paper_presets_have_the_papers_parameter_counts() {
         let network = Network::init(&spec, 200, 0, &device);
         assert_eq!(trainable_params(&network), expected, "{}", kind.name());
     }
+    // CTIN: the paper states 0.557 M and leaves widths open; the `paper` preset's choices land
+    // near it, and CTIN-Conv (no attention) is smaller.
+    let count = |kind| {
+        let spec = ModelSpec {
+            name: kind,
+            preset: SizePreset::Paper,
+            dropout: None,
+        };
+        trainable_params(&Network::init(&spec, 200, 0, &device))
+    };
+    let (ctin, conv) = (count(ModelKind::Ctin), count(ModelKind::CtinConv));
+    eprintln!("CTIN paper preset: {ctin} parameters; CTIN-Conv: {conv}");
+    assert!(
+        (400_000..700_000).contains(&ctin),
+        "CTIN has {ctin} parameters"
+    );
+    assert!(conv < ctin);
 }
 
 #[test]
@@ -106,24 +125,23 @@ fn initial_weights_depend_on_the_seed_only() {
 
 /// Trains one tiny run in a fresh results directory and returns its record and history.
 fn train_tiny(model: &str) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value>) {
-    train_tiny_with(model, "", "")
+    train_tiny_with(model, &[])
 }
 
-/// [`train_tiny`] with `train` settings added to the tiny grid's (e.g. `lr: 0.005, `) and lines
-/// added to its base (e.g. `  loss: ivl\n`).
+/// [`train_tiny`] with text replacements in the tiny grid (`(from, to)` pairs).
 fn train_tiny_with(
     model: &str,
-    train: &str,
-    base: &str,
+    edits: &[(&str, &str)],
 ) -> (ctin_exp::store::RunRecord, Vec<serde_json::Value>) {
     use ctin_exp::sched::{Executor, RunContext};
-    let text = crate::common::TINY_GRID
-        .replace(
-            "model.name: [r_resnet, r_tcn]",
-            &format!("model.name: [{model}]"),
-        )
-        .replace("train: { ", &format!("train: {{ {train}"))
-        .replace("base:\n", &format!("base:\n{base}"));
+    let mut text = crate::common::TINY_GRID.replace(
+        "model.name: [r_resnet, r_tcn]",
+        &format!("model.name: [{model}]"),
+    );
+    for (from, to) in edits {
+        assert!(text.contains(from), "the tiny grid has no {from:?}");
+        text = text.replace(from, to);
+    }
     let grid = Grid::parse(Path::new("tiny.yaml"), text).unwrap();
     let plan = ctin_exp::plan::expand(&grid).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -147,7 +165,7 @@ fn train_tiny_with(
 #[test]
 fn r_lstm_trains_and_lowers_the_validation_loss() {
     // A recurrent net learns slowly at lr 5e-4 in a few epochs; 5e-3 shows it learning.
-    let (record, history) = train_tiny_with("r_lstm", "lr: 0.005, ", "");
+    let (record, history) = train_tiny_with("r_lstm", &[("train: { ", "train: { lr: 0.005, ")]);
     assert_eq!(
         record.status,
         ctin_exp::store::RunStatus::Completed,
@@ -166,6 +184,44 @@ fn r_lstm_trains_and_lowers_the_validation_loss() {
         })
         .collect();
     assert!(best < first, "best {best} vs first {first}: {losses:?}");
+}
+
+#[test]
+fn ctin_and_ctin_conv_train_and_lower_the_validation_loss() {
+    for model in ["ctin", "ctin_conv"] {
+        // Short windows and few of them: a recurrent and attentive model is slow on 2 cores.
+        let (record, history) = train_tiny_with(
+            model,
+            &[
+                (
+                    "train: { epochs: 4, batch_size: 32, patience: 2 }",
+                    "train: { epochs: 6, batch_size: 32, patience: 6, lr: 0.002, max_windows_per_epoch: 256 }",
+                ),
+                ("preprocess: { ", "preprocess: { window: 64, "),
+            ],
+        );
+        assert_eq!(
+            record.status,
+            ctin_exp::store::RunStatus::Completed,
+            "{model}: {:?}",
+            record.message
+        );
+        let first = history[0]["val_loss"].as_f64().unwrap();
+        let best = record.best_val_loss.unwrap();
+        let losses: Vec<(f64, f64)> = history
+            .iter()
+            .map(|h| {
+                (
+                    h["train_loss"].as_f64().unwrap(),
+                    h["val_loss"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        assert!(
+            best < first,
+            "{model}: best {best} vs first {first}: {losses:?}"
+        );
+    }
 }
 
 #[test]
@@ -247,7 +303,7 @@ fn ivl_gradient_matches_the_hand_derived_one() {
 
 #[test]
 fn ivl_trains_a_per_sample_model_and_is_refused_for_a_per_window_one() {
-    let (record, history) = train_tiny_with("r_tcn", "", "  loss: ivl\n");
+    let (record, history) = train_tiny_with("r_tcn", &[("base:\n", "base:\n  loss: ivl\n")]);
     assert_eq!(
         record.status,
         ctin_exp::store::RunStatus::Completed,

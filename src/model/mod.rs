@@ -3,8 +3,9 @@
 //!
 //! Every network maps a window `[B, 6, W]` (gyro ‖ acc, navigation frame, channels first) to
 //! velocities `[B, 2, T]`: `T = 1` for networks that predict one velocity per window (R-ResNet),
-//! `T = W` for those that predict one per sample (R-TCN, R-LSTM).
+//! `T = W` for those that predict one per sample (R-TCN, R-LSTM, CTIN).
 
+pub mod ctin;
 pub mod dropout;
 pub mod lstm;
 pub mod resnet1d;
@@ -27,6 +28,7 @@ pub enum Network {
     ResNet(resnet1d::ResNet1d),
     Tcn(tcn::Tcn),
     Lstm(lstm::RLstm),
+    Ctin(ctin::Ctin),
 }
 
 /// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
@@ -71,6 +73,11 @@ impl Network {
                 let config = lstm::RLstmConfig::preset(spec.preset, spec.dropout);
                 Network::Lstm(config.init(device))
             }
+            ModelKind::Ctin | ModelKind::CtinConv => {
+                let attention = spec.name == ModelKind::Ctin;
+                let config = ctin::CtinConfig::preset(spec.preset, window, attention, spec.dropout);
+                Network::Ctin(config.init(device))
+            }
             ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => unreachable!(
                 "{} is a non-learned baseline: the trainer runs it without a network",
                 spec.name.name()
@@ -88,13 +95,14 @@ impl Network {
             }
             Network::Tcn(net) => net.forward(input, noise),
             Network::Lstm(net) => net.forward(input, noise),
+            Network::Ctin(net) => net.forward(input, noise),
         }
     }
 
     pub fn target_kind(&self) -> TargetKind {
         match self {
             Network::ResNet(_) => TargetKind::Window,
-            Network::Tcn(_) | Network::Lstm(_) => TargetKind::PerSample,
+            Network::Tcn(_) | Network::Lstm(_) | Network::Ctin(_) => TargetKind::PerSample,
         }
     }
 }
@@ -103,8 +111,11 @@ impl Network {
 pub fn target_kind(kind: ModelKind) -> TargetKind {
     match kind {
         ModelKind::RResnet | ModelKind::Ridi => TargetKind::Window,
-        ModelKind::RTcn | ModelKind::RLstm | ModelKind::Sins | ModelKind::Pdr => {
-            TargetKind::PerSample
-        }
+        ModelKind::RTcn
+        | ModelKind::RLstm
+        | ModelKind::Ctin
+        | ModelKind::CtinConv
+        | ModelKind::Sins
+        | ModelKind::Pdr => TargetKind::PerSample,
     }
 }

@@ -88,17 +88,20 @@ preprocess:
   eval_step: 10
 
 model:
-  # Architecture: `r_resnet` (RoNIN ResNet-1D, one velocity per window), `r_tcn` (RoNIN temporal
-  # convolution network, one velocity per sample) or `r_lstm` (RoNIN's 3 x 100 LSTM, one velocity
-  # per sample); or a non-learned baseline (knobs under `baseline:`): `sins` (strap-down
+  # Architecture: `ctin` (CTIN: spatial encoder with local + global self-attention, BiLSTM
+  # temporal embedding, transformer decoder; one velocity per sample), `ctin_conv` (CTIN with the
+  # encoder's attention replaced by convolutions, the ablation), `r_resnet` (RoNIN ResNet-1D, one
+  # velocity per window), `r_tcn` (RoNIN temporal convolution network, one velocity per sample)
+  # or `r_lstm` (RoNIN's 3 x 100 LSTM, one velocity per sample); or a non-learned baseline (knobs under `baseline:`): `sins` (strap-down
   # integration), `pdr` (step detection x stride along the device heading) or `ridi` (regression
   # of velocity from IMU windows).
   name: r_resnet
   # Size preset: `tiny` (tests, seconds per epoch), `cpu` (nightly sweeps on 2 cores),
   # `paper` (the widths of the paper's Table 3).
   preset: cpu
-  # Dropout probability in the model's head (R-ResNet), blocks (R-TCN) or between LSTM layers
-  # (R-LSTM); null = the preset's own (0.5 R-ResNet, 0.2 R-TCN, none R-LSTM, as in RoNIN).
+  # Dropout probability in the model's head (R-ResNet), blocks (R-TCN), between LSTM layers
+  # (R-LSTM) or after the spatial encoder (CTIN; its decoder keeps 0.05); null = the preset's own
+  # (0.5 R-ResNet, 0.2 R-TCN, none R-LSTM, as in RoNIN; 0.5 CTIN, as in the paper).
   dropout: null
 
 # Training loss: `mse` (mean squared velocity error) or `ivl` (integral velocity loss: the error

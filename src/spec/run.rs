@@ -130,6 +130,10 @@ pub enum ModelKind {
     RResnet,
     RTcn,
     RLstm,
+    /// CTIN with its encoder's local and global self-attention.
+    Ctin,
+    /// CTIN with the encoder's attention replaced by ordinary convolutions (the ablation).
+    CtinConv,
     /// Strap-down integration (no learning).
     Sins,
     /// Pedestrian dead reckoning: steps × stride along the device heading (no learning).
@@ -144,6 +148,8 @@ impl ModelKind {
             ModelKind::RResnet => "r_resnet",
             ModelKind::RTcn => "r_tcn",
             ModelKind::RLstm => "r_lstm",
+            ModelKind::Ctin => "ctin",
+            ModelKind::CtinConv => "ctin_conv",
             ModelKind::Sins => "sins",
             ModelKind::Pdr => "pdr",
             ModelKind::Ridi => "ridi",
@@ -156,6 +162,8 @@ impl ModelKind {
             ModelKind::RResnet => "R-ResNet",
             ModelKind::RTcn => "R-TCN",
             ModelKind::RLstm => "R-LSTM",
+            ModelKind::Ctin => "CTIN",
+            ModelKind::CtinConv => "CTIN-Conv",
             ModelKind::Sins => "SINS",
             ModelKind::Pdr => "PDR",
             ModelKind::Ridi => "RIDI",
@@ -165,10 +173,15 @@ impl ModelKind {
     /// True for the neural networks trained by gradient descent; false for the baselines of
     /// `baseline.*`, which have no weights, loss or epochs.
     pub fn is_network(self) -> bool {
-        matches!(
-            self,
-            ModelKind::RResnet | ModelKind::RTcn | ModelKind::RLstm
-        )
+        // Exhaustive, so that a new model has to be placed on one side or the other.
+        match self {
+            ModelKind::RResnet
+            | ModelKind::RTcn
+            | ModelKind::RLstm
+            | ModelKind::Ctin
+            | ModelKind::CtinConv => true,
+            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => false,
+        }
     }
 }
 

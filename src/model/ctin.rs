@@ -1,0 +1,428 @@
+//! CTIN (Rao et al., AAAI 2022): a contextual transformer for inertial navigation, one velocity
+//! (and its uncertainty) per sample. Paper §3 and appendix; REFERENCE.md §2.
+//!
+//! ```text
+//! [B, 6, W] ─ spatial embedding (conv k3 + BN, per-sample linear) ─┬─ spatial encoder (N bottleneck
+//!           │                                                       │  blocks: local + global
+//!           │                                                       │  self-attention) → memory
+//!           └─ temporal embedding (BiLSTM + learned positions) ─────┴─ temporal decoder (L layers:
+//!              masked self-attention, cross-attention over the memory, feed-forward; residual +
+//!              layer norm) → velocity head [B, 2, W] and log-σ head [B, 2, W]
+//! ```
+//!
+//! `attention: false` is CTIN-Conv, the ablation in which both attention modules of the encoder
+//! are ordinary k-wide convolutions. Dropout is drawn from the run's own stream ([`Noise`]), so
+//! burn's attention modules are built without dropout of their own (theirs would draw from the
+//! process-wide generator and break reproducibility beside other runs).
+//!
+//! Knobs the paper leaves open, with the `paper` preset's choice: model width 64, 8 heads,
+//! feed-forward width 512, BiLSTM 32 units per direction, bottleneck width 64, one encoder block,
+//! four decoder layers, k = 3 with 4 groups in the local attention, log-σ clamped at log(1e-3).
+
+use super::Noise;
+use crate::data::windows::CHANNELS;
+use crate::spec::SizePreset;
+use burn::module::{Module, Param};
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, BiLstm, BiLstmConfig, Initializer, LayerNorm, LayerNormConfig,
+    Linear, LinearConfig, PaddingConfig1d,
+};
+use burn::tensor::activation::{gelu, relu, softmax};
+use burn::tensor::{Bool, Device, Tensor};
+
+/// The smallest σ the uncertainty head can express (TLIO's clamp).
+pub const MIN_LOG_SIGMA: f64 = -6.907_755_278_982_137; // ln(1e-3)
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CtinConfig {
+    /// Width of the embeddings, encoder output and decoder (d_model).
+    pub width: usize,
+    /// Width inside the encoder's bottleneck blocks.
+    pub bottleneck: usize,
+    pub encoder_blocks: usize,
+    pub decoder_layers: usize,
+    pub heads: usize,
+    pub feed_forward: usize,
+    /// Kernel of the local attention's static context (and of CTIN-Conv's convolutions).
+    pub kernel: usize,
+    /// Channel groups of the local attention.
+    pub groups: usize,
+    /// Samples per window (the learned positional encoding has one row per sample).
+    pub window: usize,
+    /// `false`: CTIN-Conv.
+    pub attention: bool,
+    /// Dropout after each encoder block (the paper: 0.5).
+    pub encoder_dropout: f64,
+    /// Dropout on every residual branch of the decoder (the paper: 0.05).
+    pub decoder_dropout: f64,
+}
+
+impl CtinConfig {
+    /// `paper`: the widths above; `cpu`: width 32, 4 heads, 2 decoder layers; `tiny`: tests.
+    /// `dropout` overrides the encoder's (the decoder keeps its 0.05).
+    pub fn preset(
+        preset: SizePreset,
+        window: usize,
+        attention: bool,
+        dropout: Option<f64>,
+    ) -> Self {
+        let (width, heads, feed_forward, decoder_layers) = match preset {
+            SizePreset::Paper => (64, 8, 512, 4),
+            SizePreset::Cpu => (32, 4, 128, 2),
+            SizePreset::Tiny => (16, 2, 32, 1),
+        };
+        CtinConfig {
+            width,
+            bottleneck: width,
+            encoder_blocks: 1,
+            decoder_layers,
+            heads,
+            feed_forward,
+            kernel: 3,
+            groups: 4,
+            window,
+            attention,
+            encoder_dropout: dropout.unwrap_or(0.5),
+            decoder_dropout: 0.05,
+        }
+    }
+
+    pub fn init(&self, device: &Device) -> Ctin {
+        let d = self.width;
+        let attention = |width: usize| {
+            MultiHeadAttentionConfig::new(width, self.heads)
+                .with_dropout(0.0)
+                .init(device)
+        };
+        Ctin {
+            embed_conv: conv(CHANNELS, d, 3, 1, device),
+            embed_bn: BatchNormConfig::new(d).init(device),
+            embed_linear: LinearConfig::new(d, d).init(device),
+            encoder: (0..self.encoder_blocks)
+                .map(|_| Bottleneck::new(self, device))
+                .collect(),
+            temporal: BiLstmConfig::new(d, d / 2, true).init(device),
+            positions: Initializer::Normal {
+                mean: 0.0,
+                std: 0.02,
+            }
+            .init([self.window, d], device),
+            decoder: (0..self.decoder_layers)
+                .map(|_| DecoderLayer {
+                    self_attention: attention(d),
+                    cross_attention: attention(d),
+                    feed_forward_in: LinearConfig::new(d, self.feed_forward).init(device),
+                    feed_forward_out: LinearConfig::new(self.feed_forward, d).init(device),
+                    norm1: LayerNormConfig::new(d).init(device),
+                    norm2: LayerNormConfig::new(d).init(device),
+                    norm3: LayerNormConfig::new(d).init(device),
+                })
+                .collect(),
+            velocity_norm: LayerNormConfig::new(d).init(device),
+            velocity: LinearConfig::new(d, 2).init(device),
+            sigma_norm: LayerNormConfig::new(d).init(device),
+            sigma: LinearConfig::new(d, 2).init(device),
+            encoder_dropout: self.encoder_dropout,
+            decoder_dropout: self.decoder_dropout,
+        }
+    }
+}
+
+/// A 1-D convolution with "same" padding for odd kernels.
+fn conv(cin: usize, cout: usize, kernel: usize, groups: usize, device: &Device) -> Conv1d {
+    Conv1dConfig::new(cin, cout, kernel)
+        .with_groups(groups)
+        .with_padding(PaddingConfig1d::Explicit(kernel / 2, kernel / 2))
+        .init(device)
+}
+
+/// The encoder's spatial mixing: attention (CTIN) or a plain convolution (CTIN-Conv).
+// Two of these exist per encoder block, so the variants' size difference costs nothing; boxing
+// would need a `Module` impl for `Box`.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum Mixer {
+    Local(LocalAttention),
+    Global(GlobalAttention),
+    Conv(Conv1d),
+}
+
+impl Mixer {
+    /// `[B, c, W]` → `[B, c, W]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        match self {
+            Mixer::Local(m) => m.forward(x),
+            Mixer::Global(m) => m.forward(x),
+            Mixer::Conv(m) => m.forward(x),
+        }
+    }
+}
+
+/// ResNet-style bottleneck: 1×1 conv → BN+ReLU → local mixing → BN+ReLU → global mixing →
+/// 1×1 conv → BN → add the input → ReLU.
+#[derive(Module, Debug)]
+pub struct Bottleneck {
+    reduce: Conv1d,
+    bn1: BatchNorm,
+    local: Mixer,
+    bn2: BatchNorm,
+    global: Mixer,
+    expand: Conv1d,
+    bn3: BatchNorm,
+}
+
+impl Bottleneck {
+    fn new(config: &CtinConfig, device: &Device) -> Self {
+        let (d, c) = (config.width, config.bottleneck);
+        let (local, global) = if config.attention {
+            (
+                Mixer::Local(LocalAttention::new(c, config.kernel, config.groups, device)),
+                Mixer::Global(GlobalAttention::new(c, config.heads, device)),
+            )
+        } else {
+            (
+                Mixer::Conv(conv(c, c, config.kernel, 1, device)),
+                Mixer::Conv(conv(c, c, config.kernel, 1, device)),
+            )
+        };
+        Bottleneck {
+            reduce: conv(d, c, 1, 1, device),
+            bn1: BatchNormConfig::new(c).init(device),
+            local,
+            bn2: BatchNormConfig::new(c).init(device),
+            global,
+            expand: conv(c, d, 1, 1, device),
+            bn3: BatchNormConfig::new(d).init(device),
+        }
+    }
+
+    /// `[B, d, W]` → `[B, d, W]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let out = relu(self.bn1.forward(self.reduce.forward(x.clone())));
+        let out = relu(self.bn2.forward(self.local.forward(out)));
+        let out = self.global.forward(out);
+        let out = self.bn3.forward(self.expand.forward(out));
+        relu(out + x)
+    }
+}
+
+/// Local self-attention in the style of CoTNet, in one dimension: a grouped k-wide convolution
+/// gives the static context C1; attention weights over each sample's k neighbours come from the
+/// concatenation [C1, X] through two 1×1 convolutions (one set per channel group, softmax over
+/// the neighbours); the dynamic context C2 is the weighted sum of the neighbours' values; C1 and
+/// C2 are fused by a softmax over the two, from their pooled sum (CoTNet's attention fusion).
+#[derive(Module, Debug)]
+pub struct LocalAttention {
+    key: Conv1d,
+    key_bn: BatchNorm,
+    value: Conv1d,
+    value_bn: BatchNorm,
+    weight1: Conv1d,
+    weight_bn: BatchNorm,
+    weight2: Conv1d,
+    fuse1: Linear,
+    fuse2: Linear,
+    kernel: usize,
+    groups: usize,
+}
+
+impl LocalAttention {
+    fn new(channels: usize, kernel: usize, groups: usize, device: &Device) -> Self {
+        let groups = if channels.is_multiple_of(groups) { groups } else { 1 };
+        let hidden = (channels / 2).max(1);
+        LocalAttention {
+            key: conv(channels, channels, kernel, groups, device),
+            key_bn: BatchNormConfig::new(channels).init(device),
+            value: conv(channels, channels, 1, 1, device),
+            value_bn: BatchNormConfig::new(channels).init(device),
+            weight1: conv(2 * channels, hidden, 1, 1, device),
+            weight_bn: BatchNormConfig::new(hidden).init(device),
+            weight2: conv(hidden, kernel * groups, 1, 1, device),
+            fuse1: LinearConfig::new(channels, hidden).init(device),
+            fuse2: LinearConfig::new(hidden, 2 * channels).init(device),
+            kernel,
+            groups,
+        }
+    }
+
+    /// `[B, c, W]` → `[B, c, W]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, c, w] = x.dims();
+        let (k, g) = (self.kernel, self.groups);
+        let static_context = relu(self.key_bn.forward(self.key.forward(x.clone()))); // C1 [B, c, W]
+        let value = self.value_bn.forward(self.value.forward(x.clone())); // [B, c, W]
+        let weights = relu(
+            self.weight_bn.forward(
+                self.weight1
+                    .forward(Tensor::cat(vec![static_context.clone(), x], 1)),
+            ),
+        );
+        let weights = softmax(self.weight2.forward(weights).reshape([b, g, k, w]), 2); // [B, g, k, W]
+        // The values of each sample's k neighbours (zero beyond the window's ends).
+        let pad = Tensor::<3>::zeros([b, c, k / 2], &value.device());
+        let padded = Tensor::cat(vec![pad.clone(), value, pad], 2); // [B, c, W + k − 1]
+        let mut dynamic_context = Tensor::<4>::zeros([b, g, c / g, w], &padded.device());
+        for i in 0..k {
+            let neighbour = padded
+                .clone()
+                .slice([0..b, 0..c, i..i + w])
+                .reshape([b, g, c / g, w]);
+            let weight = weights.clone().slice([0..b, 0..g, i..i + 1, 0..w]); // [B, g, 1, W]
+            dynamic_context = dynamic_context + neighbour * weight;
+        }
+        let dynamic_context = dynamic_context.reshape([b, c, w]); // C2
+        // Fusion: one weight per branch and channel, from the pooled sum of both.
+        let pooled = (static_context.clone() + dynamic_context.clone())
+            .mean_dim(2)
+            .reshape([b, c]);
+        let branch = self
+            .fuse2
+            .forward(relu(self.fuse1.forward(pooled)))
+            .reshape([b, 2, c, 1]);
+        let branch = softmax(branch, 1);
+        let a1 = branch
+            .clone()
+            .slice([0..b, 0..1, 0..c, 0..1])
+            .reshape([b, c, 1]);
+        let a2 = branch.slice([0..b, 1..2, 0..c, 0..1]).reshape([b, c, 1]);
+        static_context * a1 + dynamic_context * a2
+    }
+}
+
+/// Global multi-head self-attention over the window's samples, Q, K and V from three separate
+/// 1×1 convolutions, scaled dot-product softmax.
+#[derive(Module, Debug)]
+pub struct GlobalAttention {
+    query: Conv1d,
+    key: Conv1d,
+    value: Conv1d,
+    heads: usize,
+}
+
+impl GlobalAttention {
+    fn new(channels: usize, heads: usize, device: &Device) -> Self {
+        let heads = if channels.is_multiple_of(heads) { heads } else { 1 };
+        GlobalAttention {
+            query: conv(channels, channels, 1, 1, device),
+            key: conv(channels, channels, 1, 1, device),
+            value: conv(channels, channels, 1, 1, device),
+            heads,
+        }
+    }
+
+    /// `[B, c, W]` → `[B, c, W]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, c, w] = x.dims();
+        let h = self.heads;
+        let split = |t: Tensor<3>| t.reshape([b, h, c / h, w]).swap_dims(2, 3); // [B, h, W, c/h]
+        let q = split(self.query.forward(x.clone()));
+        let k = split(self.key.forward(x.clone()));
+        let v = split(self.value.forward(x));
+        let scores = q.matmul(k.swap_dims(2, 3)) / ((c / h) as f64).sqrt(); // [B, h, W, W]
+        let context = softmax(scores, 3).matmul(v); // [B, h, W, c/h]
+        context.swap_dims(2, 3).reshape([b, c, w])
+    }
+}
+
+/// One decoder layer: masked self-attention, cross-attention over the encoder's output, and a
+/// position-wise feed-forward network, each with a residual connection and layer norm.
+#[derive(Module, Debug)]
+pub struct DecoderLayer {
+    self_attention: MultiHeadAttention,
+    cross_attention: MultiHeadAttention,
+    feed_forward_in: Linear,
+    feed_forward_out: Linear,
+    norm1: LayerNorm,
+    norm2: LayerNorm,
+    norm3: LayerNorm,
+}
+
+impl DecoderLayer {
+    /// `x`, `memory`: `[B, W, d]` → `[B, W, d]`
+    fn forward(
+        &self,
+        x: Tensor<3>,
+        memory: Tensor<3>,
+        mask: Tensor<3, Bool>,
+        noise: &mut Noise,
+        p: f64,
+    ) -> Tensor<3> {
+        let attended = self
+            .self_attention
+            .forward(MhaInput::self_attn(x.clone()).mask_attn(mask))
+            .context;
+        let x = self.norm1.forward(x + noise.dropout(attended, p));
+        let crossed = self
+            .cross_attention
+            .forward(MhaInput::new(x.clone(), memory.clone(), memory))
+            .context;
+        let x = self.norm2.forward(x + noise.dropout(crossed, p));
+        let fed = self
+            .feed_forward_out
+            .forward(gelu(self.feed_forward_in.forward(x.clone())));
+        self.norm3.forward(x + noise.dropout(fed, p))
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Ctin {
+    embed_conv: Conv1d,
+    embed_bn: BatchNorm,
+    embed_linear: Linear,
+    encoder: Vec<Bottleneck>,
+    temporal: BiLstm,
+    positions: Param<Tensor<2>>,
+    decoder: Vec<DecoderLayer>,
+    velocity_norm: LayerNorm,
+    velocity: Linear,
+    sigma_norm: LayerNorm,
+    sigma: Linear,
+    encoder_dropout: f64,
+    decoder_dropout: f64,
+}
+
+impl Ctin {
+    /// `[B, 6, W]` → velocity `[B, 2, W]` and log σ `[B, 2, W]` (clamped at [`MIN_LOG_SIGMA`]).
+    pub fn forward_with_uncertainty(
+        &self,
+        x: Tensor<3>,
+        noise: &mut Noise,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, _, w] = x.dims();
+        let embedded = self.embed_bn.forward(self.embed_conv.forward(x)); // [B, d, W]
+        let embedded = self
+            .embed_linear
+            .forward(embedded.swap_dims(1, 2))
+            .swap_dims(1, 2); // [B, d, W]
+        let mut memory = embedded.clone();
+        for block in &self.encoder {
+            memory = noise.dropout(block.forward(memory), self.encoder_dropout);
+        }
+        let memory = memory.swap_dims(1, 2); // [B, W, d]
+        let (temporal, _) = self.temporal.forward(embedded.swap_dims(1, 2), None); // [B, W, d]
+        let [_, d] = self.positions.dims();
+        let positions = self.positions.val().reshape([1, w, d]);
+        let mut x = temporal + positions;
+        let mask = burn::nn::attention::generate_autoregressive_mask(b, w, &x.device());
+        for layer in &self.decoder {
+            x = layer.forward(x, memory.clone(), mask.clone(), noise, self.decoder_dropout);
+        }
+        let velocity = self
+            .velocity
+            .forward(self.velocity_norm.forward(x.clone()))
+            .swap_dims(1, 2);
+        let log_sigma = self
+            .sigma
+            .forward(self.sigma_norm.forward(x))
+            .clamp_min(MIN_LOG_SIGMA)
+            .swap_dims(1, 2);
+        (velocity, log_sigma)
+    }
+
+    /// `[B, 6, W]` → `[B, 2, W]`
+    pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<3> {
+        self.forward_with_uncertainty(x, noise).0
+    }
+}
