@@ -321,3 +321,81 @@ fn ivl_trains_a_per_sample_model_and_is_refused_for_a_per_window_one() {
         "{error}"
     );
 }
+
+#[test]
+fn cnl_and_the_uncertainty_weighted_loss_match_hand_computed_values_and_gradients() {
+    use ctin_exp::train::losses::{cnl, ivl, ivl_cnl};
+    let device = Device::flex().autodiff();
+    let prediction = Tensor::<3>::from_data(
+        TensorData::new(vec![1.0f32, 2.0, 3.0, 0.0, 0.0, 0.0], [1, 2, 3]),
+        &device,
+    );
+    let target = Tensor::<3>::zeros([1, 2, 3], &device);
+    let value = |t: Tensor<1>| t.into_scalar::<f32>() as f64;
+    // σ = 1: mean of ½e² = (0.5 + 2 + 4.5) / 6.
+    let unit = Tensor::<3>::zeros([1, 2, 3], &device);
+    assert!((value(cnl(prediction.clone(), unit, target.clone())) - 7.0 / 6.0).abs() < 1e-6);
+    // σ = 2: ½e²/4 + ln 2 per element.
+    let two = Tensor::<3>::ones([1, 2, 3], &device) * std::f64::consts::LN_2;
+    let expected = 1.75 / 6.0 + std::f64::consts::LN_2;
+    assert!((value(cnl(prediction.clone(), two, target.clone())) - expected).abs() < 1e-6);
+
+    // ½e^(−s_v) L_v + ½e^(−s_c) L_c + ½(s_v + s_c); d/ds = ½(1 − e^(−s) L).
+    let s =
+        Tensor::<1>::from_data(TensorData::new(vec![0.3f32, -0.2], [2]), &device).require_grad();
+    let log_sigma = Tensor::<3>::zeros([1, 2, 3], &device);
+    let l_v = value(ivl(prediction.clone(), target.clone()));
+    let l_c = 7.0 / 6.0;
+    let total = ivl_cnl(prediction, log_sigma, target, s.clone());
+    let expected = 0.5 * (-0.3f64).exp() * l_v + 0.5 * (0.2f64).exp() * l_c + 0.5 * (0.3 - 0.2);
+    assert!((value(total.clone()) - expected).abs() < 1e-5);
+    let gradients = total.backward();
+    let grad = s
+        .grad(&gradients)
+        .unwrap()
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap();
+    let d_v = 0.5 * (1.0 - (-0.3f64).exp() * l_v);
+    let d_c = 0.5 * (1.0 - (0.2f64).exp() * l_c);
+    assert!((grad[0] as f64 - d_v).abs() < 1e-5, "{} vs {d_v}", grad[0]);
+    assert!((grad[1] as f64 - d_c).abs() < 1e-5, "{} vs {d_c}", grad[1]);
+}
+
+#[test]
+fn uncertainty_losses_train_ctin_after_a_warm_up_and_are_refused_without_the_head() {
+    let (record, history) = train_tiny_with(
+        "ctin",
+        &[
+            ("base:\n", "base:\n  loss: ivl_cnl\n"),
+            (
+                "train: { epochs: 4, batch_size: 32, patience: 2 }",
+                "train: { epochs: 4, batch_size: 32, patience: 4, nll_warmup_epochs: 1, max_windows_per_epoch: 128 }",
+            ),
+            ("preprocess: { ", "preprocess: { window: 64, "),
+        ],
+    );
+    assert_eq!(
+        record.status,
+        ctin_exp::store::RunStatus::Completed,
+        "{:?}",
+        record.message
+    );
+    assert_eq!(history.len(), 4);
+    // The best epoch is one trained with the likelihood, never the warm-up.
+    assert!(
+        record.best_epoch.unwrap() >= 2,
+        "best epoch {:?}",
+        record.best_epoch
+    );
+    assert!(record.sequences.iter().all(|s| s.metrics.ate.is_finite()));
+
+    let text = crate::common::TINY_GRID.replace("base:\n", "base:\n  loss: cnl\n");
+    let error = ctin_exp::plan::expand(&Grid::parse(Path::new("tiny.yaml"), text).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("`cnl` needs a predicted covariance") && error.contains("r_resnet"),
+        "{error}"
+    );
+}

@@ -124,6 +124,7 @@ impl CtinConfig {
             velocity: LinearConfig::new(d, 2).init(device),
             sigma_norm: LayerNormConfig::new(d).init(device),
             sigma: LinearConfig::new(d, 2).init(device),
+            loss_log_variances: Initializer::Zeros.init([2], device),
             encoder_dropout: self.encoder_dropout,
             decoder_dropout: self.decoder_dropout,
         }
@@ -230,7 +231,11 @@ pub struct LocalAttention {
 
 impl LocalAttention {
     fn new(channels: usize, kernel: usize, groups: usize, device: &Device) -> Self {
-        let groups = if channels.is_multiple_of(groups) { groups } else { 1 };
+        let groups = if channels.is_multiple_of(groups) {
+            groups
+        } else {
+            1
+        };
         let hidden = (channels / 2).max(1);
         LocalAttention {
             key: conv(channels, channels, kernel, groups, device),
@@ -303,7 +308,11 @@ pub struct GlobalAttention {
 
 impl GlobalAttention {
     fn new(channels: usize, heads: usize, device: &Device) -> Self {
-        let heads = if channels.is_multiple_of(heads) { heads } else { 1 };
+        let heads = if channels.is_multiple_of(heads) {
+            heads
+        } else {
+            1
+        };
         GlobalAttention {
             query: conv(channels, channels, 1, 1, device),
             key: conv(channels, channels, 1, 1, device),
@@ -379,11 +388,19 @@ pub struct Ctin {
     velocity: Linear,
     sigma_norm: LayerNorm,
     sigma: Linear,
+    /// [s_v, s_c] = log δ² of the IVL and CNL terms of `ivl_cnl`, learned with the weights
+    /// (unused by the other losses, where they receive no gradient).
+    loss_log_variances: Param<Tensor<1>>,
     encoder_dropout: f64,
     decoder_dropout: f64,
 }
 
 impl Ctin {
+    /// The learned loss weights [s_v, s_c] of `ivl_cnl`.
+    pub fn loss_log_variances(&self) -> Tensor<1> {
+        self.loss_log_variances.val()
+    }
+
     /// `[B, 6, W]` → velocity `[B, 2, W]` and log σ `[B, 2, W]` (clamped at [`MIN_LOG_SIGMA`]).
     pub fn forward_with_uncertainty(
         &self,

@@ -99,6 +99,26 @@ impl Network {
         }
     }
 
+    /// [`Network::forward`], with the uncertainty head's log σ `[B, 2, T]` and the learned loss
+    /// weights where the network has them (CTIN).
+    pub fn predict(&self, input: Tensor<3>, noise: &mut Noise) -> crate::train::losses::Prediction {
+        match self {
+            Network::Ctin(net) => {
+                let (velocity, log_sigma) = net.forward_with_uncertainty(input, noise);
+                crate::train::losses::Prediction {
+                    velocity,
+                    log_sigma: Some(log_sigma),
+                    log_variances: Some(net.loss_log_variances()),
+                }
+            }
+            other => crate::train::losses::Prediction {
+                velocity: other.forward(input, noise),
+                log_sigma: None,
+                log_variances: None,
+            },
+        }
+    }
+
     pub fn target_kind(&self) -> TargetKind {
         match self {
             Network::ResNet(_) => TargetKind::Window,

@@ -106,8 +106,10 @@ model:
 
 # Training loss: `mse` (mean squared velocity error) or `ivl` (integral velocity loss: the error
 # of positions integrated over the window, in units of the window's duration, plus the velocity
-# error; models that predict one velocity per sample only). Every term is a mean over batch,
-# components and samples. The non-learned baselines ignore it.
+# error; models that predict one velocity per sample only), `cnl` (Gaussian negative
+# log-likelihood with the predicted diagonal covariance; CTIN only) or `ivl_cnl` (both, weighted
+# by learned uncertainties as in Kendall et al., s = log delta^2). Every term is a mean over
+# batch, components and samples. The non-learned baselines ignore it.
 loss: mse
 
 train:
@@ -126,6 +128,10 @@ train:
   min_delta: 0.0
   # Cap on training windows drawn per epoch (random subset each epoch); null = all of them.
   max_windows_per_epoch: null
+  # Epochs at the start during which `cnl` / `ivl_cnl` train the mean alone (as `mse` / `ivl`),
+  # before the likelihood term is switched on (TLIO does this); early stopping starts afresh at
+  # the switch. 0 = the likelihood from the first epoch.
+  nll_warmup_epochs: 0
 
 eval:
   # How position errors are reduced (REFERENCE.md §5): `rmse` = sqrt(mean ||e||^2) or

@@ -255,6 +255,10 @@ pub enum LossKind {
     Mse,
     /// Integral velocity loss; needs a model that predicts one velocity per sample.
     Ivl,
+    /// Covariance negative log-likelihood; needs a model with an uncertainty head (CTIN).
+    Cnl,
+    /// IVL + CNL with learned uncertainty weights; needs per-sample velocity and uncertainty.
+    IvlCnl,
 }
 
 impl LossKind {
@@ -262,6 +266,8 @@ impl LossKind {
         match self {
             LossKind::Mse => "mse",
             LossKind::Ivl => "ivl",
+            LossKind::Cnl => "cnl",
+            LossKind::IvlCnl => "ivl_cnl",
         }
     }
 }
@@ -277,6 +283,7 @@ pub struct TrainSpec {
     pub patience: usize,
     pub min_delta: f64,
     pub max_windows_per_epoch: Option<usize>,
+    pub nll_warmup_epochs: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -338,6 +345,19 @@ impl RunSpec {
                 );
             }
             _ => {}
+        }
+        let has_uncertainty = matches!(self.model.name, ModelKind::Ctin | ModelKind::CtinConv);
+        if matches!(self.loss, LossKind::Cnl | LossKind::IvlCnl) && !has_uncertainty {
+            return fail(
+                "loss",
+                format!(
+                    "`{}` needs a predicted covariance, and {} has no uncertainty head: expected \
+                     `mse` or `ivl` with it, or ctin / ctin_conv with `{}`",
+                    self.loss.name(),
+                    self.model.name.name(),
+                    self.loss.name()
+                ),
+            );
         }
         if self.loss == LossKind::Ivl && self.model.name == ModelKind::RResnet {
             return fail(

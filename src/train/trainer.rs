@@ -157,14 +157,15 @@ fn validation_loss(
     val: &[PreparedSequence],
     refs: &[WindowRef],
     device: &Device,
+    warming_up: bool,
 ) -> f64 {
     let kind = network.target_kind();
     let mut sum = 0.0;
     for chunk in refs.chunks(spec.train.batch_size.max(1)) {
         let batch = windows::make_batch(val, chunk, spec.preprocess.window, kind, None);
         let (input, target) = batch_tensors(batch, kind, device);
-        let prediction = network.forward(input, &mut Noise::Eval);
-        let value: f32 = loss(spec.loss, prediction, target).into_scalar();
+        let prediction = network.predict(input, &mut Noise::Eval);
+        let value: f32 = loss(spec.loss, prediction, target, warming_up).into_scalar();
         sum += value as f64 * chunk.len() as f64;
     }
     sum / refs.len().max(1) as f64
@@ -223,6 +224,12 @@ fn train_and_evaluate(
     let mut epochs = 0;
     for epoch in 1..=spec.train.epochs {
         let epoch_started = Instant::now();
+        let warming_up = epoch <= spec.train.nll_warmup_epochs;
+        if epoch == spec.train.nll_warmup_epochs + 1 && epoch > 1 {
+            // The likelihood switches on: its losses are not comparable with the warm-up's.
+            stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta);
+            best = None;
+        }
         let refs = windows::epoch_windows(
             &data.train,
             &spec.preprocess,
@@ -241,8 +248,8 @@ fn train_and_evaluate(
                 .collect();
             let batch = windows::make_batch(&data.train, chunk, window, kind, Some(&augment));
             let (input, target) = batch_tensors(batch, kind, &device);
-            let prediction = network.forward(input, &mut Noise::Train(&mut noise_rng));
-            let batch_loss = loss(spec.loss, prediction, target);
+            let prediction = network.predict(input, &mut Noise::Train(&mut noise_rng));
+            let batch_loss = loss(spec.loss, prediction, target, warming_up);
             let value: f32 = batch_loss.clone().into_scalar();
             if !value.is_finite() {
                 return Ok(diverged(
@@ -263,7 +270,14 @@ fn train_and_evaluate(
         }
         epochs = epoch;
         let train_loss = sum / seen.max(1) as f64;
-        let val_loss = validation_loss(&network.valid(), spec, &data.val, &val_refs, &plain);
+        let val_loss = validation_loss(
+            &network.valid(),
+            spec,
+            &data.val,
+            &val_refs,
+            &plain,
+            warming_up,
+        );
         if !val_loss.is_finite() {
             return Ok(diverged(
                 run,
