@@ -166,10 +166,15 @@ fn train_tiny_with(
 fn r_lstm_trains_and_lowers_the_validation_loss() {
     // A recurrent net learns slowly at lr 5e-4 in a few epochs; 5e-3 shows it learning.
     let (record, history) = train_tiny_with("r_lstm", &[("train: { ", "train: { lr: 0.005, ")]);
+    assert_learned("r_lstm", &record, &history);
+}
+
+/// The run completed and its best validation loss is below its first epoch's.
+fn assert_learned(model: &str, record: &ctin_exp::store::RunRecord, history: &[serde_json::Value]) {
     assert_eq!(
         record.status,
         ctin_exp::store::RunStatus::Completed,
-        "{:?}",
+        "{model}: {:?}",
         record.message
     );
     let first = history[0]["val_loss"].as_f64().unwrap();
@@ -183,7 +188,10 @@ fn r_lstm_trains_and_lowers_the_validation_loss() {
             )
         })
         .collect();
-    assert!(best < first, "best {best} vs first {first}: {losses:?}");
+    assert!(
+        best < first,
+        "{model}: best {best} vs first {first}: {losses:?}"
+    );
 }
 
 #[test]
@@ -200,27 +208,7 @@ fn ctin_and_ctin_conv_train_and_lower_the_validation_loss() {
                 ("preprocess: { ", "preprocess: { window: 64, "),
             ],
         );
-        assert_eq!(
-            record.status,
-            ctin_exp::store::RunStatus::Completed,
-            "{model}: {:?}",
-            record.message
-        );
-        let first = history[0]["val_loss"].as_f64().unwrap();
-        let best = record.best_val_loss.unwrap();
-        let losses: Vec<(f64, f64)> = history
-            .iter()
-            .map(|h| {
-                (
-                    h["train_loss"].as_f64().unwrap(),
-                    h["val_loss"].as_f64().unwrap(),
-                )
-            })
-            .collect();
-        assert!(
-            best < first,
-            "{model}: best {best} vs first {first}: {losses:?}"
-        );
+        assert_learned(model, &record, &history);
     }
 }
 

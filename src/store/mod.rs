@@ -54,6 +54,26 @@ pub(crate) fn io_error<'a>(
     }
 }
 
+/// A JSON file parsed, `None` if it does not exist; unparsable content is `Corrupt`.
+fn read_json_if_present<T: serde::de::DeserializeOwned>(
+    path: PathBuf,
+) -> Result<Option<T>, StoreError> {
+    match fs::read(&path) {
+        Ok(bytes) => serde_json::from_slice(&bytes)
+            .map(Some)
+            .map_err(|e| StoreError::Corrupt {
+                path,
+                message: e.to_string(),
+            }),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(StoreError::Io {
+            action: "read",
+            path,
+            source: e,
+        }),
+    }
+}
+
 /// A results directory.
 #[derive(Debug, Clone)]
 pub struct ResultsDir {
@@ -173,23 +193,7 @@ impl ResultsDir {
 
     /// Reads a committed result, if there is one.
     pub fn read_result(&self, id: &RunId) -> Result<Option<RunRecord>, StoreError> {
-        let path = self.result_path(id);
-        match fs::read(&path) {
-            Ok(bytes) => {
-                serde_json::from_slice(&bytes)
-                    .map(Some)
-                    .map_err(|e| StoreError::Corrupt {
-                        path,
-                        message: e.to_string(),
-                    })
-            }
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(StoreError::Io {
-                action: "read",
-                path,
-                source: e,
-            }),
-        }
+        read_json_if_present(self.result_path(id))
     }
 
     /// Commits a result exactly once. Returns false (and writes nothing) if a result already
@@ -261,23 +265,7 @@ impl ResultsDir {
 
     /// A run's trajectories, or `None` if it has none (mock, failed or older runs).
     pub fn read_trajectories(&self, id: &RunId) -> Result<Option<TrajectoryFile>, StoreError> {
-        let path = self.trajectories_path(id);
-        match fs::read(&path) {
-            Ok(bytes) => {
-                serde_json::from_slice(&bytes)
-                    .map(Some)
-                    .map_err(|e| StoreError::Corrupt {
-                        path,
-                        message: e.to_string(),
-                    })
-            }
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(StoreError::Io {
-                action: "read",
-                path,
-                source: e,
-            }),
-        }
+        read_json_if_present(self.trajectories_path(id))
     }
 
     pub fn write_spec(&self, id: &RunId, spec: &crate::spec::RunSpec) -> Result<(), StoreError> {
