@@ -387,3 +387,24 @@ fn uncertainty_losses_train_ctin_after_a_warm_up_and_are_refused_without_the_hea
         "{error}"
     );
 }
+
+#[test]
+fn the_nll_warm_up_changes_nothing_for_losses_without_a_likelihood() {
+    // Patience 1 over up to 10 epochs: the run stops one epoch after its best.
+    let schedule = (
+        "train: { epochs: 4, batch_size: 32, patience: 2 }",
+        "train: { epochs: 10, batch_size: 32, patience: 1 }",
+    );
+    let (plain, _) = train_tiny_with("r_resnet", &[schedule]);
+    // A warm-up ending at the best epoch would, if it applied, restart early stopping right
+    // after it: a later best epoch and a longer run.
+    let best = plain.best_epoch.unwrap();
+    assert!(plain.epochs > best, "the run stops after its best epoch");
+    let warmed_schedule =
+        format!("train: {{ epochs: 10, batch_size: 32, patience: 1, nll_warmup_epochs: {best} }}");
+    let (warmed, _) = train_tiny_with("r_resnet", &[(schedule.0, &warmed_schedule)]);
+    assert_eq!(
+        (warmed.epochs, warmed.best_epoch, warmed.best_val_loss),
+        (plain.epochs, plain.best_epoch, plain.best_val_loss)
+    );
+}

@@ -40,13 +40,7 @@ pub fn is_recording(folder: &Path) -> bool {
 /// Reads numeric CSV rows with at least `columns` columns (header lines start with `#` or are
 /// not numeric); `what` names the columns in errors.
 fn read_rows(file: &Path, columns: usize, what: &str) -> Result<Vec<(i64, Vec<f64>)>, DataError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .comment(Some(b'#'))
-        .trim(csv::Trim::All)
-        .flexible(true)
-        .from_path(file)
-        .map_err(|e| DataError::new(file, what, format!("failed to open: {e}")))?;
+    let mut reader = super::files::headerless_csv(file, Some(b'#'), what)?;
     let mut rows = Vec::new();
     for (index, record) in reader.records().enumerate() {
         let line = index + 2; // after the header line

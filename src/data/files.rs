@@ -1,5 +1,6 @@
-//! Finding dataset files on disk.
+//! Finding dataset files on disk, and opening the header-less CSV files several layouts use.
 
+use super::validate::DataError;
 use std::path::{Path, PathBuf};
 
 /// Every file under `root`, at any depth, sorted; unreadable folders are skipped (a dataset
@@ -21,4 +22,21 @@ pub fn files_under(root: &Path) -> Vec<PathBuf> {
     }
     files.sort();
     files
+}
+
+/// A reader of a CSV file without a header row, fields trimmed, rows of any length (the caller
+/// checks them, naming the line); lines starting with `comment` are skipped. `what` names the
+/// columns in the error if the file cannot be opened.
+pub fn headerless_csv(
+    file: &Path,
+    comment: Option<u8>,
+    what: &str,
+) -> Result<csv::Reader<std::fs::File>, DataError> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .comment(comment)
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_path(file)
+        .map_err(|e| DataError::new(file, what, format!("failed to open: {e}")))
 }

@@ -77,12 +77,7 @@ pub fn sequence_name(root: &Path, imu_file: &Path) -> String {
 
 /// Reads a header-less CSV of numbers, `columns` per row; `what` names the columns in errors.
 fn read_number_rows(file: &Path, columns: usize, what: &str) -> Result<Vec<Vec<f64>>, DataError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .trim(csv::Trim::All)
-        .flexible(true)
-        .from_path(file)
-        .map_err(|e| DataError::new(file, what, format!("failed to open: {e}")))?;
+    let mut reader = super::files::headerless_csv(file, None, what)?;
     let mut rows = Vec::new();
     for (index, record) in reader.records().enumerate() {
         let line = index + 1;

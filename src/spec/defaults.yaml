@@ -130,7 +130,7 @@ train:
   max_windows_per_epoch: null
   # Epochs at the start during which `cnl` / `ivl_cnl` train the mean alone (as `mse` / `ivl`),
   # before the likelihood term is switched on (TLIO does this); early stopping starts afresh at
-  # the switch. 0 = the likelihood from the first epoch.
+  # the switch. 0 = the likelihood from the first epoch. Ignored by `mse` and `ivl`.
   nll_warmup_epochs: 0
 
 eval:

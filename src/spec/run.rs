@@ -270,6 +270,14 @@ impl LossKind {
             LossKind::IvlCnl => "ivl_cnl",
         }
     }
+
+    /// True for the losses with a likelihood term (the ones `train.nll_warmup_epochs` delays).
+    pub fn has_likelihood(self) -> bool {
+        match self {
+            LossKind::Mse | LossKind::Ivl => false,
+            LossKind::Cnl | LossKind::IvlCnl => true,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -347,7 +355,7 @@ impl RunSpec {
             _ => {}
         }
         let has_uncertainty = matches!(self.model.name, ModelKind::Ctin | ModelKind::CtinConv);
-        if matches!(self.loss, LossKind::Cnl | LossKind::IvlCnl) && !has_uncertainty {
+        if self.loss.has_likelihood() && !has_uncertainty {
             return fail(
                 "loss",
                 format!(

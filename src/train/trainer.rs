@@ -224,8 +224,14 @@ fn train_and_evaluate(
     let mut epochs = 0;
     for epoch in 1..=spec.train.epochs {
         let epoch_started = Instant::now();
-        let warming_up = epoch <= spec.train.nll_warmup_epochs;
-        if epoch == spec.train.nll_warmup_epochs + 1 && epoch > 1 {
+        // Only the likelihood losses warm up; for the others the setting changes nothing.
+        let warmup = if spec.loss.has_likelihood() {
+            spec.train.nll_warmup_epochs
+        } else {
+            0
+        };
+        let warming_up = epoch <= warmup;
+        if epoch == warmup + 1 && epoch > 1 {
             // The likelihood switches on: its losses are not comparable with the warm-up's.
             stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta);
             best = None;

@@ -79,7 +79,11 @@ fn main() {
         DatasetFormat::Idol,
     ] {
         let root = write_dataset(&scratch, format, &walk);
-        let bytes: u64 = walkdir(&root);
+        let bytes: u64 = ctin_exp::data::files::files_under(&root)
+            .iter()
+            .filter_map(|f| std::fs::metadata(f).ok())
+            .map(|m| m.len())
+            .sum();
         let recordings = source::discover(&root, format).expect("discover");
         let rules = ctin_exp::data::asl::SegmentRules {
             max_gap_s: 0.25,
@@ -166,21 +170,4 @@ fn epoch_windows_ms(prepared: Vec<PreparedSequence>) -> (f64, usize) {
         }
     });
     (ms, refs.len())
-}
-
-/// Total size of the files under `dir`.
-fn walkdir(dir: &Path) -> u64 {
-    std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .filter_map(Result::ok)
-        .map(|e| {
-            let p = e.path();
-            if p.is_dir() {
-                walkdir(&p)
-            } else {
-                e.metadata().map(|m| m.len()).unwrap_or(0)
-            }
-        })
-        .sum()
 }
