@@ -171,6 +171,25 @@ fn real_training_end_to_end() {
     let html = std::fs::read_to_string(dir.path().join("reports/tiny/index.html")).unwrap();
     assert!(html.contains("model.name=r_resnet") && html.contains("model.name=r_tcn"));
     assert!(!html.contains("mock executor"));
+    // The efficiency table: our size, FLOPs and inference time beside the paper's Table 3.
+    let context: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("reports/tiny/context.json")).unwrap(),
+    )
+    .unwrap();
+    let rows = context["efficiency"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let resnet = &rows[0];
+    assert_eq!(resnet["variant"], "model.name=r_resnet");
+    let spec = ctin_exp::spec::ModelSpec::new(
+        ctin_exp::spec::ModelKind::RResnet,
+        ctin_exp::spec::SizePreset::Tiny,
+    );
+    let flops = ctin_exp::model::Network::flops(&spec, 200).unwrap();
+    assert_eq!(resnet["gflops"], format!("{:.4}", flops as f64 / 1e9));
+    assert_eq!(resnet["paper_params_m"], "4.6349");
+    let ms: f64 = resnet["inference_ms"].as_str().unwrap().parse().unwrap();
+    assert!(ms > 0.0, "{resnet}");
+    assert!(html.contains("paper, Table 3"));
     let rerun = ctin_exp(dir.path(), &["run", grid.to_str().unwrap()]);
     assert!(
         stderr(&rerun).contains("2 already done, 0 to run"),

@@ -81,7 +81,7 @@ fn pinned_run_id_of_the_defaults() {
     // Pinned so that an accidental change of the canonical form (which would orphan every
     // result users have) fails a test. Change it only together with RESULT_SCHEMA.
     let id = plan("name: g\n").runs[0].id.clone();
-    assert_eq!(id.0, "48918eb2ec192719");
+    assert_eq!(id.0, "763677a466d2675c");
     assert_eq!(
         id,
         plan("name: other\ndescription: x\n").runs[0].id.clone(),
@@ -118,4 +118,19 @@ fn every_grid_in_experiments_plans() {
     assert!(count >= 1);
     let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml")).unwrap();
     assert_eq!(quick.runs.len(), 4, "quick.yaml: 2 models × 2 seeds");
+}
+
+#[test]
+fn every_shipped_experiment_grid_plans() {
+    let mut planned = 0;
+    for entry in std::fs::read_dir("experiments").unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml") {
+            let grid = Grid::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let plan = expand(&grid).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(!plan.runs.is_empty(), "{}", path.display());
+            planned += 1;
+        }
+    }
+    assert!(planned >= 5, "{planned} grids in experiments/");
 }

@@ -64,6 +64,18 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
                 .collect::<Vec<u64>>(),
         ),
         Column::new("inference_s".into(), number(&|s| s.inference_s)),
+        Column::new(
+            "trainable_params".into(),
+            rows.iter()
+                .map(|(r, _)| r.trainable_params.map(|p| p as u64))
+                .collect::<Vec<Option<u64>>>(),
+        ),
+        Column::new(
+            "flops_per_window".into(),
+            rows.iter()
+                .map(|(r, _)| r.flops_per_window)
+                .collect::<Vec<Option<u64>>>(),
+        ),
     ];
     for key in axis_keys {
         let values = text(&|r, _| r.axes.get(key).cloned().unwrap_or_default());
@@ -175,6 +187,71 @@ pub fn metric_by_variant(
     }
     Ok(out)
 }
+
+/// One row of the efficiency table (the paper's Table 3), per variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EfficiencyRow {
+    pub variant: String,
+    /// The model's name (`ctin`, `r_resnet`, …), to find the paper's figures.
+    pub model: String,
+    pub trainable_params: Option<u64>,
+    pub flops_per_window: Option<u64>,
+    /// Mean wall time of inference per test sequence, over every sequence and seed (s).
+    pub inference_s: f64,
+    /// Mean duration of those test sequences (s): inference time grows with it.
+    pub duration_s: f64,
+    pub sequences: usize,
+}
+
+/// Size, cost and measured inference time per variant, over completed runs.
+pub fn efficiency(table: &DataFrame) -> PolarsResult<Vec<EfficiencyRow>> {
+    if table.height() == 0 {
+        return Ok(Vec::new());
+    }
+    let summary = table
+        .clone()
+        .lazy()
+        .group_by([col("variant")])
+        .agg([
+            col("model").first(),
+            // The same for every run of a variant: the widths are part of the variant.
+            col("trainable_params").max(),
+            col("flops_per_window").max(),
+            col("inference_s").mean(),
+            col("duration_s").mean(),
+            len().alias("sequences"),
+        ])
+        .sort(["variant"], SortMultipleOptions::default())
+        .collect()?;
+    let variant = summary.column("variant")?.str()?.clone();
+    let model = summary.column("model")?.str()?.clone();
+    let params = summary.column("trainable_params")?.u64()?.clone();
+    let flops = summary.column("flops_per_window")?.u64()?.clone();
+    let inference = summary.column("inference_s")?.f64()?.clone();
+    let duration = summary.column("duration_s")?.f64()?.clone();
+    let sequences = summary.column("sequences")?.cast(&DataType::UInt64)?;
+    let sequences = sequences.u64()?;
+    Ok((0..summary.height())
+        .map(|i| EfficiencyRow {
+            variant: variant.get(i).unwrap_or_default().to_string(),
+            model: model.get(i).unwrap_or_default().to_string(),
+            trainable_params: params.get(i),
+            flops_per_window: flops.get(i),
+            inference_s: inference.get(i).unwrap_or(f64::NAN),
+            duration_s: duration.get(i).unwrap_or(f64::NAN),
+            sequences: sequences.get(i).unwrap_or(0) as usize,
+        })
+        .collect())
+}
+
+/// The paper's Table 3 (CTIN dataset, RTX 2080Ti): (model, parameters in millions, GFLOPs as the
+/// paper counts them, mean inference time per test sequence in ms).
+pub const PAPER_TABLE_3: [(&str, f64, f64, f64); 4] = [
+    ("ctin", 0.5571, 7.27, 65.96),
+    ("r_lstm", 0.2058, 7.17, 704.23),
+    ("r_tcn", 2.0321, 33.17, 19.05),
+    ("r_resnet", 4.6349, 9.16, 75.89),
+];
 
 /// The results table as CSV bytes (written by the caller with the store's atomic write).
 pub fn csv_bytes(table: &mut DataFrame) -> PolarsResult<Vec<u8>> {

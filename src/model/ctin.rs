@@ -19,17 +19,18 @@
 //! feed-forward width 512, BiLSTM 32 units per direction, bottleneck width 64, one encoder block,
 //! four decoder layers, k = 3 with 4 groups in the local attention, log-σ clamped at log(1e-3).
 
-use super::Noise;
+use super::attention::{GlobalAttention, LocalAttention};
+use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
-use crate::spec::SizePreset;
+use crate::spec::{CovarianceParam, ModelSpec, SizePreset};
 use burn::module::{Module, Param};
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
-use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::conv::Conv1d;
 use burn::nn::{
     BatchNorm, BatchNormConfig, BiLstm, BiLstmConfig, Initializer, LayerNorm, LayerNormConfig,
-    Linear, LinearConfig, PaddingConfig1d,
+    Linear, LinearConfig,
 };
-use burn::tensor::activation::{gelu, relu, softmax};
+use burn::tensor::activation::{gelu, relu};
 use burn::tensor::{Bool, Device, Tensor};
 
 /// The smallest σ the uncertainty head can express (TLIO's clamp).
@@ -57,6 +58,7 @@ pub struct CtinConfig {
     pub encoder_dropout: f64,
     /// Dropout on every residual branch of the decoder (the paper: 0.05).
     pub decoder_dropout: f64,
+    pub covariance: CovarianceParam,
 }
 
 impl CtinConfig {
@@ -86,7 +88,65 @@ impl CtinConfig {
             attention,
             encoder_dropout: dropout.unwrap_or(0.5),
             decoder_dropout: 0.05,
+            covariance: CovarianceParam::LogSigma,
         }
+    }
+
+    /// The preset a run spec names, with its `model.ctin.*` knobs applied.
+    pub fn from_spec(spec: &ModelSpec, window: usize) -> Self {
+        let attention = spec.name == crate::spec::ModelKind::Ctin;
+        let preset = Self::preset(spec.preset, window, attention, spec.dropout);
+        let knobs = &spec.ctin;
+        let width = knobs.width.unwrap_or(preset.width);
+        CtinConfig {
+            width,
+            // The bottleneck follows the width unless set on its own.
+            bottleneck: knobs.bottleneck.unwrap_or(width),
+            encoder_blocks: knobs.encoder_blocks.unwrap_or(preset.encoder_blocks),
+            decoder_layers: knobs.decoder_layers.unwrap_or(preset.decoder_layers),
+            heads: knobs.heads.unwrap_or(preset.heads),
+            feed_forward: knobs.feed_forward.unwrap_or(preset.feed_forward),
+            kernel: knobs.kernel.unwrap_or(preset.kernel),
+            groups: knobs.groups.unwrap_or(preset.groups),
+            decoder_dropout: knobs.decoder_dropout.unwrap_or(preset.decoder_dropout),
+            covariance: knobs.covariance,
+            ..preset
+        }
+    }
+
+    /// Multiply-adds × 2 of one window's forward pass (see [`flops`] for what is counted).
+    pub fn flops(&self) -> u64 {
+        let (w, d, c, k) = (self.window, self.width, self.bottleneck, self.kernel);
+        let embedding = flops::conv1d(CHANNELS, d, 3, 1, w) + flops::linear(d, d, w);
+        let mixers = if self.attention {
+            let hidden = (c / 2).max(1);
+            let local = flops::conv1d(c, c, k, self.groups, w) // static context
+                + flops::conv1d(c, c, 1, 1, w) // values
+                + flops::conv1d(2 * c, hidden, 1, 1, w)
+                + flops::conv1d(hidden, k * self.groups, 1, 1, w) // attention weights
+                + 2 * (k * c * w) as u64 // dynamic context: k weighted neighbours
+                + flops::linear(c, hidden, 1)
+                + flops::linear(hidden, 2 * c, 1); // fusion
+            let global = 3 * flops::conv1d(c, c, 1, 1, w) + flops::attention(w, w, c);
+            local + global
+        } else {
+            2 * flops::conv1d(c, c, k, 1, w)
+        };
+        let block = flops::conv1d(d, c, 1, 1, w) + mixers + flops::conv1d(c, d, 1, 1, w);
+        let temporal = 2 * flops::lstm(d, d / 2, w); // both directions
+        // Queries and output projected per sample; keys and values per key.
+        let mha = |keys: usize| {
+            2 * flops::linear(d, d, w)
+                + 2 * flops::linear(d, d, keys)
+                + flops::attention(w, keys, d)
+        };
+        let layer = 2 * mha(w) + flops::linear(d, self.feed_forward, w) * 2;
+        let heads = 2 * flops::linear(d, 2, w);
+        embedding
+            + self.encoder_blocks as u64 * block
+            + temporal
+            + self.decoder_layers as u64 * layer
+            + heads
     }
 
     pub fn init(&self, device: &Device) -> Ctin {
@@ -127,16 +187,10 @@ impl CtinConfig {
             loss_log_variances: Initializer::Zeros.init([2], device),
             encoder_dropout: self.encoder_dropout,
             decoder_dropout: self.decoder_dropout,
+            // Held as a number: a module field must be a module or a plain value.
+            log_variance_head: self.covariance == CovarianceParam::LogVariance,
         }
     }
-}
-
-/// A 1-D convolution with "same" padding for odd kernels.
-fn conv(cin: usize, cout: usize, kernel: usize, groups: usize, device: &Device) -> Conv1d {
-    Conv1dConfig::new(cin, cout, kernel)
-        .with_groups(groups)
-        .with_padding(PaddingConfig1d::Explicit(kernel / 2, kernel / 2))
-        .init(device)
 }
 
 /// The encoder's spatial mixing: attention (CTIN) or a plain convolution (CTIN-Conv).
@@ -209,132 +263,6 @@ impl Bottleneck {
     }
 }
 
-/// Local self-attention in the style of CoTNet, in one dimension: a grouped k-wide convolution
-/// gives the static context C1; attention weights over each sample's k neighbours come from the
-/// concatenation [C1, X] through two 1×1 convolutions (one set per channel group, softmax over
-/// the neighbours); the dynamic context C2 is the weighted sum of the neighbours' values; C1 and
-/// C2 are fused by a softmax over the two, from their pooled sum (CoTNet's attention fusion).
-#[derive(Module, Debug)]
-pub struct LocalAttention {
-    key: Conv1d,
-    key_bn: BatchNorm,
-    value: Conv1d,
-    value_bn: BatchNorm,
-    weight1: Conv1d,
-    weight_bn: BatchNorm,
-    weight2: Conv1d,
-    fuse1: Linear,
-    fuse2: Linear,
-    kernel: usize,
-    groups: usize,
-}
-
-impl LocalAttention {
-    fn new(channels: usize, kernel: usize, groups: usize, device: &Device) -> Self {
-        let groups = if channels.is_multiple_of(groups) {
-            groups
-        } else {
-            1
-        };
-        let hidden = (channels / 2).max(1);
-        LocalAttention {
-            key: conv(channels, channels, kernel, groups, device),
-            key_bn: BatchNormConfig::new(channels).init(device),
-            value: conv(channels, channels, 1, 1, device),
-            value_bn: BatchNormConfig::new(channels).init(device),
-            weight1: conv(2 * channels, hidden, 1, 1, device),
-            weight_bn: BatchNormConfig::new(hidden).init(device),
-            weight2: conv(hidden, kernel * groups, 1, 1, device),
-            fuse1: LinearConfig::new(channels, hidden).init(device),
-            fuse2: LinearConfig::new(hidden, 2 * channels).init(device),
-            kernel,
-            groups,
-        }
-    }
-
-    /// `[B, c, W]` → `[B, c, W]`
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [b, c, w] = x.dims();
-        let (k, g) = (self.kernel, self.groups);
-        let static_context = relu(self.key_bn.forward(self.key.forward(x.clone()))); // C1 [B, c, W]
-        let value = self.value_bn.forward(self.value.forward(x.clone())); // [B, c, W]
-        let weights = relu(
-            self.weight_bn.forward(
-                self.weight1
-                    .forward(Tensor::cat(vec![static_context.clone(), x], 1)),
-            ),
-        );
-        let weights = softmax(self.weight2.forward(weights).reshape([b, g, k, w]), 2); // [B, g, k, W]
-        // The values of each sample's k neighbours (zero beyond the window's ends).
-        let pad = Tensor::<3>::zeros([b, c, k / 2], &value.device());
-        let padded = Tensor::cat(vec![pad.clone(), value, pad], 2); // [B, c, W + k − 1]
-        let mut dynamic_context = Tensor::<4>::zeros([b, g, c / g, w], &padded.device());
-        for i in 0..k {
-            let neighbour = padded
-                .clone()
-                .slice([0..b, 0..c, i..i + w])
-                .reshape([b, g, c / g, w]);
-            let weight = weights.clone().slice([0..b, 0..g, i..i + 1, 0..w]); // [B, g, 1, W]
-            dynamic_context = dynamic_context + neighbour * weight;
-        }
-        let dynamic_context = dynamic_context.reshape([b, c, w]); // C2
-        // Fusion: one weight per branch and channel, from the pooled sum of both.
-        let pooled = (static_context.clone() + dynamic_context.clone())
-            .mean_dim(2)
-            .reshape([b, c]);
-        let branch = self
-            .fuse2
-            .forward(relu(self.fuse1.forward(pooled)))
-            .reshape([b, 2, c, 1]);
-        let branch = softmax(branch, 1);
-        let a1 = branch
-            .clone()
-            .slice([0..b, 0..1, 0..c, 0..1])
-            .reshape([b, c, 1]);
-        let a2 = branch.slice([0..b, 1..2, 0..c, 0..1]).reshape([b, c, 1]);
-        static_context * a1 + dynamic_context * a2
-    }
-}
-
-/// Global multi-head self-attention over the window's samples, Q, K and V from three separate
-/// 1×1 convolutions, scaled dot-product softmax.
-#[derive(Module, Debug)]
-pub struct GlobalAttention {
-    query: Conv1d,
-    key: Conv1d,
-    value: Conv1d,
-    heads: usize,
-}
-
-impl GlobalAttention {
-    fn new(channels: usize, heads: usize, device: &Device) -> Self {
-        let heads = if channels.is_multiple_of(heads) {
-            heads
-        } else {
-            1
-        };
-        GlobalAttention {
-            query: conv(channels, channels, 1, 1, device),
-            key: conv(channels, channels, 1, 1, device),
-            value: conv(channels, channels, 1, 1, device),
-            heads,
-        }
-    }
-
-    /// `[B, c, W]` → `[B, c, W]`
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let [b, c, w] = x.dims();
-        let h = self.heads;
-        let split = |t: Tensor<3>| t.reshape([b, h, c / h, w]).swap_dims(2, 3); // [B, h, W, c/h]
-        let q = split(self.query.forward(x.clone()));
-        let k = split(self.key.forward(x.clone()));
-        let v = split(self.value.forward(x));
-        let scores = q.matmul(k.swap_dims(2, 3)) / ((c / h) as f64).sqrt(); // [B, h, W, W]
-        let context = softmax(scores, 3).matmul(v); // [B, h, W, c/h]
-        context.swap_dims(2, 3).reshape([b, c, w])
-    }
-}
-
 /// One decoder layer: masked self-attention, cross-attention over the encoder's output, and a
 /// position-wise feed-forward network, each with a residual connection and layer norm.
 #[derive(Module, Debug)]
@@ -393,6 +321,8 @@ pub struct Ctin {
     loss_log_variances: Param<Tensor<1>>,
     encoder_dropout: f64,
     decoder_dropout: f64,
+    /// The uncertainty head outputs log σ² (else log σ).
+    log_variance_head: bool,
 }
 
 impl Ctin {
@@ -430,11 +360,13 @@ impl Ctin {
             .velocity
             .forward(self.velocity_norm.forward(x.clone()))
             .swap_dims(1, 2);
-        let log_sigma = self
-            .sigma
-            .forward(self.sigma_norm.forward(x))
-            .clamp_min(MIN_LOG_SIGMA)
-            .swap_dims(1, 2);
+        let raw = self.sigma.forward(self.sigma_norm.forward(x));
+        let log_sigma = if self.log_variance_head {
+            raw.clamp_min(2.0 * MIN_LOG_SIGMA) * 0.5
+        } else {
+            raw.clamp_min(MIN_LOG_SIGMA)
+        }
+        .swap_dims(1, 2);
         (velocity, log_sigma)
     }
 

@@ -6,9 +6,9 @@
 //! gates have a bias on both the input and the hidden transform, like PyTorch's, so the `paper`
 //! preset has PyTorch's parameter count: 205,832.
 
-use super::Noise;
+use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
-use crate::spec::SizePreset;
+use crate::spec::{ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig, Lstm, LstmConfig};
 use burn::tensor::{Device, Tensor};
@@ -39,6 +39,29 @@ impl RLstmConfig {
             head: 10,
             dropout: dropout.unwrap_or(0.0),
         }
+    }
+
+    /// The preset a run spec names, with its `model.r_lstm.*` knobs applied.
+    pub fn from_spec(spec: &ModelSpec) -> Self {
+        let preset = Self::preset(spec.preset, spec.dropout);
+        RLstmConfig {
+            hidden: spec.r_lstm.hidden.unwrap_or(preset.hidden),
+            layers: spec.r_lstm.layers.unwrap_or(preset.layers),
+            ..preset
+        }
+    }
+
+    /// Multiply-adds × 2 of one window's forward pass (see [`flops`] for what is counted).
+    pub fn flops(&self, window: usize) -> u64 {
+        let recurrent: u64 = (0..self.layers)
+            .map(|i| {
+                let input = if i == 0 { CHANNELS } else { self.hidden };
+                flops::lstm(input, self.hidden, window)
+            })
+            .sum();
+        recurrent
+            + flops::linear(self.hidden, self.head, window)
+            + flops::linear(self.head, 2, window)
     }
 
     pub fn init(&self, device: &Device) -> RLstm {

@@ -5,8 +5,10 @@
 //! velocities `[B, 2, T]`: `T = 1` for networks that predict one velocity per window (R-ResNet),
 //! `T = W` for those that predict one per sample (R-TCN, R-LSTM, CTIN).
 
+pub mod attention;
 pub mod ctin;
 pub mod dropout;
+pub mod flops;
 pub mod lstm;
 pub mod resnet1d;
 pub mod tcn;
@@ -16,6 +18,8 @@ pub use dropout::Noise;
 use crate::data::windows::{CHANNELS, TargetKind};
 use crate::spec::{ModelKind, ModelSpec};
 use burn::module::{Module, ModuleVisitor, Param};
+use burn::nn::PaddingConfig1d;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::tensor::{Device, Tensor};
 use std::sync::Mutex;
 
@@ -61,27 +65,34 @@ impl Network {
 
     fn build(spec: &ModelSpec, window: usize, device: &Device) -> Network {
         match spec.name {
-            ModelKind::RResnet => {
-                let config = resnet1d::ResNet1dConfig::preset(spec.preset, window, spec.dropout);
-                Network::ResNet(config.init(device))
+            ModelKind::RResnet | ModelKind::RResnetAtts => {
+                Network::ResNet(resnet1d::ResNet1dConfig::from_spec(spec, window).init(device))
             }
-            ModelKind::RTcn => {
-                let config = tcn::TcnConfig::preset(spec.preset, spec.dropout);
-                Network::Tcn(config.init(device))
-            }
-            ModelKind::RLstm => {
-                let config = lstm::RLstmConfig::preset(spec.preset, spec.dropout);
-                Network::Lstm(config.init(device))
-            }
+            ModelKind::RTcn => Network::Tcn(tcn::TcnConfig::from_spec(spec).init(device)),
+            ModelKind::RLstm => Network::Lstm(lstm::RLstmConfig::from_spec(spec).init(device)),
             ModelKind::Ctin | ModelKind::CtinConv => {
-                let attention = spec.name == ModelKind::Ctin;
-                let config = ctin::CtinConfig::preset(spec.preset, window, attention, spec.dropout);
-                Network::Ctin(config.init(device))
+                Network::Ctin(ctin::CtinConfig::from_spec(spec, window).init(device))
             }
             ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => unreachable!(
                 "{} is a non-learned baseline: the trainer runs it without a network",
                 spec.name.name()
             ),
+        }
+    }
+
+    /// FLOPs of one window's forward pass of the network a spec names (see [`flops`]), from its
+    /// configuration alone; `None` for the non-learned baselines.
+    pub fn flops(spec: &ModelSpec, window: usize) -> Option<u64> {
+        match spec.name {
+            ModelKind::RResnet | ModelKind::RResnetAtts => {
+                Some(resnet1d::ResNet1dConfig::from_spec(spec, window).flops())
+            }
+            ModelKind::RTcn => Some(tcn::TcnConfig::from_spec(spec).flops(window)),
+            ModelKind::RLstm => Some(lstm::RLstmConfig::from_spec(spec).flops(window)),
+            ModelKind::Ctin | ModelKind::CtinConv => {
+                Some(ctin::CtinConfig::from_spec(spec, window).flops())
+            }
+            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => None,
         }
     }
 
@@ -129,13 +140,137 @@ impl Network {
 
 /// What a model predicts per window, known before building it (for batching).
 pub fn target_kind(kind: ModelKind) -> TargetKind {
-    match kind {
-        ModelKind::RResnet | ModelKind::Ridi => TargetKind::Window,
-        ModelKind::RTcn
-        | ModelKind::RLstm
-        | ModelKind::Ctin
-        | ModelKind::CtinConv
-        | ModelKind::Sins
-        | ModelKind::Pdr => TargetKind::PerSample,
+    if kind.predicts_per_window() || kind == ModelKind::Ridi {
+        TargetKind::Window
+    } else {
+        TargetKind::PerSample
     }
+}
+
+/// A 1-D convolution with "same" padding for odd kernels.
+pub(crate) fn same_conv(
+    cin: usize,
+    cout: usize,
+    kernel: usize,
+    groups: usize,
+    device: &Device,
+) -> Conv1d {
+    Conv1dConfig::new(cin, cout, kernel)
+        .with_groups(groups)
+        .with_padding(PaddingConfig1d::Explicit(kernel / 2, kernel / 2))
+        .init(device)
+}
+
+/// Plan-time checks of the architecture knobs (`model.*`) of a network spec, on the widths they
+/// resolve to: what would otherwise fail inside burn at the first forward pass. Returns the key
+/// path and what was expected.
+pub fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), (String, String)> {
+    let fail = |path: &str, message: String| Err((format!("model.{path}"), message));
+    let positive = |path: &str, value: usize| {
+        if value == 0 {
+            fail(path, "expected a positive integer".into())
+        } else {
+            Ok(())
+        }
+    };
+    match spec.name {
+        ModelKind::Ctin | ModelKind::CtinConv => {
+            let c = ctin::CtinConfig::from_spec(spec, window);
+            for (path, value) in [
+                ("ctin.width", c.width),
+                ("ctin.heads", c.heads),
+                ("ctin.feed_forward", c.feed_forward),
+                ("ctin.bottleneck", c.bottleneck),
+                ("ctin.encoder_blocks", c.encoder_blocks),
+                ("ctin.decoder_layers", c.decoder_layers),
+                ("ctin.kernel", c.kernel),
+                ("ctin.groups", c.groups),
+            ] {
+                positive(path, value)?;
+            }
+            if !c.width.is_multiple_of(c.heads) || !c.bottleneck.is_multiple_of(c.heads) {
+                return fail(
+                    "ctin.heads",
+                    format!(
+                        "{} heads must divide the width ({}) and the bottleneck ({})",
+                        c.heads, c.width, c.bottleneck
+                    ),
+                );
+            }
+            if !c.width.is_multiple_of(2) {
+                return fail(
+                    "ctin.width",
+                    format!(
+                        "{} is odd: the BiLSTM gives half the width to each direction",
+                        c.width
+                    ),
+                );
+            }
+            if c.attention && !c.bottleneck.is_multiple_of(c.groups) {
+                return fail(
+                    "ctin.groups",
+                    format!(
+                        "{} groups must divide the bottleneck ({})",
+                        c.groups, c.bottleneck
+                    ),
+                );
+            }
+            if c.kernel.is_multiple_of(2) {
+                return fail(
+                    "ctin.kernel",
+                    format!("{} is even: expected an odd kernel", c.kernel),
+                );
+            }
+            if !(0.0..1.0).contains(&c.decoder_dropout) {
+                return fail(
+                    "ctin.decoder_dropout",
+                    format!("{} is not a probability below 1", c.decoder_dropout),
+                );
+            }
+        }
+        ModelKind::RResnet | ModelKind::RResnetAtts => {
+            let c = resnet1d::ResNet1dConfig::from_spec(spec, window);
+            positive("r_resnet.base_planes", c.base_planes)?;
+            positive("r_resnet.fc_width", c.fc_width)?;
+            positive("r_resnet.heads", c.heads)?;
+            if c.attention && !c.base_planes.is_multiple_of(c.heads.max(c.groups)) {
+                return fail(
+                    "r_resnet.base_planes",
+                    format!(
+                        "R-ResNet-Atts needs planes divisible by its {} heads and {} groups, got {}",
+                        c.heads, c.groups, c.base_planes
+                    ),
+                );
+            }
+        }
+        ModelKind::RTcn => {
+            let c = tcn::TcnConfig::from_spec(spec);
+            if c.channels.is_empty() || c.channels.contains(&0) {
+                return fail(
+                    "r_tcn.channels",
+                    format!(
+                        "{:?}: expected a non-empty list of positive widths",
+                        c.channels
+                    ),
+                );
+            }
+            positive("r_tcn.kernel", c.kernel_size)?;
+            if c.channels.len() > 16 {
+                return fail(
+                    "r_tcn.channels",
+                    format!(
+                        "{} blocks: dilation 2^i overflows past 16",
+                        c.channels.len()
+                    ),
+                );
+            }
+        }
+        ModelKind::RLstm => {
+            let c = lstm::RLstmConfig::from_spec(spec);
+            positive("r_lstm.hidden", c.hidden)?;
+            positive("r_lstm.layers", c.layers)?;
+        }
+        ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => {}
+    }
+    Ok(())
 }

@@ -4,10 +4,15 @@
 //! (two k3 convs + BN, a 1×1 downsample where the shape changes), planes w·2^i, strides 1, 2, 2, 2;
 //! output: 1×1 conv to 128 + BN, flatten, FC 512, ReLU, dropout, FC 512, ReLU, dropout, FC 2.
 //! At w = 64 and window 200 this is the paper's R-ResNet.
+//!
+//! R-ResNet-Atts (`attention: true`) is the CTIN paper's attention ablation on this network: the
+//! second convolution of every basic block becomes CTIN's local self-attention, batch norm + ReLU,
+//! then its global self-attention (the pair CTIN's bottleneck uses), so the block keeps its shape.
 
-use super::Noise;
+use super::attention::{GlobalAttention, LocalAttention};
+use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
-use crate::spec::SizePreset;
+use crate::spec::{ModelKind, ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::pool::{MaxPool1d, MaxPool1dConfig};
@@ -27,6 +32,12 @@ pub struct ResNet1dConfig {
     /// Width of the two hidden FC layers (RoNIN: 512).
     pub fc_width: usize,
     pub dropout: f64,
+    /// R-ResNet-Atts: attention in place of each basic block's second convolution.
+    pub attention: bool,
+    /// Heads of R-ResNet-Atts' global attention.
+    pub heads: usize,
+    /// Channel groups of R-ResNet-Atts' local attention.
+    pub groups: usize,
 }
 
 impl ResNet1dConfig {
@@ -44,7 +55,53 @@ impl ResNet1dConfig {
             transform_planes,
             fc_width,
             dropout: dropout.unwrap_or(0.5),
+            attention: false,
+            heads: 4,
+            groups: 4,
         }
+    }
+
+    /// The preset a run spec names, with its `model.r_resnet.*` knobs applied.
+    pub fn from_spec(spec: &ModelSpec, window: usize) -> Self {
+        let preset = Self::preset(spec.preset, window, spec.dropout);
+        let knobs = &spec.r_resnet;
+        ResNet1dConfig {
+            base_planes: knobs.base_planes.unwrap_or(preset.base_planes),
+            fc_width: knobs.fc_width.unwrap_or(preset.fc_width),
+            heads: knobs.heads.unwrap_or(preset.heads),
+            attention: spec.name == ModelKind::RResnetAtts,
+            ..preset
+        }
+    }
+
+    /// Multiply-adds × 2 of one window's forward pass (see [`flops`] for what is counted).
+    pub fn flops(&self) -> u64 {
+        let out = |len: usize, stride: usize| (len - 1) / stride + 1; // k3 or k1, "same" padding
+        let mut length = out(self.window, 2); // input conv, k7 s2 p3
+        let mut total = flops::conv1d(CHANNELS, self.base_planes, 7, 1, length);
+        length = out(length, 2); // max pool
+        let mut in_planes = self.base_planes;
+        for (i, &count) in self.blocks.iter().enumerate() {
+            let planes = self.base_planes << i;
+            for b in 0..count {
+                let stride = if i > 0 && b == 0 { 2 } else { 1 };
+                length = out(length, stride);
+                total += flops::conv1d(in_planes, planes, 3, 1, length);
+                total += if self.attention {
+                    attention_flops(planes, self.groups, length)
+                } else {
+                    flops::conv1d(planes, planes, 3, 1, length)
+                };
+                if stride != 1 || in_planes != planes {
+                    total += flops::conv1d(in_planes, planes, 1, 1, length);
+                }
+                in_planes = planes;
+            }
+        }
+        total += flops::conv1d(in_planes, self.transform_planes, 1, 1, length);
+        total += flops::linear(self.transform_planes * length, self.fc_width, 1);
+        total += flops::linear(self.fc_width, self.fc_width, 1);
+        total + flops::linear(self.fc_width, 2, 1)
     }
 
     /// Sequence length after the input block and the strided groups (7 for a window of 200).
@@ -68,7 +125,7 @@ impl ResNet1dConfig {
             let stride = if i == 0 { 1 } else { 2 };
             for b in 0..count {
                 let s = if b == 0 { stride } else { 1 };
-                groups.push(BasicBlock::new(in_planes, planes, s, device));
+                groups.push(BasicBlock::new(in_planes, planes, s, self, device));
                 in_planes = planes;
             }
         }
@@ -107,13 +164,57 @@ fn conv(
         .init(device)
 }
 
+/// FLOPs of R-ResNet-Atts' attention pair at `c` channels over `length` samples (k = 3).
+fn attention_flops(c: usize, groups: usize, length: usize) -> u64 {
+    let hidden = (c / 2).max(1);
+    flops::conv1d(c, c, 3, groups, length)
+        + flops::conv1d(c, c, 1, 1, length)
+        + flops::conv1d(2 * c, hidden, 1, 1, length)
+        + flops::conv1d(hidden, 3 * groups, 1, 1, length)
+        + 2 * (3 * c * length) as u64
+        + flops::linear(c, hidden, 1)
+        + flops::linear(hidden, 2 * c, 1)
+        + 3 * flops::conv1d(c, c, 1, 1, length)
+        + flops::attention(length, length, c)
+}
+
 #[derive(Module, Debug)]
 pub struct BasicBlock {
     conv1: Conv1d,
     bn1: BatchNorm,
-    conv2: Conv1d,
+    second: SecondStage,
     bn2: BatchNorm,
     downsample: Option<Downsample>,
+}
+
+/// A basic block's second spatial stage: RoNIN's k3 convolution, or R-ResNet-Atts' attention.
+// One per block, so the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum SecondStage {
+    Conv(Conv1d),
+    Attention(AttentionPair),
+}
+
+/// CTIN's local self-attention → BN + ReLU → global self-attention.
+#[derive(Module, Debug)]
+pub struct AttentionPair {
+    local: LocalAttention,
+    bn: BatchNorm,
+    global: GlobalAttention,
+}
+
+impl SecondStage {
+    /// `[B, planes, L]` → `[B, planes, L]`
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        match self {
+            SecondStage::Conv(conv) => conv.forward(x),
+            SecondStage::Attention(pair) => {
+                let x = relu(pair.bn.forward(pair.local.forward(x)));
+                pair.global.forward(x)
+            }
+        }
+    }
 }
 
 /// 1×1 convolution + batch norm on the shortcut when a block changes shape.
@@ -124,7 +225,13 @@ pub struct Downsample {
 }
 
 impl BasicBlock {
-    fn new(in_planes: usize, planes: usize, stride: usize, device: &Device) -> Self {
+    fn new(
+        in_planes: usize,
+        planes: usize,
+        stride: usize,
+        config: &ResNet1dConfig,
+        device: &Device,
+    ) -> Self {
         let downsample = (stride != 1 || in_planes != planes).then(|| Downsample {
             conv: conv(in_planes, planes, 1, stride, 0, device),
             bn: BatchNormConfig::new(planes).init(device),
@@ -132,7 +239,15 @@ impl BasicBlock {
         BasicBlock {
             conv1: conv(in_planes, planes, 3, stride, 1, device),
             bn1: BatchNormConfig::new(planes).init(device),
-            conv2: conv(planes, planes, 3, 1, 1, device),
+            second: if config.attention {
+                SecondStage::Attention(AttentionPair {
+                    local: LocalAttention::new(planes, 3, config.groups, device),
+                    bn: BatchNormConfig::new(planes).init(device),
+                    global: GlobalAttention::new(planes, config.heads, device),
+                })
+            } else {
+                SecondStage::Conv(conv(planes, planes, 3, 1, 1, device))
+            },
             bn2: BatchNormConfig::new(planes).init(device),
             downsample,
         }
@@ -145,7 +260,7 @@ impl BasicBlock {
             None => x.clone(),
         };
         let out = relu(self.bn1.forward(self.conv1.forward(x)));
-        let out = self.bn2.forward(self.conv2.forward(out));
+        let out = self.bn2.forward(self.second.forward(out));
         relu(out + identity)
     }
 }

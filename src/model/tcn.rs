@@ -7,9 +7,9 @@
 //! RoNIN wraps its convolutions in weight normalisation; burn has no weight-norm layer, so these
 //! are plain convolutions (this changes the parameterisation, not the function class).
 
-use super::Noise;
+use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
-use crate::spec::SizePreset;
+use crate::spec::{ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Linear, LinearConfig, PaddingConfig1d};
@@ -37,6 +37,31 @@ impl TcnConfig {
             kernel_size: 3,
             dropout: dropout.unwrap_or(0.2),
         }
+    }
+
+    /// The preset a run spec names, with its `model.r_tcn.*` knobs applied.
+    pub fn from_spec(spec: &ModelSpec) -> Self {
+        let preset = Self::preset(spec.preset, spec.dropout);
+        TcnConfig {
+            channels: spec.r_tcn.channels.clone().unwrap_or(preset.channels),
+            kernel_size: spec.r_tcn.kernel.unwrap_or(preset.kernel_size),
+            ..preset
+        }
+    }
+
+    /// Multiply-adds × 2 of one window's forward pass (see [`flops`] for what is counted).
+    pub fn flops(&self, window: usize) -> u64 {
+        let mut total = 0;
+        let mut in_channels = CHANNELS;
+        for &out in &self.channels {
+            total += flops::conv1d(in_channels, out, self.kernel_size, 1, window);
+            total += flops::conv1d(out, out, self.kernel_size, 1, window);
+            if in_channels != out {
+                total += flops::conv1d(in_channels, out, 1, 1, window);
+            }
+            in_channels = out;
+        }
+        total + flops::linear(in_channels, 2, window)
     }
 
     /// Samples of input that one output sample depends on.

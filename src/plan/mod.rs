@@ -14,7 +14,7 @@ use std::fmt;
 
 /// Bumped whenever training, evaluation or the result format change meaning, so that results
 /// computed by older code are not mistaken for current ones. Part of every RunId.
-pub const RESULT_SCHEMA: u32 = 2;
+pub const RESULT_SCHEMA: u32 = 3;
 
 /// A stable content hash of a resolved run spec (16 hex digits of BLAKE3).
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

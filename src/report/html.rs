@@ -57,6 +57,7 @@ struct ReportContext {
     missing: Vec<String>,
     metric_headings: Vec<String>,
     summary_groups: Vec<SummaryGroup>,
+    efficiency: Vec<EfficiencyView>,
     figures: Vec<Figure>,
     runs: Vec<RunRow>,
     mock: bool,
@@ -74,6 +75,19 @@ struct SummaryRowView {
     cells: Vec<Cell>,
     seeds: usize,
     sequences: usize,
+}
+
+/// One row of the efficiency table: ours, and the paper's Table 3 where it has the model.
+#[derive(Debug, Serialize)]
+struct EfficiencyView {
+    variant: String,
+    params_m: String,
+    gflops: String,
+    inference_ms: String,
+    duration_s: String,
+    paper_params_m: String,
+    paper_gflops: String,
+    paper_inference_ms: String,
 }
 
 #[derive(Debug, Serialize)]
@@ -163,6 +177,10 @@ pub fn render_report(
         missing,
         metric_headings: METRICS.iter().map(|(_, h)| h.to_string()).collect(),
         summary_groups: summary_groups(&summary),
+        efficiency: analysis::efficiency(&table)?
+            .iter()
+            .map(efficiency_view)
+            .collect(),
         figures,
         runs: records.iter().map(run_row).collect(),
         mock: records.iter().any(|r| r.executor == "mock"),
@@ -439,6 +457,29 @@ fn summary_groups(rows: &[analysis::SummaryRow]) -> Vec<SummaryGroup> {
             }
         })
         .collect()
+}
+
+fn efficiency_view(row: &analysis::EfficiencyRow) -> EfficiencyView {
+    let paper = analysis::PAPER_TABLE_3
+        .iter()
+        .find(|(model, ..)| *model == row.model);
+    let or_dash = |value: Option<String>| value.unwrap_or_else(|| "–".into());
+    EfficiencyView {
+        variant: row.variant.clone(),
+        params_m: or_dash(
+            row.trainable_params
+                .map(|p| format!("{:.4}", p as f64 / 1e6)),
+        ),
+        gflops: or_dash(
+            row.flops_per_window
+                .map(|f| format!("{:.4}", f as f64 / 1e9)),
+        ),
+        inference_ms: format!("{:.2}", row.inference_s * 1e3),
+        duration_s: format!("{:.1}", row.duration_s),
+        paper_params_m: or_dash(paper.map(|p| format!("{:.4}", p.1))),
+        paper_gflops: or_dash(paper.map(|p| format!("{:.2}", p.2))),
+        paper_inference_ms: or_dash(paper.map(|p| format!("{:.2}", p.3))),
+    }
 }
 
 fn mean_std(mean: f64, std: f64) -> String {

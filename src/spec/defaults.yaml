@@ -91,7 +91,8 @@ model:
   # Architecture: `ctin` (CTIN: spatial encoder with local + global self-attention, BiLSTM
   # temporal embedding, transformer decoder; one velocity per sample), `ctin_conv` (CTIN with the
   # encoder's attention replaced by convolutions, the ablation), `r_resnet` (RoNIN ResNet-1D, one
-  # velocity per window), `r_tcn` (RoNIN temporal convolution network, one velocity per sample)
+  # velocity per window), `r_resnet_atts` (R-ResNet with CTIN's local + global attention in
+  # place of each basic block's second convolution, the ablation), `r_tcn` (RoNIN temporal convolution network, one velocity per sample)
   # or `r_lstm` (RoNIN's 3 x 100 LSTM, one velocity per sample); or a non-learned baseline (knobs under `baseline:`): `sins` (strap-down
   # integration), `pdr` (step detection x stride along the device heading) or `ridi` (regression
   # of velocity from IMU windows).
@@ -103,6 +104,49 @@ model:
   # (R-LSTM) or after the spatial encoder (CTIN; its decoder keeps 0.05); null = the preset's own
   # (0.5 R-ResNet, 0.2 R-TCN, none R-LSTM, as in RoNIN; 0.5 CTIN, as in the paper).
   dropout: null
+  # Widths the presets fix, one by one; null = the preset's value (tiny / cpu / paper given).
+  # An axis over one of these is an architecture ablation.
+  ctin:
+    # Model width d of the embeddings, encoder and decoder (16 / 32 / 64).
+    width: null
+    # Attention heads of the encoder's global attention and the decoder (2 / 4 / 8); must divide
+    # `width` and `bottleneck`.
+    heads: null
+    # Hidden width of the decoder's feed-forward layers (32 / 128 / 512).
+    feed_forward: null
+    # Width inside the encoder's bottleneck blocks (= width).
+    bottleneck: null
+    # Bottleneck blocks in the spatial encoder (the paper: 1).
+    encoder_blocks: null
+    # Layers of the temporal decoder (1 / 2 / 4; the paper: 4).
+    decoder_layers: null
+    # Kernel of the local attention's static context and of CTIN-Conv's convolutions, odd (3).
+    kernel: null
+    # Channel groups of the local attention (4); must divide `bottleneck`.
+    groups: null
+    # Dropout on the decoder's residual branches (the paper: 0.05).
+    decoder_dropout: null
+    # What the uncertainty head outputs: `log_sigma` (log σ, clamped at ln 1e-3) or
+    # `log_variance` (log σ², clamped at ln 1e-6, halved into log σ).
+    covariance: log_sigma
+  r_resnet:
+    # Planes of the first group, doubled per group (8 / 32 / 64; RoNIN: 64). Also R-ResNet-Atts.
+    base_planes: null
+    # Width of the two hidden fully connected layers (64 / 256 / 512; RoNIN: 512).
+    fc_width: null
+    # Heads of R-ResNet-Atts' global attention (4); must divide every group's planes.
+    heads: null
+  r_tcn:
+    # Output channels of each temporal block, one entry per block, dilation 2^i
+    # ([8, 16, 16, 16, 8] / [16, 32, 64, 64, 32, 16] / RoNIN's [32, 64, 128, 256, 72, 36]).
+    channels: null
+    # Kernel of the causal convolutions (3).
+    kernel: null
+  r_lstm:
+    # Hidden units per LSTM layer (16 / 64 / 100).
+    hidden: null
+    # Stacked LSTM layers (1 / 2 / 3).
+    layers: null
 
 # Training loss: `mse` (mean squared velocity error) or `ivl` (integral velocity loss: the error
 # of positions integrated over the window, in units of the window's duration, plus the velocity

@@ -127,7 +127,11 @@ pub struct PreprocessSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelKind {
+    /// RoNIN's ResNet18-1D (one velocity per window).
     RResnet,
+    /// R-ResNet with CTIN's local and global self-attention in place of the second convolution
+    /// of every basic block (the attention ablation).
+    RResnetAtts,
     RTcn,
     RLstm,
     /// CTIN with its encoder's local and global self-attention.
@@ -146,6 +150,7 @@ impl ModelKind {
     pub fn name(self) -> &'static str {
         match self {
             ModelKind::RResnet => "r_resnet",
+            ModelKind::RResnetAtts => "r_resnet_atts",
             ModelKind::RTcn => "r_tcn",
             ModelKind::RLstm => "r_lstm",
             ModelKind::Ctin => "ctin",
@@ -160,6 +165,7 @@ impl ModelKind {
     pub fn display_name(self) -> &'static str {
         match self {
             ModelKind::RResnet => "R-ResNet",
+            ModelKind::RResnetAtts => "R-ResNet-Atts",
             ModelKind::RTcn => "R-TCN",
             ModelKind::RLstm => "R-LSTM",
             ModelKind::Ctin => "CTIN",
@@ -176,12 +182,23 @@ impl ModelKind {
         // Exhaustive, so that a new model has to be placed on one side or the other.
         match self {
             ModelKind::RResnet
+            | ModelKind::RResnetAtts
             | ModelKind::RTcn
             | ModelKind::RLstm
             | ModelKind::Ctin
             | ModelKind::CtinConv => true,
             ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => false,
         }
+    }
+
+    /// True for the models with an uncertainty head (the ones the likelihood losses need).
+    pub fn has_uncertainty(self) -> bool {
+        matches!(self, ModelKind::Ctin | ModelKind::CtinConv)
+    }
+
+    /// True for the networks that predict one velocity per window rather than per sample.
+    pub fn predicts_per_window(self) -> bool {
+        matches!(self, ModelKind::RResnet | ModelKind::RResnetAtts)
     }
 }
 
@@ -247,6 +264,78 @@ pub struct ModelSpec {
     pub name: ModelKind,
     pub preset: SizePreset,
     pub dropout: Option<f64>,
+    pub ctin: CtinKnobs,
+    pub r_resnet: ResnetKnobs,
+    pub r_tcn: TcnKnobs,
+    pub r_lstm: LstmKnobs,
+}
+
+impl ModelSpec {
+    /// A model at a preset's widths, default dropout, no knob set (what tests and tools build
+    /// without a grid).
+    pub fn new(name: ModelKind, preset: SizePreset) -> Self {
+        ModelSpec {
+            name,
+            preset,
+            dropout: None,
+            ctin: CtinKnobs::default(),
+            r_resnet: ResnetKnobs::default(),
+            r_tcn: TcnKnobs::default(),
+            r_lstm: LstmKnobs::default(),
+        }
+    }
+}
+
+/// CTIN's and CTIN-Conv's widths the paper leaves open; `None` = the preset's value.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CtinKnobs {
+    pub width: Option<usize>,
+    pub heads: Option<usize>,
+    pub feed_forward: Option<usize>,
+    pub bottleneck: Option<usize>,
+    pub encoder_blocks: Option<usize>,
+    pub decoder_layers: Option<usize>,
+    pub kernel: Option<usize>,
+    pub groups: Option<usize>,
+    pub decoder_dropout: Option<f64>,
+    pub covariance: CovarianceParam,
+}
+
+/// What CTIN's uncertainty head outputs, before it becomes log σ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CovarianceParam {
+    /// log σ, clamped below at ln(1e-3).
+    #[default]
+    LogSigma,
+    /// log σ², clamped below at ln(1e-6); log σ = ½ log σ².
+    LogVariance,
+}
+
+/// R-ResNet's and R-ResNet-Atts' widths; `None` = the preset's value.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResnetKnobs {
+    pub base_planes: Option<usize>,
+    pub fc_width: Option<usize>,
+    pub heads: Option<usize>,
+}
+
+/// R-TCN's widths; `None` = the preset's value.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TcnKnobs {
+    pub channels: Option<Vec<usize>>,
+    pub kernel: Option<usize>,
+}
+
+/// R-LSTM's widths; `None` = the preset's value.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstmKnobs {
+    pub hidden: Option<usize>,
+    pub layers: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -354,8 +443,7 @@ impl RunSpec {
             }
             _ => {}
         }
-        let has_uncertainty = matches!(self.model.name, ModelKind::Ctin | ModelKind::CtinConv);
-        if self.loss.has_likelihood() && !has_uncertainty {
+        if self.loss.has_likelihood() && !self.model.name.has_uncertainty() {
             return fail(
                 "loss",
                 format!(
@@ -367,13 +455,21 @@ impl RunSpec {
                 ),
             );
         }
-        if self.loss == LossKind::Ivl && self.model.name == ModelKind::RResnet {
+        if self.loss == LossKind::Ivl && self.model.name.predicts_per_window() {
             return fail(
                 "loss",
-                "`ivl` integrates one velocity per sample, and r_resnet predicts one per window: \
-                 expected `mse` with r_resnet, or a per-sample model (r_tcn, r_lstm) with `ivl`"
-                    .into(),
+                format!(
+                    "`ivl` integrates one velocity per sample, and {0} predicts one per window: \
+                     expected `mse` with {0}, or a per-sample model (r_tcn, r_lstm, ctin) with `ivl`",
+                    self.model.name.name()
+                ),
             );
+        }
+        if self.model.name.is_network()
+            && let Err((path, message)) =
+                crate::model::check_knobs(&self.model, self.preprocess.window)
+        {
+            return fail(&path, message);
         }
         if d.split_lists.is_some() && d.format == DatasetFormat::Synthetic {
             return fail(

@@ -56,6 +56,10 @@ pub struct RunRecord {
     pub best_epoch: Option<usize>,
     pub best_val_loss: Option<f64>,
     pub trainable_params: Option<usize>,
+    /// FLOPs of one window's forward pass, counted analytically (`model::flops`); `None` for
+    /// the non-learned baselines and for results written before it was recorded.
+    #[serde(default)]
+    pub flops_per_window: Option<u64>,
     pub train_seconds: f64,
     /// `ctin-exp` version that produced the result.
     pub code_version: String,
@@ -82,6 +86,10 @@ impl RunRecord {
             best_epoch: None,
             best_val_loss: None,
             trainable_params: None,
+            flops_per_window: crate::model::Network::flops(
+                &run.spec.model,
+                run.spec.preprocess.window,
+            ),
             train_seconds: 0.0,
             code_version: crate::CODE_VERSION.to_string(),
             executor: executor.to_string(),

@@ -1,0 +1,136 @@
+//! CTIN's two attention modules, shared by CTIN's spatial encoder and R-ResNet-Atts: the
+//! CoTNet-style local self-attention and the global multi-head self-attention, both mapping
+//! `[B, c, W]` to `[B, c, W]`.
+
+use super::same_conv as conv;
+use burn::module::Module;
+use burn::nn::conv::Conv1d;
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig};
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::{Device, Tensor};
+
+/// Local self-attention in the style of CoTNet, in one dimension: a grouped k-wide convolution
+/// gives the static context C1; attention weights over each sample's k neighbours come from the
+/// concatenation [C1, X] through two 1×1 convolutions (one set per channel group, softmax over
+/// the neighbours); the dynamic context C2 is the weighted sum of the neighbours' values; C1 and
+/// C2 are fused by a softmax over the two, from their pooled sum (CoTNet's attention fusion).
+#[derive(Module, Debug)]
+pub struct LocalAttention {
+    key: Conv1d,
+    key_bn: BatchNorm,
+    value: Conv1d,
+    value_bn: BatchNorm,
+    weight1: Conv1d,
+    weight_bn: BatchNorm,
+    weight2: Conv1d,
+    fuse1: Linear,
+    fuse2: Linear,
+    kernel: usize,
+    groups: usize,
+}
+
+impl LocalAttention {
+    /// `groups` must divide `channels` (checked at plan time, see `model::check_knobs`).
+    pub fn new(channels: usize, kernel: usize, groups: usize, device: &Device) -> Self {
+        assert!(
+            channels.is_multiple_of(groups),
+            "{groups} groups do not divide {channels} channels"
+        );
+        let hidden = (channels / 2).max(1);
+        LocalAttention {
+            key: conv(channels, channels, kernel, groups, device),
+            key_bn: BatchNormConfig::new(channels).init(device),
+            value: conv(channels, channels, 1, 1, device),
+            value_bn: BatchNormConfig::new(channels).init(device),
+            weight1: conv(2 * channels, hidden, 1, 1, device),
+            weight_bn: BatchNormConfig::new(hidden).init(device),
+            weight2: conv(hidden, kernel * groups, 1, 1, device),
+            fuse1: LinearConfig::new(channels, hidden).init(device),
+            fuse2: LinearConfig::new(hidden, 2 * channels).init(device),
+            kernel,
+            groups,
+        }
+    }
+
+    /// `[B, c, W]` → `[B, c, W]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, c, w] = x.dims();
+        let (k, g) = (self.kernel, self.groups);
+        let static_context = relu(self.key_bn.forward(self.key.forward(x.clone()))); // C1 [B, c, W]
+        let value = self.value_bn.forward(self.value.forward(x.clone())); // [B, c, W]
+        let weights = relu(
+            self.weight_bn.forward(
+                self.weight1
+                    .forward(Tensor::cat(vec![static_context.clone(), x], 1)),
+            ),
+        );
+        let weights = softmax(self.weight2.forward(weights).reshape([b, g, k, w]), 2); // [B, g, k, W]
+        // The values of each sample's k neighbours (zero beyond the window's ends).
+        let pad = Tensor::<3>::zeros([b, c, k / 2], &value.device());
+        let padded = Tensor::cat(vec![pad.clone(), value, pad], 2); // [B, c, W + k − 1]
+        let mut dynamic_context = Tensor::<4>::zeros([b, g, c / g, w], &padded.device());
+        for i in 0..k {
+            let neighbour = padded
+                .clone()
+                .slice([0..b, 0..c, i..i + w])
+                .reshape([b, g, c / g, w]);
+            let weight = weights.clone().slice([0..b, 0..g, i..i + 1, 0..w]); // [B, g, 1, W]
+            dynamic_context = dynamic_context + neighbour * weight;
+        }
+        let dynamic_context = dynamic_context.reshape([b, c, w]); // C2
+        // Fusion: one weight per branch and channel, from the pooled sum of both.
+        let pooled = (static_context.clone() + dynamic_context.clone())
+            .mean_dim(2)
+            .reshape([b, c]);
+        let branch = self
+            .fuse2
+            .forward(relu(self.fuse1.forward(pooled)))
+            .reshape([b, 2, c, 1]);
+        let branch = softmax(branch, 1);
+        let a1 = branch
+            .clone()
+            .slice([0..b, 0..1, 0..c, 0..1])
+            .reshape([b, c, 1]);
+        let a2 = branch.slice([0..b, 1..2, 0..c, 0..1]).reshape([b, c, 1]);
+        static_context * a1 + dynamic_context * a2
+    }
+}
+
+/// Global multi-head self-attention over the window's samples, Q, K and V from three separate
+/// 1×1 convolutions, scaled dot-product softmax.
+#[derive(Module, Debug)]
+pub struct GlobalAttention {
+    query: Conv1d,
+    key: Conv1d,
+    value: Conv1d,
+    heads: usize,
+}
+
+impl GlobalAttention {
+    /// `heads` must divide `channels` (checked at plan time, see `model::check_knobs`).
+    pub fn new(channels: usize, heads: usize, device: &Device) -> Self {
+        assert!(
+            channels.is_multiple_of(heads),
+            "{heads} heads do not divide {channels} channels"
+        );
+        GlobalAttention {
+            query: conv(channels, channels, 1, 1, device),
+            key: conv(channels, channels, 1, 1, device),
+            value: conv(channels, channels, 1, 1, device),
+            heads,
+        }
+    }
+
+    /// `[B, c, W]` → `[B, c, W]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, c, w] = x.dims();
+        let h = self.heads;
+        let split = |t: Tensor<3>| t.reshape([b, h, c / h, w]).swap_dims(2, 3); // [B, h, W, c/h]
+        let q = split(self.query.forward(x.clone()));
+        let k = split(self.key.forward(x.clone()));
+        let v = split(self.value.forward(x));
+        let scores = q.matmul(k.swap_dims(2, 3)) / ((c / h) as f64).sqrt(); // [B, h, W, W]
+        let context = softmax(scores, 3).matmul(v); // [B, h, W, c/h]
+        context.swap_dims(2, 3).reshape([b, c, w])
+    }
+}
