@@ -5,7 +5,7 @@ use crate::cli::{Cli, Command, DataCommand, ExecutorChoice, Locations};
 use crate::data::cache::DatasetCache;
 use crate::plan::{self, Plan};
 use crate::report::html::ReportError;
-use crate::sched::{ConsoleReporter, Executor, MockExecutor, SweepOptions, run_sweep};
+use crate::sched::{ConsoleReporter, Executor, MockExecutor, StopFlag, SweepOptions, run_sweep};
 use crate::spec::{Grid, SpecError};
 use crate::store::{ResultsDir, RunState, StoreError};
 use crate::train::TrainExecutor;
@@ -19,6 +19,7 @@ pub mod exit {
     pub const INVALID_INPUT: i32 = 2;
     pub const RUNS_FAILED: i32 = 3;
     pub const BUSY: i32 = 4;
+    pub const INTERRUPTED: i32 = 5;
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -40,9 +41,19 @@ pub enum AppError {
     #[error("{0}")]
     Write(String),
     #[error(
-        "{failed} run(s) failed and {diverged} diverged; their results are recorded (see the report)"
+        "{failed} run(s) failed, {diverged} diverged and {timed_out} ran out of time; their \
+         results are recorded (see the report)"
     )]
-    RunsFailed { failed: usize, diverged: usize },
+    RunsFailed {
+        failed: usize,
+        diverged: usize,
+        timed_out: usize,
+    },
+    #[error(
+        "stopped by signal {signal}: {interrupted} run(s) were checkpointed or not started; run \
+         the same command again to resume them"
+    )]
+    Interrupted { signal: i32, interrupted: usize },
     #[error("failed to write to standard output: {0}")]
     Output(#[from] std::io::Error),
 }
@@ -56,6 +67,7 @@ impl AppError {
             | AppError::Data(_) => exit::INVALID_INPUT,
             AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
             AppError::RunsFailed { .. } => exit::RUNS_FAILED,
+            AppError::Interrupted { .. } => exit::INTERRUPTED,
             AppError::Store(_) | AppError::Report(_) | AppError::Output(_) | AppError::Write(_) => {
                 exit::INTERNAL
             }
@@ -381,7 +393,11 @@ fn run_grid(
     let _lock = store.lock_sweep()?;
     store.write_plan(&plan)?;
 
-    let mut options = SweepOptions::default();
+    let mut options = SweepOptions {
+        stop: StopFlag::on_signals()
+            .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?,
+        ..SweepOptions::default()
+    };
     if let Some(jobs) = jobs {
         let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
         options.cores = jobs * threads;
@@ -395,10 +411,17 @@ fn run_grid(
         .unwrap_or_else(|| default_report_dir(&plan.grid_name));
     let output = crate::report::render_report(&store, &out, Some(&locations.templates))?;
     print_report_location(&output)?;
-    if summary.failed > 0 || summary.diverged > 0 {
+    if let Some(signal) = options.stop.requested() {
+        return Err(AppError::Interrupted {
+            signal,
+            interrupted: summary.interrupted,
+        });
+    }
+    if summary.failed > 0 || summary.diverged > 0 || summary.timed_out > 0 {
         return Err(AppError::RunsFailed {
             failed: summary.failed,
             diverged: summary.diverged,
+            timed_out: summary.timed_out,
         });
     }
     Ok(())

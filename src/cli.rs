@@ -17,9 +17,12 @@ Exit codes:
   0  success: every run completed (or was already done)
   1  an unexpected error (I/O, a bug); the message says what failed
   2  invalid input: the grid file, a command-line argument, or a results directory that is not one
-  3  the sweep ended but some runs failed or diverged (their results are recorded),
-     or have no result (running elsewhere, or the result could not be written)
-  4  the results directory is in use by another `ctin-exp run`";
+  3  the sweep ended but some runs failed, diverged or ran out of their wall-time budget
+     (their results are recorded), or have no result (running elsewhere, or the result
+     could not be written)
+  4  the results directory is in use by another `ctin-exp run`
+  5  stopped by SIGINT / SIGTERM / SIGHUP: the runs in flight wrote checkpoints; the same
+     command resumes them (a second Ctrl-C exits at once, with 130)";
 
 #[derive(Debug, Parser)]
 #[command(name = "ctin-exp", version, about = "Ablation studies of neural inertial-navigation models (CTIN, RoNIN baselines)", after_help = AFTER_HELP)]

@@ -13,15 +13,7 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 /// Runs the `ctin-exp` binary in `cwd`, its dataset cache in the system's temporary folder (never
 /// the user's own cache).
 pub fn ctin_exp(cwd: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctin-exp"))
-        .args(args)
-        .env(
-            "XDG_CACHE_HOME",
-            std::env::temp_dir().join("ctin-exp-tests"),
-        )
-        .current_dir(cwd)
-        .output()
-        .expect("run ctin-exp")
+    ctin_exp_command(cwd, args).output().expect("run ctin-exp")
 }
 
 pub fn stderr(output: &Output) -> String {
@@ -45,3 +37,16 @@ axes:
   model.name: [r_resnet, r_tcn]
 seeds: [1]
 ";
+
+/// The `ctin-exp` command [`ctin_exp`] runs, to spawn and signal it.
+pub fn ctin_exp_command(cwd: &Path, args: &[&str]) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_ctin-exp"));
+    command
+        .args(args)
+        .env(
+            "XDG_CACHE_HOME",
+            std::env::temp_dir().join("ctin-exp-tests"),
+        )
+        .current_dir(cwd);
+    command
+}

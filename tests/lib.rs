@@ -8,6 +8,7 @@ mod loaders;
 mod manifests;
 mod metrics;
 mod plan;
+mod resume;
 mod sched;
 mod spec;
 mod train;

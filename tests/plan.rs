@@ -81,7 +81,7 @@ fn pinned_run_id_of_the_defaults() {
     // Pinned so that an accidental change of the canonical form (which would orphan every
     // result users have) fails a test. Change it only together with RESULT_SCHEMA.
     let id = plan("name: g\n").runs[0].id.clone();
-    assert_eq!(id.0, "763677a466d2675c");
+    assert_eq!(id.0, "90db4b12b273a2f3");
     assert_eq!(
         id,
         plan("name: other\ndescription: x\n").runs[0].id.clone(),

@@ -2,10 +2,11 @@
 
 use ctin_exp::plan::{PlannedRun, expand};
 use ctin_exp::sched::{
-    Executor, MockExecutor, Reporter, RunContext, RunEvent, SweepOptions, run_sweep,
+    Executor, MockExecutor, Outcome, Reporter, RunContext, RunEvent, StopFlag, SweepOptions,
+    run_sweep,
 };
 use ctin_exp::spec::Grid;
-use ctin_exp::store::{ResultsDir, RunRecord, RunState, RunStatus};
+use ctin_exp::store::{ResultsDir, RunState, RunStatus};
 use std::path::Path;
 
 /// The mock executor, except that the run with this label panics.
@@ -15,7 +16,7 @@ impl Executor for PanicsOn {
     fn name(&self) -> &'static str {
         "mock"
     }
-    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome {
         if run.label == self.0 {
             panic!("injected failure");
         }
@@ -43,7 +44,10 @@ fn a_panicking_run_is_recorded_as_failed_and_the_sweep_goes_on() {
     let store = ResultsDir::new(dir.path());
     let plan = plan();
     let mut events = Collect::default();
-    let options = SweepOptions { cores: 2 };
+    let options = SweepOptions {
+        cores: 2,
+        ..SweepOptions::default()
+    };
     let summary = run_sweep(
         &plan,
         &store,
@@ -88,8 +92,12 @@ fn a_result_is_never_overwritten() {
     let context = RunContext {
         store: &store,
         events: sender,
+        stop: StopFlag::new(),
     };
-    let mut record = MockExecutor::default().execute(run, &context);
+    let mut record = MockExecutor::default()
+        .execute(run, &context)
+        .record()
+        .unwrap();
     assert!(store.commit_result(&record).unwrap());
     record.status = RunStatus::Failed;
     assert!(

@@ -145,8 +145,12 @@ fn train_tiny_with(
     let context = RunContext {
         store: &store,
         events: sender,
+        stop: ctin_exp::sched::StopFlag::new(),
     };
-    let record = ctin_exp::train::TrainExecutor::default().execute(run, &context);
+    let record = ctin_exp::train::TrainExecutor::default()
+        .execute(run, &context)
+        .record()
+        .expect("nothing asked the run to stop");
     let history = std::fs::read_to_string(store.history_path(&run.id))
         .unwrap()
         .lines()
@@ -181,7 +185,7 @@ fn every_ctin_and_loss_pair_trains_and_lowers_the_validation_loss() {
     // CTIN: short windows and few of them (a recurrent and attentive model is slow on 2 cores).
     let fast = (
         "train: { epochs: 4, batch_size: 32, patience: 2 }",
-        "train: { epochs: 6, batch_size: 32, patience: 6, lr: 0.002, max_windows_per_epoch: 256 }",
+        "train: { epochs: 5, batch_size: 32, patience: 5, lr: 0.001, max_windows_per_epoch: 384 }",
     );
     let short = ("preprocess: { ", "preprocess: { window: 64, ");
     for (model, loss) in [
@@ -240,7 +244,7 @@ fn ctin_and_ctin_conv_train_and_lower_the_validation_loss() {
             &[
                 (
                     "train: { epochs: 4, batch_size: 32, patience: 2 }",
-                    "train: { epochs: 6, batch_size: 32, patience: 6, lr: 0.002, max_windows_per_epoch: 256 }",
+                    "train: { epochs: 5, batch_size: 32, patience: 5, lr: 0.001, max_windows_per_epoch: 384 }",
                 ),
                 ("preprocess: { ", "preprocess: { window: 64, "),
             ],

@@ -14,11 +14,12 @@ pub const METRICS: [(&str, &str); 5] = [
     ("velocity_mse", "vel. MSE"),
 ];
 
-/// One row per completed run × test sequence; axis values as `axis:<key>` columns.
+/// One row per evaluated run × test sequence (completed runs, and timed-out ones evaluated at
+/// their best epoch so far, told apart by `status`); axis values as `axis:<key>` columns.
 pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResult<DataFrame> {
     let rows: Vec<(&RunRecord, &crate::store::SequenceResult)> = records
         .iter()
-        .filter(|r| r.status == RunStatus::Completed)
+        .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
         .flat_map(|r| r.sequences.iter().map(move |s| (r, s)))
         .collect();
     let text = |f: &dyn Fn(&RunRecord, &crate::store::SequenceResult) -> String| -> Vec<String> {
@@ -38,6 +39,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
             text(&|r, _| r.spec.model.name.name().to_string()),
         ),
         Column::new("loss".into(), text(&|r, _| r.spec.loss.name().to_string())),
+        Column::new("status".into(), text(&|r, _| r.status.name().to_string())),
         Column::new(
             "seed".into(),
             rows.iter().map(|(r, _)| r.seed).collect::<Vec<u64>>(),

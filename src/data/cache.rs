@@ -153,9 +153,6 @@ pub fn write(file: &Path, dataset: &LoadedDataset) -> std::io::Result<()> {
     };
     let header = serde_json::to_vec(&header).map_err(std::io::Error::other)?;
     let mut bytes = Vec::new();
-    bytes.extend_from_slice(MAGIC);
-    bytes.extend_from_slice(&(header.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&header);
     let mut put = |values: &mut dyn Iterator<Item = f64>| {
         for v in values {
             bytes.extend_from_slice(&v.to_le_bytes());
@@ -171,9 +168,8 @@ pub fn write(file: &Path, dataset: &LoadedDataset) -> std::io::Result<()> {
         }
         put(&mut s.position.iter().flat_map(|v| [v.x, v.y, v.z]));
     }
-    let hash = blake3::hash(&bytes);
-    bytes.extend_from_slice(hash.as_bytes());
-    crate::store::atomic::write_atomic(file, &bytes)
+    let sealed = crate::store::sealed::seal(MAGIC, &header, &bytes);
+    crate::store::atomic::write_atomic(file, &sealed)
         .map_err(|e| std::io::Error::other(e.to_string()))
 }
 
@@ -184,22 +180,9 @@ fn quaternion_parts(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// Reads a cache file; any mismatch (magic, hash, lengths) is an error, never a partial dataset.
 pub fn read(file: &Path) -> Result<LoadedDataset, String> {
     let bytes = std::fs::read(file).map_err(|e| e.to_string())?;
-    let body_len = bytes.len().checked_sub(32).ok_or("shorter than its hash")?;
-    let (body, hash) = bytes.split_at(body_len);
-    if blake3::hash(body).as_bytes() != hash {
-        return Err("hash mismatch".into());
-    }
-    if body.len() < 16 || &body[..8] != MAGIC {
-        return Err("not a dataset cache file".into());
-    }
-    let header_len = u64::from_le_bytes(body[8..16].try_into().expect("8 bytes")) as usize;
-    let header_end = 16usize
-        .checked_add(header_len)
-        .filter(|&end| end <= body.len())
-        .ok_or("header runs past the end")?;
-    let header: Header =
-        serde_json::from_slice(&body[16..header_end]).map_err(|e| e.to_string())?;
-    let mut values = body[header_end..]
+    let (header, payload) = crate::store::sealed::open(&bytes, MAGIC)?;
+    let header: Header = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let mut values = payload
         .chunks_exact(8)
         .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
     let mut take = |n: usize| -> Result<Vec<f64>, String> {

@@ -54,6 +54,7 @@ struct ReportContext {
     completed: usize,
     failed: usize,
     diverged: usize,
+    timed_out: usize,
     missing: Vec<String>,
     metric_headings: Vec<String>,
     summary_groups: Vec<SummaryGroup>,
@@ -173,6 +174,10 @@ pub fn render_report(
         diverged: records
             .iter()
             .filter(|r| r.status == RunStatus::Diverged)
+            .count(),
+        timed_out: records
+            .iter()
+            .filter(|r| r.status == RunStatus::TimedOut)
             .count(),
         missing,
         metric_headings: METRICS.iter().map(|(_, h)| h.to_string()).collect(),

@@ -41,6 +41,17 @@ pub enum RunEvent {
         summary: String,
         seconds: f64,
     },
+    /// Something a user should know about a run that is not an error (a resume, a checkpoint
+    /// passed over).
+    Note {
+        id: RunId,
+        message: String,
+    },
+    /// Stopped on request with its state checkpointed; the next `run` resumes it.
+    Interrupted {
+        id: RunId,
+        label: String,
+    },
     /// A result that could not be committed (e.g. the disk is full): the run stays pending.
     CommitFailed {
         id: RunId,
@@ -51,6 +62,8 @@ pub enum RunEvent {
         completed: usize,
         failed: usize,
         diverged: usize,
+        timed_out: usize,
+        interrupted: usize,
         already_done: usize,
     },
 }
@@ -134,6 +147,11 @@ impl Reporter for ConsoleReporter {
                     status.name()
                 )
             }
+            RunEvent::Note { id, message } => writeln!(err, "  note  {id}  {message}"),
+            RunEvent::Interrupted { id, label } => writeln!(
+                err,
+                "  stop  {id}  {label}: interrupted, checkpoint written; run again to resume"
+            ),
             RunEvent::CommitFailed { id, label, error } => {
                 writeln!(
                     err,
@@ -144,10 +162,14 @@ impl Reporter for ConsoleReporter {
                 completed,
                 failed,
                 diverged,
+                timed_out,
+                interrupted,
                 already_done,
             } => writeln!(
                 err,
-                "done: {completed} completed, {failed} failed, {diverged} diverged, {already_done} already done"
+                "{}: {completed} completed, {failed} failed, {diverged} diverged, {timed_out} timed out, \
+                 {interrupted} interrupted, {already_done} already done",
+                if *interrupted > 0 { "stopped" } else { "done" }
             ),
         };
     }

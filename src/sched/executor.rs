@@ -1,6 +1,7 @@
 //! The executor trait: how one run is carried out, whatever carries it out.
 
 use super::RunEvent;
+use super::stop::StopFlag;
 use crate::plan::PlannedRun;
 use crate::store::{ResultsDir, RunRecord, RunStatus};
 use std::sync::mpsc::Sender;
@@ -9,6 +10,20 @@ use std::sync::mpsc::Sender;
 pub struct RunContext<'a> {
     pub store: &'a ResultsDir,
     pub events: Sender<RunEvent>,
+    /// Raised when the sweep is asked to stop: a run checkpoints and returns
+    /// [`Outcome::Interrupted`] at its next safe point.
+    pub stop: StopFlag,
+}
+
+/// How an attempt at a run ended.
+#[derive(Debug)]
+pub enum Outcome {
+    /// With a result to commit (whatever its status). Boxed: a record is large and an
+    /// interruption carries nothing.
+    Ended(Box<RunRecord>),
+    /// Stopped on request before it ended, its state checkpointed: nothing to commit, and the
+    /// next attempt resumes.
+    Interrupted,
 }
 
 impl RunContext<'_> {
@@ -18,12 +33,26 @@ impl RunContext<'_> {
     }
 }
 
+impl Outcome {
+    pub fn ended(record: RunRecord) -> Outcome {
+        Outcome::Ended(Box::new(record))
+    }
+
+    /// The record to commit; `None` if the run was interrupted.
+    pub fn record(self) -> Option<RunRecord> {
+        match self {
+            Outcome::Ended(record) => Some(*record),
+            Outcome::Interrupted => None,
+        }
+    }
+}
+
 /// Carries out one run and returns its record. Failures of the run itself (errors, divergence)
 /// are records with a status, not errors: a failed run is a result.
 pub trait Executor: Sync {
     /// Recorded in every result (`local`, `mock`, ...).
     fn name(&self) -> &'static str;
-    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord;
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome;
 }
 
 /// A record for a run that ended without metrics.

@@ -6,7 +6,7 @@
 //! state that the files do not: killing it at any point loses at most the runs in flight.
 
 use super::executor::failed_record;
-use super::{Executor, Reporter, RunContext, RunEvent};
+use super::{Executor, Outcome, Reporter, RunContext, RunEvent, StopFlag};
 use crate::plan::{Plan, PlannedRun};
 use crate::store::{ResultsDir, RunState, RunStatus, StoreError};
 use std::collections::VecDeque;
@@ -19,6 +19,8 @@ use std::time::Instant;
 pub struct SweepOptions {
     /// CPU cores the sweep may use; runs in parallel = max(1, cores / threads per run).
     pub cores: usize,
+    /// Raised to stop the sweep: no new run starts, and running ones checkpoint and return.
+    pub stop: StopFlag,
 }
 
 impl Default for SweepOptions {
@@ -26,7 +28,10 @@ impl Default for SweepOptions {
         let cores = std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1);
-        SweepOptions { cores }
+        SweepOptions {
+            cores,
+            stop: StopFlag::new(),
+        }
     }
 }
 
@@ -35,6 +40,10 @@ pub struct SweepSummary {
     pub completed: usize,
     pub failed: usize,
     pub diverged: usize,
+    /// Ended by their wall-time budget (evaluated, but not trained to the end).
+    pub timed_out: usize,
+    /// Stopped on request and checkpointed, or never started because of the request.
+    pub interrupted: usize,
     pub already_done: usize,
     /// Runs skipped because another live process holds them, or whose commit failed.
     pub not_finished: usize,
@@ -42,7 +51,11 @@ pub struct SweepSummary {
 
 impl SweepSummary {
     pub fn all_succeeded(&self) -> bool {
-        self.failed == 0 && self.diverged == 0 && self.not_finished == 0
+        self.failed == 0
+            && self.diverged == 0
+            && self.timed_out == 0
+            && self.interrupted == 0
+            && self.not_finished == 0
     }
 }
 
@@ -92,41 +105,61 @@ pub fn run_sweep(
         reporter.report(event);
     }
 
+    let to_run = pending.len();
     let queue = Mutex::new(pending);
+    let stop = &options.stop;
     let (sender, receiver) = mpsc::channel::<RunEvent>();
     std::thread::scope(|scope| {
         for _ in 0..slots {
             let sender = sender.clone();
             let queue = &queue;
             scope.spawn(move || {
-                loop {
+                // No new run starts once a stop is requested.
+                while stop.requested().is_none() {
                     let next = queue.lock().expect("queue lock").pop_front();
                     let Some(run) = next else { break };
-                    work_on(run, store, executor, &sender);
+                    work_on(run, store, executor, &sender, stop);
                 }
             });
         }
         drop(sender);
         // The driver's thread only reports; workers end when the queue is empty.
+        let mut ended = 0;
         for event in receiver {
             match &event {
                 RunEvent::Finished { status, .. } => match status {
                     RunStatus::Completed => summary.completed += 1,
                     RunStatus::Failed => summary.failed += 1,
                     RunStatus::Diverged => summary.diverged += 1,
+                    RunStatus::TimedOut => summary.timed_out += 1,
                 },
+                RunEvent::Interrupted { .. } => summary.interrupted += 1,
                 RunEvent::HeldElsewhere { .. } | RunEvent::CommitFailed { .. } => {
                     summary.not_finished += 1
                 }
                 _ => {}
             }
+            if matches!(
+                event,
+                RunEvent::Finished { .. }
+                    | RunEvent::Interrupted { .. }
+                    | RunEvent::HeldElsewhere { .. }
+                    | RunEvent::CommitFailed { .. }
+                    | RunEvent::AlreadyDone { .. }
+            ) {
+                ended += 1;
+            }
             reporter.report(&event);
         }
+        // Runs a stop request kept from starting count as interrupted too.
+        summary.interrupted += to_run.saturating_sub(ended);
     });
     reporter.report(&RunEvent::SweepFinished {
         completed: summary.completed,
         failed: summary.failed,
         diverged: summary.diverged,
+        timed_out: summary.timed_out,
+        interrupted: summary.interrupted,
         already_done: summary.already_done,
     });
     Ok(summary)
@@ -138,6 +171,7 @@ fn work_on(
     store: &ResultsDir,
     executor: &dyn Executor,
     events: &mpsc::Sender<RunEvent>,
+    stop: &StopFlag,
 ) {
     let emit = |event| {
         let _ = events.send(event);
@@ -171,10 +205,8 @@ fn work_on(
         Ok(None) => {}
         Err(e) => return fail_commit(e),
     }
-    if let Err(e) = store
-        .write_spec(&run.id, &run.spec)
-        .and_then(|()| store.reset_history(&run.id))
-    {
+    // The history is the executor's: a resumed run keeps the epochs its checkpoint holds.
+    if let Err(e) = store.write_spec(&run.id, &run.spec) {
         return fail_commit(e);
     }
     emit(RunEvent::Started {
@@ -185,6 +217,7 @@ fn work_on(
     let context = RunContext {
         store,
         events: events.clone(),
+        stop: stop.clone(),
     };
     let record = match rayon::ThreadPoolBuilder::new()
         .num_threads(run.spec.threads)
@@ -194,38 +227,58 @@ fn work_on(
             let outcome = catch_unwind(AssertUnwindSafe(|| {
                 pool.install(|| executor.execute(run, &context))
             }));
-            outcome.unwrap_or_else(|panic| {
-                let message = panic
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_else(|| "the run panicked".to_string());
-                let seconds = started.elapsed().as_secs_f64();
-                failed_record(
-                    run,
-                    executor.name(),
-                    RunStatus::Failed,
-                    format!("panicked: {message}"),
-                    seconds,
-                )
-            })
+            outcome
+                .map(|o| match o {
+                    Outcome::Ended(record) => Some(*record),
+                    Outcome::Interrupted => None,
+                })
+                .unwrap_or_else(|panic| {
+                    let message = panic
+                        .downcast_ref::<String>()
+                        .cloned()
+                        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                        .unwrap_or_else(|| "the run panicked".to_string());
+                    let seconds = started.elapsed().as_secs_f64();
+                    Some(failed_record(
+                        run,
+                        executor.name(),
+                        RunStatus::Failed,
+                        format!("panicked: {message}"),
+                        seconds,
+                    ))
+                })
         }
-        Err(e) => failed_record(
+        Err(e) => Some(failed_record(
             run,
             executor.name(),
             RunStatus::Failed,
             format!("failed to start a thread pool: {e}"),
             0.0,
-        ),
+        )),
     };
-    match store.commit_result(&record) {
-        Ok(true) => emit(RunEvent::Finished {
+    let Some(record) = record else {
+        return emit(RunEvent::Interrupted {
             id: run.id.clone(),
             label: run.label.clone(),
-            status: record.status,
-            summary: summarize(&record),
-            seconds: started.elapsed().as_secs_f64(),
-        }),
+        });
+    };
+    match store.commit_result(&record) {
+        Ok(true) => {
+            // The result is durable; the checkpoints it came from are of no further use.
+            if let Err(e) = store.remove_checkpoints(&run.id) {
+                emit(RunEvent::Note {
+                    id: run.id.clone(),
+                    message: format!("could not remove its checkpoints: {e}"),
+                });
+            }
+            emit(RunEvent::Finished {
+                id: run.id.clone(),
+                label: run.label.clone(),
+                status: record.status,
+                summary: summarize(&record),
+                seconds: started.elapsed().as_secs_f64(),
+            })
+        }
         // A result appeared while we worked (the lock makes this unlikely): the first one stands.
         Ok(false) => emit(RunEvent::AlreadyDone {
             id: run.id.clone(),

@@ -2,7 +2,7 @@
 //! CLI, the scheduler and the reports are tested end to end in milliseconds. Its results say
 //! `executor: mock` and are never mixed up with trained ones.
 
-use super::{Executor, RunContext, RunEvent};
+use super::{Executor, Outcome, RunContext, RunEvent};
 use crate::data::TestGroup;
 use crate::eval::SequenceMetrics;
 use crate::plan::PlannedRun;
@@ -31,7 +31,23 @@ impl Executor for MockExecutor {
         "mock"
     }
 
-    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome {
+        Outcome::ended(self.fabricate(run, context))
+    }
+}
+
+impl MockExecutor {
+    fn fabricate(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+        if let Err(e) = context.store.reset_history(&run.id) {
+            let message = format!("failed to reset history: {e}");
+            return super::executor::failed_record(
+                run,
+                self.name(),
+                RunStatus::Failed,
+                message,
+                0.0,
+            );
+        }
         let mut val = 1.0 + unit(run, "val");
         for epoch in 1..=self.epochs {
             val *= 0.8;

@@ -5,8 +5,10 @@ pub mod events;
 pub mod executor;
 pub mod local;
 pub mod mock;
+pub mod stop;
 
 pub use events::{ConsoleReporter, Reporter, RunEvent};
-pub use executor::{Executor, RunContext};
+pub use executor::{Executor, Outcome, RunContext};
 pub use local::{SweepOptions, SweepSummary, run_sweep};
 pub use mock::MockExecutor;
+pub use stop::StopFlag;

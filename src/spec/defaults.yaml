@@ -176,6 +176,22 @@ train:
   # before the likelihood term is switched on (TLIO does this); early stopping starts afresh at
   # the switch. 0 = the likelihood from the first epoch. Ignored by `mse` and `ivl`.
   nll_warmup_epochs: 0
+  # Early stopping never stops before this epoch (a warm-up in which the loss may rise).
+  min_epochs: 0
+  # Learning-rate schedule: `constant`; `plateau` (RoNIN's: multiply by `lr_factor` after more
+  # than `lr_patience` epochs without a validation improvement, down to `lr_min`); or `cosine`
+  # (from `lr` to `lr_min` over `epochs`).
+  lr_schedule: constant
+  lr_factor: 0.1
+  lr_patience: 10
+  lr_min: 1.0e-6
+  # Write a checkpoint (weights, optimizer, early-stopping and schedule state) every this many
+  # epochs; a run also writes one when it is stopped by SIGINT / SIGTERM. A killed run resumes
+  # from its last one. 0 = only when stopped.
+  checkpoint_every: 1
+  # Wall-time budget of the run in seconds, over all its attempts; when it runs out the run
+  # ends as `timed_out` with its best epoch's weights evaluated. null = no budget.
+  max_wall_s: null
 
 eval:
   # How position errors are reduced (REFERENCE.md §5): `rmse` = sqrt(mean ||e||^2) or

@@ -381,6 +381,24 @@ pub struct TrainSpec {
     pub min_delta: f64,
     pub max_windows_per_epoch: Option<usize>,
     pub nll_warmup_epochs: usize,
+    pub min_epochs: usize,
+    pub lr_schedule: LrScheduleKind,
+    pub lr_factor: f64,
+    pub lr_patience: usize,
+    pub lr_min: f64,
+    pub checkpoint_every: usize,
+    pub max_wall_s: Option<f64>,
+}
+
+/// How the learning rate changes over epochs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrScheduleKind {
+    Constant,
+    /// Multiplied by `lr_factor` after `lr_patience` epochs without improvement (RoNIN).
+    Plateau,
+    /// Cosine annealing from `lr` to `lr_min` over `epochs`.
+    Cosine,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -623,6 +641,23 @@ impl RunSpec {
             return fail(
                 "train.max_windows_per_epoch",
                 "expected null or at least 1".into(),
+            );
+        }
+        if !(t.lr_factor.is_finite() && t.lr_factor > 0.0 && t.lr_factor < 1.0) {
+            return fail(
+                "train.lr_factor",
+                format!("expected a factor in (0, 1), got {}", t.lr_factor),
+            );
+        }
+        if !(t.lr_min.is_finite() && t.lr_min >= 0.0) {
+            return fail("train.lr_min", format!("expected ≥ 0, got {}", t.lr_min));
+        }
+        if let Some(budget) = t.max_wall_s
+            && !(budget.is_finite() && budget > 0.0)
+        {
+            return fail(
+                "train.max_wall_s",
+                format!("expected null or a positive number of seconds, got {budget}"),
             );
         }
         let e = &self.eval;

@@ -17,6 +17,7 @@
 
 pub mod atomic;
 pub mod record;
+pub mod sealed;
 
 pub use record::{
     RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S, TrajectoryFile,
@@ -241,16 +242,59 @@ impl ResultsDir {
 
     /// Starts a fresh history for a new attempt (an attempt that did not commit left scratch).
     pub fn reset_history(&self, id: &RunId) -> Result<(), StoreError> {
+        remove_if_present(&self.history_path(id))
+    }
+
+    /// Keeps the history's first `epochs` lines (the epochs a resumed checkpoint holds) and drops
+    /// the rest, which an interrupted attempt trained past its last checkpoint.
+    pub fn truncate_history(&self, id: &RunId, epochs: usize) -> Result<(), StoreError> {
         let path = self.history_path(id);
-        match fs::remove_file(&path) {
-            Ok(()) => Ok(()),
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
-            Err(e) => Err(StoreError::Io {
-                action: "remove",
-                path,
-                source: e,
-            }),
+        let text = match fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => String::new(),
+            Err(e) => return Err(io_error("read the history", &path)(e)),
+        };
+        let kept: String = text
+            .lines()
+            .filter(|line| !line.trim().is_empty())
+            .take(epochs)
+            .map(|line| format!("{line}\n"))
+            .collect();
+        atomic::write_atomic(&path, kept.as_bytes())
+    }
+
+    /// The latest training checkpoint of a run.
+    pub fn checkpoint_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("checkpoint.bin")
+    }
+
+    /// The checkpoint before the latest, kept in case the latest is unreadable.
+    pub fn previous_checkpoint_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("checkpoint.prev.bin")
+    }
+
+    /// Writes a new latest checkpoint; the old latest becomes the previous one. A crash at any
+    /// point leaves at least one complete checkpoint (the old one) in place.
+    pub fn write_checkpoint(&self, id: &RunId, bytes: &[u8]) -> Result<(), StoreError> {
+        let (latest, previous) = (self.checkpoint_path(id), self.previous_checkpoint_path(id));
+        match fs::rename(&latest, &previous) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io_error("rotate the checkpoint", &latest)(e)),
         }
+        atomic::write_atomic(&latest, bytes)
+    }
+
+    /// Removes a run's checkpoints once its result is committed (they are of no further use,
+    /// and a paper-size model's are tens of megabytes).
+    pub fn remove_checkpoints(&self, id: &RunId) -> Result<(), StoreError> {
+        remove_if_present(&self.checkpoint_path(id))?;
+        remove_if_present(&self.previous_checkpoint_path(id))
+    }
+
+    /// The trained weights a completed run evaluated (burnpack), kept beside its result.
+    pub fn model_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("model.bpk")
     }
 
     pub fn trajectories_path(&self, id: &RunId) -> PathBuf {
@@ -274,5 +318,18 @@ impl ResultsDir {
             &path,
             &serde_json::to_vec_pretty(spec).expect("a spec always serialises"),
         )
+    }
+}
+
+/// Removes a file; a file that is not there is not an error.
+fn remove_if_present(path: &Path) -> Result<(), StoreError> {
+    match fs::remove_file(path) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(StoreError::Io {
+            action: "remove",
+            path: path.to_path_buf(),
+            source: e,
+        }),
     }
 }

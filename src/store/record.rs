@@ -17,6 +17,9 @@ pub enum RunStatus {
     Diverged,
     /// The run raised an error or panicked; `message` says why.
     Failed,
+    /// The wall-time budget (`train.max_wall_s`) ran out; the best epoch's weights so far were
+    /// evaluated.
+    TimedOut,
 }
 
 impl RunStatus {
@@ -25,6 +28,7 @@ impl RunStatus {
             RunStatus::Completed => "completed",
             RunStatus::Diverged => "diverged",
             RunStatus::Failed => "failed",
+            RunStatus::TimedOut => "timed_out",
         }
     }
 }

@@ -1,8 +1,10 @@
 //! Training and evaluation of one run: the local executor.
 
+pub mod checkpoint;
 pub mod early_stopping;
 pub mod evaluate;
 pub mod losses;
+pub mod schedule;
 pub mod trainer;
 
 pub use early_stopping::{EarlyStopping, StopDecision};

@@ -1,8 +1,12 @@
-//! The hand-written training loop: Adam, MSE, early stopping on the validation loss, the best
-//! epoch's weights evaluated on the test splits.
+//! The hand-written training loop: Adam, the run's loss and learning-rate schedule, early
+//! stopping on the validation loss, checkpoints every N epochs and when asked to stop, resume
+//! from the newest usable checkpoint, divergence and wall-time budget as results; the best
+//! epoch's weights evaluated on the test splits and kept as `model.bpk`.
 
+use super::checkpoint::{self, Checkpoint, Progress};
 use super::evaluate::evaluate_sequence;
 use super::losses::loss;
+use super::schedule::LrSchedule;
 use super::{EarlyStopping, StopDecision};
 use crate::data::cache::DatasetCache;
 use crate::data::split::{split_by_lists, split_by_subject};
@@ -10,14 +14,16 @@ use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, Targe
 use crate::data::{DatasetSplits, Sequence};
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
-use crate::sched::executor::failed_record;
+use crate::sched::executor::{Outcome, failed_record};
 use crate::sched::{Executor, RunContext, RunEvent};
 use crate::spec::RunSpec;
+use crate::store::atomic::write_atomic;
 use crate::store::{RunRecord, RunStatus, SequenceTrajectory, TrajectoryFile};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use std::time::Instant;
@@ -39,17 +45,17 @@ impl Executor for TrainExecutor {
         "local"
     }
 
-    fn execute(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+    fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome {
         let started = Instant::now();
         match train_and_evaluate(run, context, &self.cache, started) {
-            Ok(record) => record,
-            Err(message) => failed_record(
+            Ok(outcome) => outcome,
+            Err(message) => Outcome::ended(failed_record(
                 run,
                 self.name(),
                 RunStatus::Failed,
                 message,
                 started.elapsed().as_secs_f64(),
-            ),
+            )),
         }
     }
 }
@@ -171,10 +177,196 @@ fn validation_loss(
     sum / refs.len().max(1) as f64
 }
 
-/// A generator for one purpose of one run, independent of every other stream.
+/// A generator for one purpose of one run, independent of every other stream. Streams are per
+/// epoch and per batch, so a run resumed at any batch draws exactly what it would have drawn.
 fn stream(seed: u64, purpose: &str) -> StdRng {
     let hash = blake3::hash(format!("{seed}:{purpose}").as_bytes());
     StdRng::from_seed(*hash.as_bytes())
+}
+
+/// Fault injection for tests: `CTIN_EXP_INJECT_NAN=EPOCH:BATCH` (1-based epoch, 0-based batch)
+/// turns that training batch's inputs into NaN, as corrupt data would.
+const INJECT_NAN_VARIABLE: &str = "CTIN_EXP_INJECT_NAN";
+
+fn injected_nan_batch() -> Option<(usize, usize)> {
+    let value = std::env::var(INJECT_NAN_VARIABLE).ok()?;
+    let (epoch, batch) = value.split_once(':')?;
+    Some((epoch.trim().parse().ok()?, batch.trim().parse().ok()?))
+}
+
+/// True if every gradient is finite (one reduction over all of them).
+fn gradients_are_finite(gradients: &GradientsParams, network: &Network) -> bool {
+    struct SumSquares<'a> {
+        gradients: &'a GradientsParams,
+        sums: Vec<Tensor<1>>,
+    }
+    impl ModuleVisitor for SumSquares<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(gradient) = self.gradients.get::<D>(param.id) {
+                self.sums.push(gradient.powi_scalar(2).sum());
+            }
+        }
+    }
+    let mut visitor = SumSquares {
+        gradients,
+        sums: Vec::new(),
+    };
+    network.visit(&mut visitor);
+    if visitor.sums.is_empty() {
+        return true;
+    }
+    let total: f32 = Tensor::cat(visitor.sums, 0).sum().into_scalar();
+    total.is_finite()
+}
+
+fn network_bytes(network: &Network) -> Result<Vec<u8>, String> {
+    let bytes = network
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| format!("failed to serialise the weights: {e}"))?;
+    Ok(bytes.to_vec())
+}
+
+fn load_network(network: &Network, bytes: &[u8]) -> Result<Network, String> {
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(|e| format!("weights: {e}"))?;
+    network
+        .clone()
+        .try_load_record(record)
+        .map_err(|e| format!("weights do not fit the network: {e}"))
+}
+
+/// What a run carries from epoch to epoch, and what its checkpoints hold.
+struct Training {
+    network: Network,
+    optimizer: ModuleOptimizer,
+    stopper: EarlyStopping,
+    schedule: LrSchedule,
+    /// The best epoch's weights (on the plain device), its epoch and validation loss.
+    best: Option<(Network, usize, f64)>,
+    epochs_done: usize,
+    /// Training wall time of earlier attempts (s).
+    earlier_seconds: f64,
+}
+
+/// Where in an epoch a resumed run starts.
+struct EpochStart {
+    batch: usize,
+    loss_sum: f64,
+    windows: usize,
+}
+
+impl Training {
+    fn checkpoint(
+        &self,
+        run: &PlannedRun,
+        context: &RunContext,
+        at: &EpochStart,
+        train_seconds: f64,
+    ) -> Result<(), String> {
+        let best_weights = match &self.best {
+            Some((network, ..)) => network_bytes(network)?,
+            None => Vec::new(),
+        };
+        let optimizer = self
+            .optimizer
+            .into_bytes()
+            .map_err(|e| format!("failed to serialise the optimizer: {e}"))?
+            .to_vec();
+        let checkpoint = Checkpoint {
+            progress: Progress {
+                run_id: run.id.0.clone(),
+                epochs_done: self.epochs_done,
+                batches_done: at.batch,
+                partial_loss_sum: at.loss_sum,
+                partial_windows: at.windows,
+                stopper: self.stopper.clone(),
+                schedule: self.schedule.clone(),
+                best_epoch: self.best.as_ref().map(|b| b.1),
+                best_val_loss: self.best.as_ref().map(|b| b.2),
+                train_seconds,
+                sections: [0; 3],
+            },
+            weights: network_bytes(&self.network)?,
+            optimizer,
+            best_weights,
+        };
+        checkpoint::save(context.store, &checkpoint).map_err(|e| e.to_string())
+    }
+}
+
+/// Restores a run's newest usable checkpoint into `fresh` (a newly initialised run), or returns
+/// `fresh` as it is. Notes on unusable checkpoints go to the run's events.
+fn resume(
+    run: &PlannedRun,
+    context: &RunContext,
+    fresh: Training,
+) -> Result<(Training, EpochStart), String> {
+    let (restored, notes) = checkpoint::load_latest(context.store, &run.id, |c| {
+        let network = load_network(&fresh.network, &c.weights)?;
+        let optimizer = fresh
+            .optimizer
+            .clone()
+            .from_bytes(Bytes::from_bytes_vec(c.optimizer.clone()))
+            .map_err(|e| format!("optimizer: {e}"))?;
+        let best = match (c.progress.best_epoch, c.progress.best_val_loss) {
+            (Some(epoch), Some(loss)) if !c.best_weights.is_empty() => Some((
+                load_network(&fresh.network, &c.best_weights)?.valid(),
+                epoch,
+                loss,
+            )),
+            _ => None,
+        };
+        Ok((c.progress, network, optimizer, best))
+    });
+    for note in notes {
+        context.emit(RunEvent::Note {
+            id: run.id.clone(),
+            message: format!("checkpoint {note}"),
+        });
+    }
+    let Some((progress, network, optimizer, best)) = restored else {
+        context
+            .store
+            .reset_history(&run.id)
+            .map_err(|e| e.to_string())?;
+        let start = EpochStart {
+            batch: 0,
+            loss_sum: 0.0,
+            windows: 0,
+        };
+        return Ok((fresh, start));
+    };
+    // The history holds what the checkpoint holds; epochs trained after it are trained again.
+    context
+        .store
+        .truncate_history(&run.id, progress.epochs_done)
+        .map_err(|e| e.to_string())?;
+    context.emit(RunEvent::Note {
+        id: run.id.clone(),
+        message: format!(
+            "resumed from its checkpoint after epoch {}, batch {}",
+            progress.epochs_done, progress.batches_done
+        ),
+    });
+    let start = EpochStart {
+        batch: progress.batches_done,
+        loss_sum: progress.partial_loss_sum,
+        windows: progress.partial_windows,
+    };
+    Ok((
+        Training {
+            network,
+            optimizer,
+            stopper: progress.stopper,
+            schedule: progress.schedule,
+            best,
+            epochs_done: progress.epochs_done,
+            earlier_seconds: progress.train_seconds,
+        },
+        start,
+    ))
 }
 
 fn train_and_evaluate(
@@ -182,34 +374,23 @@ fn train_and_evaluate(
     context: &RunContext,
     cache: &DatasetCache,
     started: Instant,
-) -> Result<RunRecord, String> {
+) -> Result<Outcome, String> {
     let spec = &run.spec;
     if !spec.model.name.is_network() {
         let splits = split_data(spec, cache)?;
         let outcome = crate::baselines::run(spec, &splits)?;
         write_trajectories(run, context, outcome.trajectories)?;
-        return Ok(RunRecord {
+        return Ok(Outcome::ended(RunRecord {
             train_seconds: outcome.fit_seconds,
             sequences: outcome.sequences,
             ..RunRecord::for_run(run, "local", RunStatus::Completed)
-        });
+        }));
     }
     let data = prepare_data(spec, cache)?;
     let window = spec.preprocess.window;
     let plain = Device::flex();
     let device = plain.clone().autodiff();
     let kind = target_kind(spec.model.name);
-
-    let mut network = init_network(spec, &device);
-    let params = trainable_params(&network);
-    let mut optimizer = AdamConfig::new()
-        .with_beta_1(0.9)
-        .with_beta_2(0.999)
-        .with_epsilon(spec.train.adam_epsilon as f32)
-        .with_weight_decay(Some(WeightDecayConfig::new(spec.train.weight_decay as f32)))
-        .init();
-    let mut order_rng = stream(spec.seed, "data order");
-    let mut noise_rng = stream(spec.seed, "dropout");
     let val_refs = windows::strided_windows(&data.val, window, spec.preprocess.train_step);
     if val_refs.is_empty()
         || windows::strided_windows(&data.train, window, spec.preprocess.train_step).is_empty()
@@ -219,65 +400,125 @@ fn train_and_evaluate(
         ));
     }
 
-    let mut stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta);
-    let mut best: Option<(Network, usize, f64)> = None;
-    let mut epochs = 0;
-    for epoch in 1..=spec.train.epochs {
+    let network = init_network(spec, &device);
+    let params = trainable_params(&network);
+    let fresh = Training {
+        network,
+        optimizer: AdamConfig::new()
+            .with_beta_1(0.9)
+            .with_beta_2(0.999)
+            .with_epsilon(spec.train.adam_epsilon as f32)
+            .with_weight_decay(Some(WeightDecayConfig::new(spec.train.weight_decay as f32)))
+            .init(),
+        stopper: EarlyStopping::new(spec.train.patience, spec.train.min_delta)
+            .with_min_epochs(spec.train.min_epochs),
+        schedule: LrSchedule::new(&spec.train),
+        best: None,
+        epochs_done: 0,
+        earlier_seconds: 0.0,
+    };
+    let (mut state, mut start) = resume(run, context, fresh)?;
+    let attempt_started = Instant::now();
+    let train_seconds =
+        |state: &Training| state.earlier_seconds + attempt_started.elapsed().as_secs_f64();
+    // Only the likelihood losses warm up; for the others the setting changes nothing.
+    let warmup = if spec.loss.has_likelihood() {
+        spec.train.nll_warmup_epochs
+    } else {
+        0
+    };
+    let inject_nan = injected_nan_batch();
+    let mut timed_out = false;
+    'epochs: for epoch in (state.epochs_done + 1)..=spec.train.epochs {
         let epoch_started = Instant::now();
-        // Only the likelihood losses warm up; for the others the setting changes nothing.
-        let warmup = if spec.loss.has_likelihood() {
-            spec.train.nll_warmup_epochs
-        } else {
-            0
-        };
         let warming_up = epoch <= warmup;
-        if epoch == warmup + 1 && epoch > 1 {
+        if epoch == warmup + 1 && epoch > 1 && start.batch == 0 {
             // The likelihood switches on: its losses are not comparable with the warm-up's.
-            stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta);
-            best = None;
+            state.stopper = EarlyStopping::new(spec.train.patience, spec.train.min_delta)
+                .with_min_epochs(spec.train.min_epochs);
+            state.best = None;
         }
+        let lr = state.schedule.lr(epoch);
         let refs = windows::epoch_windows(
             &data.train,
             &spec.preprocess,
             spec.train.max_windows_per_epoch,
-            &mut order_rng,
+            &mut stream(spec.seed, &format!("order {epoch}")),
         );
-        let mut sum = 0.0;
-        let mut seen = 0usize;
-        for (index, chunk) in refs.chunks(spec.train.batch_size).enumerate() {
+        let (mut sum, mut seen) = (start.loss_sum, start.windows);
+        for (index, chunk) in refs
+            .chunks(spec.train.batch_size)
+            .enumerate()
+            .skip(start.batch)
+        {
+            if context.stop.requested().is_some() {
+                let at = EpochStart {
+                    batch: index,
+                    loss_sum: sum,
+                    windows: seen,
+                };
+                state.checkpoint(run, context, &at, train_seconds(&state))?;
+                return Ok(Outcome::Interrupted);
+            }
+            if spec
+                .train
+                .max_wall_s
+                .is_some_and(|budget| train_seconds(&state) >= budget)
+            {
+                timed_out = true;
+                break 'epochs;
+            }
             if chunk.len() < 2 && seen > 0 {
                 continue; // batch norm cannot normalise a batch of one
             }
+            let mut augment_rng = stream(spec.seed, &format!("augment {epoch} {index}"));
             let augment: Vec<Augmentation> = chunk
                 .iter()
-                .map(|_| Augmentation::draw(&spec.preprocess, &mut order_rng))
+                .map(|_| Augmentation::draw(&spec.preprocess, &mut augment_rng))
                 .collect();
-            let batch = windows::make_batch(&data.train, chunk, window, kind, Some(&augment));
+            let mut batch = windows::make_batch(&data.train, chunk, window, kind, Some(&augment));
+            if inject_nan == Some((epoch, index)) {
+                batch.inputs.iter_mut().for_each(|x| *x = f32::NAN);
+            }
             let (input, target) = batch_tensors(batch, kind, &device);
-            let prediction = network.predict(input, &mut Noise::Train(&mut noise_rng));
+            let mut noise_rng = stream(spec.seed, &format!("dropout {epoch} {index}"));
+            let prediction = state
+                .network
+                .predict(input, &mut Noise::Train(&mut noise_rng));
             let batch_loss = loss(spec.loss, prediction, target, warming_up);
             let value: f32 = batch_loss.clone().into_scalar();
             if !value.is_finite() {
-                return Ok(diverged(
-                    run,
-                    params,
-                    epoch,
-                    started,
-                    format!(
-                        "training loss became {value} at epoch {epoch}, batch {}",
-                        index + 1
-                    ),
-                ));
+                let message = format!(
+                    "training loss became {value} at epoch {epoch}, batch {}",
+                    index + 1
+                );
+                return Ok(Outcome::ended(diverged(
+                    run, params, epoch, started, message,
+                )));
             }
-            let gradients = GradientsParams::from_grads(batch_loss.backward(), &network);
-            network = optimizer.step(spec.train.lr, network, gradients);
+            let gradients = GradientsParams::from_grads(batch_loss.backward(), &state.network);
+            if !gradients_are_finite(&gradients, &state.network) {
+                let message = format!(
+                    "a gradient became non-finite at epoch {epoch}, batch {} (loss {value})",
+                    index + 1
+                );
+                return Ok(Outcome::ended(diverged(
+                    run, params, epoch, started, message,
+                )));
+            }
+            state.network = state.optimizer.step(lr, state.network, gradients);
             sum += value as f64 * chunk.len() as f64;
             seen += chunk.len();
         }
-        epochs = epoch;
+        start = EpochStart {
+            batch: 0,
+            loss_sum: 0.0,
+            windows: 0,
+        };
+        state.epochs_done = epoch;
         let train_loss = sum / seen.max(1) as f64;
         let val_loss = validation_loss(
-            &network.valid(),
+            &state.network.valid(),
             spec,
             &data.val,
             &val_refs,
@@ -285,18 +526,16 @@ fn train_and_evaluate(
             warming_up,
         );
         if !val_loss.is_finite() {
-            return Ok(diverged(
-                run,
-                params,
-                epoch,
-                started,
-                format!("validation loss became {val_loss} at epoch {epoch}"),
-            ));
+            let message = format!("validation loss became {val_loss} at epoch {epoch}");
+            return Ok(Outcome::ended(diverged(
+                run, params, epoch, started, message,
+            )));
         }
         let seconds = epoch_started.elapsed().as_secs_f64();
         let line = serde_json::json!({
-            "epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "lr": spec.train.lr,
-            "seconds": seconds, "windows_per_s": seen as f64 / seconds,
+            "epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "lr": lr,
+            "seconds": seconds, "elapsed_s": train_seconds(&state),
+            "windows_per_s": seen as f64 / seconds,
         });
         context
             .store
@@ -309,17 +548,45 @@ fn train_and_evaluate(
             val_loss,
             seconds,
         });
-        match stopper.update(val_loss) {
-            // `valid()` copies: a plain clone would share batch-norm running statistics with the
-            // network that keeps training, so the "best" weights would drift.
-            StopDecision::Improved => best = Some((network.valid(), epoch, val_loss)),
-            StopDecision::Continue => {}
-            StopDecision::Stop => break,
+        state.schedule.after_epoch(val_loss);
+        let decision = state.stopper.update(val_loss);
+        if decision == StopDecision::Improved {
+            // `valid()` copies: a plain clone would share batch-norm running statistics with
+            // the network that keeps training, so the "best" weights would drift.
+            state.best = Some((state.network.valid(), epoch, val_loss));
+        }
+        if decision == StopDecision::Stop {
+            break;
+        }
+        let every = spec.train.checkpoint_every;
+        if every > 0 && epoch % every == 0 && epoch < spec.train.epochs {
+            state.checkpoint(run, context, &start, train_seconds(&state))?;
         }
     }
-    let train_seconds = started.elapsed().as_secs_f64();
-    let (evaluation, best_epoch, best_val_loss) =
-        best.expect("the first epoch always improves on +inf");
+    let train_seconds = train_seconds(&state);
+    let (status, message) = match (timed_out, spec.train.max_wall_s) {
+        (true, Some(budget)) => (
+            RunStatus::TimedOut,
+            Some(format!(
+                "the wall-time budget of {budget} s ran out after {} epoch(s)",
+                state.epochs_done
+            )),
+        ),
+        _ => (RunStatus::Completed, None),
+    };
+    let Some((evaluation, best_epoch, best_val_loss)) = state.best else {
+        // Only a budget that ran out before the first epoch ended leaves nothing to evaluate.
+        return Ok(Outcome::ended(RunRecord {
+            message: Some(format!(
+                "{}; no epoch finished, so nothing was evaluated",
+                message.unwrap_or_default()
+            )),
+            epochs: state.epochs_done,
+            trainable_params: Some(params),
+            train_seconds,
+            ..RunRecord::for_run(run, "local", status)
+        }));
+    };
     let metrics = spec.eval.metrics();
     let (sequences, trajectories): (Vec<_>, Vec<_>) = data
         .test
@@ -336,15 +603,18 @@ fn train_and_evaluate(
         })
         .unzip();
     write_trajectories(run, context, trajectories)?;
-    Ok(RunRecord {
-        epochs,
+    let weights = network_bytes(&evaluation)?;
+    write_atomic(&context.store.model_path(&run.id), &weights).map_err(|e| e.to_string())?;
+    Ok(Outcome::ended(RunRecord {
+        message,
+        epochs: state.epochs_done,
         best_epoch: Some(best_epoch),
         best_val_loss: Some(best_val_loss),
         trainable_params: Some(params),
         train_seconds,
         sequences,
-        ..RunRecord::for_run(run, "local", RunStatus::Completed)
-    })
+        ..RunRecord::for_run(run, "local", status)
+    }))
 }
 
 /// Stores a run's evaluated trajectories before its result is committed.

@@ -1,0 +1,47 @@
+//! A request to stop a sweep early (SIGINT / SIGTERM), shared by the driver and every run.
+//!
+//! The handler only stores the signal number in an atomic (all a signal handler may safely do).
+//! Runs poll the flag between batches: a run that sees it writes a checkpoint and returns as
+//! interrupted, and the driver starts no new run. A second SIGINT kills at once, as users
+//! expect of Ctrl-C twice.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Cheap to clone; every clone sees the same request.
+#[derive(Debug, Clone, Default)]
+pub struct StopFlag(Arc<AtomicUsize>);
+
+impl StopFlag {
+    pub fn new() -> Self {
+        StopFlag::default()
+    }
+
+    /// A flag raised by SIGINT and SIGTERM (and SIGHUP, which Slurm and closed terminals send).
+    pub fn on_signals() -> std::io::Result<Self> {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        let flag = StopFlag::new();
+        let raised = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for signal in [SIGINT, SIGTERM, SIGHUP] {
+            // Order matters: the conditional exit is checked before the flag is raised, so the
+            // first signal stops gracefully and only a second one exits at once.
+            signal_hook::flag::register_conditional_shutdown(signal, 130, raised.clone())?;
+            signal_hook::flag::register(signal, raised.clone())?;
+            signal_hook::flag::register_usize(signal, flag.0.clone(), signal as usize)?;
+        }
+        Ok(flag)
+    }
+
+    /// Asks every run to stop (tests, and callers that stop a sweep for their own reasons).
+    pub fn request(&self, signal: i32) {
+        self.0.store(signal.max(1) as usize, Ordering::SeqCst);
+    }
+
+    /// The signal that asked to stop, if one did.
+    pub fn requested(&self) -> Option<i32> {
+        match self.0.load(Ordering::SeqCst) {
+            0 => None,
+            signal => Some(signal as i32),
+        }
+    }
+}
