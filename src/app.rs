@@ -1,15 +1,18 @@
 //! The commands, as library functions: the binary parses arguments, calls one of these, prints
 //! the error chain and exits with [`AppError::exit_code`].
 
-use crate::cli::{Cli, Command, DataCommand, ExecutorChoice, Locations};
+use crate::cli::{CacheOptions, Cli, Command, DataCommand, Locations, PolicyOverrides};
 use crate::data::cache::DatasetCache;
-use crate::plan::{self, Plan};
+use crate::plan::{self, Plan, RunId};
 use crate::report::html::ReportError;
-use crate::sched::{ConsoleReporter, Executor, MockExecutor, StopFlag, SweepOptions, run_sweep};
+use crate::sched::{
+    AttemptEnd, ConsoleReporter, EventLog, Executor, MockExecutor, ProcessExecutor, Reporter,
+    StopFlag, SweepOptions, Tee, run_sweep,
+};
 use crate::spec::{Grid, SpecError};
-use crate::store::{ResultsDir, RunState, StoreError};
+use crate::store::{ResultsDir, RunState, RunStatus, StoreError};
 use crate::train::TrainExecutor;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 /// Documented exit codes (also in `ctin-exp --help`).
@@ -82,18 +85,15 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             grid,
             locations,
             jobs,
-            executor,
+            policy,
             verbose,
             cache,
-        } => {
-            let executor: Box<dyn Executor> = match executor {
-                ExecutorChoice::Local => {
-                    Box::new(TrainExecutor::new(DatasetCache::new(cache.folder())))
-                }
-                ExecutorChoice::Mock => Box::new(MockExecutor::default()),
-            };
-            run_grid(&grid, &locations, jobs, executor.as_ref(), verbose)
-        }
+        } => run_grid(&grid, &locations, jobs, &policy, &cache, verbose),
+        Command::RunOne {
+            run_dir,
+            watch_stdin,
+            cache,
+        } => run_one(&run_dir, watch_stdin, &cache),
         Command::Plan {
             grid,
             locations,
@@ -103,11 +103,16 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             results,
             out,
             templates,
+            without_timings,
         } => {
             let store = results_dir(&results)?;
             let plan = store.read_plan()?;
             let out = out.unwrap_or_else(|| default_report_dir(&plan.grid_name));
-            let output = crate::report::render_report(&store, &out, Some(&templates))?;
+            let options = crate::report::ReportOptions {
+                templates_dir: Some(templates),
+                without_timings,
+            };
+            let output = crate::report::render_report(&store, &out, &options)?;
             print_report_location(&output)
         }
         Command::Status { results } => status(&results),
@@ -374,16 +379,61 @@ pub fn load_plan(grid_file: &Path) -> Result<Plan, SpecError> {
     plan::expand(&grid)
 }
 
+/// The executor a policy names; the process executor passes the cache options on to its runs.
+fn executor_for(
+    policy: &crate::spec::Policy,
+    cache: &CacheOptions,
+) -> Result<Box<dyn Executor>, AppError> {
+    use crate::spec::ExecutorKind;
+    Ok(match policy.executor {
+        ExecutorKind::InProcess => Box::new(TrainExecutor::new(DatasetCache::new(cache.folder()))),
+        ExecutorKind::Mock => Box::new(MockExecutor::default()),
+        ExecutorKind::Process => {
+            let mut executor = ProcessExecutor::this_binary(cache.as_args())
+                .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?;
+            executor.timeout = policy.timeout_s.map(std::time::Duration::from_secs_f64);
+            executor.retries = policy.retries;
+            Box::new(executor)
+        }
+        ExecutorKind::Slurm => {
+            return Err(AppError::Usage(
+                "the slurm executor is not available in this build yet; use `process`".into(),
+            ));
+        }
+    })
+}
+
 fn run_grid(
     grid_file: &Path,
     locations: &Locations,
     jobs: Option<usize>,
-    executor: &dyn Executor,
+    overrides: &PolicyOverrides,
+    cache: &CacheOptions,
     verbose: bool,
 ) -> Result<(), AppError> {
-    let plan = load_plan(grid_file)?;
+    let mut plan = load_plan(grid_file)?;
     if jobs == Some(0) {
         return Err(AppError::Usage("--jobs must be at least 1".into()));
+    }
+    // The command line overrides the grid's policy.
+    let policy = &mut plan.policy;
+    if let Some(executor) = overrides.executor {
+        policy.executor = executor;
+    }
+    if let Some(timeout) = overrides.timeout {
+        if !(timeout.is_finite() && timeout > 0.0) {
+            return Err(AppError::Usage(format!(
+                "--timeout must be a positive number of seconds, got {timeout}"
+            )));
+        }
+        policy.timeout_s = Some(timeout);
+    }
+    if let Some(retries) = overrides.retries {
+        policy.retries = retries;
+    }
+    policy.fail_fast |= overrides.fail_fast;
+    if let Some(order) = overrides.order {
+        policy.order = order;
     }
     let results = locations
         .results
@@ -392,24 +442,39 @@ fn run_grid(
     let store = ResultsDir::new(&results);
     let _lock = store.lock_sweep()?;
     store.write_plan(&plan)?;
+    retire_selected(&plan, &store, overrides)?;
 
-    let mut options = SweepOptions {
+    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let cores = match jobs {
+        Some(jobs) => jobs * threads,
+        None => plan
+            .policy
+            .cores
+            .unwrap_or_else(crate::sched::machine_cores),
+    };
+    let options = SweepOptions {
+        cores,
         stop: StopFlag::on_signals()
             .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?,
-        ..SweepOptions::default()
+        fail_fast: plan.policy.fail_fast,
+        order: plan.policy.order,
     };
-    if let Some(jobs) = jobs {
-        let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
-        options.cores = jobs * threads;
-    }
-    let mut reporter = ConsoleReporter::new(verbose);
-    let summary = run_sweep(&plan, &store, executor, &options, &mut reporter)?;
+    let executor = executor_for(&plan.policy, cache)?;
+    let mut reporter = Tee(vec![
+        Box::new(ConsoleReporter::new(verbose)),
+        Box::new(EventLog::new(&store.root().join("events.jsonl"))),
+    ]);
+    let summary = run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?;
 
     let out = locations
         .report
         .clone()
         .unwrap_or_else(|| default_report_dir(&plan.grid_name));
-    let output = crate::report::render_report(&store, &out, Some(&locations.templates))?;
+    let report_options = crate::report::ReportOptions {
+        templates_dir: Some(locations.templates.clone()),
+        without_timings: false,
+    };
+    let output = crate::report::render_report(&store, &out, &report_options)?;
     print_report_location(&output)?;
     if let Some(signal) = options.stop.requested() {
         return Err(AppError::Interrupted {
@@ -425,6 +490,112 @@ fn run_grid(
         });
     }
     Ok(())
+}
+
+/// `--rerun-failed` / `--force`: moves the selected runs' results aside so they run again.
+fn retire_selected(
+    plan: &Plan,
+    store: &ResultsDir,
+    overrides: &PolicyOverrides,
+) -> Result<(), AppError> {
+    if !overrides.rerun_failed && overrides.force.is_none() {
+        return Ok(());
+    }
+    let mut retired = 0;
+    for run in &plan.runs {
+        let forced = overrides
+            .force
+            .as_deref()
+            .is_some_and(|f| run.id.0.starts_with(f) || run.label.contains(f));
+        let failed = overrides.rerun_failed
+            && matches!(
+                store.read_result(&run.id)?.map(|r| r.status),
+                Some(RunStatus::Failed | RunStatus::Diverged | RunStatus::TimedOut)
+            );
+        if (forced || failed) && store.retire_result(&run.id)? {
+            retired += 1;
+        }
+    }
+    if let Some(filter) = &overrides.force
+        && retired == 0
+        && !overrides.rerun_failed
+    {
+        let matched = plan
+            .runs
+            .iter()
+            .any(|r| r.id.0.starts_with(filter.as_str()) || r.label.contains(filter.as_str()));
+        if !matched {
+            return Err(AppError::Usage(format!(
+                "--force {filter:?} matches no run of the plan (give an id prefix or part of a label)"
+            )));
+        }
+    }
+    eprintln!("{retired} finished run(s) moved aside to run again");
+    Ok(())
+}
+
+/// `run-one RUN_DIR`: one attempt at one run, its events as JSON lines on stdout.
+fn run_one(run_dir: &Path, watch_stdin: bool, cache: &CacheOptions) -> Result<(), AppError> {
+    let not_a_run = |why: &str| AppError::NotResults {
+        path: run_dir.to_path_buf(),
+        why: why.to_string(),
+    };
+    let id = run_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .filter(|n| RunId::is_valid(n))
+        .ok_or_else(|| not_a_run("expected RESULTS/runs/<16-hex-digit run id>"))?;
+    let results = run_dir
+        .parent()
+        .filter(|p| p.file_name().is_some_and(|n| n == "runs"))
+        .and_then(Path::parent)
+        .ok_or_else(|| not_a_run("expected RESULTS/runs/<run id>"))?;
+    let store = results_dir(results)?;
+    let plan = store.read_plan()?;
+    let run = plan
+        .runs
+        .iter()
+        .find(|r| r.id.0 == id)
+        .ok_or_else(|| not_a_run("its plan.json has no run with this id"))?;
+    let stop = StopFlag::on_signals()
+        .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?;
+    if watch_stdin {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut sink = [0u8; 256];
+            // Until the other end closes (or breaks): then stop as if sent SIGHUP.
+            while matches!(std::io::stdin().read(&mut sink), Ok(n) if n > 0) {}
+            stop.request(signal_hook::consts::SIGHUP);
+        });
+    }
+    let executor = TrainExecutor::new(DatasetCache::new(cache.folder()));
+    let (sender, receiver) = std::sync::mpsc::channel();
+    let printer = std::thread::spawn(move || {
+        let mut console = ConsoleReporter::new(true);
+        for event in receiver {
+            let mut out = std::io::stdout().lock();
+            let _ = writeln!(
+                out,
+                "{}",
+                serde_json::to_string(&event).expect("events always serialise")
+            );
+            let _ = out.flush();
+            console.report(&event);
+        }
+    });
+    let end = crate::sched::attempt(run, &store, &executor, &sender, &stop);
+    drop(sender);
+    let _ = printer.join();
+    match end {
+        AttemptEnd::Committed(_) | AttemptEnd::AlreadyDone => Ok(()),
+        AttemptEnd::Interrupted => Err(AppError::Interrupted {
+            signal: stop.requested().unwrap_or(0),
+            interrupted: 1,
+        }),
+        AttemptEnd::CommitFailed => Err(AppError::Write(format!(
+            "run {id}: the result could not be committed (see the message above)"
+        ))),
+    }
 }
 
 fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), AppError> {
@@ -508,7 +679,13 @@ fn status(results: &Path) -> Result<(), AppError> {
     for run in &plan.runs {
         let (state, detail) = match store.state(&run.id)? {
             RunState::Pending => ("pending".to_string(), String::new()),
-            RunState::Running => ("running".to_string(), String::new()),
+            RunState::Running => {
+                let detail = match store.heartbeat_age_s(&run.id) {
+                    Some(age) => format!("heartbeat {age:.0} s ago"),
+                    None => String::new(),
+                };
+                ("running".to_string(), detail)
+            }
             RunState::Done(status) => {
                 let record = store
                     .read_result(&run.id)?

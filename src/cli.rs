@@ -1,6 +1,6 @@
 //! The command line (clap derive). Each subcommand maps to one function in [`crate::app`].
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\
@@ -43,12 +43,24 @@ pub enum Command {
         /// Runs trained at once (default: CPU cores / threads per run).
         #[arg(long)]
         jobs: Option<usize>,
-        /// Who carries out each run: `local` trains; `mock` fabricates results in milliseconds (tests).
-        #[arg(long, value_enum, default_value_t = ExecutorChoice::Local)]
-        executor: ExecutorChoice,
+        #[command(flatten)]
+        policy: PolicyOverrides,
         /// Print one line per epoch.
         #[arg(long, short)]
         verbose: bool,
+        #[command(flatten)]
+        cache: CacheOptions,
+    },
+    /// Carry out one run of a results directory (what `run` starts per run, and what a Slurm task
+    /// executes): take its lock, train or resume, commit. Idempotent: a run with a result exits 0.
+    #[command(after_help = "Example:\n  ctin-exp run-one results/quick/runs/1a2b3c4d5e6f7a8b")]
+    RunOne {
+        /// The run's folder, `RESULTS/runs/<run id>`.
+        run_dir: PathBuf,
+        /// Treat the end of standard input as a stop request (the driver holds the other end, so
+        /// a killed driver stops its runs instead of orphaning them).
+        #[arg(long)]
+        watch_stdin: bool,
         #[command(flatten)]
         cache: CacheOptions,
     },
@@ -72,6 +84,10 @@ pub enum Command {
         /// Directory whose templates override the built-in ones.
         #[arg(long, default_value = "templates")]
         templates: PathBuf,
+        /// Leave out wall-clock measurements (train and inference times), so that reports of the
+        /// same results computed at different times are byte-identical.
+        #[arg(long)]
+        without_timings: bool,
     },
     /// Show the state of each run of a results directory.
     #[command(after_help = "Example:\n  ctin-exp status results/quick")]
@@ -131,6 +147,17 @@ pub struct CacheOptions {
 }
 
 impl CacheOptions {
+    /// The same options as command-line arguments (passed on to `run-one`).
+    pub fn as_args(&self) -> Vec<std::ffi::OsString> {
+        if self.no_cache {
+            vec!["--no-cache".into()]
+        } else if let Some(dir) = &self.cache_dir {
+            vec!["--cache-dir".into(), dir.clone().into_os_string()]
+        } else {
+            Vec::new()
+        }
+    }
+
     /// The on-disk cache folder these options select, if any.
     pub fn folder(&self) -> Option<PathBuf> {
         if self.no_cache {
@@ -156,8 +183,32 @@ pub struct Locations {
     pub templates: PathBuf,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ExecutorChoice {
-    Local,
-    Mock,
+/// Command-line overrides of the grid's `policy:` section, and which finished runs to redo.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PolicyOverrides {
+    /// Who carries out each run: `process` (one `run-one` process per run, the default),
+    /// `in-process`, `mock` (fabricated results in milliseconds, for tests) or `slurm`.
+    #[arg(long, value_enum)]
+    pub executor: Option<crate::spec::ExecutorKind>,
+    /// Per-run wall-clock limit in seconds (the run is stopped, then killed, and recorded as
+    /// timed out).
+    #[arg(long)]
+    pub timeout: Option<f64>,
+    /// Retries of a run whose process was killed by a signal the sweep did not send.
+    #[arg(long)]
+    pub retries: Option<usize>,
+    /// Start no new run once one has failed or diverged.
+    #[arg(long)]
+    pub fail_fast: bool,
+    /// Order in which runs start.
+    #[arg(long, value_enum)]
+    pub order: Option<crate::spec::RunOrder>,
+    /// Run again every run whose result is failed, diverged or timed out (the old result is kept
+    /// under `runs/<id>/superseded/`).
+    #[arg(long)]
+    pub rerun_failed: bool,
+    /// Run again the runs whose id starts with, or whose label contains, this text (any status;
+    /// old results kept as with --rerun-failed).
+    #[arg(long, value_name = "FILTER")]
+    pub force: Option<String>,
 }

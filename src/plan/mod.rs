@@ -97,6 +97,9 @@ pub struct Plan {
     /// Axis keys in file order (columns of the report's tables).
     pub axis_keys: Vec<String>,
     pub runs: Vec<PlannedRun>,
+    /// The grid's `policy:` (how the sweep is carried out; no part of any RunId).
+    #[serde(default)]
+    pub policy: crate::spec::Policy,
 }
 
 /// Expands a grid into its plan, validating every run. The first invalid run stops expansion
@@ -171,6 +174,7 @@ pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
         grid_file: grid.file.display().to_string(),
         axis_keys: grid.axes.iter().map(|a| a.key.clone()).collect(),
         runs,
+        policy: grid.policy.clone(),
     })
 }
 

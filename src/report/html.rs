@@ -117,18 +117,38 @@ struct RunRow {
     train_seconds: String,
 }
 
+/// How a report is rendered.
+#[derive(Debug, Clone, Default)]
+pub struct ReportOptions {
+    /// A directory whose templates override the built-in ones.
+    pub templates_dir: Option<PathBuf>,
+    /// Leave out wall-clock measurements (train and inference times): the report then depends
+    /// on the results alone, so two sweeps that computed the same results give identical bytes.
+    pub without_timings: bool,
+}
+
 /// Renders the report of a results directory into `out_dir`.
 pub fn render_report(
     store: &ResultsDir,
     out_dir: &Path,
-    templates_dir: Option<&Path>,
+    options: &ReportOptions,
 ) -> Result<ReportOutput, ReportError> {
+    let templates_dir = options.templates_dir.as_deref();
     let plan = store.read_plan()?;
     let mut records: Vec<RunRecord> = Vec::new();
     let mut missing = Vec::new();
     for run in &plan.runs {
         match store.read_result(&run.id)? {
-            Some(record) => records.push(record),
+            Some(mut record) => {
+                if options.without_timings {
+                    record.train_seconds = 0.0;
+                    record
+                        .sequences
+                        .iter_mut()
+                        .for_each(|s| s.inference_s = 0.0);
+                }
+                records.push(record)
+            }
             None => missing.push(format!("{} ({})", run.label, run.id)),
         }
     }

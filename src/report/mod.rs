@@ -3,4 +3,4 @@
 pub mod html;
 pub mod plots;
 
-pub use html::{ReportOutput, render_report};
+pub use html::{ReportOptions, ReportOutput, render_report};

@@ -2,9 +2,13 @@
 
 use crate::plan::RunId;
 use crate::store::RunStatus;
+use serde::{Deserialize, Serialize};
 use std::io::Write;
+use std::path::{Path, PathBuf};
 
-#[derive(Debug, Clone, PartialEq)]
+/// Serialised as `{"event": "finished", ...}`: the events log and the `run-one` → driver pipe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
 pub enum RunEvent {
     SweepStarted {
         total: usize,
@@ -71,6 +75,55 @@ pub enum RunEvent {
 /// Receives every event, in order, on the driver's thread.
 pub trait Reporter {
     fn report(&mut self, event: &RunEvent);
+}
+
+/// Several reporters in turn (the console and the events log).
+pub struct Tee(pub Vec<Box<dyn Reporter>>);
+
+impl Reporter for Tee {
+    fn report(&mut self, event: &RunEvent) {
+        for reporter in &mut self.0 {
+            reporter.report(event);
+        }
+    }
+}
+
+/// The events log: one JSON line per event, with the time it was seen, appended to
+/// `events.jsonl` of the results directory (for machines: dashboards, nightly scripts).
+pub struct EventLog {
+    path: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl EventLog {
+    pub fn new(path: &Path) -> Self {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .ok();
+        EventLog {
+            path: path.to_path_buf(),
+            file,
+        }
+    }
+}
+
+impl Reporter for EventLog {
+    fn report(&mut self, event: &RunEvent) {
+        let Some(file) = &mut self.file else { return };
+        let mut line = serde_json::to_value(event).expect("events always serialise");
+        let unix_s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        line["time_unix_s"] = serde_json::json!(unix_s);
+        // A log that cannot be written must not stop the sweep; it stops logging instead.
+        if writeln!(file, "{line}").is_err() {
+            eprintln!("warning: stopped writing {}", self.path.display());
+            self.file = None;
+        }
+    }
 }
 
 /// Plain progress lines on stderr (one per event that matters to a person).

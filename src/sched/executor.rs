@@ -24,6 +24,8 @@ pub enum Outcome {
     /// Stopped on request before it ended, its state checkpointed: nothing to commit, and the
     /// next attempt resumes.
     Interrupted,
+    /// Ended, but its result could not be committed (why): the run stays pending.
+    Unfinished(String),
 }
 
 impl RunContext<'_> {
@@ -42,7 +44,7 @@ impl Outcome {
     pub fn record(self) -> Option<RunRecord> {
         match self {
             Outcome::Ended(record) => Some(*record),
-            Outcome::Interrupted => None,
+            Outcome::Interrupted | Outcome::Unfinished(_) => None,
         }
     }
 }
@@ -53,6 +55,11 @@ pub trait Executor: Sync {
     /// Recorded in every result (`local`, `mock`, ...).
     fn name(&self) -> &'static str;
     fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome;
+    /// True if the run is carried out in another process that takes the lock and commits the
+    /// result itself (subprocess, Slurm): the record `execute` returns is already committed.
+    fn commits_itself(&self) -> bool {
+        false
+    }
 }
 
 /// A record for a run that ended without metrics.

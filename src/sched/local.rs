@@ -8,10 +8,12 @@
 use super::executor::failed_record;
 use super::{Executor, Outcome, Reporter, RunContext, RunEvent, StopFlag};
 use crate::plan::{Plan, PlannedRun};
-use crate::store::{ResultsDir, RunState, RunStatus, StoreError};
+use crate::spec::RunOrder;
+use crate::store::{ResultsDir, RunRecord, RunState, RunStatus, StoreError};
 use std::collections::VecDeque;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Instant;
 
@@ -21,18 +23,27 @@ pub struct SweepOptions {
     pub cores: usize,
     /// Raised to stop the sweep: no new run starts, and running ones checkpoint and return.
     pub stop: StopFlag,
+    /// Start no new run once one has failed or diverged.
+    pub fail_fast: bool,
+    pub order: RunOrder,
 }
 
 impl Default for SweepOptions {
     fn default() -> Self {
-        let cores = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1);
         SweepOptions {
-            cores,
+            cores: machine_cores(),
             stop: StopFlag::new(),
+            fail_fast: false,
+            order: RunOrder::Plan,
         }
     }
+}
+
+/// The cores this process may use.
+pub fn machine_cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -68,7 +79,7 @@ pub fn run_sweep(
     reporter: &mut dyn Reporter,
 ) -> Result<SweepSummary, StoreError> {
     let mut summary = SweepSummary::default();
-    let mut pending: VecDeque<&PlannedRun> = VecDeque::new();
+    let mut pending: Vec<&PlannedRun> = Vec::new();
     let mut skipped_events = Vec::new();
     for run in &plan.runs {
         match store.state(&run.id)? {
@@ -80,16 +91,15 @@ pub fn run_sweep(
                     status,
                 });
             }
-            RunState::Running => {
-                summary.not_finished += 1;
-                skipped_events.push(RunEvent::HeldElsewhere {
-                    id: run.id.clone(),
-                    label: run.label.clone(),
-                });
-            }
-            RunState::Pending => pending.push_back(run),
+            // A run another process still holds (e.g. a task of a killed sweep finishing): it is
+            // queued like the rest, and its worker waits for the holder to let go.
+            RunState::Running | RunState::Pending => pending.push(run),
         }
     }
+    if options.order == RunOrder::CheapestFirst {
+        pending.sort_by_key(|run| estimated_cost(run));
+    }
+    let pending: VecDeque<&PlannedRun> = pending.into();
 
     let threads_per_run = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
     let slots = (options.cores / threads_per_run)
@@ -108,17 +118,19 @@ pub fn run_sweep(
     let to_run = pending.len();
     let queue = Mutex::new(pending);
     let stop = &options.stop;
+    // Fail-fast: set by the driver when a run fails or diverges; no new run starts after it.
+    let halted = AtomicBool::new(false);
     let (sender, receiver) = mpsc::channel::<RunEvent>();
     std::thread::scope(|scope| {
         for _ in 0..slots {
             let sender = sender.clone();
-            let queue = &queue;
+            let (queue, halted) = (&queue, &halted);
             scope.spawn(move || {
                 // No new run starts once a stop is requested.
-                while stop.requested().is_none() {
+                while stop.requested().is_none() && !halted.load(Ordering::SeqCst) {
                     let next = queue.lock().expect("queue lock").pop_front();
                     let Some(run) = next else { break };
-                    work_on(run, store, executor, &sender, stop);
+                    attempt(run, store, executor, &sender, stop);
                 }
             });
         }
@@ -127,16 +139,24 @@ pub fn run_sweep(
         let mut ended = 0;
         for event in receiver {
             match &event {
-                RunEvent::Finished { status, .. } => match status {
-                    RunStatus::Completed => summary.completed += 1,
-                    RunStatus::Failed => summary.failed += 1,
-                    RunStatus::Diverged => summary.diverged += 1,
-                    RunStatus::TimedOut => summary.timed_out += 1,
-                },
+                RunEvent::Finished { status, .. } => {
+                    match status {
+                        RunStatus::Completed => summary.completed += 1,
+                        RunStatus::Failed => summary.failed += 1,
+                        RunStatus::Diverged => summary.diverged += 1,
+                        RunStatus::TimedOut => summary.timed_out += 1,
+                    }
+                    if options.fail_fast
+                        && matches!(status, RunStatus::Failed | RunStatus::Diverged)
+                    {
+                        halted.store(true, Ordering::SeqCst);
+                    }
+                }
                 RunEvent::Interrupted { .. } => summary.interrupted += 1,
                 RunEvent::HeldElsewhere { .. } | RunEvent::CommitFailed { .. } => {
                     summary.not_finished += 1
                 }
+                RunEvent::AlreadyDone { .. } => summary.already_done += 1,
                 _ => {}
             }
             if matches!(
@@ -151,8 +171,13 @@ pub fn run_sweep(
             }
             reporter.report(&event);
         }
-        // Runs a stop request kept from starting count as interrupted too.
-        summary.interrupted += to_run.saturating_sub(ended);
+        // Runs a stop request (or fail-fast) kept from starting.
+        let never_started = to_run.saturating_sub(ended);
+        if halted.load(Ordering::SeqCst) && stop.requested().is_none() {
+            summary.not_finished += never_started;
+        } else {
+            summary.interrupted += never_started;
+        }
     });
     reporter.report(&RunEvent::SweepFinished {
         completed: summary.completed,
@@ -165,14 +190,44 @@ pub fn run_sweep(
     Ok(summary)
 }
 
-/// One attempt at one run: lock, execute (panics become failed results), commit.
-fn work_on(
+/// A relative cost for `cheapest_first`: FLOPs of a window × windows seen (epochs × cap).
+fn estimated_cost(run: &PlannedRun) -> u64 {
+    let spec = &run.spec;
+    let Some(flops) = crate::model::Network::flops(&spec.model, spec.preprocess.window) else {
+        return 0; // a non-learned baseline: seconds
+    };
+    let windows = spec.train.max_windows_per_epoch.unwrap_or(100_000) as u64;
+    flops
+        .saturating_mul(spec.train.epochs as u64)
+        .saturating_mul(windows)
+}
+
+/// How one attempt at a run ended (also reported as an event).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AttemptEnd {
+    /// A result with this status was committed by this attempt.
+    Committed(RunStatus),
+    /// A result was already there.
+    AlreadyDone,
+    /// Stopped on request, checkpointed.
+    Interrupted,
+    /// The result could not be committed (the event says why).
+    CommitFailed,
+}
+
+/// How often a run's heartbeat file is touched while an attempt holds it.
+const HEARTBEAT_PERIOD: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// One attempt at one run: lock (waiting while another process holds it), execute (panics become
+/// failed results), commit, remove the checkpoints. Executors that carry out the whole attempt in
+/// another process ([`Executor::commits_itself`]) are only started and observed here.
+pub fn attempt(
     run: &PlannedRun,
     store: &ResultsDir,
     executor: &dyn Executor,
     events: &mpsc::Sender<RunEvent>,
     stop: &StopFlag,
-) {
+) -> AttemptEnd {
     let emit = |event| {
         let _ = events.send(event);
     };
@@ -181,26 +236,68 @@ fn work_on(
             id: run.id.clone(),
             label: run.label.clone(),
             error: error.to_string(),
-        })
+        });
+        AttemptEnd::CommitFailed
     };
-    let lock = match store.begin_attempt(&run.id) {
+    let context = RunContext {
+        store,
+        events: events.clone(),
+        stop: stop.clone(),
+    };
+    let started = Instant::now();
+    if executor.commits_itself() {
+        emit(RunEvent::Started {
+            id: run.id.clone(),
+            label: run.label.clone(),
+        });
+        return match executor.execute(run, &context) {
+            Outcome::Ended(record) => {
+                emit(RunEvent::Finished {
+                    id: run.id.clone(),
+                    label: run.label.clone(),
+                    status: record.status,
+                    summary: summarize(&record),
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+                AttemptEnd::Committed(record.status)
+            }
+            Outcome::Interrupted => {
+                emit(RunEvent::Interrupted {
+                    id: run.id.clone(),
+                    label: run.label.clone(),
+                });
+                AttemptEnd::Interrupted
+            }
+            Outcome::Unfinished(error) => {
+                emit(RunEvent::CommitFailed {
+                    id: run.id.clone(),
+                    label: run.label.clone(),
+                    error,
+                });
+                AttemptEnd::CommitFailed
+            }
+        };
+    }
+    let lock = match wait_for_lock(run, store, stop, &emit) {
         Ok(Some(lock)) => lock,
         Ok(None) => {
-            return emit(RunEvent::HeldElsewhere {
+            emit(RunEvent::Interrupted {
                 id: run.id.clone(),
                 label: run.label.clone(),
             });
+            return AttemptEnd::Interrupted;
         }
         Err(e) => return fail_commit(e),
     };
     // Another process may have committed between planning and taking the lock.
     match store.read_result(&run.id) {
         Ok(Some(record)) => {
-            return emit(RunEvent::AlreadyDone {
+            emit(RunEvent::AlreadyDone {
                 id: run.id.clone(),
                 label: run.label.clone(),
                 status: record.status,
             });
+            return AttemptEnd::AlreadyDone;
         }
         Ok(None) => {}
         Err(e) => return fail_commit(e),
@@ -213,56 +310,42 @@ fn work_on(
         id: run.id.clone(),
         label: run.label.clone(),
     });
-    let started = Instant::now();
-    let context = RunContext {
-        store,
-        events: events.clone(),
-        stop: stop.clone(),
-    };
-    let record = match rayon::ThreadPoolBuilder::new()
-        .num_threads(run.spec.threads)
-        .build()
-    {
-        Ok(pool) => {
-            let outcome = catch_unwind(AssertUnwindSafe(|| {
-                pool.install(|| executor.execute(run, &context))
-            }));
-            outcome
-                .map(|o| match o {
-                    Outcome::Ended(record) => Some(*record),
-                    Outcome::Interrupted => None,
-                })
-                .unwrap_or_else(|panic| {
-                    let message = panic
-                        .downcast_ref::<String>()
-                        .cloned()
-                        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                        .unwrap_or_else(|| "the run panicked".to_string());
-                    let seconds = started.elapsed().as_secs_f64();
-                    Some(failed_record(
-                        run,
-                        executor.name(),
-                        RunStatus::Failed,
-                        format!("panicked: {message}"),
-                        seconds,
-                    ))
-                })
-        }
-        Err(e) => Some(failed_record(
-            run,
-            executor.name(),
-            RunStatus::Failed,
-            format!("failed to start a thread pool: {e}"),
-            0.0,
-        )),
-    };
+    let finished = AtomicBool::new(false);
+    let record = std::thread::scope(|scope| {
+        scope.spawn(|| {
+            // Proof of life for `status` and for whoever finds the lock on a shared filesystem.
+            while !finished.load(Ordering::SeqCst) {
+                let _ = store.touch_heartbeat(&run.id);
+                let deadline = Instant::now() + HEARTBEAT_PERIOD;
+                while Instant::now() < deadline && !finished.load(Ordering::SeqCst) {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+            }
+        });
+        let record = execute_guarded(run, executor, &context, started);
+        finished.store(true, Ordering::SeqCst);
+        record
+    });
     let Some(record) = record else {
-        return emit(RunEvent::Interrupted {
+        emit(RunEvent::Interrupted {
             id: run.id.clone(),
             label: run.label.clone(),
         });
+        return AttemptEnd::Interrupted;
     };
-    match store.commit_result(&record) {
+    commit(run, store, &record, started, &emit, &lock)
+}
+
+/// Commits `record` (the caller holds the run's lock) and reports it.
+pub(crate) fn commit(
+    run: &PlannedRun,
+    store: &ResultsDir,
+    record: &RunRecord,
+    started: Instant,
+    emit: &dyn Fn(RunEvent),
+    _lock: &crate::store::AttemptLock,
+) -> AttemptEnd {
+    match store.commit_result(record) {
         Ok(true) => {
             // The result is durable; the checkpoints it came from are of no further use.
             if let Err(e) = store.remove_checkpoints(&run.id) {
@@ -275,19 +358,101 @@ fn work_on(
                 id: run.id.clone(),
                 label: run.label.clone(),
                 status: record.status,
-                summary: summarize(&record),
+                summary: summarize(record),
                 seconds: started.elapsed().as_secs_f64(),
-            })
+            });
+            AttemptEnd::Committed(record.status)
         }
         // A result appeared while we worked (the lock makes this unlikely): the first one stands.
-        Ok(false) => emit(RunEvent::AlreadyDone {
-            id: run.id.clone(),
-            label: run.label.clone(),
-            status: record.status,
-        }),
-        Err(e) => fail_commit(e),
+        Ok(false) => {
+            emit(RunEvent::AlreadyDone {
+                id: run.id.clone(),
+                label: run.label.clone(),
+                status: record.status,
+            });
+            AttemptEnd::AlreadyDone
+        }
+        Err(error) => {
+            emit(RunEvent::CommitFailed {
+                id: run.id.clone(),
+                label: run.label.clone(),
+                error: error.to_string(),
+            });
+            AttemptEnd::CommitFailed
+        }
     }
-    drop(lock);
+}
+
+/// The run's attempt lock; while another process holds it, waits (polling) and says so once.
+/// `None` if a stop was requested while waiting.
+fn wait_for_lock(
+    run: &PlannedRun,
+    store: &ResultsDir,
+    stop: &StopFlag,
+    emit: &dyn Fn(RunEvent),
+) -> Result<Option<crate::store::AttemptLock>, StoreError> {
+    let mut said = false;
+    loop {
+        if let Some(lock) = store.begin_attempt(&run.id)? {
+            return Ok(Some(lock));
+        }
+        if stop.requested().is_some() {
+            return Ok(None);
+        }
+        if !said {
+            emit(RunEvent::Note {
+                id: run.id.clone(),
+                message: "another process holds this run; waiting for it to let go".into(),
+            });
+            said = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+}
+
+/// Runs the executor in a thread pool of the run's own size; a panic becomes a failed record.
+/// `None`: interrupted.
+fn execute_guarded(
+    run: &PlannedRun,
+    executor: &dyn Executor,
+    context: &RunContext,
+    started: Instant,
+) -> Option<RunRecord> {
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(run.spec.threads)
+        .build()
+    {
+        Ok(pool) => pool,
+        Err(e) => {
+            return Some(failed_record(
+                run,
+                executor.name(),
+                RunStatus::Failed,
+                format!("failed to start a thread pool: {e}"),
+                0.0,
+            ));
+        }
+    };
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
+        pool.install(|| executor.execute(run, context))
+    }));
+    match outcome {
+        Ok(outcome) => outcome.record(),
+        Err(panic) => {
+            let message = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "the run panicked".to_string());
+            Some(failed_record(
+                run,
+                executor.name(),
+                RunStatus::Failed,
+                format!("panicked: {message}"),
+                started.elapsed().as_secs_f64(),
+            ))
+        }
+    }
 }
 
 /// One line for the console: mean ATE per test group, or the failure message.

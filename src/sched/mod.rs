@@ -5,10 +5,12 @@ pub mod events;
 pub mod executor;
 pub mod local;
 pub mod mock;
+pub mod process;
 pub mod stop;
 
-pub use events::{ConsoleReporter, Reporter, RunEvent};
+pub use events::{ConsoleReporter, EventLog, Reporter, RunEvent, Tee};
 pub use executor::{Executor, Outcome, RunContext};
-pub use local::{SweepOptions, SweepSummary, run_sweep};
+pub use local::{AttemptEnd, SweepOptions, SweepSummary, attempt, machine_cores, run_sweep};
 pub use mock::MockExecutor;
+pub use process::ProcessExecutor;
 pub use stop::StopFlag;

@@ -30,6 +30,9 @@ struct GridFile {
     axes: Option<Mapping>,
     #[serde(default = "default_seeds")]
     seeds: Vec<u64>,
+    /// How the sweep is carried out (not part of any RunId).
+    #[serde(default)]
+    policy: super::Policy,
 }
 
 fn default_seeds() -> Vec<u64> {
@@ -55,6 +58,7 @@ pub struct Grid {
     pub base: Value,
     pub axes: Vec<Axis>,
     pub seeds: Vec<u64>,
+    pub policy: super::Policy,
     /// Dataset manifests already read, as config layers, by reference: a 10,000-run plan
     /// resolves 10,000 times and reads each manifest once.
     manifests: Arc<Mutex<HashMap<String, Value>>>,
@@ -151,6 +155,7 @@ impl Grid {
             base: Value::Mapping(wire.base.unwrap_or_default()),
             axes,
             seeds: wire.seeds,
+            policy: wire.policy,
             source,
             manifests: Arc::default(),
         })

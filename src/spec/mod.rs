@@ -4,10 +4,12 @@
 pub mod grid;
 pub mod locate;
 pub mod manifest;
+pub mod policy;
 pub mod run;
 
 pub use grid::{Axis, Grid};
 pub use locate::KeyPath;
+pub use policy::{ExecutorKind, Policy, RunOrder};
 pub use run::*;
 
 use std::fmt;

@@ -263,6 +263,53 @@ impl ResultsDir {
         atomic::write_atomic(&path, kept.as_bytes())
     }
 
+    /// Proof of life of a run's current attempt: its process id and host, rewritten every few
+    /// seconds (its modification time is the heartbeat).
+    pub fn heartbeat_path(&self, id: &RunId) -> PathBuf {
+        self.run_dir(id).join("heartbeat")
+    }
+
+    pub fn touch_heartbeat(&self, id: &RunId) -> Result<(), StoreError> {
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+        let text = format!(
+            "{{\"pid\": {}, \"host\": {:?}}}\n",
+            std::process::id(),
+            host.trim()
+        );
+        atomic::write_atomic(&self.heartbeat_path(id), text.as_bytes())
+    }
+
+    /// Seconds since the heartbeat of a run was last written, if it has one.
+    pub fn heartbeat_age_s(&self, id: &RunId) -> Option<f64> {
+        let modified = fs::metadata(self.heartbeat_path(id))
+            .ok()?
+            .modified()
+            .ok()?;
+        Some(modified.elapsed().map(|d| d.as_secs_f64()).unwrap_or(0.0))
+    }
+
+    /// Moves a committed result aside (`superseded/result-N.json`, never overwritten) so the run
+    /// is pending again (`run --rerun-failed` / `--force`). Returns false if there was none.
+    pub fn retire_result(&self, id: &RunId) -> Result<bool, StoreError> {
+        let result = self.result_path(id);
+        if !result.exists() {
+            return Ok(false);
+        }
+        let folder = self.run_dir(id).join("superseded");
+        fs::create_dir_all(&folder).map_err(io_error("create", &folder))?;
+        for n in 1.. {
+            let target = folder.join(format!("result-{n}.json"));
+            // A hard link never overwrites: the first free number wins, even against a racer.
+            match fs::hard_link(&result, &target) {
+                Ok(()) => break,
+                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+                Err(e) => return Err(io_error("keep the superseded result", &target)(e)),
+            }
+        }
+        fs::remove_file(&result).map_err(io_error("retire", &result))?;
+        Ok(true)
+    }
+
     /// The latest training checkpoint of a run.
     pub fn checkpoint_path(&self, id: &RunId) -> PathBuf {
         self.run_dir(id).join("checkpoint.bin")

@@ -1,0 +1,62 @@
+//! How a sweep is carried out, as opposed to what each run is: the grid's `policy:` section,
+//! overridable on the command line. None of it is part of a RunId: the same runs carried out
+//! another way give the same results.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Policy {
+    /// CPU cores the sweep may use; null = the machine's. Runs at once = cores / threads per run.
+    pub cores: Option<usize>,
+    /// Who carries out each run.
+    pub executor: ExecutorKind,
+    /// Wall-clock limit per run attempt in seconds, enforced by stopping (then killing) its
+    /// process; null = none. (`train.max_wall_s` is the run's own budget, inside training.)
+    pub timeout_s: Option<f64>,
+    /// Attempts after the first for infrastructure failures only: a run process killed by a
+    /// signal it was not sent by the sweep (the OOM killer, a lost node). A run that fails or
+    /// diverges is a result and is never retried.
+    pub retries: usize,
+    /// Start no new run once one has failed or diverged.
+    pub fail_fast: bool,
+    /// The order runs start in.
+    pub order: RunOrder,
+}
+
+impl Default for Policy {
+    fn default() -> Self {
+        Policy {
+            cores: None,
+            executor: ExecutorKind::Process,
+            timeout_s: None,
+            retries: 2,
+            fail_fast: false,
+            order: RunOrder::Plan,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutorKind {
+    /// One `ctin-exp run-one` process per run: a crash or a kill cannot take the sweep down,
+    /// and a timeout can stop it.
+    Process,
+    /// Every run in the driver's own process (fastest to start; a crash ends the sweep).
+    InProcess,
+    /// Fabricated results in milliseconds, labelled as such (tests).
+    Mock,
+    /// A Slurm job array of `ctin-exp run-one` tasks, results through the shared filesystem.
+    Slurm,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum RunOrder {
+    /// The plan's order (axes in file order, last fastest, seeds innermost).
+    Plan,
+    /// Cheapest first by FLOPs per window × epochs (the non-learned baselines before any
+    /// network), so early results arrive early.
+    CheapestFirst,
+}
