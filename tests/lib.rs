@@ -11,4 +11,5 @@ mod plan;
 mod resume;
 mod sched;
 mod spec;
+mod sweep;
 mod train;
