@@ -44,13 +44,14 @@ pub enum AppError {
     #[error("{0}")]
     Write(String),
     #[error(
-        "{failed} run(s) failed, {diverged} diverged and {timed_out} ran out of time; their \
-         results are recorded (see the report)"
+        "{failed} run(s) failed, {diverged} diverged and {timed_out} ran out of time (their \
+         results are recorded, see the report); {unfinished} have no result yet"
     )]
     RunsFailed {
         failed: usize,
         diverged: usize,
         timed_out: usize,
+        unfinished: usize,
     },
     #[error(
         "stopped by signal {signal}: {interrupted} run(s) were checkpointed or not started; run \
@@ -59,6 +60,9 @@ pub enum AppError {
     Interrupted { signal: i32, interrupted: usize },
     #[error("failed to write to standard output: {0}")]
     Output(#[from] std::io::Error),
+    /// Slurm could not be reached or refused the job.
+    #[error("Slurm: {0}")]
+    Slurm(String),
 }
 
 impl AppError {
@@ -71,9 +75,11 @@ impl AppError {
             AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
             AppError::RunsFailed { .. } => exit::RUNS_FAILED,
             AppError::Interrupted { .. } => exit::INTERRUPTED,
-            AppError::Store(_) | AppError::Report(_) | AppError::Output(_) | AppError::Write(_) => {
-                exit::INTERNAL
-            }
+            AppError::Store(_)
+            | AppError::Report(_)
+            | AppError::Output(_)
+            | AppError::Write(_)
+            | AppError::Slurm(_) => exit::INTERNAL,
         }
     }
 }
@@ -395,11 +401,7 @@ fn executor_for(
             executor.retries = policy.retries;
             Box::new(executor)
         }
-        ExecutorKind::Slurm => {
-            return Err(AppError::Usage(
-                "the slurm executor is not available in this build yet; use `process`".into(),
-            ));
-        }
+        ExecutorKind::Slurm => unreachable!("the Slurm executor drives the sweep itself"),
     })
 }
 
@@ -459,12 +461,35 @@ fn run_grid(
         fail_fast: plan.policy.fail_fast,
         order: plan.policy.order,
     };
-    let executor = executor_for(&plan.policy, cache)?;
     let mut reporter = Tee(vec![
         Box::new(ConsoleReporter::new(verbose)),
         Box::new(EventLog::new(&store.root().join("events.jsonl"))),
     ]);
-    let summary = run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?;
+    let summary = if plan.policy.executor == crate::spec::ExecutorKind::Slurm {
+        let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+        let slurm_options = crate::sched::slurm::SlurmOptions {
+            program: std::env::current_exe()
+                .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?,
+            extra_args: cache.as_args(),
+            slots: (cores / threads).max(1),
+            sbatch_args: plan.policy.sbatch_args.clone(),
+            detach: overrides.detach,
+            stop: options.stop.clone(),
+        };
+        crate::sched::slurm::run_sweep(&plan, &store, &slurm_options, &mut reporter)
+            .map_err(|e| AppError::Slurm(e.to_string()))?
+    } else {
+        if overrides.detach {
+            return Err(AppError::Usage(
+                "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
+            ));
+        }
+        let executor = executor_for(&plan.policy, cache)?;
+        run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?
+    };
+    if overrides.detach {
+        return Ok(());
+    }
 
     let out = locations
         .report
@@ -482,11 +507,12 @@ fn run_grid(
             interrupted: summary.interrupted,
         });
     }
-    if summary.failed > 0 || summary.diverged > 0 || summary.timed_out > 0 {
+    if !summary.all_succeeded() {
         return Err(AppError::RunsFailed {
             failed: summary.failed,
             diverged: summary.diverged,
             timed_out: summary.timed_out,
+            unfinished: summary.not_finished + summary.interrupted,
         });
     }
     Ok(())

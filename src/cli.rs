@@ -203,6 +203,10 @@ pub struct PolicyOverrides {
     /// Order in which runs start.
     #[arg(long, value_enum)]
     pub order: Option<crate::spec::RunOrder>,
+    /// With `--executor slurm`: submit the job array and return at once (a later `run` of the
+    /// same grid attaches to it; `status` shows progress).
+    #[arg(long)]
+    pub detach: bool,
     /// Run again every run whose result is failed, diverged or timed out (the old result is kept
     /// under `runs/<id>/superseded/`).
     #[arg(long)]

@@ -10,6 +10,7 @@ mod metrics;
 mod plan;
 mod resume;
 mod sched;
+mod slurm;
 mod spec;
 mod sweep;
 mod train;

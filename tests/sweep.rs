@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// Tiny R-TCN runs with epochs of about a hundred batches, three seeds.
-fn chaos_grid(name: &str) -> String {
+pub fn chaos_grid(name: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
         .replace(
@@ -46,13 +46,13 @@ fn wait_for(child: &mut std::process::Child, what: &str, mut ready: impl FnMut()
 }
 
 /// The pid a running run's heartbeat names (its `run-one` process).
-fn run_pid(store: &ResultsDir, id: &ctin_exp::plan::RunId) -> Option<u32> {
+pub fn run_pid(store: &ResultsDir, id: &ctin_exp::plan::RunId) -> Option<u32> {
     let text = std::fs::read_to_string(store.heartbeat_path(id)).ok()?;
     let value: serde_json::Value = serde_json::from_str(&text).ok()?;
     value["pid"].as_u64().map(|p| p as u32)
 }
 
-fn kill(signal: &str, pid: u32) {
+pub fn kill(signal: &str, pid: u32) {
     let status = std::process::Command::new("kill")
         .args([signal, &pid.to_string()])
         .status()
@@ -61,7 +61,7 @@ fn kill(signal: &str, pid: u32) {
 }
 
 /// Every file of a report folder, by name.
-fn report_files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+pub fn report_files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(dir)
         .unwrap()
         .map(|e| {

@@ -51,6 +51,12 @@ pub enum RunEvent {
         id: RunId,
         message: String,
     },
+    /// Runs handed to Slurm as job array `job` (`tasks` 0: attached to a job submitted earlier).
+    Submitted {
+        job: String,
+        name: String,
+        tasks: usize,
+    },
     /// Stopped on request with its state checkpointed; the next `run` resumes it.
     Interrupted {
         id: RunId,
@@ -201,6 +207,14 @@ impl Reporter for ConsoleReporter {
                 )
             }
             RunEvent::Note { id, message } => writeln!(err, "  note  {id}  {message}"),
+            RunEvent::Submitted { job, name, tasks } if *tasks > 0 => writeln!(
+                err,
+                "submitted Slurm job array {job} ({name}) of {tasks} task(s)"
+            ),
+            RunEvent::Submitted { job, name, .. } => writeln!(
+                err,
+                "attached to Slurm job {job} ({name}), submitted by an earlier `run`"
+            ),
             RunEvent::Interrupted { id, label } => writeln!(
                 err,
                 "  stop  {id}  {label}: interrupted, checkpoint written; run again to resume"

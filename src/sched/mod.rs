@@ -6,6 +6,7 @@ pub mod executor;
 pub mod local;
 pub mod mock;
 pub mod process;
+pub mod slurm;
 pub mod stop;
 
 pub use events::{ConsoleReporter, EventLog, Reporter, RunEvent, Tee};

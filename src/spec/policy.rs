@@ -22,6 +22,9 @@ pub struct Policy {
     pub fail_fast: bool,
     /// The order runs start in.
     pub order: RunOrder,
+    /// Extra `sbatch` arguments for the Slurm executor (e.g. `--partition=cpu`,
+    /// `--time=08:00:00`), each passed to sbatch as one argument, never through a shell.
+    pub sbatch_args: Vec<String>,
 }
 
 impl Default for Policy {
@@ -33,6 +36,7 @@ impl Default for Policy {
             retries: 2,
             fail_fast: false,
             order: RunOrder::Plan,
+            sbatch_args: Vec::new(),
         }
     }
 }

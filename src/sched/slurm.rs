@@ -1,0 +1,279 @@
+//! The Slurm executor: a sweep's pending runs become one job array whose task i executes
+//! `ctin-exp run-one RUN_DIR_i`; results come back through the shared filesystem, committed by
+//! the tasks themselves with the same protocol as local runs (lock, checkpoint, commit once).
+//!
+//! - The job is named after the results directory (`ctin-exp-<hash of its absolute path>`), so
+//!   a restarted driver finds its own tasks with `squeue` and attaches instead of submitting
+//!   twice; a task that runs twice (requeue) finds the run committed or locked and does nothing.
+//! - The task script contains only paths, each single-quoted; no grid value reaches a shell, and
+//!   sbatch's own options are passed as separate arguments, never through a shell.
+//! - A stop request (SIGINT/SIGTERM to the driver) `scancel`s the job: Slurm sends SIGTERM to
+//!   each task, which checkpoints and exits; the next `run` resubmits what is left.
+//! - `--detach` submits and returns; `run` or `status` later shows the progress.
+
+use super::{Reporter, RunEvent, StopFlag, SweepSummary};
+use crate::plan::{Plan, PlannedRun};
+use crate::store::{ResultsDir, RunStatus, StoreError};
+use std::collections::BTreeSet;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// How the driver reaches Slurm and the binary its tasks run.
+#[derive(Debug, Clone)]
+pub struct SlurmOptions {
+    /// The `ctin-exp` binary the tasks execute (on a cluster, a path every node sees).
+    pub program: PathBuf,
+    /// Arguments added to every `run-one` (the dataset-cache options).
+    pub extra_args: Vec<OsString>,
+    /// Tasks at once (`--array=…%N`).
+    pub slots: usize,
+    /// Extra `sbatch` arguments from the policy (e.g. `--partition=gpu`), each passed as is.
+    pub sbatch_args: Vec<String>,
+    /// Submit and return without waiting.
+    pub detach: bool,
+    pub stop: StopFlag,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SlurmError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("`{command}` failed: {message}")]
+    Command { command: String, message: String },
+}
+
+/// A POSIX shell word that stands for `text` exactly: single quotes, with each `'` written as
+/// `'\''`. Nothing inside single quotes is interpreted.
+pub fn shell_quote(text: &str) -> String {
+    format!("'{}'", text.replace('\'', r"'\''"))
+}
+
+/// The job name of a results directory: the same on every restart, different per directory.
+pub fn job_name(results: &Path) -> String {
+    let absolute = std::path::absolute(results).unwrap_or_else(|_| results.to_path_buf());
+    let hash = blake3::hash(absolute.as_os_str().as_encoded_bytes());
+    format!("ctin-exp-{}", &hash.to_hex()[..12])
+}
+
+/// Runs a Slurm command; its stdout on success, an error with its stderr otherwise.
+fn slurm(program: &str, args: &[&str]) -> Result<String, SlurmError> {
+    let command = format!("{program} {}", args.join(" "));
+    let output = Command::new(program)
+        .args(args)
+        .output()
+        .map_err(|e| SlurmError::Command {
+            command: command.clone(),
+            message: format!("{e} (is Slurm installed, and SLURM_CONF set?)"),
+        })?;
+    if !output.status.success() {
+        return Err(SlurmError::Command {
+            command,
+            message: String::from_utf8_lossy(&output.stderr).trim().to_string(),
+        });
+    }
+    Ok(String::from_utf8_lossy(&output.stdout).into_owned())
+}
+
+/// The job ids of this results directory's jobs still queued or running.
+fn live_jobs(name: &str) -> Result<Vec<String>, SlurmError> {
+    let text = slurm("squeue", &["--noheader", "--name", name, "--format", "%A"])?;
+    let ids: BTreeSet<String> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(str::to_string)
+        .collect();
+    Ok(ids.into_iter().collect())
+}
+
+/// Writes the task script and the list of run folders, and submits the array; returns the job id.
+fn submit(
+    store: &ResultsDir,
+    runs: &[&PlannedRun],
+    threads: usize,
+    name: &str,
+    options: &SlurmOptions,
+) -> Result<String, SlurmError> {
+    let folder = store.root().join("slurm");
+    std::fs::create_dir_all(&folder)
+        .map_err(crate::store::io_error("create the Slurm folder", &folder))?;
+    let folder = std::path::absolute(&folder).unwrap_or(folder);
+    // One list per submission, never rewritten: a requeued task reads the list it was given.
+    let mut k = 1;
+    while folder.join(format!("runs-{k}.txt")).exists() {
+        k += 1;
+    }
+    let list = folder.join(format!("runs-{k}.txt"));
+    let dirs: Vec<String> = runs
+        .iter()
+        .map(|r| {
+            let dir = store.run_dir(&r.id);
+            std::path::absolute(&dir)
+                .unwrap_or(dir)
+                .display()
+                .to_string()
+        })
+        .collect();
+    crate::store::atomic::write_atomic(&list, format!("{}\n", dirs.join("\n")).as_bytes())?;
+    let extra: Vec<String> = options
+        .extra_args
+        .iter()
+        .map(|a| shell_quote(&a.to_string_lossy()))
+        .collect();
+    let script = format!(
+        "#!/bin/sh\n\
+         # Written by ctin-exp: array task i carries out the run on line i + 1 of the list.\n\
+         set -eu\n\
+         run_dir=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {list})\n\
+         exec {program} run-one \"$run_dir\" {extra}\n",
+        list = shell_quote(&list.display().to_string()),
+        program = shell_quote(&options.program.display().to_string()),
+        extra = extra.join(" "),
+    );
+    let script_path = folder.join(format!("task-{k}.sh"));
+    crate::store::atomic::write_atomic(&script_path, script.as_bytes())?;
+    let array = format!("--array=0-{}%{}", runs.len() - 1, options.slots.max(1));
+    let output = format!("--output={}/%A_%a.out", folder.display());
+    let cpus = format!("--cpus-per-task={threads}");
+    let job = format!("--job-name={name}");
+    let script_arg = script_path.display().to_string();
+    let mut args: Vec<&str> = vec!["--parsable", &array, &job, &cpus, &output, "--requeue"];
+    args.extend(options.sbatch_args.iter().map(String::as_str));
+    args.push(&script_arg);
+    let id = slurm("sbatch", &args)?;
+    // `--parsable` prints `jobid` or `jobid;cluster`.
+    Ok(id.trim().split(';').next().unwrap_or_default().to_string())
+}
+
+/// Hands the plan's pending runs to Slurm and (unless detached) follows them to their end.
+pub fn run_sweep(
+    plan: &Plan,
+    store: &ResultsDir,
+    options: &SlurmOptions,
+    reporter: &mut dyn Reporter,
+) -> Result<SweepSummary, SlurmError> {
+    let mut summary = SweepSummary::default();
+    let mut pending: Vec<&PlannedRun> = Vec::new();
+    for run in &plan.runs {
+        match store.read_result(&run.id)? {
+            Some(record) => {
+                summary.already_done += 1;
+                reporter.report(&RunEvent::AlreadyDone {
+                    id: run.id.clone(),
+                    label: run.label.clone(),
+                    status: record.status,
+                });
+            }
+            None => pending.push(run),
+        }
+    }
+    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    reporter.report(&RunEvent::SweepStarted {
+        total: plan.runs.len(),
+        to_run: pending.len(),
+        already_done: summary.already_done,
+        slots: options.slots,
+    });
+    let name = job_name(store.root());
+    let mut jobs = live_jobs(&name)?;
+    if !pending.is_empty() {
+        if jobs.is_empty() {
+            let id = submit(store, &pending, threads, &name, options)?;
+            reporter.report(&RunEvent::Submitted {
+                job: id.clone(),
+                name: name.clone(),
+                tasks: pending.len(),
+            });
+            jobs.push(id);
+        } else {
+            // A driver of this sweep submitted them before it was stopped or killed.
+            reporter.report(&RunEvent::Submitted {
+                job: jobs.join(","),
+                name: name.clone(),
+                tasks: 0,
+            });
+        }
+    }
+    if options.detach || pending.is_empty() {
+        summary.not_finished = if options.detach { pending.len() } else { 0 };
+        return Ok(summary);
+    }
+    let mut cancelled_at: Option<Instant> = None;
+    let mut waiting: Vec<&PlannedRun> = pending;
+    loop {
+        waiting.retain(|run| match store.read_result(&run.id) {
+            Ok(Some(record)) => {
+                match record.status {
+                    RunStatus::Completed => summary.completed += 1,
+                    RunStatus::Failed => summary.failed += 1,
+                    RunStatus::Diverged => summary.diverged += 1,
+                    RunStatus::TimedOut => summary.timed_out += 1,
+                }
+                reporter.report(&RunEvent::Finished {
+                    id: run.id.clone(),
+                    label: run.label.clone(),
+                    status: record.status,
+                    summary: record.message.clone().unwrap_or_default(),
+                    seconds: record.train_seconds,
+                });
+                false
+            }
+            _ => true,
+        });
+        if waiting.is_empty() {
+            break;
+        }
+        if options.stop.requested().is_some() && cancelled_at.is_none() {
+            for job in &jobs {
+                slurm("scancel", &[job.as_str()])?;
+            }
+            cancelled_at = Some(Instant::now());
+        }
+        // Nothing of ours is queued or running any more: what is still waiting will not come.
+        if live_jobs(&name)?.is_empty() {
+            // One last look: a task may have committed just before it left the queue.
+            std::thread::sleep(Duration::from_millis(200));
+            let left: Vec<&PlannedRun> = waiting
+                .iter()
+                .copied()
+                .filter(|r| matches!(store.read_result(&r.id), Ok(None)))
+                .collect();
+            if left.len() < waiting.len() {
+                continue;
+            }
+            for run in left {
+                if cancelled_at.is_some() {
+                    summary.interrupted += 1;
+                    reporter.report(&RunEvent::Interrupted {
+                        id: run.id.clone(),
+                        label: run.label.clone(),
+                    });
+                } else {
+                    summary.not_finished += 1;
+                    reporter.report(&RunEvent::CommitFailed {
+                        id: run.id.clone(),
+                        label: run.label.clone(),
+                        error: format!(
+                            "its Slurm task ended without a result (see {}/slurm/*.out); \
+                             run again to resubmit it",
+                            store.root().display()
+                        ),
+                    });
+                }
+            }
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    reporter.report(&RunEvent::SweepFinished {
+        completed: summary.completed,
+        failed: summary.failed,
+        diverged: summary.diverged,
+        timed_out: summary.timed_out,
+        interrupted: summary.interrupted,
+        already_done: summary.already_done,
+    });
+    Ok(summary)
+}

@@ -1,0 +1,169 @@
+//! The Slurm executor against a real Slurm. These tests run when `CTIN_EXP_SLURM_TESTS=1` (as
+//! `.ci/run` sets after bringing up a single-node Slurm); asked for and Slurm missing, they fail.
+
+use crate::common::{TINY_GRID, ctin_exp, ctin_exp_command, stderr, write};
+use ctin_exp::store::{ResultsDir, RunStatus};
+use std::time::{Duration, Instant};
+
+/// True if the Slurm tests are asked for (and then Slurm must answer); false skips them.
+fn slurm_asked_for() -> bool {
+    if std::env::var("CTIN_EXP_SLURM_TESTS").as_deref() != Ok("1") {
+        eprintln!("Slurm tests skipped: set CTIN_EXP_SLURM_TESTS=1 with a running Slurm");
+        return false;
+    }
+    let sinfo = std::process::Command::new("sinfo")
+        .arg("--noheader")
+        .output();
+    match sinfo {
+        Ok(output) if output.status.success() => true,
+        Ok(output) => panic!(
+            "CTIN_EXP_SLURM_TESTS=1 but sinfo fails: {}",
+            String::from_utf8_lossy(&output.stderr)
+        ),
+        Err(e) => panic!("CTIN_EXP_SLURM_TESTS=1 but there is no sinfo: {e}"),
+    }
+}
+
+fn small_grid(name: &str) -> String {
+    TINY_GRID
+        .replace("name: tiny", &format!("name: {name}"))
+        .replace("model.name: [r_resnet, r_tcn]", "model.name: [r_tcn, sins]")
+}
+
+#[test]
+fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
+    if !slurm_asked_for() {
+        return;
+    }
+    let root = tempfile::tempdir().unwrap();
+    // A folder name that a careless script would execute.
+    let dir = root.path().join("it's $(touch pwned) `touch pwned2`");
+    std::fs::create_dir_all(&dir).unwrap();
+    write(&dir, "g.yaml", &small_grid("sl"));
+    let output = ctin_exp(&dir, &["run", "g.yaml", "--executor", "slurm"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("submitted Slurm job array"),
+        "{}",
+        stderr(&output)
+    );
+    let store = ResultsDir::new(dir.join("results/sl"));
+    for run in store.read_plan().unwrap().runs {
+        assert_eq!(
+            store.read_result(&run.id).unwrap().unwrap().status,
+            RunStatus::Completed
+        );
+    }
+    for file in ["pwned", "pwned2"] {
+        assert!(!dir.join(file).exists() && !root.path().join(file).exists());
+    }
+    // Nothing left to do: nothing submitted.
+    let again = ctin_exp(&dir, &["run", "g.yaml", "--executor", "slurm"]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(!stderr(&again).contains("submitted"), "{}", stderr(&again));
+    assert!(!dir.join("results/sl/slurm/runs-2.txt").exists());
+}
+
+#[test]
+fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmission() {
+    if !slurm_asked_for() {
+        return;
+    }
+    let grid = crate::sweep::chaos_grid("chaos");
+    // The reference: the same sweep with local processes, never interrupted.
+    let reference = tempfile::tempdir().unwrap();
+    write(reference.path(), "chaos.yaml", &grid);
+    let output = ctin_exp(reference.path(), &["run", "chaos.yaml", "--jobs", "2"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let rendered = ctin_exp(
+        reference.path(),
+        &[
+            "report",
+            "results/chaos",
+            "--out",
+            "clean",
+            "--without-timings",
+        ],
+    );
+    assert!(rendered.status.success());
+
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "chaos.yaml", &grid);
+    let results = dir.path().join("results/chaos");
+    let mut driver = ctin_exp_command(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !results.join("plan.json").exists() {
+        assert!(Instant::now() < deadline);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let store = ResultsDir::new(&results);
+    let ids: Vec<_> = store
+        .read_plan()
+        .unwrap()
+        .runs
+        .into_iter()
+        .map(|r| r.id)
+        .collect();
+    // Kill -9 one task's run-one once it has a checkpoint, and the driver with it.
+    let victim = loop {
+        assert!(Instant::now() < deadline, "no run reached a checkpoint");
+        if let Some(id) = ids.iter().find(|id| {
+            store.checkpoint_path(id).exists() && crate::sweep::run_pid(&store, id).is_some()
+        }) {
+            break id.clone();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    crate::sweep::kill("-9", crate::sweep::run_pid(&store, &victim).unwrap());
+    crate::sweep::kill("-9", driver.id());
+    driver.wait().unwrap();
+
+    // Restart until done: the first restart attaches to the job still running; the killed
+    // task's run has no result then, and the next run resubmits it, resuming its checkpoint.
+    let mut attached = false;
+    for attempt in 1..=3 {
+        let output = ctin_exp(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"]);
+        attached |= stderr(&output).contains("attached to Slurm job");
+        if output.status.success() {
+            break;
+        }
+        assert!(attempt < 3, "{}", stderr(&output));
+    }
+    assert!(
+        attached,
+        "a restarted driver attaches to the job it had submitted"
+    );
+    for id in &ids {
+        assert_eq!(
+            store.read_result(id).unwrap().unwrap().status,
+            RunStatus::Completed
+        );
+    }
+    let logs: String = std::fs::read_dir(results.join("slurm"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "out"))
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect();
+    assert!(
+        logs.contains("resumed from its checkpoint"),
+        "the killed run resumed"
+    );
+    let rendered = ctin_exp(
+        dir.path(),
+        &[
+            "report",
+            "results/chaos",
+            "--out",
+            "after",
+            "--without-timings",
+        ],
+    );
+    assert!(rendered.status.success());
+    let clean = crate::sweep::report_files(&reference.path().join("clean"));
+    let after = crate::sweep::report_files(&dir.path().join("after"));
+    assert_eq!(clean, after, "the report equals the uninterrupted sweep's");
+}
