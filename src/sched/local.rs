@@ -310,20 +310,21 @@ pub fn attempt(
         id: run.id.clone(),
         label: run.label.clone(),
     });
-    let finished = AtomicBool::new(false);
     let record = std::thread::scope(|scope| {
-        scope.spawn(|| {
-            // Proof of life for `status` and for whoever finds the lock on a shared filesystem.
-            while !finished.load(Ordering::SeqCst) {
+        let (finished, beat) = mpsc::channel::<()>();
+        scope.spawn(move || {
+            // Proof of life for `status` and for whoever finds the lock on a shared filesystem;
+            // the attempt's end (the sender dropped) wakes it at once.
+            loop {
                 let _ = store.touch_heartbeat(&run.id);
-                let deadline = Instant::now() + HEARTBEAT_PERIOD;
-                while Instant::now() < deadline && !finished.load(Ordering::SeqCst) {
-                    std::thread::sleep(std::time::Duration::from_millis(50));
+                match beat.recv_timeout(HEARTBEAT_PERIOD) {
+                    Err(mpsc::RecvTimeoutError::Timeout) => continue,
+                    _ => break,
                 }
             }
         });
         let record = execute_guarded(run, executor, &context, started);
-        finished.store(true, Ordering::SeqCst);
+        drop(finished);
         record
     });
     let Some(record) = record else {

@@ -20,8 +20,12 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(unique)
 }
 
-/// Writes and fsyncs a temporary file beside `path`; returns its path.
+/// Writes (and, if `durable`, fsyncs) a temporary file beside `path`; returns its path.
 fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, StoreError> {
+    write_temp_with(path, bytes, true)
+}
+
+fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, StoreError> {
     if let Some(parent) = path.parent() {
         fs::create_dir_all(parent).map_err(io_error("create the directory", parent))?;
     }
@@ -29,7 +33,7 @@ fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, StoreError> {
     let result = (|| -> io::Result<()> {
         let mut file = File::create(&temp)?;
         file.write_all(bytes)?;
-        file.sync_all()
+        if durable { file.sync_all() } else { Ok(()) }
     })();
     if let Err(e) = result {
         let _ = fs::remove_file(&temp);
@@ -65,6 +69,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     }
     sync_parent(path);
     Ok(())
+}
+
+/// Replaces `path` atomically but without fsync: readers never see a partial file, but after a
+/// power cut the old one may be back. For files that are rewritten often and lose nothing if
+/// stale (heartbeats, the informational copy of a run's spec); results and checkpoints use
+/// [`write_atomic`].
+pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+    let temp = write_temp_with(path, bytes, false)?;
+    fs::rename(&temp, path).map_err(|e| {
+        let _ = fs::remove_file(&temp);
+        StoreError::Io {
+            action: "rename into place",
+            path: path.to_path_buf(),
+            source: e,
+        }
+    })
 }
 
 /// Creates `path` atomically if it does not exist (temp file, fsync, hard link). Returns false,

@@ -276,7 +276,7 @@ impl ResultsDir {
             std::process::id(),
             host.trim()
         );
-        atomic::write_atomic(&self.heartbeat_path(id), text.as_bytes())
+        atomic::write_atomic_unsynced(&self.heartbeat_path(id), text.as_bytes())
     }
 
     /// Seconds since the heartbeat of a run was last written, if it has one.
@@ -361,7 +361,7 @@ impl ResultsDir {
 
     pub fn write_spec(&self, id: &RunId, spec: &crate::spec::RunSpec) -> Result<(), StoreError> {
         let path = self.run_dir(id).join("spec.json");
-        write_atomic(
+        atomic::write_atomic_unsynced(
             &path,
             &serde_json::to_vec_pretty(spec).expect("a spec always serialises"),
         )

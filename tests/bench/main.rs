@@ -5,6 +5,9 @@
 //! `data`: decoding and windowing a 10-minute 200 Hz walk in every on-disk format: the time to
 //! load and validate it, to rotate it into the navigation frame (both frame rotations), and to
 //! build every training window of one epoch (window 200, step 10) as model input batches.
+//!
+//! `sweep`: planning a 10,000-run grid, a full mock-executor sweep of it (lock, execute, commit
+//! 10,000 results) and the rerun that finds every result and skips it.
 
 use ctin_exp::data::windows::PreparedSequence;
 use ctin_exp::data::windows::{self, TargetKind};
@@ -143,7 +146,8 @@ fn main() {
         serde_json::json!({ "prepare_ms": ms, "epoch_windows_ms": batches })
     };
     let _ = std::fs::remove_dir_all(&scratch);
-    let report = serde_json::json!({ "data": rows, "window_start": window_start });
+    let sweep = sweep_bench();
+    let report = serde_json::json!({ "data": rows, "window_start": window_start, "sweep": sweep });
     let out = Path::new("reports/bench");
     std::fs::create_dir_all(out).expect("create reports/bench");
     std::fs::write(
@@ -170,4 +174,59 @@ fn epoch_windows_ms(prepared: Vec<PreparedSequence>) -> (f64, usize) {
         }
     });
     (ms, refs.len())
+}
+
+/// A reporter that drops every event (the bench measures the scheduler, not the console).
+struct Silent;
+
+impl ctin_exp::sched::Reporter for Silent {
+    fn report(&mut self, _: &ctin_exp::sched::RunEvent) {}
+}
+
+fn sweep_bench() -> serde_json::Value {
+    use ctin_exp::sched::{MockExecutor, SweepOptions, run_sweep};
+    let lrs: Vec<String> = (1..=20).map(|i| format!("{}e-4", i)).collect();
+    let seeds: Vec<String> = (0..100).map(|s| s.to_string()).collect();
+    let text = format!(
+        "name: big\naxes:\n  model.name: [r_resnet, r_tcn, r_lstm, ctin, ctin_conv]\n  train.lr: [{}]\nseeds: [{}]\n",
+        lrs.join(", "),
+        seeds.join(", ")
+    );
+    let grid = Grid::parse(Path::new("big.yaml"), text).expect("grid");
+    let started = Instant::now();
+    let plan = ctin_exp::plan::expand(&grid).expect("plan");
+    let plan_s = started.elapsed().as_secs_f64();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let store = ctin_exp::store::ResultsDir::new(dir.path());
+    store.write_plan(&plan).expect("plan.json");
+    let options = SweepOptions::default();
+    let started = Instant::now();
+    let summary = run_sweep(
+        &plan,
+        &store,
+        &MockExecutor::default(),
+        &options,
+        &mut Silent,
+    )
+    .expect("sweep");
+    let sweep_s = started.elapsed().as_secs_f64();
+    let started = Instant::now();
+    let rerun = run_sweep(
+        &plan,
+        &store,
+        &MockExecutor::default(),
+        &options,
+        &mut Silent,
+    )
+    .expect("rerun");
+    let rerun_s = started.elapsed().as_secs_f64();
+    assert_eq!(summary.completed, plan.runs.len());
+    assert_eq!(rerun.already_done, plan.runs.len());
+    println!(
+        "sweep of {} runs: plan {plan_s:.2} s, mock sweep {sweep_s:.2} s, rerun (all skipped) {rerun_s:.2} s",
+        plan.runs.len()
+    );
+    serde_json::json!({
+        "runs": plan.runs.len(), "plan_s": plan_s, "mock_sweep_s": sweep_s, "rerun_s": rerun_s,
+    })
 }
