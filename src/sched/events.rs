@@ -132,12 +132,19 @@ impl Reporter for EventLog {
     }
 }
 
-/// Plain progress lines on stderr (one per event that matters to a person).
+/// Progress on stderr: one line per event that matters to a person and, when stderr is a
+/// terminal, a live bar below them (runs done of those to run, elapsed, ETA, and each running
+/// run's epoch and validation loss).
 pub struct ConsoleReporter {
     total: usize,
     finished: usize,
+    failed: usize,
     /// Print one line per epoch (off by default: a sweep prints a line per run).
     pub verbose: bool,
+    started: Option<std::time::Instant>,
+    /// Running runs: label, and (epoch, validation loss) once one is known.
+    running: std::collections::BTreeMap<RunId, (String, Option<(usize, f64)>)>,
+    bar: Option<indicatif::ProgressBar>,
 }
 
 impl ConsoleReporter {
@@ -145,14 +152,84 @@ impl ConsoleReporter {
         ConsoleReporter {
             total: 0,
             finished: 0,
+            failed: 0,
             verbose,
+            started: None,
+            running: Default::default(),
+            bar: None,
         }
+    }
+
+    /// The bar's message: failures so far and what each running run is at.
+    fn status_message(&self) -> String {
+        let runs: Vec<String> = self
+            .running
+            .values()
+            .map(|(label, progress)| match progress {
+                Some((epoch, val)) => format!("{label} ep {epoch} val {val:.4}"),
+                None => format!("{label} starting"),
+            })
+            .collect();
+        format!("{} failed | {}", self.failed, runs.join("; "))
+    }
+
+    /// "ETA ~3 min" from the mean time per finished run, in plain (non-terminal) mode.
+    fn eta(&self) -> String {
+        let (Some(started), true) = (self.started, self.finished > 0) else {
+            return String::new();
+        };
+        let left = self.total.saturating_sub(self.finished);
+        if left == 0 {
+            return String::new();
+        }
+        let per_run = started.elapsed().as_secs_f64() / self.finished as f64;
+        format!("; ETA ~{:.0} min", per_run * left as f64 / 60.0)
     }
 }
 
 impl Reporter for ConsoleReporter {
     fn report(&mut self, event: &RunEvent) {
-        let mut err = std::io::stderr().lock();
+        use std::fmt::Write as _;
+        let mut err = String::new();
+        match event {
+            RunEvent::SweepStarted { to_run, .. } => {
+                self.started = Some(std::time::Instant::now());
+                use std::io::IsTerminal;
+                if std::io::stderr().is_terminal() && *to_run > 0 {
+                    let bar = indicatif::ProgressBar::new(*to_run as u64);
+                    bar.set_style(
+                        indicatif::ProgressStyle::with_template(
+                            "{bar:30} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}  {wide_msg}",
+                        )
+                        .expect("a valid template"),
+                    );
+                    self.bar = Some(bar);
+                }
+            }
+            RunEvent::Started { id, label } => {
+                self.running.insert(id.clone(), (label.clone(), None));
+            }
+            RunEvent::Epoch {
+                id,
+                epoch,
+                val_loss,
+                ..
+            } => {
+                if let Some(entry) = self.running.get_mut(id) {
+                    entry.1 = Some((*epoch, *val_loss));
+                }
+            }
+            RunEvent::Finished { id, status, .. } => {
+                self.running.remove(id);
+                if *status != RunStatus::Completed {
+                    self.failed += 1;
+                }
+            }
+            RunEvent::Interrupted { id, .. } | RunEvent::CommitFailed { id, .. } => {
+                self.running.remove(id);
+            }
+            _ => {}
+        }
         let _ = match event {
             RunEvent::SweepStarted {
                 total,
@@ -198,9 +275,14 @@ impl Reporter for ConsoleReporter {
                 seconds,
             } => {
                 self.finished += 1;
+                let eta = if self.bar.is_none() {
+                    self.eta()
+                } else {
+                    String::new()
+                };
                 writeln!(
                     err,
-                    "  [{}/{}] {id}  {label}: {} in {seconds:.1} s; {summary}",
+                    "  [{}/{}] {id}  {label}: {} in {seconds:.1} s; {summary}{eta}",
                     self.finished,
                     self.total,
                     status.name()
@@ -239,5 +321,30 @@ impl Reporter for ConsoleReporter {
                 if *interrupted > 0 { "stopped" } else { "done" }
             ),
         };
+        let line = err.trim_end();
+        match &self.bar {
+            Some(bar) => {
+                if !line.is_empty() {
+                    bar.println(line);
+                }
+                if matches!(
+                    event,
+                    RunEvent::Finished { .. }
+                        | RunEvent::Interrupted { .. }
+                        | RunEvent::CommitFailed { .. }
+                ) {
+                    bar.inc(1);
+                }
+                if matches!(event, RunEvent::SweepFinished { .. }) {
+                    bar.finish_and_clear();
+                } else {
+                    bar.set_message(self.status_message());
+                }
+            }
+            None if !line.is_empty() => {
+                let _ = writeln!(std::io::stderr().lock(), "{line}");
+            }
+            None => {}
+        }
     }
 }
