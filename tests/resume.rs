@@ -10,14 +10,14 @@ use ctin_exp::train::{EarlyStopping, StopDecision};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// One R-TCN run with epochs long enough (about a hundred batches) to be interrupted in the
+/// One R-TCN run with epochs long enough (fifty batches) to be interrupted in the
 /// middle of one, and a plateau schedule whose state the checkpoints must carry.
 fn resumable_grid(name: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
         .replace(
             "train: { epochs: 4, batch_size: 32, patience: 2 }",
-            "train: { epochs: 5, batch_size: 16, patience: 5, lr_schedule: plateau, lr_patience: 1, max_windows_per_epoch: 1600 }",
+            "train: { epochs: 5, batch_size: 16, patience: 5, lr_schedule: plateau, lr_patience: 1, max_windows_per_epoch: 800 }",
         )
         .replace("preprocess: { train_step: 20,", "preprocess: { train_step: 10,")
         .replace("model.name: [r_resnet, r_tcn]", "model.name: [r_tcn]")

@@ -167,3 +167,87 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
     let after = crate::sweep::report_files(&dir.path().join("after"));
     assert_eq!(clean, after, "the report equals the uninterrupted sweep's");
 }
+
+#[test]
+fn slurm_detach_returns_at_once_and_a_stopped_driver_cancels_its_job() {
+    if !slurm_asked_for() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    write(
+        dir.path(),
+        "detach.yaml",
+        &crate::sweep::chaos_grid("detach").replace(
+            "epochs: 4, batch_size: 16, patience: 4,",
+            "epochs: 8, batch_size: 16, patience: 8,",
+        ),
+    );
+    let results = dir.path().join("results/detach");
+    let name = ctin_exp::sched::slurm::job_name(&results);
+    let queued = || {
+        let output = std::process::Command::new("squeue")
+            .args(["--noheader", "--name", &name, "--format", "%A"])
+            .output()
+            .unwrap();
+        !String::from_utf8_lossy(&output.stdout).trim().is_empty()
+    };
+    // --detach: submitted, and the command is back before any run could have finished.
+    let output = ctin_exp(
+        dir.path(),
+        &["run", "detach.yaml", "--executor", "slurm", "--detach"],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(stderr(&output).contains("submitted Slurm job array"));
+    assert!(
+        queued(),
+        "the job is in the queue after the driver returned"
+    );
+
+    // A driver that attaches, then is stopped by SIGTERM: it cancels the job; the tasks write
+    // their checkpoints; the driver exits with the documented code.
+    let driver = ctin_exp_command(dir.path(), &["run", "detach.yaml", "--executor", "slurm"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let store = ResultsDir::new(&results);
+    let ids: Vec<_> = store
+        .read_plan()
+        .unwrap()
+        .runs
+        .into_iter()
+        .map(|r| r.id)
+        .collect();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !ids.iter().any(|id| store.checkpoint_path(id).exists()) {
+        assert!(Instant::now() < deadline, "no run reached a checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    crate::sweep::kill("-15", driver.id());
+    let output = driver.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&output.stderr);
+    assert!(text.contains("attached to Slurm job"), "{text}");
+    assert_eq!(output.status.code(), Some(5), "{text}");
+    assert!(!queued(), "the stopped driver cancelled its job");
+    let unfinished = ids
+        .iter()
+        .filter(|id| store.read_result(id).unwrap().is_none())
+        .count();
+    assert!(unfinished > 0, "the runs stopped before they finished");
+
+    // The next run resubmits what is left; the stopped runs resume from their checkpoints.
+    let output = ctin_exp(dir.path(), &["run", "detach.yaml", "--executor", "slurm"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    for id in &ids {
+        assert_eq!(
+            store.read_result(id).unwrap().unwrap().status,
+            RunStatus::Completed
+        );
+    }
+    let logs: String = std::fs::read_dir(results.join("slurm"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "out"))
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect();
+    assert!(logs.contains("resumed from its checkpoint"));
+}

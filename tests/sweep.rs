@@ -6,13 +6,13 @@ use ctin_exp::store::{ResultsDir, RunStatus};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// Tiny R-TCN runs with epochs of about a hundred batches, three seeds.
+/// Tiny R-TCN runs with epochs of fifty batches, three seeds.
 pub fn chaos_grid(name: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
         .replace(
             "train: { epochs: 4, batch_size: 32, patience: 2 }",
-            "train: { epochs: 4, batch_size: 16, patience: 4, max_windows_per_epoch: 1600 }",
+            "train: { epochs: 4, batch_size: 16, patience: 4, max_windows_per_epoch: 800 }",
         )
         .replace(
             "preprocess: { train_step: 20,",
@@ -200,7 +200,10 @@ fn a_per_run_timeout_stops_the_run_and_rerun_failed_continues_it() {
     let dir = tempfile::tempdir().unwrap();
     let text = chaos_grid("timeout")
         .replace("seeds: [1, 2, 3]", "seeds: [1]")
-        .replace("epochs: 4,", "epochs: 6,");
+        .replace(
+            "epochs: 4, batch_size: 16, patience: 4,",
+            "epochs: 30, batch_size: 16, patience: 30,",
+        );
     let grid = write(dir.path(), "timeout.yaml", &text);
     let output = ctin_exp(
         dir.path(),

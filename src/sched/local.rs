@@ -118,7 +118,8 @@ pub fn run_sweep(
     let to_run = pending.len();
     let queue = Mutex::new(pending);
     let stop = &options.stop;
-    // Fail-fast: set by the driver when a run fails or diverges; no new run starts after it.
+    let fail_fast = options.fail_fast;
+    // Fail-fast: set by the worker whose run failed or diverged; no new run starts after it.
     let halted = AtomicBool::new(false);
     let (sender, receiver) = mpsc::channel::<RunEvent>();
     std::thread::scope(|scope| {
@@ -130,7 +131,17 @@ pub fn run_sweep(
                 while stop.requested().is_none() && !halted.load(Ordering::SeqCst) {
                     let next = queue.lock().expect("queue lock").pop_front();
                     let Some(run) = next else { break };
-                    attempt(run, store, executor, &sender, stop);
+                    let end = attempt(run, store, executor, &sender, stop);
+                    // Set here, before this worker takes another run (the driver's thread would
+                    // see the event too late).
+                    if fail_fast
+                        && matches!(
+                            end,
+                            AttemptEnd::Committed(RunStatus::Failed | RunStatus::Diverged)
+                        )
+                    {
+                        halted.store(true, Ordering::SeqCst);
+                    }
                 }
             });
         }
@@ -139,19 +150,12 @@ pub fn run_sweep(
         let mut ended = 0;
         for event in receiver {
             match &event {
-                RunEvent::Finished { status, .. } => {
-                    match status {
-                        RunStatus::Completed => summary.completed += 1,
-                        RunStatus::Failed => summary.failed += 1,
-                        RunStatus::Diverged => summary.diverged += 1,
-                        RunStatus::TimedOut => summary.timed_out += 1,
-                    }
-                    if options.fail_fast
-                        && matches!(status, RunStatus::Failed | RunStatus::Diverged)
-                    {
-                        halted.store(true, Ordering::SeqCst);
-                    }
-                }
+                RunEvent::Finished { status, .. } => match status {
+                    RunStatus::Completed => summary.completed += 1,
+                    RunStatus::Failed => summary.failed += 1,
+                    RunStatus::Diverged => summary.diverged += 1,
+                    RunStatus::TimedOut => summary.timed_out += 1,
+                },
                 RunEvent::Interrupted { .. } => summary.interrupted += 1,
                 RunEvent::HeldElsewhere { .. } | RunEvent::CommitFailed { .. } => {
                     summary.not_finished += 1
