@@ -107,6 +107,13 @@ fn killed_and_stopped_runs_resume_to_the_uninterrupted_result() {
     let results = dir.path().join("results/resume");
     let store = ResultsDir::new(&results);
     let id = store.read_plan().unwrap().runs[0].id.clone();
+    // The killed driver's run process sees its stdin close, checkpoints and stops: wait for it
+    // to let go of the run.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while store.state(&id).unwrap() == ctin_exp::store::RunState::Running {
+        assert!(Instant::now() < deadline, "the orphaned run never stopped");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert!(
         store.read_result(&id).unwrap().is_none(),
         "nothing committed by the killed run"

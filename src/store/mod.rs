@@ -320,14 +320,18 @@ impl ResultsDir {
         self.run_dir(id).join("checkpoint.prev.bin")
     }
 
-    /// Writes a new latest checkpoint; the old latest becomes the previous one. A crash at any
-    /// point leaves at least one complete checkpoint (the old one) in place.
+    /// Writes a new latest checkpoint; the old latest becomes the previous one. The latest path
+    /// is never missing once written (the old one is linked to the previous name, then the new
+    /// one renamed over it), and a crash at any point leaves a complete checkpoint in place.
     pub fn write_checkpoint(&self, id: &RunId, bytes: &[u8]) -> Result<(), StoreError> {
         let (latest, previous) = (self.checkpoint_path(id), self.previous_checkpoint_path(id));
-        match fs::rename(&latest, &previous) {
-            Ok(()) => {}
-            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
-            Err(e) => return Err(io_error("rotate the checkpoint", &latest)(e)),
+        if latest.exists() {
+            let link = previous.with_extension("bin.link");
+            remove_if_present(&link)?;
+            fs::hard_link(&latest, &link)
+                .map_err(io_error("keep the previous checkpoint", &link))?;
+            fs::rename(&link, &previous)
+                .map_err(io_error("keep the previous checkpoint", &previous))?;
         }
         atomic::write_atomic(&latest, bytes)
     }
