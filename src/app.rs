@@ -706,9 +706,10 @@ fn status(results: &Path) -> Result<(), AppError> {
         let (state, detail) = match store.state(&run.id)? {
             RunState::Pending => ("pending".to_string(), String::new()),
             RunState::Running => {
+                let epochs = store.history_epochs(&run.id);
                 let detail = match store.heartbeat_age_s(&run.id) {
-                    Some(age) => format!("heartbeat {age:.0} s ago"),
-                    None => String::new(),
+                    Some(age) => format!("{epochs} epoch(s) done, heartbeat {age:.0} s ago"),
+                    None => format!("{epochs} epoch(s) done"),
                 };
                 ("running".to_string(), detail)
             }

@@ -36,10 +36,7 @@ fn only_result(results: &Path) -> RunRecord {
 
 fn history_lines(results: &Path) -> usize {
     let store = ResultsDir::new(results);
-    let plan = store.read_plan().unwrap();
-    std::fs::read_to_string(store.history_path(&plan.runs[0].id))
-        .map(|t| t.lines().count())
-        .unwrap_or(0)
+    store.history_epochs(&store.read_plan().unwrap().runs[0].id)
 }
 
 /// Starts `ctin-exp run grid` in `dir`, waits until the run has trained `epochs` epochs, sends

@@ -24,6 +24,23 @@ fn slurm_asked_for() -> bool {
     }
 }
 
+/// Everything the sweep's Slurm tasks wrote (`RESULTS/slurm/*.out`).
+fn task_logs(results: &std::path::Path) -> String {
+    std::fs::read_dir(results.join("slurm"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "out"))
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .collect()
+}
+
+fn assert_all_completed(store: &ResultsDir, ids: &[ctin_exp::plan::RunId]) {
+    for id in ids {
+        let record = store.read_result(id).unwrap().unwrap();
+        assert_eq!(record.status, RunStatus::Completed, "{id}");
+    }
+}
+
 fn small_grid(name: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
@@ -71,21 +88,7 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
     }
     let grid = crate::sweep::chaos_grid("chaos");
     // The reference: the same sweep with local processes, never interrupted.
-    let reference = tempfile::tempdir().unwrap();
-    write(reference.path(), "chaos.yaml", &grid);
-    let output = ctin_exp(reference.path(), &["run", "chaos.yaml", "--jobs", "2"]);
-    assert!(output.status.success(), "{}", stderr(&output));
-    let rendered = ctin_exp(
-        reference.path(),
-        &[
-            "report",
-            "results/chaos",
-            "--out",
-            "clean",
-            "--without-timings",
-        ],
-    );
-    assert!(rendered.status.success());
+    let clean = crate::sweep::reference_report(&grid);
 
     let dir = tempfile::tempdir().unwrap();
     write(dir.path(), "chaos.yaml", &grid);
@@ -136,36 +139,13 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
         attached,
         "a restarted driver attaches to the job it had submitted"
     );
-    for id in &ids {
-        assert_eq!(
-            store.read_result(id).unwrap().unwrap().status,
-            RunStatus::Completed
-        );
-    }
-    let logs: String = std::fs::read_dir(results.join("slurm"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "out"))
-        .map(|p| std::fs::read_to_string(p).unwrap())
-        .collect();
+    assert_all_completed(&store, &ids);
+    let logs = task_logs(&results);
     assert!(
         logs.contains("resumed from its checkpoint"),
         "the killed run resumed"
     );
-    let rendered = ctin_exp(
-        dir.path(),
-        &[
-            "report",
-            "results/chaos",
-            "--out",
-            "after",
-            "--without-timings",
-        ],
-    );
-    assert!(rendered.status.success());
-    let clean = crate::sweep::report_files(&reference.path().join("clean"));
-    let after = crate::sweep::report_files(&dir.path().join("after"));
-    assert_eq!(clean, after, "the report equals the uninterrupted sweep's");
+    crate::sweep::assert_same_report(&clean, &crate::sweep::timeless_report(dir.path(), "after"));
 }
 
 #[test]
@@ -237,17 +217,7 @@ fn slurm_detach_returns_at_once_and_a_stopped_driver_cancels_its_job() {
     // The next run resubmits what is left; the stopped runs resume from their checkpoints.
     let output = ctin_exp(dir.path(), &["run", "detach.yaml", "--executor", "slurm"]);
     assert!(output.status.success(), "{}", stderr(&output));
-    for id in &ids {
-        assert_eq!(
-            store.read_result(id).unwrap().unwrap().status,
-            RunStatus::Completed
-        );
-    }
-    let logs: String = std::fs::read_dir(results.join("slurm"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "out"))
-        .map(|p| std::fs::read_to_string(p).unwrap())
-        .collect();
+    assert_all_completed(&store, &ids);
+    let logs = task_logs(&results);
     assert!(logs.contains("resumed from its checkpoint"));
 }

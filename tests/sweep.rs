@@ -26,12 +26,6 @@ fn events(results: &Path) -> String {
     std::fs::read_to_string(results.join("events.jsonl")).unwrap_or_default()
 }
 
-fn history_lines(store: &ResultsDir, id: &ctin_exp::plan::RunId) -> usize {
-    std::fs::read_to_string(store.history_path(id))
-        .map(|t| t.lines().count())
-        .unwrap_or(0)
-}
-
 /// Waits (up to 5 minutes) for `ready`, failing early if `child` ends.
 fn wait_for(child: &mut std::process::Child, what: &str, mut ready: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -74,24 +68,48 @@ pub fn report_files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
-#[test]
-fn chaos_kill_runs_and_the_driver_then_restart_gives_the_uninterrupted_report() {
-    // The reference sweep, never interrupted.
-    let reference = tempfile::tempdir().unwrap();
-    write(reference.path(), "chaos.yaml", &chaos_grid("chaos"));
-    let output = ctin_exp(reference.path(), &["run", "chaos.yaml", "--jobs", "2"]);
-    assert!(output.status.success(), "{}", stderr(&output));
+/// The report of `dir/results/chaos` rendered without timings into `dir/out`, file by file.
+pub fn timeless_report(dir: &Path, out: &str) -> std::collections::BTreeMap<String, Vec<u8>> {
     let rendered = ctin_exp(
-        reference.path(),
-        &[
-            "report",
-            "results/chaos",
-            "--out",
-            "clean",
-            "--without-timings",
-        ],
+        dir,
+        &["report", "results/chaos", "--out", out, "--without-timings"],
     );
     assert!(rendered.status.success(), "{}", stderr(&rendered));
+    report_files(&dir.join(out))
+}
+
+/// The chaos grid `grid` swept by local processes, never interrupted: its timeless report.
+/// The grid is named by a relative path, as the report names it and both sweeps must agree.
+pub fn reference_report(grid: &str) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let reference = tempfile::tempdir().unwrap();
+    write(reference.path(), "chaos.yaml", grid);
+    let output = ctin_exp(reference.path(), &["run", "chaos.yaml", "--jobs", "2"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    timeless_report(reference.path(), "clean")
+}
+
+/// The same files with the same bytes, naming the first file that differs.
+pub fn assert_same_report(
+    clean: &std::collections::BTreeMap<String, Vec<u8>>,
+    after: &std::collections::BTreeMap<String, Vec<u8>>,
+) {
+    assert_eq!(
+        clean.keys().collect::<Vec<_>>(),
+        after.keys().collect::<Vec<_>>()
+    );
+    for (name, bytes) in clean {
+        assert!(
+            bytes == &after[name],
+            "{name} differs from the uninterrupted sweep's:\n{}\n---\n{}",
+            String::from_utf8_lossy(bytes),
+            String::from_utf8_lossy(&after[name])
+        );
+    }
+}
+
+#[test]
+fn chaos_kill_runs_and_the_driver_then_restart_gives_the_uninterrupted_report() {
+    let clean = reference_report(&chaos_grid("chaos"));
 
     let dir = tempfile::tempdir().unwrap();
     write(dir.path(), "chaos.yaml", &chaos_grid("chaos"));
@@ -135,7 +153,7 @@ fn chaos_kill_runs_and_the_driver_then_restart_gives_the_uninterrupted_report() 
             .iter()
             .filter(|id| **id != first)
             .find(|id| {
-                history_lines(&store, id) >= 1
+                store.history_epochs(id) >= 1
                     && store.checkpoint_path(id).exists()
                     && store.read_result(id).unwrap().is_none()
             })
@@ -166,33 +184,7 @@ fn chaos_kill_runs_and_the_driver_then_restart_gives_the_uninterrupted_report() 
             .any(|l| l.contains(&first.0) && l.contains("resumed from its checkpoint")),
         "the killed run resumed"
     );
-    let rendered = ctin_exp(
-        dir.path(),
-        &[
-            "report",
-            "results/chaos",
-            "--out",
-            "after",
-            "--without-timings",
-        ],
-    );
-    assert!(rendered.status.success(), "{}", stderr(&rendered));
-    let (clean, after) = (
-        report_files(&reference.path().join("clean")),
-        report_files(&dir.path().join("after")),
-    );
-    assert_eq!(
-        clean.keys().collect::<Vec<_>>(),
-        after.keys().collect::<Vec<_>>()
-    );
-    for (name, bytes) in &clean {
-        assert!(
-            bytes == &after[name],
-            "{name} differs from the uninterrupted sweep's:\n{}\n---\n{}",
-            String::from_utf8_lossy(bytes),
-            String::from_utf8_lossy(&after[name])
-        );
-    }
+    assert_same_report(&clean, &timeless_report(dir.path(), "after"));
 }
 
 #[test]

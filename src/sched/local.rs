@@ -61,6 +61,28 @@ pub struct SweepSummary {
 }
 
 impl SweepSummary {
+    /// Counts a committed result by its status.
+    pub fn count(&mut self, status: RunStatus) {
+        match status {
+            RunStatus::Completed => self.completed += 1,
+            RunStatus::Failed => self.failed += 1,
+            RunStatus::Diverged => self.diverged += 1,
+            RunStatus::TimedOut => self.timed_out += 1,
+        }
+    }
+
+    /// The event that closes a sweep with this summary.
+    pub fn finished_event(&self) -> RunEvent {
+        RunEvent::SweepFinished {
+            completed: self.completed,
+            failed: self.failed,
+            diverged: self.diverged,
+            timed_out: self.timed_out,
+            interrupted: self.interrupted,
+            already_done: self.already_done,
+        }
+    }
+
     pub fn all_succeeded(&self) -> bool {
         self.failed == 0
             && self.diverged == 0
@@ -97,7 +119,7 @@ pub fn run_sweep(
         }
     }
     if options.order == RunOrder::CheapestFirst {
-        pending.sort_by_key(|run| estimated_cost(run));
+        pending.sort_by_cached_key(|run| estimated_cost(run));
     }
     let pending: VecDeque<&PlannedRun> = pending.into();
 
@@ -150,12 +172,7 @@ pub fn run_sweep(
         let mut ended = 0;
         for event in receiver {
             match &event {
-                RunEvent::Finished { status, .. } => match status {
-                    RunStatus::Completed => summary.completed += 1,
-                    RunStatus::Failed => summary.failed += 1,
-                    RunStatus::Diverged => summary.diverged += 1,
-                    RunStatus::TimedOut => summary.timed_out += 1,
-                },
+                RunEvent::Finished { status, .. } => summary.count(*status),
                 RunEvent::Interrupted { .. } => summary.interrupted += 1,
                 RunEvent::HeldElsewhere { .. } | RunEvent::CommitFailed { .. } => {
                     summary.not_finished += 1
@@ -183,14 +200,7 @@ pub fn run_sweep(
             summary.interrupted += never_started;
         }
     });
-    reporter.report(&RunEvent::SweepFinished {
-        completed: summary.completed,
-        failed: summary.failed,
-        diverged: summary.diverged,
-        timed_out: summary.timed_out,
-        interrupted: summary.interrupted,
-        already_done: summary.already_done,
-    });
+    reporter.report(&summary.finished_event());
     Ok(summary)
 }
 

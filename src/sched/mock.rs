@@ -38,15 +38,11 @@ impl Executor for MockExecutor {
 
 impl MockExecutor {
     fn fabricate(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
+        let failed = |message: String| {
+            super::executor::failed_record(run, self.name(), RunStatus::Failed, message, 0.0)
+        };
         if let Err(e) = context.store.reset_history(&run.id) {
-            let message = format!("failed to reset history: {e}");
-            return super::executor::failed_record(
-                run,
-                self.name(),
-                RunStatus::Failed,
-                message,
-                0.0,
-            );
+            return failed(format!("failed to reset history: {e}"));
         }
         let mut val = 1.0 + unit(run, "val");
         for epoch in 1..=self.epochs {
@@ -54,14 +50,7 @@ impl MockExecutor {
             let line =
                 serde_json::json!({ "epoch": epoch, "train_loss": val * 1.1, "val_loss": val });
             if let Err(e) = context.store.append_history(&run.id, &line) {
-                let message = format!("failed to write history: {e}");
-                return super::executor::failed_record(
-                    run,
-                    self.name(),
-                    RunStatus::Failed,
-                    message,
-                    0.0,
-                );
+                return failed(format!("failed to write history: {e}"));
             }
             context.emit(RunEvent::Epoch {
                 id: run.id.clone(),

@@ -13,7 +13,7 @@
 
 use super::{Reporter, RunEvent, StopFlag, SweepSummary};
 use crate::plan::{Plan, PlannedRun};
-use crate::store::{ResultsDir, RunStatus, StoreError};
+use crate::store::{ResultsDir, StoreError};
 use std::collections::BTreeSet;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -205,12 +205,7 @@ pub fn run_sweep(
     loop {
         waiting.retain(|run| match store.read_result(&run.id) {
             Ok(Some(record)) => {
-                match record.status {
-                    RunStatus::Completed => summary.completed += 1,
-                    RunStatus::Failed => summary.failed += 1,
-                    RunStatus::Diverged => summary.diverged += 1,
-                    RunStatus::TimedOut => summary.timed_out += 1,
-                }
+                summary.count(record.status);
                 reporter.report(&RunEvent::Finished {
                     id: run.id.clone(),
                     label: run.label.clone(),
@@ -267,13 +262,6 @@ pub fn run_sweep(
         }
         std::thread::sleep(Duration::from_millis(500));
     }
-    reporter.report(&RunEvent::SweepFinished {
-        completed: summary.completed,
-        failed: summary.failed,
-        diverged: summary.diverged,
-        timed_out: summary.timed_out,
-        interrupted: summary.interrupted,
-        already_done: summary.already_done,
-    });
+    reporter.report(&summary.finished_event());
     Ok(summary)
 }

@@ -245,6 +245,13 @@ impl ResultsDir {
         remove_if_present(&self.history_path(id))
     }
 
+    /// Epochs in a run's history so far (0 without one).
+    pub fn history_epochs(&self, id: &RunId) -> usize {
+        fs::read_to_string(self.history_path(id))
+            .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
+            .unwrap_or(0)
+    }
+
     /// Keeps the history's first `epochs` lines (the epochs a resumed checkpoint holds) and drops
     /// the rest, which an interrupted attempt trained past its last checkpoint.
     pub fn truncate_history(&self, id: &RunId, epochs: usize) -> Result<(), StoreError> {
