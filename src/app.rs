@@ -23,6 +23,7 @@ pub mod exit {
     pub const RUNS_FAILED: i32 = 3;
     pub const BUSY: i32 = 4;
     pub const INTERRUPTED: i32 = 5;
+    pub const REGRESSION: i32 = 6;
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +64,12 @@ pub enum AppError {
     /// Slurm could not be reached or refused the job.
     #[error("Slurm: {0}")]
     Slurm(String),
+    #[error("{regressions} regression(s) beyond {threshold_pct} % (see {})", page.display())]
+    Regression {
+        regressions: usize,
+        threshold_pct: f64,
+        page: PathBuf,
+    },
 }
 
 impl AppError {
@@ -75,6 +82,7 @@ impl AppError {
             AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
             AppError::RunsFailed { .. } => exit::RUNS_FAILED,
             AppError::Interrupted { .. } => exit::INTERRUPTED,
+            AppError::Regression { .. } => exit::REGRESSION,
             AppError::Store(_)
             | AppError::Report(_)
             | AppError::Output(_)
@@ -121,6 +129,13 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             let output = crate::report::render_report(&store, &out, &options)?;
             print_report_location(&output)
         }
+        Command::Compare {
+            base,
+            new,
+            threshold,
+            out,
+            templates,
+        } => compare(&base, &new, threshold, &out, &templates),
         Command::Status { results } => status(&results),
         Command::Data { command } => match command {
             DataCommand::Synth { out, grid, seed } => data_synth(&out, grid.as_deref(), seed),
@@ -622,6 +637,46 @@ fn run_one(run_dir: &Path, watch_stdin: bool, cache: &CacheOptions) -> Result<()
             "run {id}: the result could not be committed (see the message above)"
         ))),
     }
+}
+
+/// `compare BASE NEW`: the comparison page and summary, the summary on standard output, and
+/// exit code 6 on a regression.
+fn compare(
+    base: &Path,
+    new: &Path,
+    threshold: f64,
+    out: &Path,
+    templates: &Path,
+) -> Result<(), AppError> {
+    if !(threshold.is_finite() && threshold >= 0.0) {
+        return Err(AppError::Usage(format!(
+            "--threshold must be a percentage of at least 0, not {threshold}"
+        )));
+    }
+    let (base_store, new_store) = (results_dir(base)?, results_dir(new)?);
+    let output = crate::report::compare::render_compare(
+        &base_store,
+        &new_store,
+        out,
+        threshold,
+        Some(templates),
+    )?;
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{}", output.markdown.trim_end())?;
+    writeln!(
+        stdout,
+        "\n{} run(s) matched; comparison written to {}",
+        output.matched_runs,
+        output.index.display()
+    )?;
+    if output.regressions > 0 {
+        return Err(AppError::Regression {
+            regressions: output.regressions,
+            threshold_pct: threshold,
+            page: output.index,
+        });
+    }
+    Ok(())
 }
 
 fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), AppError> {

@@ -9,6 +9,7 @@ Examples:
   ctin-exp plan experiments/quick.yaml         list the runs, their ids, and which are already done
   ctin-exp status results/quick                state of each run in a results directory
   ctin-exp report results/quick                (re)render reports/quick/index.html
+  ctin-exp compare results/last results/quick  what changed since last night (exit 6 on regression)
 
 Results go to results/<grid name>/ and the report to reports/<grid name>/index.html unless
 --results / --report say otherwise. Running the same grid again trains only runs without a result.
@@ -22,7 +23,8 @@ Exit codes:
      could not be written)
   4  the results directory is in use by another `ctin-exp run`
   5  stopped by SIGINT / SIGTERM / SIGHUP: the runs in flight wrote checkpoints; the same
-     command resumes them (a second Ctrl-C exits at once, with 130)";
+     command resumes them (a second Ctrl-C exits at once, with 130)
+  6  compare: NEW regressed against BASE beyond the threshold";
 
 #[derive(Debug, Parser)]
 #[command(name = "ctin-exp", version, about = "Ablation studies of neural inertial-navigation models (CTIN, RoNIN baselines)", after_help = AFTER_HELP)]
@@ -88,6 +90,26 @@ pub enum Command {
         /// same results computed at different times are byte-identical.
         #[arg(long)]
         without_timings: bool,
+    },
+    /// Compare two results directories (e.g. last night's and tonight's): per-run and per-method
+    /// deltas, bootstrap intervals, regressions; an HTML page, a Markdown summary on stdout.
+    #[command(
+        after_help = "Example:\n  ctin-exp compare results/nightly-prev results/nightly --threshold 5\n\nExit code 6 when a run or method regressed: an error (ATE, T-RTE, D-RTE, PDE) grew by\nmore than the threshold, or a run evaluated in BASE has no evaluation in NEW."
+    )]
+    Compare {
+        /// The reference results directory.
+        base: PathBuf,
+        /// The results directory to judge.
+        new: PathBuf,
+        /// Relative growth of an error, in %, that counts as a regression.
+        #[arg(long, default_value_t = 5.0)]
+        threshold: f64,
+        /// Where the page (index.html) and summary.md go.
+        #[arg(long, default_value = "reports/compare")]
+        out: PathBuf,
+        /// Directory whose templates override the built-in ones.
+        #[arg(long, default_value = "templates")]
+        templates: PathBuf,
     },
     /// Show the state of each run of a results directory.
     #[command(after_help = "Example:\n  ctin-exp status results/quick")]

@@ -30,7 +30,7 @@ fn mock_sweep_runs_reports_and_skips_on_rerun() {
     );
     let html = std::fs::read_to_string(&index).unwrap();
     assert!(
-        html.contains("<img src=\"ate_cdf_seen.svg\""),
+        html.contains("<img src=\"synthetic_seen_cdf.svg\""),
         "the report embeds the CDF plot"
     );
     assert!(html.contains("model.name=r_tcn"));
@@ -43,8 +43,8 @@ fn mock_sweep_runs_reports_and_skips_on_rerun() {
         "user strings are escaped"
     );
     assert!(html.contains("&lt;script&gt;"));
-    let svg =
-        std::fs::read_to_string(dir.path().join("reports/mockgrid/ate_cdf_seen.svg")).unwrap();
+    let svg = std::fs::read_to_string(dir.path().join("reports/mockgrid/synthetic_seen_cdf.svg"))
+        .unwrap();
     assert!(
         svg.starts_with("<svg") && svg.contains("<text"),
         "the plot has text"
@@ -179,7 +179,8 @@ fn real_training_end_to_end() {
     let rows = context["efficiency"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     let resnet = &rows[0];
-    assert_eq!(resnet["variant"], "model.name=r_resnet");
+    assert_eq!(resnet["method"], "R-ResNet");
+    assert_eq!(resnet["dataset"], "synthetic");
     let spec = ctin_exp::spec::ModelSpec::new(
         ctin_exp::spec::ModelKind::RResnet,
         ctin_exp::spec::SizePreset::Tiny,
@@ -220,13 +221,14 @@ fn baselines_run_from_a_grid_and_their_trajectories_reach_the_report_beside_a_ne
             "{variant} missing"
         );
     }
-    for file in ["trajectory_seen_1.svg", "trajectory_unseen_1.svg"] {
+    for file in [
+        "synthetic_trajectory_seen_1.svg",
+        "synthetic_trajectory_unseen_1.svg",
+    ] {
         assert!(html.contains(file), "{file} not in the report");
         let svg = std::fs::read_to_string(report.join(file)).unwrap();
         assert!(
-            svg.contains("ground truth")
-                && svg.contains("model.name=sins")
-                && svg.contains("model.name=r_tcn"),
+            svg.contains("ground truth") && svg.contains("SINS (AT ") && svg.contains("R-TCN (AT "),
             "{file} lacks a series"
         );
     }

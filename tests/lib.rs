@@ -1,6 +1,7 @@
 //! The one integration-test binary (one link for the whole suite). Each module tests one area.
 
 mod baselines;
+mod browser;
 mod cli;
 mod common;
 mod data;
@@ -8,6 +9,7 @@ mod loaders;
 mod manifests;
 mod metrics;
 mod plan;
+mod report;
 mod resume;
 mod sched;
 mod slurm;

@@ -1,11 +1,17 @@
 //! Aggregation of committed results with polars: the results table (one row per run × test
-//! sequence) and the summary by variant and test group, mean ± std over seeds.
+//! sequence), the summary by dataset, test group and method (mean ± std over seeds), and the
+//! paper's tables computed from them.
+
+pub mod compare;
+pub mod improvement;
+pub mod paper;
+pub mod stats;
 
 use crate::store::{RunRecord, RunStatus};
 use polars::prelude::*;
-use std::collections::BTreeSet;
 
-/// Metric columns, in report order: (column, heading).
+/// Metric columns, in report order: (column, heading). The first [`TRAJECTORY_ERRORS`] are the
+/// errors of the paper's Tables 2 and 3.
 pub const METRICS: [(&str, &str); 5] = [
     ("ate", "ATE (m)"),
     ("t_rte", "T-RTE (m)"),
@@ -13,6 +19,36 @@ pub const METRICS: [(&str, &str); 5] = [
     ("pde", "PDE (%)"),
     ("velocity_mse", "vel. MSE"),
 ];
+
+/// ATE, T-RTE and D-RTE: the first entries of [`METRICS`].
+pub const TRAJECTORY_ERRORS: usize = 3;
+
+/// What a run's row is called in the tables: the model's display name, then every axis value
+/// that is not about the dataset (`CTIN loss=ivl`). Runs that differ only by seed share it.
+pub fn method_label(record: &RunRecord) -> String {
+    let mut parts = vec![record.spec.model.name.display_name().to_string()];
+    for (key, value) in &record.axes {
+        if key != "model.name" && !key.starts_with("dataset.") {
+            parts.push(format!("{key}={value}"));
+        }
+    }
+    parts.join(" ")
+}
+
+/// The dataset a run was tested on: the manifest's (or format's) name, then any `dataset.*`
+/// axis values (`synthetic duration_s=30`), so that method × dataset tells every variant apart.
+pub fn dataset_label(record: &RunRecord) -> String {
+    let mut parts = vec![crate::data::summary::dataset_name(&record.spec.dataset)];
+    for (key, value) in &record.axes {
+        if let Some(knob) = key.strip_prefix("dataset.")
+            && knob != "manifest"
+            && knob != "format"
+        {
+            parts.push(format!("{knob}={value}"));
+        }
+    }
+    parts.join(" ")
+}
 
 /// One row per evaluated run × test sequence (completed runs, and timed-out ones evaluated at
 /// their best epoch so far, told apart by `status`); axis values as `axis:<key>` columns.
@@ -30,10 +66,8 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
     };
     let mut columns = vec![
         Column::new("run_id".into(), text(&|r, _| r.run_id.0.clone())),
-        Column::new(
-            "variant".into(),
-            text(&|r, _| crate::plan::variant_label(&r.axes)),
-        ),
+        Column::new("dataset".into(), text(&|r, _| dataset_label(r))),
+        Column::new("method".into(), text(&|r, _| method_label(r))),
         Column::new(
             "model".into(),
             text(&|r, _| r.spec.model.name.name().to_string()),
@@ -86,32 +120,38 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
     DataFrame::new_infer_height(columns)
 }
 
-/// One row of the summary table.
+/// One row of the summary table: one method on one dataset's test group.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SummaryRow {
-    pub variant: String,
+    pub dataset: String,
     pub group: String,
-    /// (mean, std over seeds) per entry of [`METRICS`]; std is NaN with a single seed.
+    pub method: String,
+    /// The model's name (`ctin`, `r_resnet`, …).
+    pub model: String,
+    /// (mean, std over seeds) per entry of [`METRICS`]; std is NaN with a single seed. Each
+    /// seed's value is its mean over the test sequences.
     pub metrics: Vec<(f64, f64)>,
     pub seeds: usize,
+    /// Test sequences summed over seeds.
     pub sequences: usize,
 }
 
-/// Mean over sequences per seed, then mean ± sample std over seeds, by variant and test group.
+/// Mean over sequences per seed, then mean ± sample std over seeds, by dataset, test group and
+/// method; sorted by those.
 pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
     if table.height() == 0 {
         return Ok(Vec::new());
     }
-    let keys = [col("variant"), col("group")];
+    let keys = [col("dataset"), col("group"), col("method")];
     let per_seed = table
         .clone()
         .lazy()
-        .group_by([col("variant"), col("group"), col("seed")])
+        .group_by([col("dataset"), col("group"), col("method"), col("seed")])
         .agg(
             METRICS
                 .iter()
                 .map(|(m, _)| col(*m).mean())
-                .chain([len().alias("sequences")])
+                .chain([col("model").first(), len().alias("sequences")])
                 .collect::<Vec<_>>(),
         );
     let mut aggregations: Vec<Expr> = Vec::new();
@@ -119,38 +159,51 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
         aggregations.push(col(m).mean().alias(format!("{m}_mean")));
         aggregations.push(col(m).std(1).alias(format!("{m}_std")));
     }
+    aggregations.push(col("model").first());
     aggregations.push(len().alias("seeds"));
     aggregations.push(col("sequences").sum().alias("sequences_total"));
     let summary = per_seed
         .group_by(keys)
         .agg(aggregations)
-        .sort(["variant", "group"], SortMultipleOptions::default())
+        .sort(
+            ["dataset", "group", "method"],
+            SortMultipleOptions::default(),
+        )
         .collect()?;
 
-    let variant = summary.column("variant")?.str()?.clone();
-    let group = summary.column("group")?.str()?.clone();
+    let text =
+        |name: &str| -> PolarsResult<StringChunked> { Ok(summary.column(name)?.str()?.clone()) };
+    let (dataset, group, method, model) = (
+        text("dataset")?,
+        text("group")?,
+        text("method")?,
+        text("model")?,
+    );
     let seeds = summary.column("seeds")?.cast(&DataType::UInt64)?;
     let sequences = summary.column("sequences_total")?.cast(&DataType::UInt64)?;
+    let mut columns = Vec::new();
+    for (m, _) in METRICS {
+        columns.push((
+            summary.column(&format!("{m}_mean"))?.f64()?.clone(),
+            summary.column(&format!("{m}_std"))?.f64()?.clone(),
+        ));
+    }
     let mut rows = Vec::with_capacity(summary.height());
     for i in 0..summary.height() {
-        let mut metrics = Vec::new();
-        for (m, _) in METRICS {
-            let mean = summary
-                .column(&format!("{m}_mean"))?
-                .f64()?
-                .get(i)
-                .unwrap_or(f64::NAN);
-            let std = summary
-                .column(&format!("{m}_std"))?
-                .f64()?
-                .get(i)
-                .unwrap_or(f64::NAN);
-            metrics.push((mean, std));
-        }
         rows.push(SummaryRow {
-            variant: variant.get(i).unwrap_or_default().to_string(),
+            dataset: dataset.get(i).unwrap_or_default().to_string(),
             group: group.get(i).unwrap_or_default().to_string(),
-            metrics,
+            method: method.get(i).unwrap_or_default().to_string(),
+            model: model.get(i).unwrap_or_default().to_string(),
+            metrics: columns
+                .iter()
+                .map(|(mean, std)| {
+                    (
+                        mean.get(i).unwrap_or(f64::NAN),
+                        std.get(i).unwrap_or(f64::NAN),
+                    )
+                })
+                .collect(),
             seeds: seeds.u64()?.get(i).unwrap_or(0) as usize,
             sequences: sequences.u64()?.get(i).unwrap_or(0) as usize,
         });
@@ -158,11 +211,13 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
     Ok(rows)
 }
 
-/// Values of one metric per variant for one test group, sorted (for CDF plots).
-pub fn metric_by_variant(
+/// Values of one metric over the test sequences (every seed) of `dataset` × `group`, per
+/// method, each sorted (for CDF plots).
+pub fn metric_by_method(
     table: &DataFrame,
-    metric: &str,
+    dataset: &str,
     group: &str,
+    metric: &str,
 ) -> PolarsResult<Vec<(String, Vec<f64>)>> {
     if table.height() == 0 {
         return Ok(Vec::new());
@@ -170,30 +225,35 @@ pub fn metric_by_variant(
     let filtered = table
         .clone()
         .lazy()
-        .filter(col("group").eq(lit(group)))
-        .select([col("variant"), col(metric)])
+        .filter(
+            col("dataset")
+                .eq(lit(dataset))
+                .and(col("group").eq(lit(group))),
+        )
+        .select([col("method"), col(metric)])
         .collect()?;
-    let variants = filtered.column("variant")?.str()?.clone();
+    let methods = filtered.column("method")?.str()?.clone();
     let values = filtered.column(metric)?.f64()?.clone();
-    let names: BTreeSet<String> = variants.iter().flatten().map(str::to_string).collect();
-    let mut out = Vec::new();
-    for name in names {
-        let mut series: Vec<f64> = variants
-            .iter()
-            .zip(values.iter())
-            .filter(|(v, _)| *v == Some(name.as_str()))
-            .filter_map(|(_, x)| x)
-            .collect();
-        series.sort_by(f64::total_cmp);
-        out.push((name, series));
+    let mut by_method: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for (method, value) in methods.iter().zip(values.iter()) {
+        if let (Some(method), Some(value)) = (method, value) {
+            by_method.entry(method.to_string()).or_default().push(value);
+        }
     }
-    Ok(out)
+    Ok(by_method
+        .into_iter()
+        .map(|(method, mut values)| {
+            values.sort_by(f64::total_cmp);
+            (method, values)
+        })
+        .collect())
 }
 
-/// One row of the efficiency table (the paper's Table 3), per variant.
+/// One row of the efficiency table (the paper's Table 3), per dataset and method.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EfficiencyRow {
-    pub variant: String,
+    pub dataset: String,
+    pub method: String,
     /// The model's name (`ctin`, `r_resnet`, …), to find the paper's figures.
     pub model: String,
     pub trainable_params: Option<u64>,
@@ -202,10 +262,12 @@ pub struct EfficiencyRow {
     pub inference_s: f64,
     /// Mean duration of those test sequences (s): inference time grows with it.
     pub duration_s: f64,
+    /// Mean ATE, T-RTE, D-RTE over every test sequence and seed (both test groups).
+    pub errors: [f64; TRAJECTORY_ERRORS],
     pub sequences: usize,
 }
 
-/// Size, cost and measured inference time per variant, over completed runs.
+/// Size, cost, measured inference time and errors per dataset and method.
 pub fn efficiency(table: &DataFrame) -> PolarsResult<Vec<EfficiencyRow>> {
     if table.height() == 0 {
         return Ok(Vec::new());
@@ -213,51 +275,59 @@ pub fn efficiency(table: &DataFrame) -> PolarsResult<Vec<EfficiencyRow>> {
     let summary = table
         .clone()
         .lazy()
-        .group_by([col("variant")])
+        .group_by([col("dataset"), col("method")])
         .agg([
             col("model").first(),
-            // The same for every run of a variant: the widths are part of the variant.
+            // The same for every run of a method: the widths are part of the method.
             col("trainable_params").max(),
             col("flops_per_window").max(),
             col("inference_s").mean(),
             col("duration_s").mean(),
+            col("ate").mean(),
+            col("t_rte").mean(),
+            col("d_rte").mean(),
             len().alias("sequences"),
         ])
-        .sort(["variant"], SortMultipleOptions::default())
+        .sort(["dataset", "method"], SortMultipleOptions::default())
         .collect()?;
-    let variant = summary.column("variant")?.str()?.clone();
-    let model = summary.column("model")?.str()?.clone();
+    let text =
+        |name: &str| -> PolarsResult<StringChunked> { Ok(summary.column(name)?.str()?.clone()) };
+    let number =
+        |name: &str| -> PolarsResult<Float64Chunked> { Ok(summary.column(name)?.f64()?.clone()) };
+    let (dataset, method, model) = (text("dataset")?, text("method")?, text("model")?);
     let params = summary.column("trainable_params")?.u64()?.clone();
     let flops = summary.column("flops_per_window")?.u64()?.clone();
-    let inference = summary.column("inference_s")?.f64()?.clone();
-    let duration = summary.column("duration_s")?.f64()?.clone();
+    let (inference, duration) = (number("inference_s")?, number("duration_s")?);
+    let errors = [number("ate")?, number("t_rte")?, number("d_rte")?];
     let sequences = summary.column("sequences")?.cast(&DataType::UInt64)?;
     let sequences = sequences.u64()?;
     Ok((0..summary.height())
         .map(|i| EfficiencyRow {
-            variant: variant.get(i).unwrap_or_default().to_string(),
+            dataset: dataset.get(i).unwrap_or_default().to_string(),
+            method: method.get(i).unwrap_or_default().to_string(),
             model: model.get(i).unwrap_or_default().to_string(),
             trainable_params: params.get(i),
             flops_per_window: flops.get(i),
             inference_s: inference.get(i).unwrap_or(f64::NAN),
             duration_s: duration.get(i).unwrap_or(f64::NAN),
+            errors: [0, 1, 2].map(|m| errors[m].get(i).unwrap_or(f64::NAN)),
             sequences: sequences.get(i).unwrap_or(0) as usize,
         })
         .collect())
 }
 
-/// The paper's Table 3 (CTIN dataset, RTX 2080Ti): (model, parameters in millions, GFLOPs as the
-/// paper counts them, mean inference time per test sequence in ms).
-pub const PAPER_TABLE_3: [(&str, f64, f64, f64); 4] = [
-    ("ctin", 0.5571, 7.27, 65.96),
-    ("r_lstm", 0.2058, 7.17, 704.23),
-    ("r_tcn", 2.0321, 33.17, 19.05),
-    ("r_resnet", 4.6349, 9.16, 75.89),
-];
-
 /// The results table as CSV bytes (written by the caller with the store's atomic write).
 pub fn csv_bytes(table: &mut DataFrame) -> PolarsResult<Vec<u8>> {
     let mut bytes = Vec::new();
     CsvWriter::new(&mut bytes).finish(table)?;
+    Ok(bytes)
+}
+
+/// The results table as Parquet bytes (zstd-compressed; the same table gives the same bytes).
+pub fn parquet_bytes(table: &mut DataFrame) -> PolarsResult<Vec<u8>> {
+    let mut bytes = Vec::new();
+    ParquetWriter::new(&mut bytes)
+        .with_compression(ParquetCompression::Zstd(None))
+        .finish(table)?;
     Ok(bytes)
 }

@@ -12,6 +12,7 @@ pub mod ronin;
 pub mod sequence;
 pub mod source;
 pub mod split;
+pub mod summary;
 pub mod synthetic;
 pub mod validate;
 pub mod windows;

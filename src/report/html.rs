@@ -1,22 +1,22 @@
-//! The HTML report: a serialisable view model per page, values pre-formatted, rendered with tera
-//! from templates embedded in the binary (a file of the same name in the templates directory
-//! overrides the built-in one). The view model is written beside the page as `context.json`.
+//! The HTML report of a results directory: the paper's Tables 1–3 and figures computed from the
+//! committed results, the paper's own values beside them, paired comparisons, and exports (CSV,
+//! Parquet, a Markdown summary). A serialisable view model, values pre-formatted, is rendered
+//! with tera and written beside the page as `context.json`.
 //!
 //! Reports are deterministic: built only from committed results, sorted, with no wall-clock
 //! time in the body, so the same results give identical bytes.
 
-use super::plots;
-use crate::analysis::{self, METRICS};
+use super::figures::{self, FigureSection};
+use super::templates;
+use crate::analysis::improvement::{self, Improvement, MeanImprovement};
+use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS, paper, stats};
 use crate::plan::Plan;
 use crate::store::atomic::write_atomic;
 use crate::store::{ResultsDir, RunRecord, RunStatus, StoreError};
+use rayon::prelude::*;
 use serde::Serialize;
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-
-/// Built-in templates, in the repository's `templates/` folder and embedded at compile time.
-const BUILTIN_TEMPLATES: [(&str, &str); 1] =
-    [("index.html", include_str!("../../templates/index.html"))];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
@@ -43,6 +43,9 @@ pub struct ReportOutput {
     pub runs_committed: usize,
 }
 
+/// Other methods compared with the best one per dataset and group (the best by mean ATE).
+pub const MAX_COMPARED: usize = 20;
+
 #[derive(Debug, Serialize)]
 struct ReportContext {
     title: String,
@@ -57,52 +60,137 @@ struct ReportContext {
     timed_out: usize,
     missing: Vec<String>,
     metric_headings: Vec<String>,
-    summary_groups: Vec<SummaryGroup>,
+    error_headings: Vec<String>,
+    datasets: Vec<DatasetView>,
+    accuracy: Vec<AccuracyView>,
+    mean_improvements: Vec<MeanImprovementView>,
+    comparisons: Vec<ComparisonView>,
+    max_compared: usize,
+    resamples: usize,
     efficiency: Vec<EfficiencyView>,
-    figures: Vec<Figure>,
+    figure_sections: Vec<FigureSection>,
     runs: Vec<RunRow>,
     mock: bool,
 }
 
+/// Table 1: one dataset as the runs used it, and the paper's row where it is one of its own.
 #[derive(Debug, Serialize)]
-struct SummaryGroup {
-    group: String,
-    rows: Vec<SummaryRowView>,
+struct DatasetView {
+    name: String,
+    format: String,
+    rate_hz: String,
+    subjects: String,
+    sequences: usize,
+    splits: String,
+    duration: String,
+    attachments: String,
+    ground_truth: String,
+    orientation: String,
+    paper: Option<PaperDatasetView>,
 }
 
 #[derive(Debug, Serialize)]
-struct SummaryRowView {
-    variant: String,
+struct PaperDatasetView {
+    year: u16,
+    carrier: String,
+    rate_hz: String,
+    subjects: usize,
+    sequences: usize,
+    ground_truth: String,
+    motion_context: String,
+}
+
+/// Table 2 for one dataset: a table per test group, then CTIN's improvements.
+#[derive(Debug, Serialize)]
+struct AccuracyView {
+    dataset: String,
+    /// Whether the paper reports this dataset (its values are then shown beside ours).
+    paper: bool,
+    groups: Vec<AccuracyGroupView>,
+    improvement_groups: Vec<String>,
+    improvements: Vec<ImprovementView>,
+}
+
+#[derive(Debug, Serialize)]
+struct AccuracyGroupView {
+    group: String,
+    rows: Vec<MethodRowView>,
+}
+
+#[derive(Debug, Serialize)]
+struct MethodRowView {
+    method: String,
+    /// Mean ± std over seeds per entry of `METRICS`; the lowest per column in bold.
     cells: Vec<Cell>,
     seeds: usize,
     sequences: usize,
+    /// The paper's ATE, T-RTE, D-RTE for this model here (empty where it has none).
+    paper: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct ImprovementView {
+    ours: String,
+    baseline: String,
+    /// Per test group of `improvement_groups`: ours then the paper's, per trajectory error.
+    groups: Vec<ImprovementCells>,
+}
+
+#[derive(Debug, Serialize)]
+struct ImprovementCells {
+    ours: Vec<String>,
+    paper: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct MeanImprovementView {
+    group: String,
+    ours: String,
+    baseline: String,
+    datasets: usize,
+    ours_pct: Vec<String>,
+    paper_pct: Vec<String>,
+}
+
+/// Paired comparisons on one dataset's test group, against its best method.
+#[derive(Debug, Serialize)]
+struct ComparisonView {
+    dataset: String,
+    group: String,
+    reference: String,
+    rows: Vec<ComparisonRowView>,
+}
+
+#[derive(Debug, Serialize)]
+struct ComparisonRowView {
+    method: String,
+    sequences: usize,
+    seeds: String,
+    /// Per trajectory error: the difference (method − reference) and its 95 % interval.
+    cells: Vec<Cell>,
 }
 
 /// One row of the efficiency table: ours, and the paper's Table 3 where it has the model.
 #[derive(Debug, Serialize)]
 struct EfficiencyView {
-    variant: String,
+    dataset: String,
+    method: String,
     params_m: String,
     gflops: String,
     inference_ms: String,
     duration_s: String,
+    errors: Vec<String>,
     paper_params_m: String,
     paper_gflops: String,
     paper_inference_ms: String,
+    paper_errors: Vec<String>,
 }
 
 #[derive(Debug, Serialize)]
 struct Cell {
     text: String,
-    best: bool,
-}
-
-#[derive(Debug, Serialize)]
-struct Figure {
-    title: String,
-    file: String,
-    #[serde(skip)]
-    svg: String,
+    /// Bold: the best of its column, or a difference larger than the noise.
+    strong: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -127,20 +215,19 @@ pub struct ReportOptions {
     pub without_timings: bool,
 }
 
-/// Renders the report of a results directory into `out_dir`.
-pub fn render_report(
+/// The committed records of a results directory (sorted by RunId) and the planned runs that
+/// have none (`label (id)`).
+pub fn committed_records(
     store: &ResultsDir,
-    out_dir: &Path,
-    options: &ReportOptions,
-) -> Result<ReportOutput, ReportError> {
-    let templates_dir = options.templates_dir.as_deref();
-    let plan = store.read_plan()?;
-    let mut records: Vec<RunRecord> = Vec::new();
+    plan: &Plan,
+    without_timings: bool,
+) -> Result<(Vec<RunRecord>, Vec<String>), StoreError> {
+    let mut records = Vec::new();
     let mut missing = Vec::new();
     for run in &plan.runs {
         match store.read_result(&run.id)? {
             Some(mut record) => {
-                if options.without_timings {
+                if without_timings {
                     record.train_seconds = 0.0;
                     record
                         .sequences
@@ -153,80 +240,82 @@ pub fn render_report(
         }
     }
     records.sort_by(|a, b| a.run_id.cmp(&b.run_id));
+    Ok((records, missing))
+}
+
+/// Renders the report of a results directory into `out_dir`.
+pub fn render_report(
+    store: &ResultsDir,
+    out_dir: &Path,
+    options: &ReportOptions,
+) -> Result<ReportOutput, ReportError> {
+    let templates_dir = options.templates_dir.as_deref();
+    let plan = store.read_plan()?;
+    let (records, missing) = committed_records(store, &plan, options.without_timings)?;
 
     let mut table = analysis::results_table(&records, &plan.axis_keys)?;
     let summary = analysis::summarize(&table)?;
-    let mut figures = Vec::new();
-    for group in ["seen", "unseen"] {
-        let series = analysis::metric_by_variant(&table, "ate", group)?;
-        if series.is_empty() {
-            continue;
-        }
-        let title = format!("CDF of ATE, {group} test subjects");
-        let svg =
-            plots::cdf_svg(&title, "ATE (m)", &series).map_err(|message| ReportError::Figure {
-                name: title.clone(),
-                message,
-            })?;
-        figures.push(Figure {
-            title,
-            file: format!("ate_cdf_{group}.svg"),
-            svg,
-        });
-    }
-    figures.extend(trajectory_figures(store, &records)?);
+    let improvements = improvement::improvements(&summary);
+    let means = improvement::mean_improvements(&improvements);
+    let comparisons = comparisons(&table, &summary)?;
+    let figure_sections = figures::figures(store, &records, &table, &summary)?;
+    let count = |status| records.iter().filter(|r| r.status == status).count();
 
     let context = ReportContext {
         title: format!("ctin-exp report: {}", plan.grid_name),
         description: plan.grid_description.clone(),
         grid_file: plan.grid_file.clone(),
-        conventions: conventions(&plan),
+        conventions: conventions(&plan, &records),
         planned: plan.runs.len(),
         committed: records.len(),
-        completed: records
-            .iter()
-            .filter(|r| r.status == RunStatus::Completed)
-            .count(),
-        failed: records
-            .iter()
-            .filter(|r| r.status == RunStatus::Failed)
-            .count(),
-        diverged: records
-            .iter()
-            .filter(|r| r.status == RunStatus::Diverged)
-            .count(),
-        timed_out: records
-            .iter()
-            .filter(|r| r.status == RunStatus::TimedOut)
-            .count(),
+        completed: count(RunStatus::Completed),
+        failed: count(RunStatus::Failed),
+        diverged: count(RunStatus::Diverged),
+        timed_out: count(RunStatus::TimedOut),
         missing,
         metric_headings: METRICS.iter().map(|(_, h)| h.to_string()).collect(),
-        summary_groups: summary_groups(&summary),
+        error_headings: METRICS[..TRAJECTORY_ERRORS]
+            .iter()
+            .map(|(_, h)| h.to_string())
+            .collect(),
+        datasets: dataset_views(&records),
+        accuracy: accuracy_views(&summary, &improvements),
+        mean_improvements: means.iter().map(mean_improvement_view).collect(),
+        comparisons,
+        max_compared: MAX_COMPARED,
+        resamples: stats::RESAMPLES,
         efficiency: analysis::efficiency(&table)?
             .iter()
             .map(efficiency_view)
             .collect(),
-        figures,
+        figure_sections,
         runs: records.iter().map(run_row).collect(),
         mock: records.iter().any(|r| r.executor == "mock"),
     };
 
-    let html = render_template("index.html", &context, templates_dir)?;
+    let html = templates::render("index.html", &context, templates_dir)?;
+    let markdown = templates::render("summary.md", &context, templates_dir)?;
     std::fs::create_dir_all(out_dir)
         .map_err(crate::store::io_error(
             "create the report directory",
             out_dir,
         ))
         .map_err(ReportError::Store)?;
-    for figure in &context.figures {
+    for figure in context.figure_sections.iter().flat_map(|s| &s.figures) {
         write_atomic(&out_dir.join(&figure.file), figure.svg.as_bytes())?;
     }
     write_atomic(
         &out_dir.join("results.csv"),
         &analysis::csv_bytes(&mut table)?,
     )?;
+    write_atomic(
+        &out_dir.join("results.parquet"),
+        &analysis::parquet_bytes(&mut table)?,
+    )?;
+    write_atomic(&out_dir.join("summary.md"), markdown.as_bytes())?;
     let json = serde_json::to_vec_pretty(&context).expect("the context always serialises");
     write_atomic(&out_dir.join("context.json"), &json)?;
+    // The page last: a reader who sees it sees every file it links to.
     let index = out_dir.join("index.html");
     write_atomic(&index, html.as_bytes())?;
     Ok(ReportOutput {
@@ -236,111 +325,281 @@ pub fn render_report(
     })
 }
 
-/// Test sequences per group drawn as trajectory overlays.
-const TRAJECTORIES_PER_GROUP: usize = 2;
+/// Table 1 from the dataset summaries the runs recorded (the first run of each dataset: every
+/// run of a dataset reads the same files, which its RunId fingerprints).
+fn dataset_views(records: &[RunRecord]) -> Vec<DatasetView> {
+    let mut by_dataset: BTreeMap<String, &crate::data::summary::DatasetSummary> = BTreeMap::new();
+    for record in records {
+        if let Some(summary) = &record.dataset {
+            by_dataset
+                .entry(analysis::dataset_label(record))
+                .or_insert(summary);
+        }
+    }
+    by_dataset
+        .into_iter()
+        .map(|(label, d)| DatasetView {
+            paper: paper::table_1_row(&d.name).map(|p| PaperDatasetView {
+                year: p.year,
+                carrier: p.carrier.into(),
+                rate_hz: format!("{:.0}", p.rate_hz),
+                subjects: p.subjects,
+                sequences: p.sequences,
+                ground_truth: p.ground_truth.into(),
+                motion_context: p.motion_context.into(),
+            }),
+            name: label,
+            format: d.format.clone(),
+            rate_hz: format!("{:.1}", d.rate_hz),
+            subjects: format!("{} ({} unseen)", d.subjects, d.unseen_subjects),
+            sequences: d.sequences(),
+            splits: format!(
+                "{} / {} / {} seen + {} unseen",
+                d.train_sequences, d.val_sequences, d.test_seen_sequences, d.test_unseen_sequences
+            ),
+            duration: format!("{:.1} min", d.duration_s / 60.0),
+            attachments: d.attachments.join(", "),
+            ground_truth: d.ground_truth.clone(),
+            orientation: format!(
+                "train/val: {}, test: {}",
+                word(&d.orientation_train),
+                word(&d.orientation_test)
+            ),
+        })
+        .collect()
+}
 
-/// Overlays of every variant's trajectory (its lowest seed's run) on the ground truth, for the
-/// first test sequences of each group. Runs without stored trajectories are left out.
-fn trajectory_figures(
-    store: &ResultsDir,
-    records: &[RunRecord],
-) -> Result<Vec<Figure>, ReportError> {
-    use crate::store::SequenceTrajectory;
-    use std::collections::BTreeMap;
-    // variant → (seed, trajectories) of its lowest seed with trajectories.
-    let mut chosen: BTreeMap<String, (u64, Vec<SequenceTrajectory>)> = BTreeMap::new();
-    for record in records.iter().filter(|r| r.status == RunStatus::Completed) {
-        let variant = crate::plan::variant_label(&record.axes);
-        if chosen
-            .get(&variant)
-            .is_some_and(|(seed, _)| *seed <= record.seed)
-        {
+/// The paper's name of a dataset label, where the dataset is one of the paper's.
+fn paper_dataset(dataset: &str) -> Option<&'static str> {
+    paper::TABLE_1
+        .iter()
+        .map(|r| r.dataset)
+        .find(|name| *name == dataset)
+}
+
+fn pct(value: f64) -> String {
+    if value.is_finite() {
+        format!("{value:.2} %")
+    } else {
+        "–".into()
+    }
+}
+
+fn accuracy_views(summary: &[SummaryRow], improvements: &[Improvement]) -> Vec<AccuracyView> {
+    let datasets: BTreeSet<&str> = summary.iter().map(|r| r.dataset.as_str()).collect();
+    datasets
+        .into_iter()
+        .map(|dataset| {
+            let paper_name = paper_dataset(dataset);
+            let rows: Vec<&SummaryRow> = summary.iter().filter(|r| r.dataset == dataset).collect();
+            let groups: BTreeSet<&str> = rows.iter().map(|r| r.group.as_str()).collect();
+            let group_views = groups
+                .iter()
+                .map(|group| {
+                    let in_group: Vec<&SummaryRow> =
+                        rows.iter().copied().filter(|r| r.group == *group).collect();
+                    // The lowest mean per metric is bold; every metric is an error.
+                    let best: Vec<f64> = (0..METRICS.len())
+                        .map(|m| {
+                            in_group
+                                .iter()
+                                .map(|r| r.metrics[m].0)
+                                .fold(f64::INFINITY, f64::min)
+                        })
+                        .collect();
+                    AccuracyGroupView {
+                        group: group.to_string(),
+                        rows: in_group
+                            .iter()
+                            .map(|r| MethodRowView {
+                                method: r.method.clone(),
+                                cells: r
+                                    .metrics
+                                    .iter()
+                                    .enumerate()
+                                    .map(|(m, &(mean, std))| Cell {
+                                        text: mean_std(mean, std),
+                                        strong: in_group.len() > 1 && mean == best[m],
+                                    })
+                                    .collect(),
+                                seeds: r.seeds,
+                                sequences: r.sequences,
+                                paper: paper_name
+                                    .and_then(|d| {
+                                        (0..TRAJECTORY_ERRORS)
+                                            .map(|m| paper::table_2_value(d, group, m, &r.model))
+                                            .collect::<Option<Vec<f64>>>()
+                                    })
+                                    .map(|v| v.iter().map(|x| format!("{x:.2}")).collect())
+                                    .unwrap_or_default(),
+                            })
+                            .collect(),
+                    }
+                })
+                .collect();
+            let mine: Vec<&Improvement> = improvements
+                .iter()
+                .filter(|i| i.dataset == dataset)
+                .collect();
+            let pairs: BTreeSet<(&str, &str)> = mine
+                .iter()
+                .map(|i| (i.ours.as_str(), i.baseline.as_str()))
+                .collect();
+            let improvement_groups: Vec<String> = groups.iter().map(|g| g.to_string()).collect();
+            let improvements = pairs
+                .into_iter()
+                .map(|(ours, baseline)| ImprovementView {
+                    ours: ours.into(),
+                    baseline: baseline.into(),
+                    groups: groups
+                        .iter()
+                        .map(|group| {
+                            let found = mine.iter().find(|i| {
+                                i.ours == ours && i.baseline == baseline && i.group == *group
+                            });
+                            let paper_pct = |m: usize| {
+                                let i = found?;
+                                (i.ours_model == "ctin")
+                                    .then(|| {
+                                        paper::table_2_improvement(
+                                            paper_name?,
+                                            group,
+                                            m,
+                                            &i.baseline_model,
+                                        )
+                                    })
+                                    .flatten()
+                            };
+                            ImprovementCells {
+                                ours: (0..TRAJECTORY_ERRORS)
+                                    .map(|m| pct(found.map_or(f64::NAN, |i| i.pct[m])))
+                                    .collect(),
+                                paper: (0..TRAJECTORY_ERRORS)
+                                    .map(|m| pct(paper_pct(m).unwrap_or(f64::NAN)))
+                                    .collect(),
+                            }
+                        })
+                        .collect(),
+                })
+                .collect();
+            AccuracyView {
+                dataset: dataset.to_string(),
+                paper: paper_name.is_some(),
+                groups: group_views,
+                improvement_groups,
+                improvements,
+            }
+        })
+        .collect()
+}
+
+/// The paper's mean improvement of CTIN over `baseline` in `group`: its printed headline for
+/// ATE; for T-RTE and D-RTE (not printed) the mean of its printed per-dataset percentages.
+fn paper_mean_improvement(group: &str, baseline: &str, metric: usize) -> Option<f64> {
+    let column = paper::RONIN_VARIANTS.iter().position(|m| *m == baseline)?;
+    if metric == 0 {
+        return paper::MEAN_ATE_IMPROVEMENT
+            .iter()
+            .find(|(g, _)| *g == group)
+            .map(|(_, v)| v[column]);
+    }
+    let values: Vec<f64> = paper::TABLE_2
+        .iter()
+        .filter(|r| r.group == group && r.metric == metric)
+        .map(|r| r.improvement_pct[column])
+        .collect();
+    (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+}
+
+fn mean_improvement_view(mean: &MeanImprovement) -> MeanImprovementView {
+    MeanImprovementView {
+        group: mean.group.clone(),
+        ours: mean.ours.clone(),
+        baseline: mean.baseline.clone(),
+        datasets: mean.datasets,
+        ours_pct: mean.pct.iter().map(|&p| pct(p)).collect(),
+        paper_pct: (0..TRAJECTORY_ERRORS)
+            .map(|m| {
+                let paper = (mean.ours_model == "ctin")
+                    .then(|| paper_mean_improvement(&mean.group, &mean.baseline_model, m))
+                    .flatten();
+                pct(paper.unwrap_or(f64::NAN))
+            })
+            .collect(),
+    }
+}
+
+/// A signed difference with its interval, e.g. `+0.123 [+0.050, +0.201]`.
+fn difference_cell(difference: Option<stats::Difference>) -> Cell {
+    match difference {
+        Some(d) => Cell {
+            text: format!("{:+.3} [{:+.3}, {:+.3}]", d.difference, d.low, d.high),
+            strong: d.is_clear(),
+        },
+        None => Cell {
+            text: "too few sequences and seeds".into(),
+            strong: false,
+        },
+    }
+}
+
+/// Each dataset × group's best method (lowest mean ATE) against the next [`MAX_COMPARED`].
+fn comparisons(
+    table: &polars::prelude::DataFrame,
+    summary: &[SummaryRow],
+) -> Result<Vec<ComparisonView>, ReportError> {
+    let errors = stats::errors_by_method(table)?;
+    let mut cells: BTreeMap<(&str, &str), Vec<&SummaryRow>> = BTreeMap::new();
+    for row in summary {
+        cells
+            .entry((row.dataset.as_str(), row.group.as_str()))
+            .or_default()
+            .push(row);
+    }
+    let mut views = Vec::new();
+    for ((dataset, group), mut rows) in cells {
+        if rows.len() < 2 {
             continue;
         }
-        if let Some(file) = store.read_trajectories(&record.run_id)? {
-            chosen.insert(variant, (record.seed, file.sequences));
-        }
-    }
-    let mut figures = Vec::new();
-    for group in [crate::data::TestGroup::Seen, crate::data::TestGroup::Unseen] {
-        let names: BTreeSet<&str> = chosen
-            .values()
-            .flat_map(|(_, sequences)| sequences.iter())
-            .filter(|s| s.group == group)
-            .map(|s| s.sequence.as_str())
+        rows.sort_by(|a, b| {
+            a.metrics[0]
+                .0
+                .total_cmp(&b.metrics[0].0)
+                .then_with(|| a.method.cmp(&b.method))
+        });
+        let key = |method: &str| (dataset.to_string(), group.to_string(), method.to_string());
+        let reference = &errors[&key(&rows[0].method)];
+        let compared: Vec<(String, stats::Comparison)> = rows[1..]
+            .iter()
+            .take(MAX_COMPARED)
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map(|row| {
+                let label = format!("{dataset}|{group}|{}|{}", rows[0].method, row.method);
+                let comparison = stats::compare(reference, &errors[&key(&row.method)], &label);
+                (row.method.clone(), comparison)
+            })
             .collect();
-        for (k, name) in names.into_iter().take(TRAJECTORIES_PER_GROUP).enumerate() {
-            let mut truth: Option<&[[f64; 2]]> = None;
-            let mut series = Vec::new();
-            for (variant, (_, sequences)) in &chosen {
-                if let Some(s) = sequences.iter().find(|s| s.sequence == name) {
-                    truth.get_or_insert(&s.truth);
-                    series.push((variant.clone(), s.predicted.clone()));
-                }
-            }
-            let title = format!("Trajectories of {name} ({} test subject)", group.name());
-            let svg = plots::trajectory_svg(&title, truth.unwrap_or_default(), &series).map_err(
-                |message| ReportError::Figure {
-                    name: title.clone(),
-                    message,
-                },
-            )?;
-            figures.push(Figure {
-                title,
-                file: format!("trajectory_{}_{}.svg", group.name(), k + 1),
-                svg,
-            });
-        }
+        views.push(ComparisonView {
+            dataset: dataset.into(),
+            group: group.into(),
+            reference: rows[0].method.clone(),
+            rows: compared
+                .into_iter()
+                .map(|(method, c)| ComparisonRowView {
+                    method,
+                    sequences: c.sequences,
+                    seeds: format!("{} / {}", c.other_seeds, c.reference_seeds),
+                    cells: c.errors.into_iter().map(difference_cell).collect(),
+                })
+                .collect(),
+        });
     }
-    Ok(figures)
-}
-
-fn render_template(
-    name: &str,
-    context: &ReportContext,
-    templates_dir: Option<&Path>,
-) -> Result<String, ReportError> {
-    let builtin = BUILTIN_TEMPLATES
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, s)| *s)
-        .expect("a built-in template");
-    let source = match templates_dir.map(|d| d.join(name)) {
-        Some(path) if path.is_file() => std::fs::read_to_string(&path)
-            .map_err(|source| ReportError::Override { path, source })?,
-        _ => builtin.to_string(),
-    };
-    let mut tera = tera::Tera::default();
-    // Templates named *.html are auto-escaped: every user-supplied string is HTML-escaped.
-    tera.add_raw_template(name, &source)
-        .map_err(|e| ReportError::Template {
-            name: name.into(),
-            message: error_chain(&e),
-        })?;
-    let context = tera::Context::from_serialize(context).map_err(|e| ReportError::Template {
-        name: name.into(),
-        message: error_chain(&e),
-    })?;
-    tera.render(name, &context)
-        .map_err(|e| ReportError::Template {
-            name: name.into(),
-            message: error_chain(&e),
-        })
-}
-
-fn error_chain(error: &dyn std::error::Error) -> String {
-    let mut text = error.to_string();
-    let mut source = error.source();
-    while let Some(e) = source {
-        text.push_str(": ");
-        text.push_str(&e.to_string());
-        source = e.source();
-    }
-    text
+    Ok(views)
 }
 
 /// The settings every reader needs to interpret the numbers, with "varies" where runs differ.
-fn conventions(plan: &Plan) -> Vec<(String, String)> {
+fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
     let distinct = |f: &dyn Fn(&crate::spec::RunSpec) -> String| -> String {
         let values: BTreeSet<String> = plan.runs.iter().map(|r| f(&r.spec)).collect();
         values.into_iter().collect::<Vec<_>>().join(" | ")
@@ -424,14 +683,43 @@ fn conventions(plan: &Plan) -> Vec<(String, String)> {
                 )
             }),
         ),
-        (
-            "code version".into(),
+        ("RTE window in frames".into(), {
+            let frames: BTreeSet<usize> = records
+                .iter()
+                .flat_map(|r| r.sequences.iter().map(|s| s.metrics.rte_frames))
+                .collect();
+            let frames: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+            if frames.is_empty() {
+                "no sequence evaluated yet".into()
+            } else {
+                format!("{} (at the test sequences' own rates)", frames.join(" | "))
+            }
+        }),
+        ("data fingerprint".into(), {
+            let prints: BTreeSet<String> = plan
+                .runs
+                .iter()
+                .map(|r| match &r.data_fingerprint {
+                    Some(print) => print.clone(),
+                    None => format!("synthetic, generator seed {}", r.spec.dataset.seed),
+                })
+                .collect();
+            prints.into_iter().collect::<Vec<_>>().join(" | ")
+        }),
+        ("code version".into(), {
+            let versions: BTreeSet<&str> =
+                records.iter().map(|r| r.code_version.as_str()).collect();
             format!(
-                "ctin-exp {} (result schema {})",
+                "results by ctin-exp {}; report by ctin-exp {} (result schema {})",
+                if versions.is_empty() {
+                    "–".to_string()
+                } else {
+                    versions.into_iter().collect::<Vec<_>>().join(", ")
+                },
                 crate::CODE_VERSION,
                 crate::plan::RESULT_SCHEMA
-            ),
-        ),
+            )
+        }),
     ]
 }
 
@@ -444,53 +732,12 @@ fn word<T: Serialize>(value: &T) -> String {
     }
 }
 
-fn summary_groups(rows: &[analysis::SummaryRow]) -> Vec<SummaryGroup> {
-    let groups: BTreeSet<&str> = rows.iter().map(|r| r.group.as_str()).collect();
-    groups
-        .into_iter()
-        .map(|group| {
-            let in_group: Vec<&analysis::SummaryRow> =
-                rows.iter().filter(|r| r.group == group).collect();
-            // The lowest mean per metric is bold; every metric here is an error (lower is better).
-            let best: Vec<f64> = (0..METRICS.len())
-                .map(|m| {
-                    in_group
-                        .iter()
-                        .map(|r| r.metrics[m].0)
-                        .fold(f64::INFINITY, f64::min)
-                })
-                .collect();
-            SummaryGroup {
-                group: group.to_string(),
-                rows: in_group
-                    .iter()
-                    .map(|r| SummaryRowView {
-                        variant: r.variant.clone(),
-                        cells: r
-                            .metrics
-                            .iter()
-                            .enumerate()
-                            .map(|(m, &(mean, std))| Cell {
-                                text: mean_std(mean, std),
-                                best: in_group.len() > 1 && mean == best[m],
-                            })
-                            .collect(),
-                        seeds: r.seeds,
-                        sequences: r.sequences,
-                    })
-                    .collect(),
-            }
-        })
-        .collect()
-}
-
 fn efficiency_view(row: &analysis::EfficiencyRow) -> EfficiencyView {
-    let paper = analysis::PAPER_TABLE_3
-        .iter()
-        .find(|(model, ..)| *model == row.model);
+    let paper = paper::table_3_row(&row.model);
     let or_dash = |value: Option<String>| value.unwrap_or_else(|| "–".into());
     EfficiencyView {
-        variant: row.variant.clone(),
+        dataset: row.dataset.clone(),
+        method: row.method.clone(),
         params_m: or_dash(
             row.trainable_params
                 .map(|p| format!("{:.4}", p as f64 / 1e6)),
@@ -501,9 +748,14 @@ fn efficiency_view(row: &analysis::EfficiencyRow) -> EfficiencyView {
         ),
         inference_ms: format!("{:.2}", row.inference_s * 1e3),
         duration_s: format!("{:.1}", row.duration_s),
-        paper_params_m: or_dash(paper.map(|p| format!("{:.4}", p.1))),
-        paper_gflops: or_dash(paper.map(|p| format!("{:.2}", p.2))),
-        paper_inference_ms: or_dash(paper.map(|p| format!("{:.2}", p.3))),
+        errors: row.errors.iter().map(|e| format!("{e:.3}")).collect(),
+        paper_params_m: or_dash(paper.map(|p| format!("{:.4}", p.params_m))),
+        paper_gflops: or_dash(paper.map(|p| format!("{:.2}", p.gflops))),
+        paper_inference_ms: or_dash(paper.map(|p| format!("{:.2}", p.inference_ms))),
+        paper_errors: match paper {
+            Some(p) => p.errors.iter().map(|e| format!("{e:.2}")).collect(),
+            None => vec!["–".into(); TRAJECTORY_ERRORS],
+        },
     }
 }
 

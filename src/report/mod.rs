@@ -1,6 +1,10 @@
-//! Reports: the HTML page (tera), its figures (plotters SVG), and the exported tables.
+//! Reports: the HTML page and Markdown summary (tera), their figures (plotters SVG), the
+//! exported tables, and the comparison of two results directories.
 
+pub mod compare;
+pub mod figures;
 pub mod html;
 pub mod plots;
+pub mod templates;
 
-pub use html::{ReportOptions, ReportOutput, render_report};
+pub use html::{ReportError, ReportOptions, ReportOutput, render_report};

@@ -1,7 +1,9 @@
 //! Figures as SVG text, one function per chart, a fixed palette, text drawn from embedded font
 //! bytes (no system font libraries).
 
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::sync::Once;
 
 /// Okabe–Ito: distinguishable with the common colour-vision deficiencies.
@@ -25,68 +27,262 @@ fn register_fonts() {
     });
 }
 
-/// Empirical CDF of one metric per variant: step lines, x = metric value, y = fraction of
-/// sequences with an error at most x.
-pub fn cdf_svg(
-    title: &str,
-    x_label: &str,
-    series: &[(String, Vec<f64>)],
-) -> Result<String, String> {
+/// One panel's data: its axis label and one series per method.
+pub struct Panel<T> {
+    pub label: String,
+    pub series: Vec<(String, T)>,
+}
+
+fn style_mesh<'a, DB: DrawingBackend + 'a, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<(), String>
+where
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .light_line_style(RGBColor(242, 242, 242))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+fn legend<'a, DB: DrawingBackend + 'a, X: Ranged, Y: Ranged>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
+/// Empirical CDFs, one panel per metric (values sorted ascending): step lines, x = the metric,
+/// y = the fraction of test sequences with an error at most x. The legend is in the last panel.
+pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, String> {
     register_fonts();
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (640, 400)).into_drawing_area();
+        let width = 420 * panels.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (width, 400)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let x_max = series
-            .iter()
-            .flat_map(|(_, v)| v.iter().copied())
-            .filter(|x| x.is_finite())
-            .fold(0.0_f64, f64::max)
-            .max(1e-6)
-            * 1.05;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..x_max, 0.0..1.0)
+        let root = root
+            .titled(title, ("sans-serif", 20))
             .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc("fraction of sequences")
-            .light_line_style(RGBColor(242, 242, 242))
-            .bold_line_style(RGBColor(215, 215, 215))
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        for (i, (name, values)) in series.iter().enumerate() {
-            let color = PALETTE[i % PALETTE.len()];
-            let n = values.len() as f64;
-            let mut points = vec![(0.0, 0.0)];
-            for (k, &x) in values.iter().enumerate() {
-                points.push((x, k as f64 / n));
-                points.push((x, (k + 1) as f64 / n));
+        let areas = root.split_evenly((1, panels.len().max(1)));
+        for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
+            let x_max = panel
+                .series
+                .iter()
+                .flat_map(|(_, v)| v.iter().copied())
+                .filter(|x| x.is_finite())
+                .fold(0.0_f64, f64::max)
+                .max(1e-6)
+                * 1.05;
+            let mut chart = ChartBuilder::on(area)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0.0..x_max, 0.0..1.0)
+                .map_err(|e| e.to_string())?;
+            style_mesh(&mut chart, &panel.label, "fraction of sequences")?;
+            for (i, (name, values)) in panel.series.iter().enumerate() {
+                let color = PALETTE[i % PALETTE.len()];
+                let n = values.len() as f64;
+                let mut points = vec![(0.0, 0.0)];
+                for (k, &x) in values.iter().enumerate().filter(|(_, x)| x.is_finite()) {
+                    points.push((x, k as f64 / n));
+                    points.push((x, (k + 1) as f64 / n));
+                }
+                if let Some(&(last_x, _)) = points.last() {
+                    points.push((x_max.max(last_x), 1.0));
+                }
+                let series = chart
+                    .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                    .map_err(|e| e.to_string())?;
+                if p + 1 == panels.len() {
+                    series.label(name.as_str()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+                }
             }
-            if let Some(&(last_x, _)) = points.last() {
-                points.push((x_max.max(last_x), 1.0));
+            if p + 1 == panels.len() {
+                legend(&mut chart, SeriesLabelPosition::LowerRight)?;
             }
-            chart
-                .draw_series(LineSeries::new(points, color.stroke_width(2)))
-                .map_err(|e| e.to_string())?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// Horizontal bars of a mean per method with a ±std whisker (where there is one), one panel per
+/// quantity; method names label the bars of the first panel.
+pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<String, String> {
+    register_fonts();
+    let rows = panels.first().map_or(0, |p| p.series.len()).max(1);
+    let longest = panels.first().map_or(0, |p| {
+        p.series
+            .iter()
+            .map(|(n, _)| n.chars().count())
+            .max()
+            .unwrap_or(0)
+    });
+    // About 7 pixels per character of a 13-pixel label, within reason.
+    let name_area = (longest as u32 * 7 + 12).clamp(60, 320);
+    let height = (90 + 28 * rows as u32).max(220);
+    let mut svg = String::new();
+    {
+        let width = name_area + 380 * panels.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let root = root
+            .titled(title, ("sans-serif", 20))
             .map_err(|e| e.to_string())?;
+        let (names, rest) = root.split_horizontally(name_area);
+        let areas = rest.split_evenly((1, panels.len().max(1)));
+        for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
+            let x_max = panel
+                .series
+                .iter()
+                .map(|(_, (mean, std))| mean + if std.is_finite() { *std } else { 0.0 })
+                .filter(|x| x.is_finite())
+                .fold(0.0_f64, f64::max)
+                .max(1e-9)
+                * 1.1;
+            let mut chart = ChartBuilder::on(area)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(if p == 0 { 0 } else { 10 })
+                .build_cartesian_2d(0.0..x_max, -0.5..rows as f64 - 0.5)
+                .map_err(|e| e.to_string())?;
+            chart
+                .configure_mesh()
+                .x_desc(panel.label.as_str())
+                .disable_y_mesh()
+                .y_labels(0)
+                .light_line_style(RGBColor(242, 242, 242))
+                .bold_line_style(RGBColor(215, 215, 215))
+                .label_style(("sans-serif", 13))
+                .draw()
+                .map_err(|e| e.to_string())?;
+            for (i, (_, (mean, std))) in panel.series.iter().enumerate() {
+                let color = PALETTE[i % PALETTE.len()];
+                let y = (rows - 1 - i) as f64;
+                if !mean.is_finite() {
+                    continue;
+                }
+                chart
+                    .draw_series([Rectangle::new(
+                        [(0.0, y - 0.35), (*mean, y + 0.35)],
+                        color.filled(),
+                    )])
+                    .map_err(|e| e.to_string())?;
+                if std.is_finite() && *std > 0.0 {
+                    let (lo, hi) = ((mean - std).max(0.0), mean + std);
+                    let whisker = vec![
+                        PathElement::new(vec![(lo, y), (hi, y)], BLACK.stroke_width(1)),
+                        PathElement::new(
+                            vec![(lo, y - 0.15), (lo, y + 0.15)],
+                            BLACK.stroke_width(1),
+                        ),
+                        PathElement::new(
+                            vec![(hi, y - 0.15), (hi, y + 0.15)],
+                            BLACK.stroke_width(1),
+                        ),
+                    ];
+                    chart.draw_series(whisker).map_err(|e| e.to_string())?;
+                }
+            }
+            if p == 0 {
+                // The names, right-aligned beside the first panel's bars.
+                let plot_top = 10; // the chart's margin
+                let plot_height = (area.dim_in_pixel().1 as i32 - 10 - 40 - plot_top).max(1);
+                for (i, (name, _)) in panel.series.iter().enumerate() {
+                    let y = plot_top + ((i as f64 + 0.5) * plot_height as f64 / rows as f64) as i32;
+                    names
+                        .draw(&Text::new(
+                            name.clone(),
+                            (name_area as i32 - 6, y),
+                            ("sans-serif", 13)
+                                .into_font()
+                                .color(&BLACK)
+                                .pos(Pos::new(HPos::Right, VPos::Center)),
+                        ))
+                        .map_err(|e| e.to_string())?;
+                }
+            }
+        }
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(svg)
+}
+
+/// Learning curves: one panel per quantity (e.g. training and validation loss), loss against
+/// epoch, one line per method.
+pub fn curve_panels_svg(title: &str, panels: &[Panel<Vec<(f64, f64)>>]) -> Result<String, String> {
+    register_fonts();
+    let mut svg = String::new();
+    {
+        let width = 520 * panels.len().max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (width, 400)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let root = root
+            .titled(title, ("sans-serif", 20))
+            .map_err(|e| e.to_string())?;
+        let areas = root.split_evenly((1, panels.len().max(1)));
+        for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
+            let points = || {
+                panel
+                    .series
+                    .iter()
+                    .flat_map(|(_, v)| v.iter().copied())
+                    .filter(|(x, y)| x.is_finite() && y.is_finite())
+            };
+            let x_max = points().map(|(x, _)| x).fold(1.0_f64, f64::max);
+            let (mut y0, mut y1) = points().fold((f64::MAX, f64::MIN), |(lo, hi), (_, y)| {
+                (lo.min(y), hi.max(y))
+            });
+            if y0 > y1 {
+                (y0, y1) = (0.0, 1.0);
+            }
+            let pad = 0.05 * (y1 - y0).max(1e-9);
+            let mut chart = ChartBuilder::on(area)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))
+                .map_err(|e| e.to_string())?;
+            style_mesh(&mut chart, "epoch", &panel.label)?;
+            for (i, (name, values)) in panel.series.iter().enumerate() {
+                let color = PALETTE[i % PALETTE.len()];
+                let line: Vec<(f64, f64)> = values
+                    .iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite())
+                    .collect();
+                let series = chart
+                    .draw_series(LineSeries::new(line, color.stroke_width(2)))
+                    .map_err(|e| e.to_string())?;
+                if p + 1 == panels.len() {
+                    series.label(name.as_str()).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+                }
+            }
+            if p + 1 == panels.len() {
+                legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+            }
+        }
         root.present().map_err(|e| e.to_string())?;
     }
     Ok(svg)

@@ -4,6 +4,7 @@
 
 use super::{Executor, Outcome, RunContext, RunEvent};
 use crate::data::TestGroup;
+use crate::data::summary::DatasetSummary;
 use crate::eval::SequenceMetrics;
 use crate::plan::PlannedRun;
 use crate::store::{RunRecord, RunStatus, SequenceResult};
@@ -61,12 +62,15 @@ impl MockExecutor {
             });
         }
         let dataset = &run.spec.dataset;
-        let unseen = dataset.subjects - dataset.seen_subjects;
+        let unseen = dataset.subjects.saturating_sub(dataset.seen_subjects);
+        // As many test sequences as the 8:1:1 split of the synthetic source would give.
+        let seen_sequences = dataset.seen_subjects * dataset.sequences_per_subject;
         let groups = [
-            (TestGroup::Seen, 2usize),
-            (TestGroup::Unseen, unseen.min(3)),
+            (TestGroup::Seen, (seen_sequences / 10).max(1)),
+            (TestGroup::Unseen, unseen * dataset.sequences_per_subject),
         ];
         let mut sequences = Vec::new();
+        let mut trajectories = Vec::new();
         for (group, count) in groups {
             for k in 0..count {
                 let salt = format!("{}{k}", group.name());
@@ -81,8 +85,13 @@ impl MockExecutor {
                     path_length_m: 50.0,
                     duration_s: dataset.duration_s,
                 };
+                let name = format!("mock_{}_{k}", group.name());
+                // The report draws the first sequences of each group: only those get a path.
+                if k < MOCK_TRAJECTORIES_PER_GROUP {
+                    trajectories.push(fake_trajectory(&name, group, ate, dataset.duration_s));
+                }
                 sequences.push(SequenceResult {
-                    sequence: format!("mock_{}_{k}", group.name()),
+                    sequence: name,
                     subject: format!("mock_{}", group.name()),
                     attachment: "handheld".into(),
                     group,
@@ -91,13 +100,70 @@ impl MockExecutor {
                 });
             }
         }
+        if let Err(e) = context.store.write_trajectories(
+            &run.id,
+            &crate::store::TrajectoryFile {
+                sequences: trajectories,
+            },
+        ) {
+            return failed(format!("failed to write trajectories: {e}"));
+        }
+        let test_count = |group| sequences.iter().filter(|s| s.group == group).count();
+        let summary = DatasetSummary {
+            name: crate::data::summary::dataset_name(dataset),
+            format: dataset.format.name().to_string(),
+            rate_hz: dataset.rate_hz,
+            subjects: dataset.subjects,
+            unseen_subjects: unseen,
+            train_sequences: seen_sequences - 2 * test_count(TestGroup::Seen),
+            val_sequences: test_count(TestGroup::Seen),
+            test_seen_sequences: test_count(TestGroup::Seen),
+            test_unseen_sequences: test_count(TestGroup::Unseen),
+            duration_s: (dataset.subjects * dataset.sequences_per_subject) as f64
+                * dataset.duration_s,
+            attachments: vec!["handheld".into()],
+            ground_truth: crate::data::summary::ground_truth_source(dataset.format).into(),
+            orientation_train: run.spec.preprocess.orientation_train,
+            orientation_test: run.spec.preprocess.orientation_test,
+        };
         RunRecord {
             epochs: self.epochs,
             best_epoch: Some(self.epochs),
             best_val_loss: Some(val),
             trainable_params: Some(1000),
             sequences,
+            dataset: Some(summary),
             ..RunRecord::for_run(run, self.name(), RunStatus::Completed)
         }
+    }
+}
+
+/// Test sequences per group the mock draws a trajectory for.
+const MOCK_TRAJECTORIES_PER_GROUP: usize = 2;
+
+/// A loop of 24 points as the ground truth, and a copy that drifts outwards by up to `error`
+/// metres as the "prediction".
+fn fake_trajectory(
+    name: &str,
+    group: TestGroup,
+    error: f64,
+    duration_s: f64,
+) -> crate::store::SequenceTrajectory {
+    let n = 24;
+    let (mut times, mut truth, mut predicted) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..n {
+        let f = i as f64 / (n - 1) as f64;
+        let angle = f * std::f64::consts::TAU;
+        let (x, y) = (8.0 * angle.cos() - 8.0, 5.0 * angle.sin());
+        times.push(f * duration_s);
+        truth.push([x, y]);
+        predicted.push([x * (1.0 + 0.05 * error * f), y + error * f]);
+    }
+    crate::store::SequenceTrajectory {
+        sequence: name.to_string(),
+        group,
+        times,
+        predicted,
+        truth,
     }
 }

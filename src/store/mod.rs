@@ -252,6 +252,22 @@ impl ResultsDir {
             .unwrap_or(0)
     }
 
+    /// A run's history, one JSON object per epoch (empty without one). A line that does not
+    /// parse (a torn last line of a killed attempt) ends the history there.
+    pub fn read_history(&self, id: &RunId) -> Result<Vec<serde_json::Value>, StoreError> {
+        let path = self.history_path(id);
+        let text = match fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(io_error("read the history", &path)(e)),
+        };
+        Ok(text
+            .lines()
+            .filter(|line| !line.trim().is_empty())
+            .map_while(|line| serde_json::from_str(line).ok())
+            .collect())
+    }
+
     /// Keeps the history's first `epochs` lines (the epochs a resumed checkpoint holds) and drops
     /// the rest, which an interrupted attempt trained past its last checkpoint.
     pub fn truncate_history(&self, id: &RunId, epochs: usize) -> Result<(), StoreError> {

@@ -1,6 +1,7 @@
 //! What a finished run persists: `result.json`.
 
 use crate::data::TestGroup;
+use crate::data::summary::DatasetSummary;
 use crate::eval::SequenceMetrics;
 use crate::plan::RunId;
 use crate::spec::RunSpec;
@@ -72,6 +73,10 @@ pub struct RunRecord {
     pub spec: RunSpec,
     /// Fingerprint of the file dataset the run read (`None` for the synthetic source).
     pub data_fingerprint: Option<String>,
+    /// What the run's splits held (Table 1); `None` where nothing was loaded (a run that failed
+    /// first) and in results written before it was recorded.
+    #[serde(default)]
+    pub dataset: Option<DatasetSummary>,
     pub sequences: Vec<SequenceResult>,
 }
 
@@ -99,6 +104,7 @@ impl RunRecord {
             executor: executor.to_string(),
             spec: run.spec.clone(),
             data_fingerprint: run.data_fingerprint.clone(),
+            dataset: None,
             sequences: Vec::new(),
         }
     }

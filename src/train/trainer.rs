@@ -10,6 +10,7 @@ use super::schedule::LrSchedule;
 use super::{EarlyStopping, StopDecision};
 use crate::data::cache::DatasetCache;
 use crate::data::split::{split_by_lists, split_by_subject};
+use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::data::{DatasetSplits, Sequence};
 use crate::model::{Network, Noise, target_kind};
@@ -86,6 +87,8 @@ pub struct PreparedData {
     pub train: Vec<PreparedSequence>,
     pub val: Vec<PreparedSequence>,
     pub test: Vec<PreparedSequence>,
+    /// What the splits held (Table 1 of the report).
+    pub summary: DatasetSummary,
 }
 
 /// The run's dataset (through the cache), split into train / val / test.
@@ -101,8 +104,14 @@ pub fn split_data(spec: &RunSpec, cache: &DatasetCache) -> Result<DatasetSplits,
 }
 
 pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData, String> {
-    let DatasetSplits { train, val, test } = split_data(spec, cache)?;
+    let splits = split_data(spec, cache)?;
     let p = &spec.preprocess;
+    let summary = DatasetSummary::of_splits(
+        &spec.dataset,
+        &splits,
+        (p.orientation_train, p.orientation_test),
+    );
+    let DatasetSplits { train, val, test } = splits;
     // Every sequence must hold at least one window: evaluation covers a test sequence with
     // windows, and a shorter one would have no prediction at all.
     if let Some(short) = train
@@ -134,6 +143,7 @@ pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData
             .iter()
             .map(|(g, s)| prepare(s, p.orientation_test, Some(*g)))
             .collect::<Result<_, _>>()?,
+        summary,
     })
 }
 
@@ -378,11 +388,18 @@ fn train_and_evaluate(
     let spec = &run.spec;
     if !spec.model.name.is_network() {
         let splits = split_data(spec, cache)?;
+        let p = &spec.preprocess;
+        let summary = DatasetSummary::of_splits(
+            &spec.dataset,
+            &splits,
+            (p.orientation_train, p.orientation_test),
+        );
         let outcome = crate::baselines::run(spec, &splits)?;
         write_trajectories(run, context, outcome.trajectories)?;
         return Ok(Outcome::ended(RunRecord {
             train_seconds: outcome.fit_seconds,
             sequences: outcome.sequences,
+            dataset: Some(summary),
             ..RunRecord::for_run(run, "local", RunStatus::Completed)
         }));
     }
@@ -584,6 +601,7 @@ fn train_and_evaluate(
             epochs: state.epochs_done,
             trainable_params: Some(params),
             train_seconds,
+            dataset: Some(data.summary.clone()),
             ..RunRecord::for_run(run, "local", status)
         }));
     };
@@ -613,6 +631,7 @@ fn train_and_evaluate(
         trainable_params: Some(params),
         train_seconds,
         sequences,
+        dataset: Some(data.summary.clone()),
         ..RunRecord::for_run(run, "local", status)
     }))
 }

@@ -7,7 +7,8 @@
 //! build every training window of one epoch (window 200, step 10) as model input batches.
 //!
 //! `sweep`: planning a 10,000-run grid, a full mock-executor sweep of it (lock, execute, commit
-//! 10,000 results) and the rerun that finds every result and skips it.
+//! 10,000 results) and the rerun that finds every result and skips it; then the report of those
+//! 10,000 runs × 20 test sequences (every table, bootstrap interval, figure and export).
 
 use ctin_exp::data::windows::PreparedSequence;
 use ctin_exp::data::windows::{self, TargetKind};
@@ -188,7 +189,8 @@ fn sweep_bench() -> serde_json::Value {
     let lrs: Vec<String> = (1..=20).map(|i| format!("{}e-4", i)).collect();
     let seeds: Vec<String> = (0..100).map(|s| s.to_string()).collect();
     let text = format!(
-        "name: big\naxes:\n  model.name: [r_resnet, r_tcn, r_lstm, ctin, ctin_conv]\n  train.lr: [{}]\nseeds: [{}]\n",
+        // 7 subjects, 4 seen, 6 walks each: 2 seen + 18 unseen test sequences per run.
+        "name: big\nbase:\n  dataset: {{ subjects: 7, seen_subjects: 4, sequences_per_subject: 6 }}\naxes:\n  model.name: [r_resnet, r_tcn, r_lstm, ctin, ctin_conv]\n  train.lr: [{}]\nseeds: [{}]\n",
         lrs.join(", "),
         seeds.join(", ")
     );
@@ -226,7 +228,26 @@ fn sweep_bench() -> serde_json::Value {
         "sweep of {} runs: plan {plan_s:.2} s, mock sweep {sweep_s:.2} s, rerun (all skipped) {rerun_s:.2} s",
         plan.runs.len()
     );
+    // The report of all of it: every table, bootstrap interval and figure, and the exports.
+    let out = dir.path().join("report");
+    let started = Instant::now();
+    let report =
+        ctin_exp::report::render_report(&store, &out, &Default::default()).expect("report");
+    let report_s = started.elapsed().as_secs_f64();
+    assert_eq!(report.runs_committed, plan.runs.len());
+    let rows = std::fs::read_to_string(out.join("results.csv"))
+        .expect("results.csv")
+        .lines()
+        .count()
+        - 1;
+    let html_mib = std::fs::metadata(&report.index).expect("index.html").len() as f64 / 1048576.0;
+    println!(
+        "report of {} runs × {} test sequences ({rows} rows): {report_s:.2} s, index.html {html_mib:.1} MiB",
+        plan.runs.len(),
+        rows / plan.runs.len()
+    );
     serde_json::json!({
         "runs": plan.runs.len(), "plan_s": plan_s, "mock_sweep_s": sweep_s, "rerun_s": rerun_s,
+        "report_s": report_s, "report_rows": rows,
     })
 }

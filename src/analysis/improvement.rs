@@ -1,0 +1,99 @@
+//! CTIN's improvement over the RoNIN variants (the right-hand block of the paper's Table 2) and
+//! its mean over datasets (the paper's headline figures), computed from unrounded means.
+
+use super::{SummaryRow, TRAJECTORY_ERRORS};
+use std::collections::BTreeMap;
+
+/// Models whose improvement is reported: CTIN and its convolution ablation.
+pub const CTIN_MODELS: [&str; 2] = ["ctin", "ctin_conv"];
+
+/// What CTIN is compared against: RoNIN's networks (and the attention-ablated ResNet).
+pub const RONIN_MODELS: [&str; 4] = ["r_lstm", "r_resnet", "r_tcn", "r_resnet_atts"];
+
+/// (baseline − ours) / baseline, in %: positive when ours has the smaller error. The paper's
+/// rule, applied to unrounded values.
+pub fn improvement_pct(baseline: f64, ours: f64) -> f64 {
+    (baseline - ours) / baseline * 100.0
+}
+
+/// One CTIN method against one RoNIN method on one dataset's test group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Improvement {
+    pub dataset: String,
+    pub group: String,
+    /// The CTIN method's label, and its model.
+    pub ours: String,
+    pub ours_model: String,
+    /// The RoNIN method's label, and its model.
+    pub baseline: String,
+    pub baseline_model: String,
+    /// Per trajectory error (ATE, T-RTE, D-RTE), from the means over seeds.
+    pub pct: [f64; TRAJECTORY_ERRORS],
+}
+
+/// Every CTIN method × RoNIN method pair that shares a dataset and test group.
+pub fn improvements(rows: &[SummaryRow]) -> Vec<Improvement> {
+    let mut out = Vec::new();
+    for ours in rows
+        .iter()
+        .filter(|r| CTIN_MODELS.contains(&r.model.as_str()))
+    {
+        for baseline in rows.iter().filter(|r| {
+            RONIN_MODELS.contains(&r.model.as_str())
+                && r.dataset == ours.dataset
+                && r.group == ours.group
+        }) {
+            out.push(Improvement {
+                dataset: ours.dataset.clone(),
+                group: ours.group.clone(),
+                ours: ours.method.clone(),
+                ours_model: ours.model.clone(),
+                baseline: baseline.method.clone(),
+                baseline_model: baseline.model.clone(),
+                pct: std::array::from_fn(|m| {
+                    improvement_pct(baseline.metrics[m].0, ours.metrics[m].0)
+                }),
+            });
+        }
+    }
+    out
+}
+
+/// The mean improvement of one pair over every dataset that has both, per test group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeanImprovement {
+    pub group: String,
+    pub ours: String,
+    pub ours_model: String,
+    pub baseline: String,
+    pub baseline_model: String,
+    /// Plain mean of the per-dataset percentages (the paper's rule).
+    pub pct: [f64; TRAJECTORY_ERRORS],
+    pub datasets: usize,
+}
+
+/// Mean rows: the per-dataset percentages of each pair and group averaged (not recomputed from
+/// pooled errors), sorted by group, then pair.
+pub fn mean_improvements(improvements: &[Improvement]) -> Vec<MeanImprovement> {
+    let mut pairs: BTreeMap<(&str, &str, &str), Vec<&Improvement>> = BTreeMap::new();
+    for i in improvements {
+        pairs
+            .entry((i.group.as_str(), i.ours.as_str(), i.baseline.as_str()))
+            .or_default()
+            .push(i);
+    }
+    pairs
+        .into_iter()
+        .map(|((group, ours, baseline), items)| MeanImprovement {
+            group: group.to_string(),
+            ours: ours.to_string(),
+            ours_model: items[0].ours_model.clone(),
+            baseline: baseline.to_string(),
+            baseline_model: items[0].baseline_model.clone(),
+            pct: std::array::from_fn(|m| {
+                items.iter().map(|i| i.pct[m]).sum::<f64>() / items.len() as f64
+            }),
+            datasets: items.len(),
+        })
+        .collect()
+}

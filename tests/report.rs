@@ -1,0 +1,516 @@
+//! Reports: the paper's arithmetic against its own printed numbers, the tables and figures a
+//! sweep produces, the exports, `compare`, template overrides and partial sweeps.
+
+use crate::common::{ctin_exp, stderr, stdout, write};
+use ctin_exp::analysis::improvement::{improvement_pct, improvements, mean_improvements};
+use ctin_exp::analysis::{SummaryRow, paper};
+use std::path::{Path, PathBuf};
+
+/// The paper's Table 2 as summary rows (one seed each), one per dataset × group × model.
+fn paper_summary() -> Vec<SummaryRow> {
+    let mut rows: Vec<SummaryRow> = Vec::new();
+    for r in &paper::TABLE_2 {
+        for (k, model) in paper::TABLE_2_MODELS.iter().enumerate() {
+            let found = rows
+                .iter()
+                .position(|s| s.dataset == r.dataset && s.group == r.group && s.model == *model);
+            let index = found.unwrap_or_else(|| {
+                rows.push(SummaryRow {
+                    dataset: r.dataset.into(),
+                    group: r.group.into(),
+                    method: model.to_string(),
+                    model: model.to_string(),
+                    metrics: vec![(f64::NAN, f64::NAN); 5],
+                    seeds: 1,
+                    sequences: 1,
+                });
+                rows.len() - 1
+            });
+            rows[index].metrics[r.metric] = (r.values[k], f64::NAN);
+        }
+    }
+    rows
+}
+
+#[test]
+fn improvement_arithmetic_reproduces_the_papers_ate_rows_and_mean_rows() {
+    // Recomputed from the rounded errors of Table 2, every ATE improvement agrees with the
+    // printed one within rounding (the paper computed from unrounded errors).
+    let computed = improvements(&paper_summary());
+    let mut checked = 0;
+    for row in paper::TABLE_2.iter().filter(|r| r.metric == 0) {
+        for (k, baseline) in paper::RONIN_VARIANTS.iter().enumerate() {
+            let ours = computed
+                .iter()
+                .find(|i| {
+                    i.dataset == row.dataset
+                        && i.group == row.group
+                        && i.ours_model == "ctin"
+                        && i.baseline_model == *baseline
+                })
+                .expect("a CTIN × RoNIN pair per dataset and group");
+            let printed = row.improvement_pct[k];
+            assert!(
+                (ours.pct[0] - printed).abs() < 0.3,
+                "{} {} over {baseline}: {:.2} % computed, {printed} % printed",
+                row.dataset,
+                row.group,
+                ours.pct[0]
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 27, "9 dataset × group ATE rows × 3 RoNIN variants");
+    // RIDI seen, spelled out: 45.36 / 40.10 / 57.13 %.
+    let ridi: Vec<f64> = ["r_lstm", "r_resnet", "r_tcn"]
+        .iter()
+        .map(|b| {
+            computed
+                .iter()
+                .find(|i| i.dataset == "ridi" && i.group == "seen" && i.baseline_model == *b)
+                .unwrap()
+                .pct[0]
+        })
+        .collect();
+    for (got, printed) in ridi.iter().zip([45.36, 40.10, 57.13]) {
+        assert!((got - printed).abs() < 0.3, "{got} vs {printed}");
+    }
+    assert!((improvement_pct(2.55, 1.39) - 45.490196).abs() < 1e-5);
+
+    // Mean rows: plain means of the per-dataset percentages, 5 seen datasets and 4 unseen.
+    let means = mean_improvements(&computed);
+    for (group, headline) in paper::MEAN_ATE_IMPROVEMENT {
+        for (k, baseline) in paper::RONIN_VARIANTS.iter().enumerate() {
+            let mean = means
+                .iter()
+                .find(|m| m.group == group && m.ours == "ctin" && m.baseline == *baseline)
+                .unwrap();
+            assert_eq!(mean.datasets, if group == "seen" { 5 } else { 4 });
+            assert!(
+                (mean.pct[0] - headline[k]).abs() < 0.3,
+                "{group} over {baseline}: {:.2} % vs the paper's {} %",
+                mean.pct[0],
+                headline[k]
+            );
+            // From the printed percentages the headline is exact to its rounding.
+            let printed: Vec<f64> = paper::TABLE_2
+                .iter()
+                .filter(|r| r.group == group && r.metric == 0)
+                .map(|r| r.improvement_pct[k])
+                .collect();
+            let exact = printed.iter().sum::<f64>() / printed.len() as f64;
+            assert!(
+                (exact - headline[k]).abs() < 0.006,
+                "{exact} vs {}",
+                headline[k]
+            );
+        }
+    }
+    // A mean over pooled errors would not be the paper's rule: it differs here.
+    let pooled = {
+        let (ronin, ctin): (Vec<f64>, Vec<f64>) = paper::TABLE_2
+            .iter()
+            .filter(|r| r.group == "unseen" && r.metric == 0)
+            .map(|r| (r.values[4], r.values[6]))
+            .unzip();
+        improvement_pct(ronin.iter().sum(), ctin.iter().sum())
+    };
+    assert!((pooled - 3.97).abs() > 0.3);
+}
+
+/// A mock sweep shaped like the paper's experiments on a dataset named like one of its own:
+/// CTIN, CTIN-Conv, R-TCN, R-LSTM × MSE, IVL × 3 seeds on `datasets/ronin` (synthetic walks
+/// written in the RoNIN layout). Returns the report folder.
+pub fn paper_like_report(dir: &Path) -> PathBuf {
+    let synth = ctin_exp(
+        dir,
+        &[
+            "data",
+            "synth",
+            "datasets/ronin",
+            "--grid",
+            write(dir, "small.yaml", SMALL_DATA).to_str().unwrap(),
+        ],
+    );
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    write(
+        dir,
+        "datasets/ronin.yaml",
+        "name: ronin\nformat: ronin\nroot: ronin\nrate_hz: 200\n\
+         orientation: { train: ground_truth, test: device }\ntrain_step: 10\n",
+    );
+    let grid = write(dir, "paperlike.yaml", PAPER_LIKE_GRID);
+    let run = ctin_exp(dir, &["run", grid.to_str().unwrap(), "--executor", "mock"]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    dir.join("reports/paperlike")
+}
+
+const SMALL_DATA: &str = "\
+name: small
+base:
+  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 2, duration_s: 20.0 }
+";
+
+const PAPER_LIKE_GRID: &str = "\
+name: paperlike
+description: 'mock sweep <b>with</b> \"markup\" & a | pipe'
+base:
+  dataset: { manifest: ronin, subjects: 6, seen_subjects: 4, sequences_per_subject: 5 }
+axes:
+  model.name: [ctin, ctin_conv, r_tcn, r_lstm]
+  loss: [mse, ivl]
+seeds: [1, 2, 3]
+";
+
+fn context(report: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(report.join("context.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_paper_like_sweep_reports_every_table_and_figure_beside_the_papers_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = paper_like_report(dir.path());
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    let context = context(&report);
+
+    // Table 1: the data used, and the paper's RoNIN row beside it.
+    let datasets = context["datasets"].as_array().unwrap();
+    assert_eq!(datasets.len(), 1);
+    assert_eq!(datasets[0]["name"], "ronin");
+    assert_eq!(datasets[0]["paper"]["sequences"], 276);
+    assert!(html.contains("Asus Zenfone AR"));
+
+    // Table 2: one table per test group, 8 methods, paper values for the paper's models.
+    let accuracy = &context["accuracy"][0];
+    assert_eq!(accuracy["paper"], true);
+    let groups = accuracy["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 2, "seen and unseen");
+    let seen = groups[0]["rows"].as_array().unwrap();
+    assert_eq!(seen.len(), 8);
+    let ctin_mse = seen
+        .iter()
+        .find(|r| r["method"] == "CTIN loss=mse")
+        .unwrap();
+    assert_eq!(
+        ctin_mse["paper"],
+        serde_json::json!(["4.62", "2.81", "0.18"])
+    );
+    assert_eq!(ctin_mse["seeds"], 3);
+    let conv = seen
+        .iter()
+        .find(|r| r["method"] == "CTIN-Conv loss=mse")
+        .unwrap();
+    assert_eq!(
+        conv["paper"],
+        serde_json::json!([]),
+        "the paper has no CTIN-Conv column"
+    );
+    // Exactly one bold cell per column, and it holds the column's lowest mean.
+    for column in 0..5 {
+        let bold: Vec<&serde_json::Value> = seen
+            .iter()
+            .filter(|r| r["cells"][column]["strong"] == true)
+            .collect();
+        assert_eq!(bold.len(), 1, "column {column}");
+        let mean = |r: &serde_json::Value| -> f64 {
+            r["cells"][column]["text"]
+                .as_str()
+                .unwrap()
+                .split(' ')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        };
+        assert!(seen.iter().all(|r| mean(r) >= mean(bold[0])));
+    }
+    // Improvements: 4 CTIN methods × 4 RoNIN methods, with the paper's for CTIN's own pairs.
+    let improvements = accuracy["improvements"].as_array().unwrap();
+    assert_eq!(improvements.len(), 16);
+    let pair = improvements
+        .iter()
+        .find(|i| i["ours"] == "CTIN loss=ivl" && i["baseline"] == "R-TCN loss=mse")
+        .unwrap();
+    assert_eq!(pair["groups"][0]["paper"][0], "25.23 %");
+    let conv_pair = improvements
+        .iter()
+        .find(|i| i["ours"] == "CTIN-Conv loss=ivl")
+        .unwrap();
+    assert_eq!(conv_pair["groups"][0]["paper"][0], "–");
+    let means = context["mean_improvements"].as_array().unwrap();
+    assert_eq!(means.len(), 32, "16 pairs × 2 groups");
+    let seen_mean = means
+        .iter()
+        .find(|m| {
+            m["group"] == "seen"
+                && m["ours"] == "CTIN loss=ivl"
+                && m["baseline"] == "R-TCN loss=mse"
+        })
+        .unwrap();
+    assert_eq!(seen_mean["paper_pct"][0], "37.46 %");
+    assert_eq!(seen_mean["ours_pct"], pair["groups"][0]["ours"]);
+
+    // Paired bootstrap comparisons against the best method per group.
+    let comparisons = context["comparisons"].as_array().unwrap();
+    assert_eq!(comparisons.len(), 2);
+    assert_eq!(comparisons[0]["rows"].as_array().unwrap().len(), 7);
+    let cell = comparisons[0]["rows"][0]["cells"][0]["text"]
+        .as_str()
+        .unwrap();
+    assert!(cell.starts_with('+') && cell.contains('['), "{cell}");
+
+    // Table 3 with the paper's figures and errors for CTIN.
+    let efficiency = context["efficiency"].as_array().unwrap();
+    assert_eq!(efficiency.len(), 8);
+    let ctin = efficiency
+        .iter()
+        .find(|e| e["method"] == "CTIN loss=mse")
+        .unwrap();
+    assert_eq!(ctin["paper_params_m"], "0.5571");
+    assert_eq!(
+        ctin["paper_errors"],
+        serde_json::json!(["1.28", "1.29", "0.08"])
+    );
+
+    // Figures: accuracy (Fig. 2), attention (Fig. 3) and loss (Fig. 4) ablations,
+    // trajectories, learning curves; every one on the page and on disk.
+    let sections = context["figure_sections"].as_array().unwrap();
+    let headings: Vec<&str> = sections
+        .iter()
+        .map(|s| s["heading"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        headings,
+        [
+            "ronin: accuracy (as the paper's Fig. 2)",
+            "ronin: attention ablation (as Fig. 3)",
+            "ronin: loss ablation (as Fig. 4)",
+            "ronin: trajectories (as Figs. 8–12)",
+            "ronin: learning curves"
+        ]
+    );
+    for figure in sections
+        .iter()
+        .flat_map(|s| s["figures"].as_array().unwrap())
+    {
+        let file = figure["file"].as_str().unwrap();
+        assert!(html.contains(&format!("<img src=\"{file}\"")), "{file}");
+        let svg = std::fs::read_to_string(report.join(file)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("<text"), "{file}");
+    }
+    let attention = std::fs::read_to_string(report.join("ronin_attention_seen_cdf.svg")).unwrap();
+    assert!(attention.contains("CTIN-Atts loss=mse") && attention.contains("CTIN-Conv loss=ivl"));
+    assert!(
+        !attention.contains("R-TCN"),
+        "only the attention ablation's models"
+    );
+    let trajectory = std::fs::read_to_string(report.join("ronin_trajectory_seen_1.svg")).unwrap();
+    assert!(trajectory.contains("mock_seen_0 (seen test subject): 50 m in 60 s"));
+    assert!(
+        trajectory.contains("(AT ") && trajectory.contains(" PD "),
+        "annotated"
+    );
+    let curves = std::fs::read_to_string(report.join("ronin_learning_curves.svg")).unwrap();
+    assert!(curves.contains("validation loss") && curves.contains("CTIN loss=ivl"));
+
+    // The conventions box names the fingerprint and code version; strings are escaped.
+    for key in [
+        "data fingerprint",
+        "RTE window in frames",
+        "code version",
+        "frame rotation",
+    ] {
+        assert!(html.contains(&format!("<dt>{key}</dt>")), "{key}");
+    }
+    assert!(!html.contains("<b>with</b>") && html.contains("&lt;b&gt;with&lt;&#x2F;b&gt;"));
+
+    // Exports: CSV and Parquet of the same table, and the Markdown summary.
+    let csv = std::fs::read_to_string(report.join("results.csv")).unwrap();
+    let rows = csv.lines().count() - 1;
+    let parquet = std::fs::File::open(report.join("results.parquet")).unwrap();
+    use polars::prelude::SerReader;
+    let frame = polars::prelude::ParquetReader::new(parquet)
+        .finish()
+        .unwrap();
+    assert_eq!(frame.height(), rows);
+    assert_eq!(
+        rows,
+        24 * (2 + 10),
+        "24 runs × (2 seen + 10 unseen) sequences"
+    );
+    let markdown = std::fs::read_to_string(report.join("summary.md")).unwrap();
+    assert!(markdown.contains("## Table 2: trajectory errors"));
+    assert!(markdown.contains("| CTIN loss=ivl over R-TCN loss=mse |"));
+    assert!(
+        markdown.contains("a \\| pipe"),
+        "Markdown cells escape pipes"
+    );
+}
+
+#[test]
+fn reports_are_byte_identical_file_by_file_and_list_missing_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = paper_like_report(dir.path());
+    let first = crate::sweep::report_files(&report);
+    let again = ctin_exp(
+        dir.path(),
+        &["report", "results/paperlike", "--out", "again"],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+    crate::sweep::assert_same_report(
+        &first,
+        &crate::sweep::report_files(&dir.path().join("again")),
+    );
+
+    // A run without a result (not finished yet) is named, and the rest is still reported.
+    let runs = dir.path().join("results/paperlike/runs");
+    let mut ids: Vec<String> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    ids.sort();
+    std::fs::remove_file(runs.join(&ids[0]).join("result.json")).unwrap();
+    let partial = ctin_exp(
+        dir.path(),
+        &["report", "results/paperlike", "--out", "partial"],
+    );
+    assert!(partial.status.success(), "{}", stderr(&partial));
+    let html = std::fs::read_to_string(dir.path().join("partial/index.html")).unwrap();
+    assert!(html.contains("1 run(s) have no result yet"), "{html}");
+    assert!(html.contains(&format!("({})</li>", ids[0])));
+    assert!(html.contains("24 runs planned, 23 committed"));
+}
+
+#[test]
+fn templates_in_the_templates_folder_override_the_built_in_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = paper_like_report(dir.path());
+    std::fs::create_dir_all(dir.path().join("templates")).unwrap();
+    write(
+        dir.path(),
+        "templates/summary.md",
+        "custom: {{ planned }} runs, {{ accuracy | length }} dataset(s)\n",
+    );
+    let again = ctin_exp(dir.path(), &["report", "results/paperlike"]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(
+        std::fs::read_to_string(report.join("summary.md")).unwrap(),
+        "custom: 24 runs, 1 dataset(s)\n"
+    );
+    // A broken override is an error naming the template, and nothing is half-written.
+    write(dir.path(), "templates/index.html", "{% for x in %}");
+    let broken = ctin_exp(
+        dir.path(),
+        &["report", "results/paperlike", "--out", "broken"],
+    );
+    assert_eq!(broken.status.code(), Some(1), "{}", stderr(&broken));
+    assert!(
+        stderr(&broken).contains("index.html"),
+        "{}",
+        stderr(&broken)
+    );
+    assert!(!dir.path().join("broken").exists());
+}
+
+#[test]
+fn compare_reports_deltas_and_exits_6_on_a_regression() {
+    let dir = tempfile::tempdir().unwrap();
+    let base_grid = write(
+        dir.path(),
+        "base.yaml",
+        "name: nightly\naxes:\n  model.name: [r_tcn, ctin]\nseeds: [1, 2, 3]\n",
+    );
+    let run = ctin_exp(
+        dir.path(),
+        &[
+            "run",
+            base_grid.to_str().unwrap(),
+            "--executor",
+            "mock",
+            "--results",
+            "base",
+        ],
+    );
+    assert!(run.status.success(), "{}", stderr(&run));
+
+    // The same results against themselves: nothing changed, exit 0.
+    let same = ctin_exp(dir.path(), &["compare", "base", "base", "--out", "same"]);
+    assert_eq!(same.status.code(), Some(0), "{}", stderr(&same));
+    assert!(
+        stdout(&same).contains("No regression beyond 5 %"),
+        "{}",
+        stdout(&same)
+    );
+    assert!(stdout(&same).contains("6 run(s) matched"));
+
+    // Tonight: another learning rate (new RunIds, the same run labels, other fabricated
+    // numbers) and one seed fewer, so a run evaluated last night has no result.
+    let new_grid = write(
+        dir.path(),
+        "new.yaml",
+        "name: nightly\nbase:\n  train: { lr: 0.001 }\naxes:\n  model.name: [r_tcn, ctin]\nseeds: [1, 2]\n",
+    );
+    let run = ctin_exp(
+        dir.path(),
+        &[
+            "run",
+            new_grid.to_str().unwrap(),
+            "--executor",
+            "mock",
+            "--results",
+            "new",
+        ],
+    );
+    assert!(run.status.success(), "{}", stderr(&run));
+    let changed = ctin_exp(dir.path(), &["compare", "base", "new", "--out", "cmp"]);
+    assert_eq!(changed.status.code(), Some(6), "{}", stderr(&changed));
+    assert!(
+        stderr(&changed).contains("regression(s) beyond 5 %"),
+        "{}",
+        stderr(&changed)
+    );
+    let text = stdout(&changed);
+    assert!(
+        text.contains("model.name=ctin seed=3: evaluated in base, no result in new"),
+        "{text}"
+    );
+    let html = std::fs::read_to_string(dir.path().join("cmp/index.html")).unwrap();
+    assert!(html.contains("class=\"regression\""));
+    assert!(html.contains("2 run(s) only in base, 0 only in new"));
+    let markdown = std::fs::read_to_string(dir.path().join("cmp/summary.md")).unwrap();
+    assert_eq!(
+        markdown.trim_end(),
+        text.split("\n\n4 run(s) matched")
+            .next()
+            .unwrap()
+            .trim_end()
+    );
+
+    // A threshold no fabricated change reaches leaves only the missing runs.
+    let loose = ctin_exp(
+        dir.path(),
+        &[
+            "compare",
+            "base",
+            "new",
+            "--out",
+            "loose",
+            "--threshold",
+            "1000",
+        ],
+    );
+    assert_eq!(loose.status.code(), Some(6));
+    let text = stdout(&loose);
+    assert_eq!(text.matches("no result in new").count(), 2, "{text}");
+    assert!(!text.contains("ATE (m) +"), "{text}");
+
+    // Bad input: exit 2, naming the directory.
+    let bad = ctin_exp(dir.path(), &["compare", "base", "nowhere"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("nowhere"), "{}", stderr(&bad));
+    let bad = ctin_exp(
+        dir.path(),
+        &["compare", "base", "base", "--threshold", "-1"],
+    );
+    assert_eq!(bad.status.code(), Some(2));
+}
