@@ -224,12 +224,19 @@ fn a_paper_like_sweep_reports_every_table_and_figure_beside_the_papers_values() 
         };
         assert!(seen.iter().all(|r| mean(r) >= mean(bold[0])));
     }
-    // Improvements: 4 CTIN methods × 4 RoNIN methods, with the paper's for CTIN's own pairs.
+    // Improvements: like with like (the same loss), 2 CTIN models × 2 RoNIN models × 2
+    // losses, with the paper's percentages for CTIN's own pairs.
     let improvements = accuracy["improvements"].as_array().unwrap();
-    assert_eq!(improvements.len(), 16);
+    assert_eq!(improvements.len(), 8);
+    let loss = |m: &serde_json::Value| m.as_str().unwrap().split(' ').nth(1).unwrap().to_string();
+    assert!(
+        improvements
+            .iter()
+            .all(|i| loss(&i["ours"]) == loss(&i["baseline"]))
+    );
     let pair = improvements
         .iter()
-        .find(|i| i["ours"] == "CTIN loss=ivl" && i["baseline"] == "R-TCN loss=mse")
+        .find(|i| i["ours"] == "CTIN loss=ivl" && i["baseline"] == "R-TCN loss=ivl")
         .unwrap();
     assert_eq!(pair["groups"][0]["paper"][0], "25.23 %");
     let conv_pair = improvements
@@ -238,13 +245,13 @@ fn a_paper_like_sweep_reports_every_table_and_figure_beside_the_papers_values() 
         .unwrap();
     assert_eq!(conv_pair["groups"][0]["paper"][0], "–");
     let means = context["mean_improvements"].as_array().unwrap();
-    assert_eq!(means.len(), 32, "16 pairs × 2 groups");
+    assert_eq!(means.len(), 16, "8 pairs × 2 groups");
     let seen_mean = means
         .iter()
         .find(|m| {
             m["group"] == "seen"
                 && m["ours"] == "CTIN loss=ivl"
-                && m["baseline"] == "R-TCN loss=mse"
+                && m["baseline"] == "R-TCN loss=ivl"
         })
         .unwrap();
     assert_eq!(seen_mean["paper_pct"][0], "37.46 %");
@@ -340,7 +347,7 @@ fn a_paper_like_sweep_reports_every_table_and_figure_beside_the_papers_values() 
     );
     let markdown = std::fs::read_to_string(report.join("summary.md")).unwrap();
     assert!(markdown.contains("## Table 2: trajectory errors"));
-    assert!(markdown.contains("| CTIN loss=ivl over R-TCN loss=mse |"));
+    assert!(markdown.contains("| CTIN loss=ivl over R-TCN loss=ivl |"));
     assert!(
         markdown.contains("a \\| pipe"),
         "Markdown cells escape pipes"

@@ -31,17 +31,34 @@ pub struct Improvement {
     pub pct: [f64; TRAJECTORY_ERRORS],
 }
 
-/// Every CTIN method × RoNIN method pair that shares a dataset and test group.
+/// The axis values of a method besides its model (`loss=ivl` of `CTIN loss=ivl`): display
+/// names have no spaces.
+fn settings(method: &str) -> &str {
+    method.split_once(' ').map_or("", |(_, rest)| rest)
+}
+
+/// CTIN method × RoNIN method pairs that share a dataset and test group: like with like (the
+/// same other axis values, e.g. both `loss=mse`) where the sweep has such pairs, else every pair
+/// (as the paper, which compares CTIN trained with its own loss against RoNIN's).
 pub fn improvements(rows: &[SummaryRow]) -> Vec<Improvement> {
-    let mut out = Vec::new();
-    for ours in rows
+    let candidates = |ours: &SummaryRow, baseline: &SummaryRow| {
+        RONIN_MODELS.contains(&baseline.model.as_str())
+            && baseline.dataset == ours.dataset
+            && baseline.group == ours.group
+    };
+    let ctin: Vec<&SummaryRow> = rows
         .iter()
         .filter(|r| CTIN_MODELS.contains(&r.model.as_str()))
-    {
-        for baseline in rows.iter().filter(|r| {
-            RONIN_MODELS.contains(&r.model.as_str())
-                && r.dataset == ours.dataset
-                && r.group == ours.group
+        .collect();
+    let like_with_like = ctin.iter().any(|ours| {
+        rows.iter()
+            .any(|b| candidates(ours, b) && settings(&b.method) == settings(&ours.method))
+    });
+    let mut out = Vec::new();
+    for ours in ctin {
+        for baseline in rows.iter().filter(|b| {
+            candidates(ours, b)
+                && (!like_with_like || settings(&b.method) == settings(&ours.method))
         }) {
             out.push(Improvement {
                 dataset: ours.dataset.clone(),

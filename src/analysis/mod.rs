@@ -20,6 +20,11 @@ pub const METRICS: [(&str, &str); 5] = [
     ("velocity_mse", "vel. MSE"),
 ];
 
+/// A text column of `frame`, by name.
+pub(crate) fn text_column(frame: &DataFrame, name: &str) -> PolarsResult<StringChunked> {
+    Ok(frame.column(name)?.str()?.clone())
+}
+
 /// ATE, T-RTE and D-RTE: the first entries of [`METRICS`].
 pub const TRAJECTORY_ERRORS: usize = 3;
 
@@ -171,8 +176,7 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
         )
         .collect()?;
 
-    let text =
-        |name: &str| -> PolarsResult<StringChunked> { Ok(summary.column(name)?.str()?.clone()) };
+    let text = |name: &str| text_column(&summary, name);
     let (dataset, group, method, model) = (
         text("dataset")?,
         text("group")?,
@@ -290,8 +294,7 @@ pub fn efficiency(table: &DataFrame) -> PolarsResult<Vec<EfficiencyRow>> {
         ])
         .sort(["dataset", "method"], SortMultipleOptions::default())
         .collect()?;
-    let text =
-        |name: &str| -> PolarsResult<StringChunked> { Ok(summary.column(name)?.str()?.clone()) };
+    let text = |name: &str| text_column(&summary, name);
     let number =
         |name: &str| -> PolarsResult<Float64Chunked> { Ok(summary.column(name)?.f64()?.clone()) };
     let (dataset, method, model) = (text("dataset")?, text("method")?, text("model")?);

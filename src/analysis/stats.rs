@@ -22,8 +22,7 @@ pub fn errors_by_method(
     if table.height() == 0 {
         return Ok(out);
     }
-    let text =
-        |name: &str| -> PolarsResult<StringChunked> { Ok(table.column(name)?.str()?.clone()) };
+    let text = |name: &str| super::text_column(table, name);
     let (dataset, group, method, sequence) = (
         text("dataset")?,
         text("group")?,

@@ -79,12 +79,7 @@ pub fn render_compare(
     let context = context(base, new, &base_plan, &new_plan, &comparison);
     let html = templates::render("compare.html", &context, templates_dir)?;
     let markdown = templates::render("compare.md", &context, templates_dir)?;
-    std::fs::create_dir_all(out_dir)
-        .map_err(crate::store::io_error(
-            "create the comparison directory",
-            out_dir,
-        ))
-        .map_err(ReportError::Store)?;
+    super::html::create_dir(out_dir)?;
     write_atomic(&out_dir.join("summary.md"), markdown.as_bytes())?;
     let index = out_dir.join("index.html");
     write_atomic(&index, html.as_bytes())?;

@@ -295,12 +295,7 @@ pub fn render_report(
 
     let html = templates::render("index.html", &context, templates_dir)?;
     let markdown = templates::render("summary.md", &context, templates_dir)?;
-    std::fs::create_dir_all(out_dir)
-        .map_err(crate::store::io_error(
-            "create the report directory",
-            out_dir,
-        ))
-        .map_err(ReportError::Store)?;
+    create_dir(out_dir)?;
     for figure in context.figure_sections.iter().flat_map(|s| &s.figures) {
         write_atomic(&out_dir.join(&figure.file), figure.svg.as_bytes())?;
     }
@@ -323,6 +318,16 @@ pub fn render_report(
         runs_planned: plan.runs.len(),
         runs_committed: records.len(),
     })
+}
+
+/// Creates the folder a page and its files go to.
+pub(crate) fn create_dir(out_dir: &Path) -> Result<(), ReportError> {
+    std::fs::create_dir_all(out_dir)
+        .map_err(crate::store::io_error(
+            "create the report directory",
+            out_dir,
+        ))
+        .map_err(ReportError::Store)
 }
 
 /// Table 1 from the dataset summaries the runs recorded (the first run of each dataset: every

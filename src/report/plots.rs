@@ -2,6 +2,7 @@
 //! bytes (no system font libraries).
 
 use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::sync::Once;
@@ -67,6 +68,25 @@ fn legend<'a, DB: DrawingBackend + 'a, X: Ranged, Y: Ranged>(
         .map_err(|e| e.to_string())
 }
 
+/// Draws one method's line in `color`; `labelled` also puts it in the legend.
+fn draw_line<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    points: Vec<(f64, f64)>,
+    color: RGBColor,
+    name: &str,
+    labelled: bool,
+) -> Result<(), String> {
+    let series = chart
+        .draw_series(LineSeries::new(points, color.stroke_width(2)))
+        .map_err(|e| e.to_string())?;
+    if labelled {
+        series.label(name).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+        });
+    }
+    Ok(())
+}
+
 /// Empirical CDFs, one panel per metric (values sorted ascending): step lines, x = the metric,
 /// y = the fraction of test sequences with an error at most x. The legend is in the last panel.
 pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, String> {
@@ -107,14 +127,7 @@ pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String,
                 if let Some(&(last_x, _)) = points.last() {
                     points.push((x_max.max(last_x), 1.0));
                 }
-                let series = chart
-                    .draw_series(LineSeries::new(points, color.stroke_width(2)))
-                    .map_err(|e| e.to_string())?;
-                if p + 1 == panels.len() {
-                    series.label(name.as_str()).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
-                }
+                draw_line(&mut chart, points, color, name, p + 1 == panels.len())?;
             }
             if p + 1 == panels.len() {
                 legend(&mut chart, SeriesLabelPosition::LowerRight)?;
@@ -270,14 +283,7 @@ pub fn curve_panels_svg(title: &str, panels: &[Panel<Vec<(f64, f64)>>]) -> Resul
                     .copied()
                     .filter(|(x, y)| x.is_finite() && y.is_finite())
                     .collect();
-                let series = chart
-                    .draw_series(LineSeries::new(line, color.stroke_width(2)))
-                    .map_err(|e| e.to_string())?;
-                if p + 1 == panels.len() {
-                    series.label(name.as_str()).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
-                }
+                draw_line(&mut chart, line, color, name, p + 1 == panels.len())?;
             }
             if p + 1 == panels.len() {
                 legend(&mut chart, SeriesLabelPosition::UpperRight)?;
@@ -355,13 +361,7 @@ pub fn trajectory_svg(
         for (i, (name, points)) in series.iter().enumerate() {
             // Black is the ground truth's; the palette's last colour is skipped.
             let color = PALETTE[i % (PALETTE.len() - 1)];
-            chart
-                .draw_series(LineSeries::new(line(points), color.stroke_width(2)))
-                .map_err(|e| e.to_string())?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+            draw_line(&mut chart, line(points), color, name, true)?;
         }
         chart
             .configure_series_labels()
