@@ -97,12 +97,15 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
     match cli.command {
         Command::Run {
             grid,
+            overrides,
             locations,
             jobs,
             policy,
             verbose,
             cache,
-        } => run_grid(&grid, &locations, jobs, &policy, &cache, verbose),
+        } => run_grid(
+            &grid, &overrides, &locations, jobs, &policy, &cache, verbose,
+        ),
         Command::RunOne {
             run_dir,
             watch_stdin,
@@ -110,9 +113,10 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
         } => run_one(&run_dir, watch_stdin, &cache),
         Command::Plan {
             grid,
+            overrides,
             locations,
             json,
-        } => plan_grid(&grid, &locations, json),
+        } => plan_grid(&grid, &overrides, &locations, json),
         Command::Report {
             results,
             out,
@@ -394,9 +398,11 @@ fn default_report_dir(grid_name: &str) -> PathBuf {
     Path::new("reports").join(grid_name)
 }
 
-/// Loads and expands a grid. Nothing is written: bad input leaves no trace on disk.
-pub fn load_plan(grid_file: &Path) -> Result<Plan, SpecError> {
-    let grid = Grid::load(grid_file)?;
+/// Loads a grid, applies `key=value` overrides, and expands it. Nothing is written: bad input
+/// leaves no trace on disk.
+pub fn load_plan(grid_file: &Path, overrides: &[String]) -> Result<Plan, SpecError> {
+    let mut grid = Grid::load(grid_file)?;
+    grid.apply_overrides(overrides)?;
     plan::expand(&grid)
 }
 
@@ -422,13 +428,14 @@ fn executor_for(
 
 fn run_grid(
     grid_file: &Path,
+    grid_overrides: &[String],
     locations: &Locations,
     jobs: Option<usize>,
     overrides: &PolicyOverrides,
     cache: &CacheOptions,
     verbose: bool,
 ) -> Result<(), AppError> {
-    let mut plan = load_plan(grid_file)?;
+    let mut plan = load_plan(grid_file, grid_overrides)?;
     if jobs == Some(0) {
         return Err(AppError::Usage("--jobs must be at least 1".into()));
     }
@@ -691,8 +698,13 @@ fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), App
     Ok(())
 }
 
-fn plan_grid(grid_file: &Path, locations: &Locations, json: bool) -> Result<(), AppError> {
-    let plan = load_plan(grid_file)?;
+fn plan_grid(
+    grid_file: &Path,
+    grid_overrides: &[String],
+    locations: &Locations,
+    json: bool,
+) -> Result<(), AppError> {
+    let plan = load_plan(grid_file, grid_overrides)?;
     let results = locations
         .results
         .clone()

@@ -36,10 +36,15 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Train every run of a grid that has no result yet, then render the report.
-    #[command(after_help = "Example:\n  ctin-exp run experiments/quick.yaml --jobs 2")]
+    #[command(
+        after_help = "Examples:\n  ctin-exp run experiments/quick.yaml --jobs 2\n  ctin-exp run experiments/quick.yaml model.name=r_tcn,r_lstm train.epochs=5 seeds=1,2,3"
+    )]
     Run {
         /// The grid file (YAML).
         grid: PathBuf,
+        /// Overrides, Hydra style: `key=value` sets a value, `key=a,b` sweeps it as an axis,
+        /// `seeds=1,2,3` sets the seeds (e.g. `model.name=ctin,r_resnet train.lr=1e-4`).
+        overrides: Vec<String>,
         #[command(flatten)]
         locations: Locations,
         /// Runs trained at once (default: CPU cores / threads per run).
@@ -70,6 +75,8 @@ pub enum Command {
     #[command(after_help = "Example:\n  ctin-exp plan experiments/quick.yaml")]
     Plan {
         grid: PathBuf,
+        /// Overrides, as for `run` (`key=value`, `key=a,b`, `seeds=1,2`).
+        overrides: Vec<String>,
         #[command(flatten)]
         locations: Locations,
         /// Also print each run's resolved spec as JSON.

@@ -5,6 +5,7 @@ mod browser;
 mod cli;
 mod common;
 mod data;
+mod grammar;
 mod loaders;
 mod manifests;
 mod metrics;

@@ -110,13 +110,13 @@ fn every_grid_in_experiments_plans() {
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "yaml") {
-            let plan = ctin_exp::app::load_plan(&path).unwrap_or_else(|e| panic!("{e}"));
+            let plan = ctin_exp::app::load_plan(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
             assert!(!plan.runs.is_empty(), "{}", path.display());
             count += 1;
         }
     }
     assert!(count >= 1);
-    let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml")).unwrap();
+    let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml"), &[]).unwrap();
     assert_eq!(quick.runs.len(), 4, "quick.yaml: 2 models × 2 seeds");
 }
 

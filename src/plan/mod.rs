@@ -102,83 +102,127 @@ pub struct Plan {
     pub policy: crate::spec::Policy,
 }
 
-/// Expands a grid into its plan, validating every run. The first invalid run stops expansion
-/// with an error naming where the offending value was written. File datasets must exist: their
-/// folders are listed and fingerprinted here (once per folder).
+/// Expands a grid into its plan, validating every run: every combination of the dimensions
+/// (free axes and zip groups) that no exclude rule drops, then the include entries, each × every
+/// seed. The first invalid run stops expansion with an error naming where the offending value
+/// was written. File datasets must exist: their folders are listed and fingerprinted here (once
+/// per folder).
 pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
     let mut fingerprints: BTreeMap<(String, String), String> = BTreeMap::new();
-    let sizes: Vec<usize> = grid.axes.iter().map(|a| a.values.len()).collect();
-    let total = sizes.iter().product::<usize>() * grid.seeds.len();
-    let mut runs = Vec::with_capacity(total);
+    let dimensions = grid.dimensions();
+    let sizes: Vec<usize> = dimensions
+        .iter()
+        .map(|axes| grid.axes[axes[0]].values.len())
+        .collect();
+    let mut runs = Vec::new();
     let mut seen: BTreeMap<RunId, String> = BTreeMap::new();
-    let mut choice = vec![0usize; sizes.len()];
+    let mut add = |axes: BTreeMap<String, String>,
+                   seed: u64,
+                   spec: crate::spec::RunSpec,
+                   error_at: &dyn Fn(crate::spec::KeyPath, String) -> SpecError|
+     -> Result<(), SpecError> {
+        let data_fingerprint = match &spec.dataset.root {
+            None => None,
+            Some(root) => {
+                let key = (spec.dataset.format.name().to_string(), root.clone());
+                if !fingerprints.contains_key(&key) {
+                    let fingerprint = crate::data::source::fingerprint(
+                        std::path::Path::new(root),
+                        spec.dataset.format,
+                    )
+                    .map_err(|e| {
+                        error_at(
+                            crate::spec::KeyPath::keys(["dataset", "root"]),
+                            e.to_string(),
+                        )
+                    })?;
+                    fingerprints.insert(key.clone(), fingerprint);
+                }
+                fingerprints.get(&key).cloned()
+            }
+        };
+        let id = RunId::of(&spec, data_fingerprint.as_deref());
+        let mut label = variant_label(&axes);
+        label.push_str(&format!(" seed={seed}"));
+        if let Some(first) = seen.insert(id.clone(), label.clone()) {
+            return Err(SpecError::new(
+                &grid.file,
+                None,
+                crate::spec::KeyPath::keys(["axes"]),
+                format!(
+                    "runs `{first}` and `{label}` resolve to the same configuration (RunId {id}); remove one"
+                ),
+            ));
+        }
+        runs.push(PlannedRun {
+            id,
+            label,
+            axes,
+            seed,
+            spec,
+            data_fingerprint,
+        });
+        Ok(())
+    };
+
+    let mut position = vec![0usize; sizes.len()];
+    let mut choice = vec![0usize; grid.axes.len()];
     loop {
-        let axes: BTreeMap<String, String> = grid
-            .axes
+        for (dimension, &at) in dimensions.iter().zip(&position) {
+            for &axis in dimension {
+                choice[axis] = at;
+            }
+        }
+        if !grid.is_excluded(&choice) {
+            let axes: BTreeMap<String, String> = grid
+                .axes
+                .iter()
+                .zip(&choice)
+                .map(|(axis, &i)| (axis.key.clone(), value_text(&axis.values[i])))
+                .collect();
+            for &seed in &grid.seeds {
+                let spec = grid.resolve(&choice, seed)?;
+                add(axes.clone(), seed, spec, &|path, message| {
+                    grid.error_at(&choice, path, message)
+                })?;
+            }
+        }
+        if !advance(&mut position, &sizes) {
+            break;
+        }
+    }
+    for (index, include) in grid.includes.iter().enumerate() {
+        let axes: BTreeMap<String, String> = include
+            .values
             .iter()
-            .zip(&choice)
-            .map(|(axis, &i)| (axis.key.clone(), value_text(&axis.values[i])))
+            .map(|(key, _, value)| (key.clone(), value_text(value)))
             .collect();
         for &seed in &grid.seeds {
-            let spec = grid.resolve(&choice, seed)?;
-            let data_fingerprint = match &spec.dataset.root {
-                None => None,
-                Some(root) => {
-                    let key = (spec.dataset.format.name().to_string(), root.clone());
-                    if !fingerprints.contains_key(&key) {
-                        let fingerprint = crate::data::source::fingerprint(
-                            std::path::Path::new(root),
-                            spec.dataset.format,
-                        )
-                        .map_err(|e| {
-                            grid.error_at(
-                                &choice,
-                                crate::spec::KeyPath::keys(["dataset", "root"]),
-                                e.to_string(),
-                            )
-                        })?;
-                        fingerprints.insert(key.clone(), fingerprint);
-                    }
-                    fingerprints.get(&key).cloned()
-                }
-            };
-            let id = RunId::of(&spec, data_fingerprint.as_deref());
-            let mut label = variant_label(&axes);
-            label.push_str(&format!(" seed={seed}"));
-            if let Some(first) = seen.insert(id.clone(), label.clone()) {
-                return Err(SpecError::new(
-                    &grid.file,
-                    None,
-                    crate::spec::KeyPath::keys(["axes"]),
-                    format!(
-                        "runs `{first}` and `{label}` resolve to the same configuration (RunId {id}); remove one"
-                    ),
-                ));
-            }
-            runs.push(PlannedRun {
-                id,
-                label,
-                axes: axes.clone(),
-                seed,
-                spec,
-                data_fingerprint,
-            });
+            let spec = grid.resolve_include(index, seed)?;
+            add(axes.clone(), seed, spec, &|path, message| {
+                grid.include_error_at(index, path, message)
+            })?;
         }
-        if !advance(&mut choice, &sizes) {
-            break;
+    }
+    let mut axis_keys: Vec<String> = grid.axes.iter().map(|a| a.key.clone()).collect();
+    for include in &grid.includes {
+        for (key, ..) in &include.values {
+            if !axis_keys.contains(key) {
+                axis_keys.push(key.clone());
+            }
         }
     }
     Ok(Plan {
         grid_name: grid.name.clone(),
         grid_description: grid.description.clone(),
         grid_file: grid.file.display().to_string(),
-        axis_keys: grid.axes.iter().map(|a| a.key.clone()).collect(),
+        axis_keys,
         runs,
         policy: grid.policy.clone(),
     })
 }
 
-/// Odometer step over the axes, last axis fastest. Returns false after the last combination.
+/// Odometer step over the dimensions, last fastest. Returns false after the last combination.
 fn advance(choice: &mut [usize], sizes: &[usize]) -> bool {
     for i in (0..choice.len()).rev() {
         choice[i] += 1;

@@ -1,10 +1,18 @@
-//! Grid file v1: a name, a base config, axes expanded as a cartesian product, and seeds.
+//! Grid files: a name, a base config, axes expanded as a cartesian product, zip groups (lists
+//! that advance together), exclude and include rules, seeds, and `key=value` overrides from the
+//! command line.
 //!
 //! ```text
 //! name: quick
 //! base: { train: { epochs: 5 } }
 //! axes:
 //!   model.name: [r_resnet, r_tcn]   # a dotted key path into the run config, and its values
+//! zip:                              # each group is one axis whose lists advance together
+//!   - { train.lr: [1e-3, 5e-4], train.batch_size: [64, 128] }
+//! exclude:                          # drop the combinations that match every key of a rule
+//!   - { model.name: r_tcn, train.lr: 1e-3 }
+//! include:                          # add runs: base ⊕ these values (× every seed)
+//!   - { model.name: ctin, loss: ivl_cnl }
 //! seeds: [1, 2]
 //! ```
 
@@ -28,6 +36,12 @@ struct GridFile {
     base: Option<Mapping>,
     #[serde(default)]
     axes: Option<Mapping>,
+    #[serde(default)]
+    zip: Vec<Mapping>,
+    #[serde(default)]
+    exclude: Vec<Mapping>,
+    #[serde(default)]
+    include: Vec<Mapping>,
     #[serde(default = "default_seeds")]
     seeds: Vec<u64>,
     /// How the sweep is carried out (not part of any RunId).
@@ -46,7 +60,29 @@ pub struct Axis {
     pub key: String,
     pub path: Vec<String>,
     pub values: Vec<Value>,
+    /// Where its list is written (`axes.model.name`, `zip[0].train.lr`); `None` when it came
+    /// from a command-line override.
+    pub origin: Option<KeyPath>,
+    /// The zip group it advances with, if any.
+    pub zip_group: Option<usize>,
 }
+
+/// An `include:` entry: extra runs with these values over the base.
+#[derive(Debug, Clone)]
+pub struct Include {
+    /// (key as written, its path, value), in file order.
+    pub values: Vec<(String, Vec<String>, Value)>,
+}
+
+/// A value set on the command line (`key=value`), for error messages.
+#[derive(Debug, Clone)]
+struct Override {
+    path: Vec<String>,
+    text: String,
+}
+
+/// Where command-line overrides are reported from.
+pub const COMMAND_LINE: &str = "<command line>";
 
 /// A parsed grid: structure checked, values not yet resolved (see [`Grid::resolve`]).
 #[derive(Debug, Clone)]
@@ -57,8 +93,12 @@ pub struct Grid {
     pub description: String,
     pub base: Value,
     pub axes: Vec<Axis>,
+    /// `exclude:` rules: (axis index, value) conditions that all match.
+    pub excludes: Vec<Vec<(usize, Value)>>,
+    pub includes: Vec<Include>,
     pub seeds: Vec<u64>,
     pub policy: super::Policy,
+    overrides: Vec<Override>,
     /// Dataset manifests already read, as config layers, by reference: a 10,000-run plan
     /// resolves 10,000 times and reads each manifest once.
     manifests: Arc<Mutex<HashMap<String, Value>>>,
@@ -115,23 +155,23 @@ impl Grid {
             }
         }
 
-        let mut axes = Vec::new();
-        for (key, values) in wire.axes.unwrap_or_default() {
-            let Some(key) = key_text(&key) else {
+        let mut axes: Vec<Axis> = Vec::new();
+        let add_axis = |axes: &mut Vec<Axis>,
+                        key: &Value,
+                        values: Value,
+                        origin: KeyPath,
+                        zip_group: Option<usize>|
+         -> Result<(), SpecError> {
+            let Some(key) = key_text(key) else {
                 return Err(at(
-                    KeyPath::keys(["axes"]),
+                    origin,
                     "expected axis names to be dotted key paths".into(),
                 ));
             };
-            let axis_path = KeyPath::keys(["axes", key.as_str()]);
-            let path: Vec<String> = key.split('.').map(str::to_string).collect();
-            if path.iter().any(|p| p.is_empty()) || key == "seed" {
-                let why = if key == "seed" {
-                    "the seed is not an axis: list seeds under `seeds:`".to_string()
-                } else {
-                    format!("expected a dotted key path such as `model.name`, got {key:?}")
-                };
-                return Err(at(axis_path, why));
+            let axis_path = origin.clone().join(&KeyPath::keys([key.as_str()]));
+            let path = axis_key_path(&key).map_err(|why| at(axis_path.clone(), why))?;
+            if axes.iter().any(|a| a.key == key) {
+                return Err(at(axis_path, format!("`{key}` is already an axis")));
             }
             let Value::Sequence(values) = values else {
                 return Err(at(
@@ -145,7 +185,94 @@ impl Grid {
                     "this axis has no values: an empty axis would plan no runs".into(),
                 ));
             }
-            axes.push(Axis { key, path, values });
+            axes.push(Axis {
+                key,
+                path,
+                values,
+                origin: Some(axis_path),
+                zip_group,
+            });
+            Ok(())
+        };
+        for (key, values) in wire.axes.unwrap_or_default() {
+            add_axis(&mut axes, &key, values, KeyPath::keys(["axes"]), None)?;
+        }
+        for (g, group) in wire.zip.into_iter().enumerate() {
+            let origin = KeyPath::keys(["zip"]).child(Segment::Index(g));
+            if group.is_empty() {
+                return Err(at(
+                    origin,
+                    "expected a zip group of at least one key".into(),
+                ));
+            }
+            for (key, values) in group {
+                add_axis(&mut axes, &key, values, origin.clone(), Some(g))?;
+            }
+            let members: Vec<&Axis> = axes.iter().filter(|a| a.zip_group == Some(g)).collect();
+            if let Some(other) = members
+                .iter()
+                .find(|a| a.values.len() != members[0].values.len())
+            {
+                return Err(at(
+                    other.origin.clone().unwrap_or_default(),
+                    format!(
+                        "the lists of a zip group advance together and must be as long: `{}` has {} values, `{}` has {}",
+                        members[0].key,
+                        members[0].values.len(),
+                        other.key,
+                        other.values.len()
+                    ),
+                ));
+            }
+        }
+
+        let mut excludes = Vec::new();
+        for (r, rule) in wire.exclude.into_iter().enumerate() {
+            let origin = KeyPath::keys(["exclude"]).child(Segment::Index(r));
+            if rule.is_empty() {
+                return Err(at(
+                    origin,
+                    "an empty exclude rule would drop every run".into(),
+                ));
+            }
+            let mut conditions = Vec::new();
+            for (key, value) in rule {
+                let key = key_text(&key).unwrap_or_default();
+                let path = origin.clone().join(&KeyPath::keys([key.as_str()]));
+                let Some(index) = axes.iter().position(|a| a.key == key) else {
+                    return Err(at(
+                        path,
+                        format!("`{key}` is not an axis: an exclude rule names axis values"),
+                    ));
+                };
+                if !axes[index].values.contains(&value) {
+                    return Err(at(
+                        path,
+                        format!(
+                            "{} is not one of the values of axis `{key}`, so this rule would never match",
+                            crate::plan::value_text(&value)
+                        ),
+                    ));
+                }
+                conditions.push((index, value));
+            }
+            excludes.push(conditions);
+        }
+
+        let mut includes = Vec::new();
+        for (i, entry) in wire.include.into_iter().enumerate() {
+            let origin = KeyPath::keys(["include"]).child(Segment::Index(i));
+            if entry.is_empty() {
+                return Err(at(origin, "expected the values of the runs to add".into()));
+            }
+            let mut values = Vec::new();
+            for (key, value) in entry {
+                let key = key_text(&key).unwrap_or_default();
+                let path = axis_key_path(&key)
+                    .map_err(|why| at(origin.clone().join(&KeyPath::keys([key.as_str()])), why))?;
+                values.push((key, path, value));
+            }
+            includes.push(Include { values });
         }
 
         Ok(Grid {
@@ -154,8 +281,11 @@ impl Grid {
             description: wire.description,
             base: Value::Mapping(wire.base.unwrap_or_default()),
             axes,
+            excludes,
+            includes,
             seeds: wire.seeds,
             policy: wire.policy,
+            overrides: Vec::new(),
             source,
             manifests: Arc::default(),
         })
@@ -166,20 +296,50 @@ impl Grid {
     /// A `dataset.manifest` chosen by the base or an axis adds the manifest's layer between the
     /// defaults and the base.
     pub fn resolve(&self, choice: &[usize], seed: u64) -> Result<RunSpec, SpecError> {
-        let mut config = self.layers(None, choice, seed);
+        let values: Vec<(&[String], &Value)> = self
+            .axes
+            .iter()
+            .zip(choice)
+            .map(|(axis, &i)| (axis.path.as_slice(), &axis.values[i]))
+            .collect();
+        self.resolve_values(&values, seed, &|path, message| {
+            self.error_at(choice, path, message)
+        })
+    }
+
+    /// Resolves the runs of `include[index]`: defaults ⊕ base ⊕ the entry's values ⊕ seed.
+    pub fn resolve_include(&self, index: usize, seed: u64) -> Result<RunSpec, SpecError> {
+        let include = &self.includes[index];
+        let values: Vec<(&[String], &Value)> = include
+            .values
+            .iter()
+            .map(|(_, path, value)| (path.as_slice(), value))
+            .collect();
+        self.resolve_values(&values, seed, &|path, message| {
+            self.include_error_at(index, path, message)
+        })
+    }
+
+    fn resolve_values(
+        &self,
+        values: &[(&[String], &Value)],
+        seed: u64,
+        error_at: &dyn Fn(KeyPath, String) -> SpecError,
+    ) -> Result<RunSpec, SpecError> {
+        let mut config = self.layers(None, values, seed);
         let reference = config
             .get("dataset")
             .and_then(|d| d.get("manifest"))
             .and_then(Value::as_str)
             .map(str::to_string);
         if let Some(reference) = reference {
-            let layer = self.manifest_layer(&reference, choice)?;
-            config = self.layers(Some(layer), choice, seed);
+            let layer = self.manifest_layer(&reference, error_at)?;
+            config = self.layers(Some(layer), values, seed);
         }
 
         let spec: RunSpec = serde_path_to_error::deserialize(config).map_err(|e| {
             let path = KeyPath::from_serde_path(e.path());
-            self.error_at(choice, path, strip_position(&e.into_inner().to_string()))
+            error_at(path, strip_position(&e.into_inner().to_string()))
         })?;
         spec.validate().map_err(|e| {
             let path = KeyPath(
@@ -188,20 +348,20 @@ impl Grid {
                     .map(|k| Segment::Key(k.to_string()))
                     .collect(),
             );
-            self.error_at(choice, path, e.message)
+            error_at(path, e.message)
         })?;
         Ok(spec)
     }
 
-    /// defaults ⊕ manifest ⊕ base ⊕ axis values ⊕ seed.
-    fn layers(&self, manifest: Option<Value>, choice: &[usize], seed: u64) -> Value {
+    /// defaults ⊕ manifest ⊕ base ⊕ point values ⊕ seed.
+    fn layers(&self, manifest: Option<Value>, values: &[(&[String], &Value)], seed: u64) -> Value {
         let mut config = defaults_value();
         if let Some(layer) = manifest {
             merge(&mut config, layer);
         }
         merge(&mut config, self.base.clone());
-        for (axis, &index) in self.axes.iter().zip(choice) {
-            set_path(&mut config, &axis.path, axis.values[index].clone());
+        for (path, value) in values {
+            set_path(&mut config, path, (*value).clone());
         }
         set_path(
             &mut config,
@@ -212,48 +372,274 @@ impl Grid {
     }
 
     /// The config layer of the manifest `reference`, read once per grid.
-    fn manifest_layer(&self, reference: &str, choice: &[usize]) -> Result<Value, SpecError> {
+    fn manifest_layer(
+        &self,
+        reference: &str,
+        error_at: &dyn Fn(KeyPath, String) -> SpecError,
+    ) -> Result<Value, SpecError> {
         let mut cache = self.manifests.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(layer) = cache.get(reference) {
             return Ok(layer.clone());
         }
-        let file = manifest::find(reference, &self.file).map_err(|message| {
-            self.error_at(choice, KeyPath::keys(["dataset", "manifest"]), message)
-        })?;
+        let file = manifest::find(reference, &self.file)
+            .map_err(|message| error_at(KeyPath::keys(["dataset", "manifest"]), message))?;
         let parsed = Manifest::load(&file)?;
         let layer = parsed.overlay(file.parent().unwrap_or(Path::new("")));
         cache.insert(reference.to_string(), layer.clone());
         Ok(layer)
     }
 
-    /// Maps a path in the resolved run config back to where the user wrote that value: an axis
-    /// value if an axis set it, else the grid's base, else the key's parent in the file.
-    pub fn error_at(&self, choice: &[usize], run_path: KeyPath, message: String) -> SpecError {
-        let keys: Vec<&str> = run_path
-            .0
+    /// The dimensions the plan iterates, in order: each free axis alone, each zip group as one
+    /// (its axes' indexes into `self.axes`).
+    pub fn dimensions(&self) -> Vec<Vec<usize>> {
+        let mut dimensions: Vec<Vec<usize>> = Vec::new();
+        let mut groups: Vec<(usize, usize)> = Vec::new(); // (zip group, dimension)
+        for (i, axis) in self.axes.iter().enumerate() {
+            match axis.zip_group {
+                None => dimensions.push(vec![i]),
+                Some(g) => match groups.iter().find(|(group, _)| *group == g) {
+                    Some(&(_, d)) => dimensions[d].push(i),
+                    None => {
+                        groups.push((g, dimensions.len()));
+                        dimensions.push(vec![i]);
+                    }
+                },
+            }
+        }
+        dimensions
+    }
+
+    /// True if an `exclude:` rule drops this choice of axis values.
+    pub fn is_excluded(&self, choice: &[usize]) -> bool {
+        self.excludes.iter().any(|rule| {
+            rule.iter()
+                .all(|(axis, value)| &self.axes[*axis].values[choice[*axis]] == value)
+        })
+    }
+
+    /// Applies `key=value` overrides (Hydra style): `key=a,b` sweeps (an axis, replacing one of
+    /// the same key), `key=value` sets the base (and retires an axis of that key), `seeds=1,2`
+    /// sets the seeds. Values are YAML scalars (`1e-4`, `true`, `ctin`) or a flow list / mapping
+    /// in brackets.
+    pub fn apply_overrides(&mut self, overrides: &[String]) -> Result<(), SpecError> {
+        for text in overrides {
+            let fail = |key: &str, message: String| {
+                let path = if key.is_empty() {
+                    KeyPath::default()
+                } else {
+                    KeyPath::keys([key])
+                };
+                SpecError::new(
+                    Path::new(COMMAND_LINE),
+                    None,
+                    path,
+                    format!("`{text}`: {message}"),
+                )
+            };
+            let Some((key, value)) = text.split_once('=') else {
+                return Err(fail("", "expected key=value (or key=a,b to sweep)".into()));
+            };
+            let key = key.trim();
+            let values = override_values(value).map_err(|why| fail(key, why))?;
+            if key == "seeds" {
+                let seeds: Option<Vec<u64>> = values.iter().map(Value::as_u64).collect();
+                match seeds {
+                    Some(seeds) if !seeds.is_empty() => self.seeds = seeds,
+                    _ => {
+                        return Err(fail(
+                            key,
+                            "expected seeds as whole numbers, e.g. seeds=1,2,3".into(),
+                        ));
+                    }
+                }
+                continue;
+            }
+            let path = axis_key_path(key).map_err(|why| fail(key, why))?;
+            let existing = self.axes.iter().position(|a| a.key == key);
+            if let Some(index) = existing
+                && self.axes[index].zip_group.is_some()
+            {
+                return Err(fail(
+                    key,
+                    "this key is in a zip group; change the group's lists in the grid file".into(),
+                ));
+            }
+            if values.len() > 1 {
+                let axis = Axis {
+                    key: key.to_string(),
+                    path,
+                    values,
+                    origin: None,
+                    zip_group: None,
+                };
+                match existing {
+                    Some(index) => {
+                        // Exclude rules on old values that the new ones lack can never match.
+                        self.excludes.retain(|rule| {
+                            rule.iter()
+                                .all(|(a, v)| *a != index || axis.values.contains(v))
+                        });
+                        self.axes[index] = axis;
+                    }
+                    None => self.axes.push(axis),
+                }
+            } else {
+                let value = values.into_iter().next().expect("one value");
+                if let Some(index) = existing {
+                    self.retire_axis(index, &value);
+                }
+                set_path(&mut self.base, &path, value);
+                self.overrides.push(Override {
+                    path,
+                    text: text.clone(),
+                });
+            }
+        }
+        if self.excludes.iter().any(Vec::is_empty) {
+            return Err(SpecError::new(
+                Path::new(COMMAND_LINE),
+                None,
+                KeyPath::default(),
+                "the overrides leave an exclude rule that matches every run",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Removes axis `index`, now fixed at `value`: exclude conditions on it hold or never do.
+    fn retire_axis(&mut self, index: usize, value: &Value) {
+        self.excludes
+            .retain(|rule| rule.iter().all(|(a, v)| *a != index || v == value));
+        for rule in &mut self.excludes {
+            rule.retain(|(a, _)| *a != index);
+            for (a, _) in rule.iter_mut() {
+                if *a > index {
+                    *a -= 1;
+                }
+            }
+        }
+        self.axes.remove(index);
+    }
+
+    /// A value set on the command line that covers `keys`, if any.
+    fn override_covering(&self, keys: &[&str]) -> Option<&Override> {
+        self.overrides
             .iter()
-            .map_while(|s| match s {
-                Segment::Key(k) => Some(k.as_str()),
-                Segment::Index(_) => None,
-            })
-            .collect();
+            .rev()
+            .find(|o| o.path.len() <= keys.len() && o.path.iter().zip(keys).all(|(a, b)| a == b))
+    }
+
+    /// Maps a path in the resolved run config back to where the user wrote that value: an axis
+    /// value if an axis set it, else a command-line override, else the grid's base, else the
+    /// key's parent in the file.
+    pub fn error_at(&self, choice: &[usize], run_path: KeyPath, message: String) -> SpecError {
+        let keys = leading_keys(&run_path);
         // Later axes win over earlier ones in `resolve`, so look for the last axis that covers it.
         for (axis, &index) in self.axes.iter().zip(choice).rev() {
             let covers =
                 axis.path.len() <= keys.len() && axis.path.iter().zip(&keys).all(|(a, b)| a == b);
             if covers {
+                let Some(origin) = &axis.origin else {
+                    return SpecError::new(
+                        Path::new(COMMAND_LINE),
+                        None,
+                        run_path.clone(),
+                        format!(
+                            "`{}={}`: {message}",
+                            axis.key,
+                            crate::plan::value_text(&axis.values[index])
+                        ),
+                    );
+                };
                 let rest = KeyPath(run_path.0[axis.path.len()..].to_vec());
-                let in_file = KeyPath::keys(["axes", axis.key.as_str()])
+                let in_file = origin.clone().child(Segment::Index(index)).join(&rest);
+                let position = locate(&self.source, &in_file);
+                return SpecError::new(&self.file, position, in_file, message);
+            }
+        }
+        self.base_error_at(run_path, message)
+    }
+
+    /// Like [`Grid::error_at`], for the runs of `include[index]`.
+    pub fn include_error_at(&self, index: usize, run_path: KeyPath, message: String) -> SpecError {
+        let keys = leading_keys(&run_path);
+        for (key, path, _) in self.includes[index].values.iter().rev() {
+            if path.len() <= keys.len() && path.iter().zip(&keys).all(|(a, b)| a == b) {
+                let rest = KeyPath(run_path.0[path.len()..].to_vec());
+                let in_file = KeyPath::keys(["include"])
                     .child(Segment::Index(index))
+                    .join(&KeyPath::keys([key.as_str()]))
                     .join(&rest);
                 let position = locate(&self.source, &in_file);
                 return SpecError::new(&self.file, position, in_file, message);
             }
         }
+        self.base_error_at(run_path, message)
+    }
+
+    fn base_error_at(&self, run_path: KeyPath, message: String) -> SpecError {
+        let covering = self
+            .override_covering(&leading_keys(&run_path))
+            .map(|o| o.text.clone());
+        if let Some(text) = covering {
+            return SpecError::new(
+                Path::new(COMMAND_LINE),
+                None,
+                run_path,
+                format!("`{text}`: {message}"),
+            );
+        }
         let in_file = KeyPath::keys(["base"]).join(&run_path);
         let position = locate(&self.source, &in_file);
         SpecError::new(&self.file, position, in_file, message)
     }
+}
+
+/// The keys at the start of a path, up to its first list index.
+fn leading_keys(path: &KeyPath) -> Vec<&str> {
+    path.0
+        .iter()
+        .map_while(|s| match s {
+            Segment::Key(k) => Some(k.as_str()),
+            Segment::Index(_) => None,
+        })
+        .collect()
+}
+
+/// A dotted key path (`model.name`) split into its keys; `seed` is refused (seeds are listed
+/// under `seeds:`).
+fn axis_key_path(key: &str) -> Result<Vec<String>, String> {
+    if key == "seed" {
+        return Err("the seed is not an axis: list seeds under `seeds:`".into());
+    }
+    let path: Vec<String> = key.split('.').map(str::to_string).collect();
+    if path.iter().any(|p| p.is_empty()) {
+        return Err(format!(
+            "expected a dotted key path such as `model.name`, got {key:?}"
+        ));
+    }
+    Ok(path)
+}
+
+/// The values of a command-line override: `a,b,c` (each a YAML scalar), or one YAML value.
+fn override_values(text: &str) -> Result<Vec<Value>, String> {
+    let text = text.trim();
+    let parse = |item: &str| -> Result<Value, String> {
+        serde_yaml::from_str::<Value>(item).map_err(|e| {
+            format!(
+                "{item:?} is not a YAML value: {}",
+                strip_position(&e.to_string())
+            )
+        })
+    };
+    if text.starts_with('[') || text.starts_with('{') || !text.contains(',') {
+        return Ok(vec![parse(text)?]);
+    }
+    let items: Vec<&str> = text.split(',').map(str::trim).collect();
+    if items.iter().any(|i| i.is_empty()) {
+        return Err("an empty value in the list".into());
+    }
+    items.into_iter().map(parse).collect()
 }
 
 /// The embedded defaults as a YAML tree, parsed once per process (a 10,000-run plan resolves

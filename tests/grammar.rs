@@ -1,0 +1,293 @@
+//! Grid language v2: zip groups, exclude and include rules, and Hydra-style command-line
+//! overrides; the plan's size, uniqueness and order as properties over generated grids.
+
+use crate::common::{ctin_exp, stderr, stdout, write};
+use ctin_exp::plan::expand;
+use ctin_exp::spec::Grid;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use std::collections::BTreeSet;
+use std::path::Path;
+
+fn parse(text: &str) -> Result<Grid, String> {
+    Grid::parse(Path::new("g.yaml"), text.to_string()).map_err(|e| e.to_string())
+}
+
+const V2: &str = "\
+name: v2
+base:
+  model: { preset: tiny }
+axes:
+  model.name: [r_resnet, r_tcn, r_lstm]
+zip:
+  - { train.lr: [1e-3, 5e-4], train.batch_size: [32, 64] }
+exclude:
+  - { model.name: r_lstm, train.lr: 1e-3 }
+include:
+  - { model.name: ctin, train.lr: 2e-4 }
+seeds: [1, 2]
+";
+
+#[test]
+fn zip_groups_advance_together_excludes_drop_and_includes_add() {
+    let plan = expand(&parse(V2).unwrap()).unwrap();
+    // 3 models × 2 zipped settings − 1 excluded + 1 included, × 2 seeds.
+    assert_eq!(plan.runs.len(), (3 * 2 - 1 + 1) * 2);
+    let labels: Vec<&str> = plan.runs.iter().map(|r| r.label.as_str()).collect();
+    assert_eq!(
+        labels[0],
+        "model.name=r_resnet train.batch_size=32 train.lr=0.001 seed=1"
+    );
+    assert!(labels.contains(&"model.name=r_tcn train.batch_size=64 train.lr=0.0005 seed=2"));
+    assert!(
+        !labels
+            .iter()
+            .any(|l| l.contains("r_lstm") && l.contains("lr=0.001")),
+        "excluded"
+    );
+    assert!(
+        !labels
+            .iter()
+            .any(|l| l.contains("batch_size=32 train.lr=0.0005")),
+        "zipped lists never cross"
+    );
+    assert_eq!(labels[10], "model.name=ctin train.lr=0.0002 seed=1");
+    assert_eq!(plan.runs[10].spec.model.name.name(), "ctin");
+    assert_eq!(
+        plan.axis_keys,
+        ["model.name", "train.lr", "train.batch_size"]
+    );
+}
+
+#[test]
+fn rules_that_cannot_work_are_refused_with_their_position() {
+    let cases = [
+        (
+            V2.replace("train.batch_size: [32, 64]", "train.batch_size: [32]"),
+            "g.yaml:7:",
+            "must be as long: `train.lr` has 2 values, `train.batch_size` has 1",
+        ),
+        (
+            V2.replace("{ model.name: r_lstm, train.lr: 1e-3 }", "{ loss: mse }"),
+            "g.yaml:9:",
+            "`loss` is not an axis",
+        ),
+        (
+            V2.replace(
+                "{ model.name: r_lstm, train.lr: 1e-3 }",
+                "{ model.name: ctin }",
+            ),
+            "g.yaml:9:",
+            "ctin is not one of the values of axis `model.name`, so this rule would never match",
+        ),
+        (
+            V2.replace("zip:\n  - { train.lr", "axes2:\n  - { train.lr"),
+            "g.yaml",
+            "unknown field `axes2`",
+        ),
+    ];
+    for (text, place, message) in &cases {
+        let error = parse(text).expect_err(message);
+        assert!(
+            error.starts_with(place) && error.contains(message),
+            "{error}"
+        );
+    }
+    // A wrong value in an include entry is reported where it is written.
+    let bad = V2.replace(
+        "{ model.name: ctin, train.lr: 2e-4 }",
+        "{ model.name: ctin, train.lr: fast }",
+    );
+    let error = expand(&parse(&bad).unwrap()).unwrap_err().to_string();
+    assert!(
+        error.starts_with("g.yaml:11:") && error.contains("include[0].\"train.lr\""),
+        "{error}"
+    );
+    // An include that repeats a combination is a duplicate run.
+    let twice = V2.replace(
+        "{ model.name: ctin, train.lr: 2e-4 }",
+        "{ model.name: r_tcn, train.lr: 1e-3, train.batch_size: 32 }",
+    );
+    let error = expand(&parse(&twice).unwrap()).unwrap_err().to_string();
+    assert!(
+        error.contains("resolve to the same configuration"),
+        "{error}"
+    );
+}
+
+/// Generated grids: the plan has product − excluded + included runs per seed, unique RunIds,
+/// the same order every time.
+#[test]
+fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
+    // Keys whose every value in the pools below is valid for R-ResNet.
+    let pools: [(&str, &[&str]); 4] = [
+        ("train.epochs", &["1", "2", "3", "4"]),
+        ("train.batch_size", &["8", "16", "32"]),
+        ("train.patience", &["1", "2", "5", "9", "12"]),
+        ("train.min_delta", &["0.0", "0.001", "0.01"]),
+    ];
+    let mut rng = StdRng::seed_from_u64(7);
+    for case in 0..40 {
+        let axes = rng.random_range(1..=pools.len());
+        let zip_last_two = axes >= 3 && rng.random_range(0..2) == 1;
+        let mut chosen: Vec<(&str, Vec<&str>)> = Vec::new();
+        for (key, pool) in &pools[..axes] {
+            let n = rng.random_range(1..=pool.len());
+            chosen.push((key, pool[..n].to_vec()));
+        }
+        if zip_last_two {
+            let n = chosen[axes - 1].1.len().min(chosen[axes - 2].1.len());
+            chosen[axes - 1].1.truncate(n);
+            chosen[axes - 2].1.truncate(n);
+        }
+        let free = if zip_last_two { axes - 2 } else { axes };
+        let list = |(key, values): &(&str, Vec<&str>)| format!("{key}: [{}]", values.join(", "));
+        let mut text =
+            "name: gen\nbase: { model: { name: r_resnet, preset: tiny } }\naxes:\n".to_string();
+        for axis in &chosen[..free] {
+            text.push_str(&format!("  {}\n", list(axis)));
+        }
+        if zip_last_two {
+            text.push_str(&format!(
+                "zip:\n  - {{ {}, {} }}\n",
+                list(&chosen[axes - 2]),
+                list(&chosen[axes - 1])
+            ));
+        }
+        // Random exclude rules over the first axis (and the second where it is free).
+        let mut rules: Vec<Vec<(usize, &str)>> = Vec::new();
+        for _ in 0..rng.random_range(0..3) {
+            let mut rule = vec![(0, chosen[0].1[rng.random_range(0..chosen[0].1.len())])];
+            if free >= 2 && rng.random_range(0..2) == 1 {
+                rule.push((1, chosen[1].1[rng.random_range(0..chosen[1].1.len())]));
+            }
+            rules.push(rule);
+        }
+        if !rules.is_empty() {
+            text.push_str("exclude:\n");
+            for rule in &rules {
+                let items: Vec<String> = rule
+                    .iter()
+                    .map(|(a, v)| format!("{}: {v}", chosen[*a].0))
+                    .collect();
+                text.push_str(&format!("  - {{ {} }}\n", items.join(", ")));
+            }
+        }
+        let includes = rng.random_range(0..3);
+        if includes > 0 {
+            text.push_str("include:\n");
+            for k in 0..includes {
+                // A learning rate no axis has: never a duplicate of an expanded run.
+                text.push_str(&format!("  - {{ train.lr: {}e-5 }}\n", k + 1));
+            }
+        }
+        let seeds = rng.random_range(1..=3);
+        let seed_list: Vec<String> = (0..seeds).map(|s| s.to_string()).collect();
+        text.push_str(&format!("seeds: [{}]\n", seed_list.join(", ")));
+
+        // Brute force: every combination of the dimensions, minus those a rule matches.
+        let mut dimensions: Vec<usize> = chosen[..free].iter().map(|(_, v)| v.len()).collect();
+        if zip_last_two {
+            dimensions.push(chosen[axes - 1].1.len());
+        }
+        let total: usize = dimensions.iter().product();
+        let mut kept = 0;
+        for index in 0..total {
+            let mut rest = index;
+            let mut at = vec![0; dimensions.len()];
+            for d in (0..dimensions.len()).rev() {
+                at[d] = rest % dimensions[d];
+                rest /= dimensions[d];
+            }
+            let excluded = rules
+                .iter()
+                .any(|rule| rule.iter().all(|(a, v)| chosen[*a].1[at[*a]] == *v));
+            kept += usize::from(!excluded);
+        }
+        let grid = parse(&text).unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
+        let plan = expand(&grid).unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
+        assert_eq!(
+            plan.runs.len(),
+            (kept + includes) * seeds,
+            "case {case}\n{text}"
+        );
+        let ids: BTreeSet<_> = plan.runs.iter().map(|r| &r.id).collect();
+        assert_eq!(ids.len(), plan.runs.len(), "case {case}: duplicate RunIds");
+        assert_eq!(
+            plan,
+            expand(&grid).unwrap(),
+            "case {case}: order is deterministic"
+        );
+    }
+}
+
+#[test]
+fn command_line_overrides_set_sweep_and_fail_with_the_argument() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "g.yaml", V2);
+    let grid = grid.to_str().unwrap();
+    let plan = ctin_exp(
+        dir.path(),
+        &[
+            "plan",
+            grid,
+            "model.name=r_tcn,r_lstm",
+            "train.epochs=3",
+            "seeds=4,5,6",
+        ],
+    );
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let text = stdout(&plan);
+    // 2 models × 2 zipped − 1 excluded + 1 included, × 3 seeds.
+    assert_eq!(
+        text.matches("to run").count(),
+        (2 * 2 - 1 + 1) * 3,
+        "{text}"
+    );
+    assert!(
+        text.contains("model.name=r_lstm train.batch_size=64 train.lr=0.0005 seed=6"),
+        "{text}"
+    );
+    assert!(!text.contains("r_resnet"), "{text}");
+
+    // A single value fixes the key: the axis leaves the labels, its exclude rule with it.
+    let fixed = ctin_exp(dir.path(), &["plan", grid, "model.name=r_lstm", "--json"]);
+    assert!(fixed.status.success(), "{}", stderr(&fixed));
+    let text = stdout(&fixed);
+    assert!(
+        text.contains("train.batch_size=64 train.lr=0.0005 seed=1"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("train.batch_size=32 train.lr=0.001 seed=1 "),
+        "excluded for r_lstm: {text}"
+    );
+    assert!(!text.contains("model.name=r_lstm train"), "{text}");
+
+    for (args, expected) in [
+        (
+            vec!["train.epochs=many"],
+            "<command line>: at `train.epochs`: `train.epochs=many`:",
+        ),
+        (
+            vec!["train.lr=1e-3,1e-4"],
+            "`train.lr=1e-3,1e-4`: this key is in a zip group",
+        ),
+        (vec!["nonsense"], "`nonsense`: expected key=value"),
+        (vec!["seeds=a,b"], "expected seeds as whole numbers"),
+        (
+            vec!["model.name=r_tcn,nope"],
+            "<command line>: at `model.name`: `model.name=nope`:",
+        ),
+    ] {
+        let mut all = vec!["plan", grid];
+        all.extend(args.iter().copied());
+        let out = ctin_exp(dir.path(), &all);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains(expected),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
+}
