@@ -291,3 +291,89 @@ fn command_line_overrides_set_sweep_and_fail_with_the_argument() {
         );
     }
 }
+
+#[test]
+fn a_grid_extends_another_and_errors_point_at_the_file_that_wrote_the_value() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "parent.yaml", V2);
+    let child = write(
+        dir.path(),
+        "child.yaml",
+        "\
+extends: parent.yaml
+name: child
+base:
+  train: { epochs: 2 }
+axes:
+  model.name: [r_tcn, r_lstm]
+  train.patience: [3, 6]
+",
+    );
+    let grid = Grid::load(&child).unwrap();
+    assert_eq!(grid.name, "child");
+    assert_eq!(grid.seeds, [1, 2], "seeds inherited");
+    let plan = expand(&grid).unwrap();
+    // (2 models × 2 patiences × 2 zipped − 2 excluded r_lstm × 1e-3) + 1 include, × 2 seeds.
+    assert_eq!(plan.runs.len(), (2 * 2 * 2 - 2 + 1) * 2);
+    assert!(
+        plan.runs.iter().all(|r| r.spec.train.epochs == 2),
+        "bases merge"
+    );
+    assert!(
+        plan.runs
+            .iter()
+            .all(|r| r.spec.model.preset == ctin_exp::spec::SizePreset::Tiny),
+        "the parent's base stays"
+    );
+    assert!(
+        !plan.runs.iter().any(|r| r.label.contains("r_resnet")),
+        "the axis is replaced"
+    );
+    assert!(
+        plan.runs
+            .iter()
+            .any(|r| r.label.contains("model.name=ctin train.lr=0.0002"))
+    );
+
+    // A bad value the parent's base set is reported in the parent's file.
+    write(
+        dir.path(),
+        "parent.yaml",
+        &V2.replace("preset: tiny", "preset: huge"),
+    );
+    let error = expand(&Grid::load(&child).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.starts_with(&format!("{}:3:", dir.path().join("parent.yaml").display())),
+        "{error}"
+    );
+    // One in the child's own axis, in the child's.
+    write(dir.path(), "parent.yaml", V2);
+    let broken = write(
+        dir.path(),
+        "broken.yaml",
+        "extends: parent.yaml\naxes:\n  model.name: [r_tcn, nope]\n",
+    );
+    let error = expand(&Grid::load(&broken).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.starts_with(&format!("{}:3:", broken.display())) && error.contains("nope"),
+        "{error}"
+    );
+    // A cycle is refused, naming `extends`.
+    write(dir.path(), "a.yaml", "extends: b.yaml\nname: a\n");
+    write(dir.path(), "b.yaml", "extends: a.yaml\nname: b\n");
+    let error = Grid::load(&dir.path().join("a.yaml"))
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("extends itself"), "{error}");
+    // A missing parent names the path it looked for.
+    let orphan = write(dir.path(), "orphan.yaml", "extends: gone.yaml\n");
+    let error = Grid::load(&orphan).unwrap_err().to_string();
+    assert!(
+        error.contains("gone.yaml") && error.contains("failed to read the grid file"),
+        "{error}"
+    );
+}

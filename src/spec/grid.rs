@@ -1,8 +1,9 @@
 //! Grid files: a name, a base config, axes expanded as a cartesian product, zip groups (lists
-//! that advance together), exclude and include rules, seeds, and `key=value` overrides from the
-//! command line.
+//! that advance together), exclude and include rules, seeds, `extends:` another grid file, and
+//! `key=value` overrides from the command line.
 //!
 //! ```text
+//! extends: base.yaml                # optional: start from that grid (this file wins)
 //! name: quick
 //! base: { train: { epochs: 5 } }
 //! axes:
@@ -29,7 +30,12 @@ use std::sync::{Arc, Mutex};
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct GridFile {
-    name: String,
+    /// Another grid file this one builds on (relative to this file's folder).
+    #[serde(default)]
+    extends: Option<String>,
+    /// Required unless the extended grid has one.
+    #[serde(default)]
+    name: Option<String>,
     #[serde(default)]
     description: String,
     #[serde(default)]
@@ -42,16 +48,23 @@ struct GridFile {
     exclude: Vec<Mapping>,
     #[serde(default)]
     include: Vec<Mapping>,
-    #[serde(default = "default_seeds")]
-    seeds: Vec<u64>,
-    /// How the sweep is carried out (not part of any RunId).
+    /// Default `[0]` (or the extended grid's).
     #[serde(default)]
-    policy: super::Policy,
+    seeds: Option<Vec<u64>>,
+    /// How the sweep is carried out (not part of any RunId); default the extended grid's.
+    #[serde(default)]
+    policy: Option<super::Policy>,
 }
 
-fn default_seeds() -> Vec<u64> {
-    vec![0]
+/// A grid file's path and text, to point errors at what was written where.
+#[derive(Debug)]
+pub struct GridSource {
+    pub file: PathBuf,
+    pub text: String,
 }
+
+/// How many grids an `extends:` chain may stack (a cycle is refused before this).
+const MAX_EXTENDS: usize = 16;
 
 /// One axis: a key path into the run config and the values it takes, in file order.
 #[derive(Debug, Clone)]
@@ -63,6 +76,8 @@ pub struct Axis {
     /// Where its list is written (`axes.model.name`, `zip[0].train.lr`); `None` when it came
     /// from a command-line override.
     pub origin: Option<KeyPath>,
+    /// The grid file that wrote it (this one, or one it extends).
+    pub written_in: Arc<GridSource>,
     /// The zip group it advances with, if any.
     pub zip_group: Option<usize>,
 }
@@ -72,6 +87,9 @@ pub struct Axis {
 pub struct Include {
     /// (key as written, its path, value), in file order.
     pub values: Vec<(String, Vec<String>, Value)>,
+    /// Its index under `include:` in the file that wrote it.
+    pub index: usize,
+    pub written_in: Arc<GridSource>,
 }
 
 /// A value set on the command line (`key=value`), for error messages.
@@ -99,6 +117,10 @@ pub struct Grid {
     pub seeds: Vec<u64>,
     pub policy: super::Policy,
     overrides: Vec<Override>,
+    /// The `base:` this file wrote (without what it inherited), and the grid it extends: a
+    /// base value's error points at the file that set it.
+    own_base: Value,
+    parent: Option<Arc<Grid>>,
     /// Dataset manifests already read, as config layers, by reference: a 10,000-run plan
     /// resolves 10,000 times and reads each manifest once.
     manifests: Arc<Mutex<HashMap<String, Value>>>,
@@ -107,6 +129,11 @@ pub struct Grid {
 impl Grid {
     /// Reads and parses a grid file.
     pub fn load(file: &Path) -> Result<Grid, SpecError> {
+        Grid::load_in_chain(file, &[])
+    }
+
+    /// `chain`: the files that extend this one, innermost last (to refuse cycles).
+    fn load_in_chain(file: &Path, chain: &[PathBuf]) -> Result<Grid, SpecError> {
         let source = std::fs::read_to_string(file).map_err(|e| {
             SpecError::new(
                 file,
@@ -115,11 +142,15 @@ impl Grid {
                 format!("failed to read the grid file: {e}"),
             )
         })?;
-        Grid::parse(file, source)
+        Grid::parse_in_chain(file, source, chain)
     }
 
-    /// Parses grid text; `file` is only used to name the source in errors.
+    /// Parses grid text; `file` names the source in errors and anchors `extends:`.
     pub fn parse(file: &Path, source: String) -> Result<Grid, SpecError> {
+        Grid::parse_in_chain(file, source, &[])
+    }
+
+    fn parse_in_chain(file: &Path, source: String, chain: &[PathBuf]) -> Result<Grid, SpecError> {
         let deserializer = serde_yaml::Deserializer::from_str(&source);
         let wire: GridFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());
@@ -132,31 +163,89 @@ impl Grid {
             SpecError::new(file, position, path, message)
         };
 
-        if !is_safe_name(&wire.name) {
+        let parent = match &wire.extends {
+            None => None,
+            Some(reference) => {
+                let parent_file = file.parent().unwrap_or(Path::new("")).join(reference);
+                let here = file.canonicalize().unwrap_or_else(|_| file.to_path_buf());
+                let there = parent_file
+                    .canonicalize()
+                    .unwrap_or_else(|_| parent_file.clone());
+                if there == here || chain.contains(&there) {
+                    return Err(at(
+                        KeyPath::keys(["extends"]),
+                        format!(
+                            "{} extends itself (through {})",
+                            parent_file.display(),
+                            reference
+                        ),
+                    ));
+                }
+                if chain.len() >= MAX_EXTENDS {
+                    return Err(at(
+                        KeyPath::keys(["extends"]),
+                        format!("more than {MAX_EXTENDS} grids extend one another"),
+                    ));
+                }
+                let mut longer = chain.to_vec();
+                longer.push(here);
+                Some(Arc::new(Grid::load_in_chain(&parent_file, &longer)?))
+            }
+        };
+        let name = match (wire.name, &parent) {
+            (Some(name), _) => name,
+            (None, Some(parent)) => parent.name.clone(),
+            (None, None) => {
+                return Err(at(KeyPath::default(), "missing field `name`".into()));
+            }
+        };
+        let seeds = wire
+            .seeds
+            .or_else(|| parent.as_ref().map(|p| p.seeds.clone()))
+            .unwrap_or_else(|| vec![0]);
+        let policy = wire
+            .policy
+            .or_else(|| parent.as_ref().map(|p| p.policy.clone()))
+            .unwrap_or_default();
+        let written_in = Arc::new(GridSource {
+            file: file.to_path_buf(),
+            text: source.clone(),
+        });
+
+        if !is_safe_name(&name) {
             return Err(at(
                 KeyPath::keys(["name"]),
                 format!(
                     "expected a name of letters, digits, '_', '-' or '.' (not starting with '.'), got {:?}; \
                      it names the results and report directories",
-                    wire.name
+                    name
                 ),
             ));
         }
-        if wire.seeds.is_empty() {
+        if seeds.is_empty() {
             return Err(at(
                 KeyPath::keys(["seeds"]),
                 "expected at least one seed".into(),
             ));
         }
-        for (i, seed) in wire.seeds.iter().enumerate() {
-            if wire.seeds[..i].contains(seed) {
+        for (i, seed) in seeds.iter().enumerate() {
+            if seeds[..i].contains(seed) {
                 let path = KeyPath::keys(["seeds"]).child(Segment::Index(i));
                 return Err(at(path, format!("seed {seed} is listed twice")));
             }
         }
 
-        let mut axes: Vec<Axis> = Vec::new();
+        // An extending grid starts from its parent's axes and rules; an axis of the same key
+        // replaces the parent's in place.
+        let mut axes: Vec<Axis> = parent.as_ref().map(|p| p.axes.clone()).unwrap_or_default();
+        let mut inherited: Vec<bool> = vec![true; axes.len()];
+        let zip_offset = axes
+            .iter()
+            .filter_map(|a| a.zip_group)
+            .max()
+            .map_or(0, |g| g + 1);
         let add_axis = |axes: &mut Vec<Axis>,
+                        inherited: &mut Vec<bool>,
                         key: &Value,
                         values: Value,
                         origin: KeyPath,
@@ -170,8 +259,21 @@ impl Grid {
             };
             let axis_path = origin.clone().join(&KeyPath::keys([key.as_str()]));
             let path = axis_key_path(&key).map_err(|why| at(axis_path.clone(), why))?;
-            if axes.iter().any(|a| a.key == key) {
+            let existing = axes.iter().position(|a| a.key == key);
+            if let Some(i) = existing
+                && !inherited[i]
+            {
                 return Err(at(axis_path, format!("`{key}` is already an axis")));
+            }
+            if let Some(i) = existing
+                && (axes[i].zip_group.is_some() || zip_group.is_some())
+            {
+                return Err(at(
+                    axis_path,
+                    format!(
+                        "`{key}` is an axis of the extended grid; a zip group can neither take it over nor be overridden here"
+                    ),
+                ));
             }
             let Value::Sequence(values) = values else {
                 return Err(at(
@@ -185,19 +287,38 @@ impl Grid {
                     "this axis has no values: an empty axis would plan no runs".into(),
                 ));
             }
-            axes.push(Axis {
+            let axis = Axis {
                 key,
                 path,
                 values,
                 origin: Some(axis_path),
+                written_in: written_in.clone(),
                 zip_group,
-            });
+            };
+            match existing {
+                Some(i) => {
+                    axes[i] = axis;
+                    inherited[i] = false;
+                }
+                None => {
+                    axes.push(axis);
+                    inherited.push(false);
+                }
+            }
             Ok(())
         };
         for (key, values) in wire.axes.unwrap_or_default() {
-            add_axis(&mut axes, &key, values, KeyPath::keys(["axes"]), None)?;
+            add_axis(
+                &mut axes,
+                &mut inherited,
+                &key,
+                values,
+                KeyPath::keys(["axes"]),
+                None,
+            )?;
         }
         for (g, group) in wire.zip.into_iter().enumerate() {
+            let g = g + zip_offset;
             let origin = KeyPath::keys(["zip"]).child(Segment::Index(g));
             if group.is_empty() {
                 return Err(at(
@@ -206,7 +327,14 @@ impl Grid {
                 ));
             }
             for (key, values) in group {
-                add_axis(&mut axes, &key, values, origin.clone(), Some(g))?;
+                add_axis(
+                    &mut axes,
+                    &mut inherited,
+                    &key,
+                    values,
+                    origin.clone(),
+                    Some(g),
+                )?;
             }
             let members: Vec<&Axis> = axes.iter().filter(|a| a.zip_group == Some(g)).collect();
             if let Some(other) = members
@@ -226,7 +354,13 @@ impl Grid {
             }
         }
 
-        let mut excludes = Vec::new();
+        // The parent's rules still name its axes; one whose values an axis here replaced with
+        // others can never match, and goes.
+        let mut excludes: Vec<Vec<(usize, Value)>> = parent
+            .as_ref()
+            .map(|p| p.excludes.clone())
+            .unwrap_or_default();
+        excludes.retain(|rule| rule.iter().all(|(a, v)| axes[*a].values.contains(v)));
         for (r, rule) in wire.exclude.into_iter().enumerate() {
             let origin = KeyPath::keys(["exclude"]).child(Segment::Index(r));
             if rule.is_empty() {
@@ -259,7 +393,10 @@ impl Grid {
             excludes.push(conditions);
         }
 
-        let mut includes = Vec::new();
+        let mut includes: Vec<Include> = parent
+            .as_ref()
+            .map(|p| p.includes.clone())
+            .unwrap_or_default();
         for (i, entry) in wire.include.into_iter().enumerate() {
             let origin = KeyPath::keys(["include"]).child(Segment::Index(i));
             if entry.is_empty() {
@@ -272,20 +409,36 @@ impl Grid {
                     .map_err(|why| at(origin.clone().join(&KeyPath::keys([key.as_str()])), why))?;
                 values.push((key, path, value));
             }
-            includes.push(Include { values });
+            includes.push(Include {
+                values,
+                index: i,
+                written_in: written_in.clone(),
+            });
         }
 
+        let own_base = Value::Mapping(wire.base.unwrap_or_default());
+        let mut base = parent
+            .as_ref()
+            .map(|p| p.base.clone())
+            .unwrap_or_else(|| Value::Mapping(Mapping::new()));
+        merge(&mut base, own_base.clone());
+        let description = match (wire.description.is_empty(), &parent) {
+            (true, Some(parent)) => parent.description.clone(),
+            _ => wire.description,
+        };
         Ok(Grid {
             file: file.to_path_buf(),
-            name: wire.name,
-            description: wire.description,
-            base: Value::Mapping(wire.base.unwrap_or_default()),
+            name,
+            description,
+            base,
             axes,
             excludes,
             includes,
-            seeds: wire.seeds,
-            policy: wire.policy,
+            seeds,
+            policy,
             overrides: Vec::new(),
+            own_base,
+            parent,
             source,
             manifests: Arc::default(),
         })
@@ -470,6 +623,10 @@ impl Grid {
                     path,
                     values,
                     origin: None,
+                    written_in: Arc::new(GridSource {
+                        file: PathBuf::from(COMMAND_LINE),
+                        text: String::new(),
+                    }),
                     zip_group: None,
                 };
                 match existing {
@@ -553,8 +710,9 @@ impl Grid {
                 };
                 let rest = KeyPath(run_path.0[axis.path.len()..].to_vec());
                 let in_file = origin.clone().child(Segment::Index(index)).join(&rest);
-                let position = locate(&self.source, &in_file);
-                return SpecError::new(&self.file, position, in_file, message);
+                let written = &axis.written_in;
+                let position = locate(&written.text, &in_file);
+                return SpecError::new(&written.file, position, in_file, message);
             }
         }
         self.base_error_at(run_path, message)
@@ -563,15 +721,17 @@ impl Grid {
     /// Like [`Grid::error_at`], for the runs of `include[index]`.
     pub fn include_error_at(&self, index: usize, run_path: KeyPath, message: String) -> SpecError {
         let keys = leading_keys(&run_path);
-        for (key, path, _) in self.includes[index].values.iter().rev() {
+        let include = &self.includes[index];
+        for (key, path, _) in include.values.iter().rev() {
             if path.len() <= keys.len() && path.iter().zip(&keys).all(|(a, b)| a == b) {
                 let rest = KeyPath(run_path.0[path.len()..].to_vec());
                 let in_file = KeyPath::keys(["include"])
-                    .child(Segment::Index(index))
+                    .child(Segment::Index(include.index))
                     .join(&KeyPath::keys([key.as_str()]))
                     .join(&rest);
-                let position = locate(&self.source, &in_file);
-                return SpecError::new(&self.file, position, in_file, message);
+                let written = &include.written_in;
+                let position = locate(&written.text, &in_file);
+                return SpecError::new(&written.file, position, in_file, message);
             }
         }
         self.base_error_at(run_path, message)
@@ -589,10 +749,36 @@ impl Grid {
                 format!("`{text}`: {message}"),
             );
         }
+        // The innermost file whose own base sets the value; else this one.
+        let mut level = self;
+        while !sets(&level.own_base, &leading_keys(&run_path))
+            && let Some(parent) = &level.parent
+        {
+            level = parent;
+        }
+        if !sets(&level.own_base, &leading_keys(&run_path)) {
+            level = self;
+        }
         let in_file = KeyPath::keys(["base"]).join(&run_path);
-        let position = locate(&self.source, &in_file);
-        SpecError::new(&self.file, position, in_file, message)
+        let position = locate(&level.source, &in_file);
+        SpecError::new(&level.file, position, in_file, message)
     }
+}
+
+/// True if `base` (a grid's own `base:`) holds a value at `keys` or at a prefix of them that is
+/// not a mapping (which then set everything under it).
+fn sets(base: &Value, keys: &[&str]) -> bool {
+    let mut node = base;
+    for key in keys {
+        match node.get(*key) {
+            Some(child) => node = child,
+            None => return false,
+        }
+        if !node.is_mapping() {
+            return true;
+        }
+    }
+    !keys.is_empty()
 }
 
 /// The keys at the start of a path, up to its first list index.
