@@ -87,55 +87,70 @@ fn draw_line<'a, DB: DrawingBackend + 'a>(
     Ok(())
 }
 
-/// Empirical CDFs, one panel per metric (values sorted ascending): step lines, x = the metric,
-/// y = the fraction of test sequences with an error at most x. The legend is in the last panel.
-pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, String> {
+/// A white SVG with `count` panels of `panel_width` × `height` pixels side by side under
+/// `title`; `draw(p, area)` fills panel `p`.
+fn panels_svg(
+    title: &str,
+    panel_width: u32,
+    height: u32,
+    count: usize,
+    mut draw: impl FnMut(usize, &DrawingArea<SVGBackend, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<String, String> {
     register_fonts();
     let mut svg = String::new();
     {
-        let width = 420 * panels.len().max(1) as u32;
-        let root = SVGBackend::with_string(&mut svg, (width, 400)).into_drawing_area();
+        let width = panel_width * count.max(1) as u32;
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let root = root
             .titled(title, ("sans-serif", 20))
             .map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((1, panels.len().max(1)));
-        for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
-            let x_max = panel
-                .series
-                .iter()
-                .flat_map(|(_, v)| v.iter().copied())
-                .filter(|x| x.is_finite())
-                .fold(0.0_f64, f64::max)
-                .max(1e-6)
-                * 1.05;
-            let mut chart = ChartBuilder::on(area)
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(50)
-                .build_cartesian_2d(0.0..x_max, 0.0..1.0)
-                .map_err(|e| e.to_string())?;
-            style_mesh(&mut chart, &panel.label, "fraction of sequences")?;
-            for (i, (name, values)) in panel.series.iter().enumerate() {
-                let color = PALETTE[i % PALETTE.len()];
-                let n = values.len() as f64;
-                let mut points = vec![(0.0, 0.0)];
-                for (k, &x) in values.iter().enumerate().filter(|(_, x)| x.is_finite()) {
-                    points.push((x, k as f64 / n));
-                    points.push((x, (k + 1) as f64 / n));
-                }
-                if let Some(&(last_x, _)) = points.last() {
-                    points.push((x_max.max(last_x), 1.0));
-                }
-                draw_line(&mut chart, points, color, name, p + 1 == panels.len())?;
-            }
-            if p + 1 == panels.len() {
-                legend(&mut chart, SeriesLabelPosition::LowerRight)?;
-            }
+        for (p, area) in root.split_evenly((1, count.max(1))).iter().enumerate() {
+            draw(p, area)?;
         }
         root.present().map_err(|e| e.to_string())?;
     }
     Ok(svg)
+}
+
+/// Empirical CDFs, one panel per metric (values sorted ascending): step lines, x = the metric,
+/// y = the fraction of test sequences with an error at most x. The legend is in the last panel.
+pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, String> {
+    panels_svg(title, 420, 400, panels.len(), |p, area| {
+        let panel = &panels[p];
+        let x_max = panel
+            .series
+            .iter()
+            .flat_map(|(_, v)| v.iter().copied())
+            .filter(|x| x.is_finite())
+            .fold(0.0_f64, f64::max)
+            .max(1e-6)
+            * 1.05;
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x_max, 0.0..1.0)
+            .map_err(|e| e.to_string())?;
+        style_mesh(&mut chart, &panel.label, "fraction of sequences")?;
+        for (i, (name, values)) in panel.series.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let n = values.len() as f64;
+            let mut points = vec![(0.0, 0.0)];
+            for (k, &x) in values.iter().enumerate().filter(|(_, x)| x.is_finite()) {
+                points.push((x, k as f64 / n));
+                points.push((x, (k + 1) as f64 / n));
+            }
+            if let Some(&(last_x, _)) = points.last() {
+                points.push((x_max.max(last_x), 1.0));
+            }
+            draw_line(&mut chart, points, color, name, p + 1 == panels.len())?;
+        }
+        if p + 1 == panels.len() {
+            legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        }
+        Ok(())
+    })
 }
 
 /// Horizontal bars of a mean per method with a ±std whisker (where there is one), one panel per
@@ -243,55 +258,44 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
 /// Learning curves: one panel per quantity (e.g. training and validation loss), loss against
 /// epoch, one line per method.
 pub fn curve_panels_svg(title: &str, panels: &[Panel<Vec<(f64, f64)>>]) -> Result<String, String> {
-    register_fonts();
-    let mut svg = String::new();
-    {
-        let width = 520 * panels.len().max(1) as u32;
-        let root = SVGBackend::with_string(&mut svg, (width, 400)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 20))
-            .map_err(|e| e.to_string())?;
-        let areas = root.split_evenly((1, panels.len().max(1)));
-        for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
-            let points = || {
-                panel
-                    .series
-                    .iter()
-                    .flat_map(|(_, v)| v.iter().copied())
-                    .filter(|(x, y)| x.is_finite() && y.is_finite())
-            };
-            let x_max = points().map(|(x, _)| x).fold(1.0_f64, f64::max);
-            let (mut y0, mut y1) = points().fold((f64::MAX, f64::MIN), |(lo, hi), (_, y)| {
-                (lo.min(y), hi.max(y))
-            });
-            if y0 > y1 {
-                (y0, y1) = (0.0, 1.0);
-            }
-            let pad = 0.05 * (y1 - y0).max(1e-9);
-            let mut chart = ChartBuilder::on(area)
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(60)
-                .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))
-                .map_err(|e| e.to_string())?;
-            style_mesh(&mut chart, "epoch", &panel.label)?;
-            for (i, (name, values)) in panel.series.iter().enumerate() {
-                let color = PALETTE[i % PALETTE.len()];
-                let line: Vec<(f64, f64)> = values
-                    .iter()
-                    .copied()
-                    .filter(|(x, y)| x.is_finite() && y.is_finite())
-                    .collect();
-                draw_line(&mut chart, line, color, name, p + 1 == panels.len())?;
-            }
-            if p + 1 == panels.len() {
-                legend(&mut chart, SeriesLabelPosition::UpperRight)?;
-            }
+    panels_svg(title, 520, 400, panels.len(), |p, area| {
+        let panel = &panels[p];
+        let points = || {
+            panel
+                .series
+                .iter()
+                .flat_map(|(_, v)| v.iter().copied())
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+        };
+        let x_max = points().map(|(x, _)| x).fold(1.0_f64, f64::max);
+        let (mut y0, mut y1) = points().fold((f64::MAX, f64::MIN), |(lo, hi), (_, y)| {
+            (lo.min(y), hi.max(y))
+        });
+        if y0 > y1 {
+            (y0, y1) = (0.0, 1.0);
         }
-        root.present().map_err(|e| e.to_string())?;
-    }
-    Ok(svg)
+        let pad = 0.05 * (y1 - y0).max(1e-9);
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))
+            .map_err(|e| e.to_string())?;
+        style_mesh(&mut chart, "epoch", &panel.label)?;
+        for (i, (name, values)) in panel.series.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let line: Vec<(f64, f64)> = values
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            draw_line(&mut chart, line, color, name, p + 1 == panels.len())?;
+        }
+        if p + 1 == panels.len() {
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        Ok(())
+    })
 }
 
 /// Ground-truth and predicted 2-D trajectories of one sequence, on equal axes (a metre is as
