@@ -376,10 +376,7 @@ fn dataset_views(records: &[RunRecord]) -> Vec<DatasetView> {
 
 /// The paper's name of a dataset label, where the dataset is one of the paper's.
 fn paper_dataset(dataset: &str) -> Option<&'static str> {
-    paper::TABLE_1
-        .iter()
-        .map(|r| r.dataset)
-        .find(|name| *name == dataset)
+    paper::table_1_row(dataset).map(|row| row.dataset)
 }
 
 fn pct(value: f64) -> String {
@@ -574,10 +571,7 @@ fn comparisons(
         });
         let key = |method: &str| (dataset.to_string(), group.to_string(), method.to_string());
         let reference = &errors[&key(&rows[0].method)];
-        let compared: Vec<(String, stats::Comparison)> = rows[1..]
-            .iter()
-            .take(MAX_COMPARED)
-            .collect::<Vec<_>>()
+        let compared: Vec<(String, stats::Comparison)> = rows[1..rows.len().min(MAX_COMPARED + 1)]
             .par_iter()
             .map(|row| {
                 let label = format!("{dataset}|{group}|{}|{}", rows[0].method, row.method);
