@@ -45,8 +45,8 @@ fn improvement_arithmetic_reproduces_the_papers_ate_rows_and_mean_rows() {
                 .find(|i| {
                     i.dataset == row.dataset
                         && i.group == row.group
-                        && i.ours_model == "ctin"
-                        && i.baseline_model == *baseline
+                        && i.pair.ours_model == "ctin"
+                        && i.pair.baseline_model == *baseline
                 })
                 .expect("a CTIN × RoNIN pair per dataset and group");
             let printed = row.improvement_pct[k];
@@ -67,7 +67,7 @@ fn improvement_arithmetic_reproduces_the_papers_ate_rows_and_mean_rows() {
         .map(|b| {
             computed
                 .iter()
-                .find(|i| i.dataset == "ridi" && i.group == "seen" && i.baseline_model == *b)
+                .find(|i| i.dataset == "ridi" && i.group == "seen" && i.pair.baseline_model == *b)
                 .unwrap()
                 .pct[0]
         })
@@ -83,7 +83,7 @@ fn improvement_arithmetic_reproduces_the_papers_ate_rows_and_mean_rows() {
         for (k, baseline) in paper::RONIN_VARIANTS.iter().enumerate() {
             let mean = means
                 .iter()
-                .find(|m| m.group == group && m.ours == "ctin" && m.baseline == *baseline)
+                .find(|m| m.group == group && m.pair.ours == "ctin" && m.pair.baseline == *baseline)
                 .unwrap();
             assert_eq!(mean.datasets, if group == "seen" { 5 } else { 4 });
             assert!(
@@ -139,10 +139,19 @@ pub fn paper_like_report(dir: &Path) -> PathBuf {
         "name: ronin\nformat: ronin\nroot: ronin\nrate_hz: 200\n\
          orientation: { train: ground_truth, test: device }\ntrain_step: 10\n",
     );
-    let grid = write(dir, "paperlike.yaml", PAPER_LIKE_GRID);
-    let run = ctin_exp(dir, &["run", grid.to_str().unwrap(), "--executor", "mock"]);
-    assert!(run.status.success(), "{}", stderr(&run));
+    mock_sweep(dir, "paperlike.yaml", PAPER_LIKE_GRID, "results/paperlike");
     dir.join("reports/paperlike")
+}
+
+/// Writes `text` to `dir/file` and sweeps it with the mock executor into `results`.
+fn mock_sweep(dir: &Path, file: &str, text: &str, results: &str) {
+    let grid = write(dir, file, text);
+    let grid = grid.to_str().unwrap();
+    let run = ctin_exp(
+        dir,
+        &["run", grid, "--executor", "mock", "--results", results],
+    );
+    assert!(run.status.success(), "{}", stderr(&run));
 }
 
 const SMALL_DATA: &str = "\
@@ -370,13 +379,9 @@ fn reports_are_byte_identical_file_by_file_and_list_missing_runs() {
     );
 
     // A run without a result (not finished yet) is named, and the rest is still reported.
-    let runs = dir.path().join("results/paperlike/runs");
-    let mut ids: Vec<String> = std::fs::read_dir(&runs)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    ids.sort();
-    std::fs::remove_file(runs.join(&ids[0]).join("result.json")).unwrap();
+    let store = ctin_exp::store::ResultsDir::new(dir.path().join("results/paperlike"));
+    let ids = crate::sweep::planned_ids(&store);
+    std::fs::remove_file(store.result_path(&ids[0])).unwrap();
     let partial = ctin_exp(
         dir.path(),
         &["report", "results/paperlike", "--out", "partial"],
@@ -422,23 +427,12 @@ fn templates_in_the_templates_folder_override_the_built_in_ones() {
 #[test]
 fn compare_reports_deltas_and_exits_6_on_a_regression() {
     let dir = tempfile::tempdir().unwrap();
-    let base_grid = write(
+    mock_sweep(
         dir.path(),
         "base.yaml",
         "name: nightly\naxes:\n  model.name: [r_tcn, ctin]\nseeds: [1, 2, 3]\n",
+        "base",
     );
-    let run = ctin_exp(
-        dir.path(),
-        &[
-            "run",
-            base_grid.to_str().unwrap(),
-            "--executor",
-            "mock",
-            "--results",
-            "base",
-        ],
-    );
-    assert!(run.status.success(), "{}", stderr(&run));
 
     // The same results against themselves: nothing changed, exit 0.
     let same = ctin_exp(dir.path(), &["compare", "base", "base", "--out", "same"]);
@@ -452,23 +446,12 @@ fn compare_reports_deltas_and_exits_6_on_a_regression() {
 
     // Tonight: another learning rate (new RunIds, the same run labels, other fabricated
     // numbers) and one seed fewer, so a run evaluated last night has no result.
-    let new_grid = write(
+    mock_sweep(
         dir.path(),
         "new.yaml",
         "name: nightly\nbase:\n  train: { lr: 0.001 }\naxes:\n  model.name: [r_tcn, ctin]\nseeds: [1, 2]\n",
+        "new",
     );
-    let run = ctin_exp(
-        dir.path(),
-        &[
-            "run",
-            new_grid.to_str().unwrap(),
-            "--executor",
-            "mock",
-            "--results",
-            "new",
-        ],
-    );
-    assert!(run.status.success(), "{}", stderr(&run));
     let changed = ctin_exp(dir.path(), &["compare", "base", "new", "--out", "cmp"]);
     assert_eq!(changed.status.code(), Some(6), "{}", stderr(&changed));
     assert!(

@@ -103,13 +103,7 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
         std::thread::sleep(Duration::from_millis(20));
     }
     let store = ResultsDir::new(&results);
-    let ids: Vec<_> = store
-        .read_plan()
-        .unwrap()
-        .runs
-        .into_iter()
-        .map(|r| r.id)
-        .collect();
+    let ids = crate::sweep::planned_ids(&store);
     // Kill -9 one task's run-one once it has a checkpoint, and the driver with it.
     let victim = loop {
         assert!(Instant::now() < deadline, "no run reached a checkpoint");
@@ -190,13 +184,7 @@ fn slurm_detach_returns_at_once_and_a_stopped_driver_cancels_its_job() {
         .spawn()
         .unwrap();
     let store = ResultsDir::new(&results);
-    let ids: Vec<_> = store
-        .read_plan()
-        .unwrap()
-        .runs
-        .into_iter()
-        .map(|r| r.id)
-        .collect();
+    let ids = crate::sweep::planned_ids(&store);
     let deadline = Instant::now() + Duration::from_secs(300);
     while !ids.iter().any(|id| store.checkpoint_path(id).exists()) {
         assert!(Instant::now() < deadline, "no run reached a checkpoint");

@@ -54,6 +54,17 @@ pub fn kill(signal: &str, pid: u32) {
     assert!(status.success(), "kill {signal} {pid}");
 }
 
+/// The RunIds of a results directory's plan, in plan order.
+pub fn planned_ids(store: &ResultsDir) -> Vec<ctin_exp::plan::RunId> {
+    store
+        .read_plan()
+        .unwrap()
+        .runs
+        .into_iter()
+        .map(|r| r.id)
+        .collect()
+}
+
 /// Every file of a report folder, by name.
 pub fn report_files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(dir)
@@ -122,13 +133,7 @@ fn chaos_kill_runs_and_the_driver_then_restart_gives_the_uninterrupted_report() 
         results.join("plan.json").exists()
     });
     let store = ResultsDir::new(&results);
-    let ids: Vec<_> = store
-        .read_plan()
-        .unwrap()
-        .runs
-        .into_iter()
-        .map(|r| r.id)
-        .collect();
+    let ids = planned_ids(&store);
 
     // 1. kill -9 one run's process once it has a checkpoint: the driver retries it, and the
     //    retry resumes from the checkpoint.

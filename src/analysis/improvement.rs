@@ -16,17 +16,31 @@ pub fn improvement_pct(baseline: f64, ours: f64) -> f64 {
     (baseline - ours) / baseline * 100.0
 }
 
-/// One CTIN method against one RoNIN method on one dataset's test group.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Improvement {
-    pub dataset: String,
-    pub group: String,
+/// A CTIN method and the RoNIN method it is compared with.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Pair {
     /// The CTIN method's label, and its model.
     pub ours: String,
     pub ours_model: String,
     /// The RoNIN method's label, and its model.
     pub baseline: String,
     pub baseline_model: String,
+}
+
+impl Pair {
+    /// The RoNIN model the paper compares with, where this is one of the paper's own pairs
+    /// (CTIN itself, not its convolution ablation).
+    pub fn paper_baseline(&self) -> Option<&str> {
+        (self.ours_model == "ctin").then_some(self.baseline_model.as_str())
+    }
+}
+
+/// One CTIN method against one RoNIN method on one dataset's test group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Improvement {
+    pub dataset: String,
+    pub group: String,
+    pub pair: Pair,
     /// Per trajectory error (ATE, T-RTE, D-RTE), from the means over seeds.
     pub pct: [f64; TRAJECTORY_ERRORS],
 }
@@ -63,10 +77,12 @@ pub fn improvements(rows: &[SummaryRow]) -> Vec<Improvement> {
             out.push(Improvement {
                 dataset: ours.dataset.clone(),
                 group: ours.group.clone(),
-                ours: ours.method.clone(),
-                ours_model: ours.model.clone(),
-                baseline: baseline.method.clone(),
-                baseline_model: baseline.model.clone(),
+                pair: Pair {
+                    ours: ours.method.clone(),
+                    ours_model: ours.model.clone(),
+                    baseline: baseline.method.clone(),
+                    baseline_model: baseline.model.clone(),
+                },
                 pct: std::array::from_fn(|m| {
                     improvement_pct(baseline.metrics[m].0, ours.metrics[m].0)
                 }),
@@ -80,10 +96,7 @@ pub fn improvements(rows: &[SummaryRow]) -> Vec<Improvement> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct MeanImprovement {
     pub group: String,
-    pub ours: String,
-    pub ours_model: String,
-    pub baseline: String,
-    pub baseline_model: String,
+    pub pair: Pair,
     /// Plain mean of the per-dataset percentages (the paper's rule).
     pub pct: [f64; TRAJECTORY_ERRORS],
     pub datasets: usize,
@@ -92,21 +105,18 @@ pub struct MeanImprovement {
 /// Mean rows: the per-dataset percentages of each pair and group averaged (not recomputed from
 /// pooled errors), sorted by group, then pair.
 pub fn mean_improvements(improvements: &[Improvement]) -> Vec<MeanImprovement> {
-    let mut pairs: BTreeMap<(&str, &str, &str), Vec<&Improvement>> = BTreeMap::new();
+    let mut pairs: BTreeMap<(&str, &Pair), Vec<&Improvement>> = BTreeMap::new();
     for i in improvements {
         pairs
-            .entry((i.group.as_str(), i.ours.as_str(), i.baseline.as_str()))
+            .entry((i.group.as_str(), &i.pair))
             .or_default()
             .push(i);
     }
     pairs
         .into_iter()
-        .map(|((group, ours, baseline), items)| MeanImprovement {
+        .map(|((group, pair), items)| MeanImprovement {
             group: group.to_string(),
-            ours: ours.to_string(),
-            ours_model: items[0].ours_model.clone(),
-            baseline: baseline.to_string(),
-            baseline_model: items[0].baseline_model.clone(),
+            pair: pair.clone(),
             pct: std::array::from_fn(|m| {
                 items.iter().map(|i| i.pct[m]).sum::<f64>() / items.len() as f64
             }),

@@ -3,7 +3,7 @@
 //! nor a second decoding.
 
 use super::{DatasetSplits, Sequence, TestGroup};
-use crate::spec::{DatasetFormat, DatasetSpec, OrientationSource};
+use crate::spec::{DatasetFormat, DatasetSpec, OrientationSource, RunSpec};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 
@@ -40,12 +40,9 @@ impl DatasetSummary {
             + self.test_unseen_sequences
     }
 
-    /// The summary of `splits`, loaded as `spec` describes.
-    pub fn of_splits(
-        spec: &DatasetSpec,
-        splits: &DatasetSplits,
-        orientation: (OrientationSource, OrientationSource),
-    ) -> DatasetSummary {
+    /// The summary of the splits a run loaded as `run` describes.
+    pub fn of_splits(run: &RunSpec, splits: &DatasetSplits) -> DatasetSummary {
+        let spec = &run.dataset;
         let all: Vec<&Sequence> = splits
             .train
             .iter()
@@ -80,8 +77,8 @@ impl DatasetSummary {
                 .into_iter()
                 .collect(),
             ground_truth: ground_truth_source(spec.format).to_string(),
-            orientation_train: orientation.0,
-            orientation_test: orientation.1,
+            orientation_train: run.preprocess.orientation_train,
+            orientation_test: run.preprocess.orientation_test,
         }
     }
 }

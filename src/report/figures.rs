@@ -106,15 +106,24 @@ pub fn figures(
                     .collect::<BTreeSet<_>>()
                     == main_set
             };
-            let what = format!("{dataset}, {group} test subjects");
-            main.extend(accuracy_figures(
-                table,
-                dataset,
-                group,
-                &shown,
-                &what,
-                &format!("{slug}_{group}"),
-            )?);
+            // Each error's values per method, read from the table once for all three sets.
+            let errors: Vec<BTreeMap<String, Vec<f64>>> = METRICS[..TRAJECTORY_ERRORS]
+                .iter()
+                .map(|(column, _)| {
+                    Ok(analysis::metric_by_method(table, dataset, group, column)?
+                        .into_iter()
+                        .collect())
+                })
+                .collect::<Result<_, ReportError>>()?;
+            let draw = |what: &str, stem: &str, shown: &[(&SummaryRow, String)]| {
+                accuracy_figures(
+                    &errors,
+                    shown,
+                    &format!("{what}{dataset}, {group} test subjects"),
+                    &format!("{slug}_{stem}{group}"),
+                )
+            };
+            main.extend(draw("", "", &shown)?);
 
             let ablation: Vec<(&SummaryRow, String)> = ranked
                 .iter()
@@ -127,15 +136,7 @@ pub fn figures(
                 .collect();
             let models: BTreeSet<&str> = ablation.iter().map(|(r, _)| r.model.as_str()).collect();
             if models.len() >= 2 && !repeats(&ablation) {
-                let what = format!("attention ablation, {dataset}, {group} test subjects");
-                attention.extend(accuracy_figures(
-                    table,
-                    dataset,
-                    group,
-                    &ablation,
-                    &what,
-                    &format!("{slug}_attention_{group}"),
-                )?);
+                attention.extend(draw("attention ablation, ", "attention_", &ablation)?);
             }
 
             let ctin: Vec<(&SummaryRow, String)> = ranked
@@ -149,15 +150,7 @@ pub fn figures(
                 .filter_map(|(r, _)| methods.get(&r.method).map(|m| m.loss.as_str()))
                 .collect();
             if loss_names.len() >= 2 && !repeats(&ctin) {
-                let what = format!("loss ablation (CTIN), {dataset}, {group} test subjects");
-                losses.extend(accuracy_figures(
-                    table,
-                    dataset,
-                    group,
-                    &ctin,
-                    &what,
-                    &format!("{slug}_losses_{group}"),
-                )?);
+                losses.extend(draw("loss ablation (CTIN), ", "losses_", &ctin)?);
             }
         }
         sections.push(FigureSection {
@@ -262,20 +255,15 @@ fn figure_error(title: &str) -> impl Fn(String) -> ReportError + '_ {
 }
 
 /// The CDF panels and the bar panels of `shown` (summary row, name in the figure).
+/// `errors[m]`: trajectory error `m`'s sorted values per method over the group's sequences.
 fn accuracy_figures(
-    table: &DataFrame,
-    dataset: &str,
-    group: &str,
+    errors: &[BTreeMap<String, Vec<f64>>],
     shown: &[(&SummaryRow, String)],
     what: &str,
     stem: &str,
 ) -> Result<Vec<Figure>, ReportError> {
     let mut panels = Vec::new();
-    for (column, heading) in &METRICS[..TRAJECTORY_ERRORS] {
-        let values: BTreeMap<String, Vec<f64>> =
-            analysis::metric_by_method(table, dataset, group, column)?
-                .into_iter()
-                .collect();
+    for ((_, heading), values) in METRICS[..TRAJECTORY_ERRORS].iter().zip(errors) {
         panels.push(Panel {
             label: heading.to_string(),
             series: shown

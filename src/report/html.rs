@@ -8,7 +8,7 @@
 
 use super::figures::{self, FigureSection};
 use super::templates;
-use crate::analysis::improvement::{self, Improvement, MeanImprovement};
+use crate::analysis::improvement::{self, Improvement, MeanImprovement, Pair};
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS, paper, stats};
 use crate::plan::Plan;
 use crate::store::atomic::write_atomic;
@@ -443,34 +443,25 @@ fn accuracy_views(summary: &[SummaryRow], improvements: &[Improvement]) -> Vec<A
                 .iter()
                 .filter(|i| i.dataset == dataset)
                 .collect();
-            let pairs: BTreeSet<(&str, &str)> = mine
-                .iter()
-                .map(|i| (i.ours.as_str(), i.baseline.as_str()))
-                .collect();
+            let pairs: BTreeSet<&Pair> = mine.iter().map(|i| &i.pair).collect();
             let improvement_groups: Vec<String> = groups.iter().map(|g| g.to_string()).collect();
             let improvements = pairs
                 .into_iter()
-                .map(|(ours, baseline)| ImprovementView {
-                    ours: ours.into(),
-                    baseline: baseline.into(),
+                .map(|pair| ImprovementView {
+                    ours: pair.ours.clone(),
+                    baseline: pair.baseline.clone(),
                     groups: groups
                         .iter()
                         .map(|group| {
-                            let found = mine.iter().find(|i| {
-                                i.ours == ours && i.baseline == baseline && i.group == *group
-                            });
+                            let found = mine.iter().find(|i| &i.pair == pair && i.group == *group);
                             let paper_pct = |m: usize| {
-                                let i = found?;
-                                (i.ours_model == "ctin")
-                                    .then(|| {
-                                        paper::table_2_improvement(
-                                            paper_name?,
-                                            group,
-                                            m,
-                                            &i.baseline_model,
-                                        )
-                                    })
-                                    .flatten()
+                                found?;
+                                paper::table_2_improvement(
+                                    paper_name?,
+                                    group,
+                                    m,
+                                    pair.paper_baseline()?,
+                                )
                             };
                             ImprovementCells {
                                 ours: (0..TRAJECTORY_ERRORS)
@@ -516,15 +507,16 @@ fn paper_mean_improvement(group: &str, baseline: &str, metric: usize) -> Option<
 fn mean_improvement_view(mean: &MeanImprovement) -> MeanImprovementView {
     MeanImprovementView {
         group: mean.group.clone(),
-        ours: mean.ours.clone(),
-        baseline: mean.baseline.clone(),
+        ours: mean.pair.ours.clone(),
+        baseline: mean.pair.baseline.clone(),
         datasets: mean.datasets,
         ours_pct: mean.pct.iter().map(|&p| pct(p)).collect(),
         paper_pct: (0..TRAJECTORY_ERRORS)
             .map(|m| {
-                let paper = (mean.ours_model == "ctin")
-                    .then(|| paper_mean_improvement(&mean.group, &mean.baseline_model, m))
-                    .flatten();
+                let paper = mean
+                    .pair
+                    .paper_baseline()
+                    .and_then(|baseline| paper_mean_improvement(&mean.group, baseline, m));
                 pct(paper.unwrap_or(f64::NAN))
             })
             .collect(),

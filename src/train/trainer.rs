@@ -105,13 +105,9 @@ pub fn split_data(spec: &RunSpec, cache: &DatasetCache) -> Result<DatasetSplits,
 
 pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData, String> {
     let splits = split_data(spec, cache)?;
-    let p = &spec.preprocess;
-    let summary = DatasetSummary::of_splits(
-        &spec.dataset,
-        &splits,
-        (p.orientation_train, p.orientation_test),
-    );
+    let summary = DatasetSummary::of_splits(spec, &splits);
     let DatasetSplits { train, val, test } = splits;
+    let p = &spec.preprocess;
     // Every sequence must hold at least one window: evaluation covers a test sequence with
     // windows, and a shorter one would have no prediction at all.
     if let Some(short) = train
@@ -388,12 +384,7 @@ fn train_and_evaluate(
     let spec = &run.spec;
     if !spec.model.name.is_network() {
         let splits = split_data(spec, cache)?;
-        let p = &spec.preprocess;
-        let summary = DatasetSummary::of_splits(
-            &spec.dataset,
-            &splits,
-            (p.orientation_train, p.orientation_test),
-        );
+        let summary = DatasetSummary::of_splits(spec, &splits);
         let outcome = crate::baselines::run(spec, &splits)?;
         write_trajectories(run, context, outcome.trajectories)?;
         return Ok(Outcome::ended(RunRecord {
