@@ -116,7 +116,13 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             overrides,
             locations,
             json,
-        } => plan_grid(&grid, &overrides, &locations, json),
+            jobs,
+            no_estimate,
+            cache,
+        } => {
+            let estimate = (!no_estimate).then_some(&cache);
+            plan_grid(&grid, &overrides, &locations, json, jobs, estimate)
+        }
         Command::Report {
             results,
             out,
@@ -698,18 +704,53 @@ fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), App
     Ok(())
 }
 
+/// `estimate`: where datasets and measured throughputs are cached, or `None` to list only.
 fn plan_grid(
     grid_file: &Path,
     grid_overrides: &[String],
     locations: &Locations,
     json: bool,
+    jobs: Option<usize>,
+    estimate: Option<&CacheOptions>,
 ) -> Result<(), AppError> {
-    let plan = load_plan(grid_file, grid_overrides)?;
+    if jobs == Some(0) {
+        return Err(AppError::Usage("--jobs must be at least 1".into()));
+    }
+    let mut grid = Grid::load(grid_file)?;
+    grid.apply_overrides(grid_overrides)?;
+    let (plan, missing) = plan::expand_listing_missing(&grid)?;
     let results = locations
         .results
         .clone()
         .unwrap_or_else(|| default_results_dir(&plan.grid_name));
     let store = ResultsDir::new(&results);
+    let mut states = Vec::with_capacity(plan.runs.len());
+    for run in &plan.runs {
+        states.push(store.state(&run.id)?);
+    }
+    let to_do: Vec<bool> = plan
+        .runs
+        .iter()
+        .zip(&states)
+        .map(|(run, state)| !matches!(state, RunState::Done(_)) && !run.data_missing())
+        .collect();
+    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let cores = match jobs {
+        Some(jobs) => jobs * threads,
+        None => plan
+            .policy
+            .cores
+            .unwrap_or_else(crate::sched::machine_cores),
+    };
+    let estimated = estimate.map(|cache| {
+        let mut throughputs = plan::estimate::ThroughputStore::open(
+            cache.folder().map(|folder| folder.join("throughput.json")),
+        );
+        let datasets = DatasetCache::new(cache.folder());
+        let estimated = plan::estimate::estimate(&plan, &to_do, cores, &mut throughputs, &datasets);
+        (estimated, throughputs)
+    });
+
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
@@ -720,9 +761,9 @@ fn plan_grid(
         results.display()
     )?;
     let mut done = 0;
-    for run in &plan.runs {
-        let state = store.state(&run.id)?;
-        let state_text = match &state {
+    for (index, (run, state)) in plan.runs.iter().zip(&states).enumerate() {
+        let state_text = match state {
+            _ if run.data_missing() => "no dataset".to_string(),
             RunState::Pending => "to run".to_string(),
             RunState::Running => "running elsewhere".to_string(),
             RunState::Done(status) => {
@@ -730,7 +771,18 @@ fn plan_grid(
                 format!("done ({})", status.name())
             }
         };
-        writeln!(out, "  {}  {:<18} {}", run.id, state_text, run.label)?;
+        let id = if run.data_missing() {
+            "-".repeat(16)
+        } else {
+            run.id.to_string()
+        };
+        let time = match estimated.as_ref().map(|(e, _)| &e.runs[index]) {
+            Some(plan::estimate::RunEstimate::Seconds(s)) => {
+                format!("~{}", plan::estimate::human_duration(*s))
+            }
+            _ => String::new(),
+        };
+        writeln!(out, "  {id}  {state_text:<18} {time:>12}  {}", run.label)?;
         if json {
             writeln!(out, "{}", plan::canonical_json(&run.spec))?;
         }
@@ -740,6 +792,86 @@ fn plan_grid(
         "{done} of {} runs already have a result",
         plan.runs.len()
     )?;
+    if !missing.is_empty() {
+        writeln!(
+            out,
+            "missing datasets (`ctin-exp run` refuses this grid until they are there):"
+        )?;
+        for error in &missing {
+            writeln!(out, "  {error}")?;
+        }
+        writeln!(
+            out,
+            "  give a dataset's folder with roots.MANIFEST=PATH (e.g. roots.ridi=/data/RIDI), \
+             dataset.root=PATH, or link it at the manifest's root"
+        )?;
+    }
+    if let Some((estimated, throughputs)) = &estimated {
+        write_estimate(&mut out, estimated, throughputs, threads)?;
+        if let Err(why) = throughputs.save() {
+            eprintln!("warning: the measured throughputs were not kept: {why}");
+        }
+    }
+    Ok(())
+}
+
+/// The estimate's summary lines under the plan's list.
+fn write_estimate(
+    out: &mut impl Write,
+    estimated: &plan::estimate::PlanEstimate,
+    throughputs: &plan::estimate::ThroughputStore,
+    threads: usize,
+) -> Result<(), AppError> {
+    use plan::estimate::{RunEstimate, human_duration};
+    let counted = estimated
+        .runs
+        .iter()
+        .filter(|r| matches!(r, RunEstimate::Seconds(_)))
+        .count();
+    writeln!(
+        out,
+        "estimate: {counted} run(s) to do, {} at a time ({} thread(s) per run): about {} wall \
+         time ({} of run time) if every run trains all its epochs; early stopping usually ends \
+         them sooner. Not counted: decoding a dataset the first time, and the non-learned \
+         baselines (seconds each).",
+        estimated.slots,
+        threads,
+        human_duration(estimated.wall_s),
+        human_duration(estimated.run_s)
+    )?;
+    for (index, run) in estimated.runs.iter().enumerate() {
+        if let RunEstimate::Unknown(why) = run {
+            writeln!(out, "  no estimate for run {}: {why}", index + 1)?;
+        }
+    }
+    if !estimated.throughputs.is_empty() {
+        let kept = match throughputs.file() {
+            Some(file) => format!("kept in {}", file.display()),
+            None => "not kept: --no-cache".to_string(),
+        };
+        writeln!(out, "throughput measured on this machine ({kept}):")?;
+        for (run, speed) in &estimated.throughputs {
+            let spec = &run.spec;
+            let when = if throughputs.measured_now(spec) {
+                "measured now"
+            } else {
+                "measured earlier"
+            };
+            writeln!(
+                out,
+                "  {} ({} widths, loss {}, batch {} × {} samples, {} thread(s)): {:.0} windows/s \
+                 training, {:.0} windows/s inference ({when})",
+                spec.model.name.display_name(),
+                spec.model.preset.name(),
+                spec.loss.name(),
+                spec.train.batch_size,
+                spec.preprocess.window,
+                spec.threads,
+                speed.train_windows_per_s,
+                speed.inference_windows_per_s,
+            )?;
+        }
+    }
     Ok(())
 }
 

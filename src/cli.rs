@@ -71,8 +71,13 @@ pub enum Command {
         #[command(flatten)]
         cache: CacheOptions,
     },
-    /// Dry run: list every run with its id and whether a result exists. Writes nothing.
-    #[command(after_help = "Example:\n  ctin-exp plan experiments/quick.yaml")]
+    /// Dry run: list every run with its id, whether a result exists, and an estimated wall time
+    /// from throughput measured on this machine (a few training steps per network set-up, kept
+    /// in the cache folder as throughput.json). Writes no results. Datasets that are missing are
+    /// listed (with the path looked for); `run` refuses such a grid.
+    #[command(
+        after_help = "Examples:\n  ctin-exp plan experiments/quick.yaml\n  ctin-exp plan experiments/table2.yaml roots.ridi=/data/RIDI --no-estimate"
+    )]
     Plan {
         grid: PathBuf,
         /// Overrides, as for `run` (`key=value`, `key=a,b`, `seeds=1,2`).
@@ -82,6 +87,14 @@ pub enum Command {
         /// Also print each run's resolved spec as JSON.
         #[arg(long)]
         json: bool,
+        /// Runs at once for the estimate, as for `run` (default: CPU cores / threads per run).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// List the runs only: no dataset is read and no throughput measured.
+        #[arg(long)]
+        no_estimate: bool,
+        #[command(flatten)]
+        cache: CacheOptions,
     },
     /// Render the HTML report of a results directory.
     #[command(after_help = "Example:\n  ctin-exp report results/quick --out reports/quick")]

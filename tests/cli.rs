@@ -73,7 +73,7 @@ fn plan_lists_runs_and_what_is_done() {
     let dir = tempfile::tempdir().unwrap();
     let grid = write(dir.path(), "g.yaml", MOCK_GRID);
     let grid = grid.to_str().unwrap();
-    let plan = ctin_exp(dir.path(), &["plan", grid]);
+    let plan = ctin_exp(dir.path(), &["plan", grid, "--no-estimate"]);
     assert!(plan.status.success(), "{}", stderr(&plan));
     let text = stdout(&plan);
     assert_eq!(text.matches("to run").count(), 4, "{text}");
@@ -84,7 +84,7 @@ fn plan_lists_runs_and_what_is_done() {
             .status
             .success()
     );
-    let text = stdout(&ctin_exp(dir.path(), &["plan", grid]));
+    let text = stdout(&ctin_exp(dir.path(), &["plan", grid, "--no-estimate"]));
     assert!(text.contains("4 of 4 runs already have a result"), "{text}");
     let status = ctin_exp(dir.path(), &["status", "results/mockgrid"]);
     assert!(status.status.success());
@@ -92,6 +92,49 @@ fn plan_lists_runs_and_what_is_done() {
         stdout(&status).contains("4 completed"),
         "{}",
         stdout(&status)
+    );
+}
+
+/// `plan` estimates the wall time from throughput it measures once per network set-up and keeps
+/// in the cache folder; runs with a result cost nothing.
+#[test]
+fn plan_estimates_wall_time_from_measured_throughput() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "g.yaml", TINY_GRID);
+    let grid = grid.to_str().unwrap();
+    let cache = dir.path().join("cache");
+    let cache = cache.to_str().unwrap();
+    let first = ctin_exp(dir.path(), &["plan", grid, "--cache-dir", cache]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    let text = stdout(&first);
+    assert!(
+        text.contains("estimate: 2 run(s) to do, 2 at a time")
+            || text.contains("estimate: 2 run(s) to do, 1 at a time"),
+        "{text}"
+    );
+    assert_eq!(
+        text.matches("(measured now)").count(),
+        2,
+        "R-ResNet and R-TCN: {text}"
+    );
+    assert!(text.contains("windows/s training"), "{text}");
+    // Each run's line carries its estimate.
+    assert_eq!(text.matches("  ~").count(), 2, "{text}");
+    assert!(dir.path().join("cache/throughput.json").is_file());
+    let second = stdout(&ctin_exp(dir.path(), &["plan", grid, "--cache-dir", cache]));
+    assert_eq!(second.matches("(measured earlier)").count(), 2, "{second}");
+    assert!(
+        ctin_exp(
+            dir.path(),
+            &["run", grid, "--executor", "mock", "--cache-dir", cache]
+        )
+        .status
+        .success()
+    );
+    let done = stdout(&ctin_exp(dir.path(), &["plan", grid, "--cache-dir", cache]));
+    assert!(
+        done.contains("estimate: 0 run(s) to do") && done.contains("about 0 s wall"),
+        "{done}"
     );
 }
 

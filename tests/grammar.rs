@@ -377,3 +377,155 @@ axes:
         "{error}"
     );
 }
+
+#[test]
+fn presets_bundle_settings_and_layer_under_the_base() {
+    let grid = parse(
+        "name: p\npresets:\n  short: { train: { epochs: 3, patience: 1 } }\nbase:\n  preset: cpu\n  train: { patience: 2 }\naxes:\n  preset: [cpu, [cpu, short]]\n",
+    )
+    .unwrap();
+    let plan = expand(&grid).unwrap();
+    let [cpu, short] = &plan.runs[..] else {
+        panic!("two runs: {:?}", plan.runs.len())
+    };
+    // The built-in `cpu`: its widths and budget; the base's own patience wins over it.
+    assert_eq!(cpu.spec.model.preset, ctin_exp::spec::SizePreset::Cpu);
+    assert_eq!(cpu.spec.train.epochs, 30);
+    assert_eq!(cpu.spec.train.max_windows_per_epoch, Some(8192));
+    assert_eq!(cpu.spec.train.patience, 2, "the base wins over a preset");
+    // A list applies its presets in order: the grid's own `short` over `cpu`.
+    assert_eq!(short.spec.train.epochs, 3);
+    assert_eq!(short.spec.train.max_windows_per_epoch, Some(8192));
+    assert_eq!(short.axes["preset"], "[\"cpu\",\"short\"]");
+    // A preset names settings, not itself: the same settings written out give the same RunId.
+    let written = parse(
+        "name: w\nbase:\n  model: { preset: cpu }\n  train: { epochs: 30, patience: 2, max_windows_per_epoch: 8192 }\n",
+    )
+    .unwrap();
+    assert_eq!(expand(&written).unwrap().runs[0].id, cpu.id);
+    // The paper preset, on the command line.
+    let mut grid = parse("name: q\n").unwrap();
+    grid.apply_overrides(&["preset=paper".into()]).unwrap();
+    let spec = &expand(&grid).unwrap().runs[0].spec;
+    assert_eq!(spec.model.preset, ctin_exp::spec::SizePreset::Paper);
+    assert_eq!(spec.train.patience, 30);
+
+    // Refusals name the position.
+    let error = expand(&parse("name: u\nbase:\n  preset: fast\n").unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.starts_with("g.yaml:3:")
+            && error.contains("unknown preset `fast`; known: cpu, paper, tiny"),
+        "{error}"
+    );
+    let error = parse("name: b\npresets:\n  bad: { train: { epoch: 3 } }\n").unwrap_err();
+    assert!(
+        error.starts_with("g.yaml:3:")
+            && error.contains("presets.bad.train.epoch")
+            && error.contains("unknown field `epoch`"),
+        "{error}"
+    );
+    let error = parse("name: n\npresets:\n  nest: { preset: cpu }\n").unwrap_err();
+    assert!(error.contains("cannot select other presets"), "{error}");
+}
+
+#[test]
+fn an_exclude_list_matches_any_of_its_values() {
+    let grid = parse(
+        "name: x\naxes:\n  model.name: [r_resnet, r_tcn, ctin]\n  loss: [mse, ivl, ivl_cnl]\nexclude:\n  - { model.name: [r_resnet, r_tcn], loss: [ivl, ivl_cnl] }\n  - { model.name: ctin, loss: mse }\n  - { model.name: r_resnet, loss: ivl }\n",
+    )
+    .unwrap();
+    let labels: Vec<String> = expand(&grid)
+        .unwrap()
+        .runs
+        .iter()
+        .map(|r| r.variant())
+        .collect();
+    assert_eq!(
+        labels,
+        [
+            "loss=mse model.name=r_resnet",
+            "loss=mse model.name=r_tcn",
+            "loss=ivl model.name=ctin",
+            "loss=ivl_cnl model.name=ctin"
+        ]
+    );
+    // A list that is itself a value of the axis is that value, not "any of".
+    let grid = parse(
+        "name: l\nbase: { model: { name: r_tcn, preset: tiny } }\naxes:\n  model.r_tcn.channels: [[8, 8], [16]]\nexclude:\n  - { model.r_tcn.channels: [16] }\n",
+    )
+    .unwrap();
+    assert_eq!(expand(&grid).unwrap().runs.len(), 1);
+    let error = parse("name: s\naxes:\n  loss: [mse, ivl]\nexclude:\n  - { loss: [ivl, cnl] }\n")
+        .unwrap_err();
+    assert!(
+        error.starts_with("g.yaml:5:")
+            && error.contains("cnl is not one of the values of axis `loss`"),
+        "{error}"
+    );
+}
+
+#[test]
+fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("datasets")).unwrap();
+    std::fs::create_dir_all(dir.path().join("experiments")).unwrap();
+    write(
+        &dir.path().join("datasets"),
+        "rooms.yaml",
+        "name: rooms\nformat: ronin\nroot: rooms\nrate_hz: 200\norientation: { train: ground_truth, test: device }\ntrain_step: 10\nunseen_subjects: [room4]\nsubject_pattern: \"^tumvi_(room[0-9]+)_\"\n",
+    );
+    let grid = write(
+        &dir.path().join("experiments"),
+        "g.yaml",
+        "name: g\nbase:\n  dataset: { manifest: rooms }\naxes:\n  model.name: [sins, pdr]\n",
+    );
+    let grid = grid.to_str().unwrap();
+    // The manifest's default root (datasets/rooms) is missing: plan lists the runs and the path.
+    let plan = ctin_exp(dir.path(), &["plan", grid, "--no-estimate"]);
+    assert!(plan.status.success(), "{}", stderr(&plan));
+    let text = stdout(&plan);
+    assert_eq!(text.matches("no dataset").count(), 2, "{text}");
+    assert!(text.contains("missing datasets"), "{text}");
+    assert!(
+        text.contains("datasets/rooms"),
+        "the path looked for: {text}"
+    );
+    assert!(text.contains("roots.MANIFEST=PATH"), "{text}");
+    // `run` refuses before anything is written.
+    let run = ctin_exp(dir.path(), &["run", grid, "--executor", "mock"]);
+    assert_eq!(run.status.code(), Some(2), "{}", stderr(&run));
+    assert!(stderr(&run).contains("datasets/rooms"), "{}", stderr(&run));
+    assert!(!dir.path().join("results").exists(), "nothing written");
+    // `roots.rooms=PATH` points the manifest at the real TUM-VI rooms.
+    let rooms = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/tumvi-room-ronin");
+    let root = format!("roots.rooms={}", rooms.display());
+    let plan = ctin_exp(dir.path(), &["plan", grid, &root, "--no-estimate"]);
+    let text = stdout(&plan);
+    assert!(
+        plan.status.success() && !text.contains("no dataset"),
+        "{text}{}",
+        stderr(&plan)
+    );
+    assert_eq!(text.matches("to run").count(), 2, "{text}");
+    // The same from the grid file.
+    let with_roots = write(
+        &dir.path().join("experiments"),
+        "r.yaml",
+        &format!("extends: g.yaml\nroots: {{ rooms: {} }}\n", rooms.display()),
+    );
+    let grid = Grid::load(&with_roots).unwrap();
+    let plan = expand(&grid).unwrap();
+    assert_eq!(
+        plan.runs[0].spec.dataset.root.as_deref(),
+        Some(rooms.to_str().unwrap())
+    );
+    let error = ctin_exp(dir.path(), &["plan", "experiments/g.yaml", "roots.=x"]);
+    assert_eq!(error.status.code(), Some(2));
+    assert!(
+        stderr(&error).contains("expected roots.MANIFEST=PATH"),
+        "{}",
+        stderr(&error)
+    );
+}

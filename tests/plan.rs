@@ -103,34 +103,76 @@ fn runs_that_resolve_to_the_same_spec_are_refused() {
     );
 }
 
+/// Every grid in `experiments/` plans (the paper's datasets are not on this machine: their runs
+/// are listed and the missing roots reported with the path looked for), with the sizes its
+/// comments promise.
 #[test]
 fn every_grid_in_experiments_plans() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
-    let mut count = 0;
+    let mut sizes = std::collections::BTreeMap::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "yaml") {
-            let plan = ctin_exp::app::load_plan(&path, &[]).unwrap_or_else(|e| panic!("{e}"));
+            let grid = Grid::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let (plan, missing) = ctin_exp::plan::expand_listing_missing(&grid)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!plan.runs.is_empty(), "{}", path.display());
-            count += 1;
+            for error in &missing {
+                let text = error.to_string();
+                assert!(
+                    text.contains("datasets/") && text.contains("dataset.root"),
+                    "{}: a missing root names the path looked for: {text}",
+                    path.display()
+                );
+            }
+            let name = path.file_stem().unwrap().to_string_lossy().to_string();
+            sizes.insert(name, (plan.runs.len(), missing.len()));
         }
     }
-    assert!(count >= 1);
+    let expected = [
+        ("quick", (4, 0)),
+        ("tumvi", (12, 0)),
+        ("baselines", (4, 0)),
+        // 2 datasets × (8 models with MSE + CTIN × 4 losses) × 2 seeds.
+        ("nightly", (48, 0)),
+        ("paper_datasets", (5, 5)),
+        // 5 datasets × 7 methods (CTIN with IVL+CNL, the rest with MSE).
+        ("table2", (35, 5)),
+        ("table3", (4, 1)),
+        ("fig_attention", (20, 5)),
+        ("fig_loss", (20, 5)),
+    ];
+    for (name, size) in expected {
+        assert_eq!(
+            sizes.get(name),
+            Some(&size),
+            "experiments/{name}.yaml: {sizes:?}"
+        );
+    }
+    assert_eq!(
+        sizes.len(),
+        expected.len(),
+        "a grid without a test: {sizes:?}"
+    );
     let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml"), &[]).unwrap();
     assert_eq!(quick.runs.len(), 4, "quick.yaml: 2 models × 2 seeds");
-}
-
-#[test]
-fn every_shipped_experiment_grid_plans() {
-    let mut planned = 0;
-    for entry in std::fs::read_dir("experiments").unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "yaml") {
-            let grid = Grid::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            let plan = expand(&grid).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            assert!(!plan.runs.is_empty(), "{}", path.display());
-            planned += 1;
-        }
+    // Table 2's CTIN trains with IVL+CNL, its RoNIN baselines with MSE, all at the paper's widths.
+    let table2 = Grid::load(&dir.join("table2.yaml")).unwrap();
+    let (plan, _) = ctin_exp::plan::expand_listing_missing(&table2).unwrap();
+    for run in &plan.runs {
+        let expected = if run.spec.model.name == ctin_exp::spec::ModelKind::Ctin {
+            ctin_exp::spec::LossKind::IvlCnl
+        } else {
+            ctin_exp::spec::LossKind::Mse
+        };
+        assert_eq!(run.spec.loss, expected, "{}", run.label);
+        assert_eq!(run.spec.model.preset, ctin_exp::spec::SizePreset::Paper);
+        assert_eq!(run.spec.train.patience, 30, "the paper's patience");
     }
-    assert!(planned >= 5, "{planned} grids in experiments/");
+    // Table 3's runs are Table 2's.
+    let table3 = Grid::load(&dir.join("table3.yaml")).unwrap();
+    let (plan3, _) = ctin_exp::plan::expand_listing_missing(&table3).unwrap();
+    for run in &plan3.runs {
+        assert!(plan.runs.iter().any(|r| r.id == run.id), "{}", run.label);
+    }
 }

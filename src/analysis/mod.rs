@@ -137,7 +137,8 @@ pub struct SummaryRow {
     /// seed's value is its mean over the test sequences.
     pub metrics: Vec<(f64, f64)>,
     pub seeds: usize,
-    /// Test sequences summed over seeds.
+    /// Test sequences of one seed (the most any seed has: every seed of a method is tested on
+    /// the same split).
     pub sequences: usize,
 }
 
@@ -166,7 +167,7 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
     }
     aggregations.push(col("model").first());
     aggregations.push(len().alias("seeds"));
-    aggregations.push(col("sequences").sum().alias("sequences_total"));
+    aggregations.push(col("sequences").max().alias("sequences_per_seed"));
     let summary = per_seed
         .group_by(keys)
         .agg(aggregations)
@@ -184,7 +185,9 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
         text("model")?,
     );
     let seeds = summary.column("seeds")?.cast(&DataType::UInt64)?;
-    let sequences = summary.column("sequences_total")?.cast(&DataType::UInt64)?;
+    let sequences = summary
+        .column("sequences_per_seed")?
+        .cast(&DataType::UInt64)?;
     let mut columns = Vec::new();
     for (m, _) in METRICS {
         columns.push((

@@ -7,6 +7,8 @@
 //!   `0.0005`, or moving a value from `base` into an axis of one value changes no RunId;
 //! - RunIds within a plan are unique (two points that resolve to the same spec are refused).
 
+pub mod estimate;
+
 use crate::spec::{Grid, RunSpec, SpecError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -71,6 +73,12 @@ pub struct PlannedRun {
 }
 
 impl PlannedRun {
+    /// True for a run of a file dataset that could not be read when planned (only in a plan
+    /// from [`expand_listing_missing`]; such a plan is never run).
+    pub fn data_missing(&self) -> bool {
+        self.spec.dataset.root.is_some() && self.data_fingerprint.is_none()
+    }
+
     /// The label without the seed: runs that differ only by seed share a variant.
     pub fn variant(&self) -> String {
         variant_label(&self.axes)
@@ -108,7 +116,20 @@ pub struct Plan {
 /// was written. File datasets must exist: their folders are listed and fingerprinted here (once
 /// per folder).
 pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
-    let mut fingerprints: BTreeMap<(String, String), String> = BTreeMap::new();
+    expand_with(grid, false).map(|(plan, _)| plan)
+}
+
+/// Like [`expand`], but a file dataset that cannot be read (a missing root) does not stop the
+/// expansion: its runs are listed without a data fingerprint, and each such dataset's error
+/// (the path looked for, and where the grid set it) is returned once. For `plan`, which shows
+/// what a grid would run; `run` uses [`expand`] and refuses.
+pub fn expand_listing_missing(grid: &Grid) -> Result<(Plan, Vec<SpecError>), SpecError> {
+    expand_with(grid, true)
+}
+
+fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>), SpecError> {
+    let mut fingerprints: BTreeMap<(String, String), Option<String>> = BTreeMap::new();
+    let mut missing: Vec<SpecError> = Vec::new();
     let dimensions = grid.dimensions();
     let sizes: Vec<usize> = dimensions
         .iter()
@@ -126,19 +147,26 @@ pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
             Some(root) => {
                 let key = (spec.dataset.format.name().to_string(), root.clone());
                 if !fingerprints.contains_key(&key) {
-                    let fingerprint = crate::data::source::fingerprint(
+                    let fingerprint = match crate::data::source::fingerprint(
                         std::path::Path::new(root),
                         spec.dataset.format,
-                    )
-                    .map_err(|e| {
-                        error_at(
-                            crate::spec::KeyPath::keys(["dataset", "root"]),
-                            e.to_string(),
-                        )
-                    })?;
+                    ) {
+                        Ok(fingerprint) => Some(fingerprint),
+                        Err(e) => {
+                            let error = error_at(
+                                crate::spec::KeyPath::keys(["dataset", "root"]),
+                                e.to_string(),
+                            );
+                            if !list_missing {
+                                return Err(error);
+                            }
+                            missing.push(error);
+                            None
+                        }
+                    };
                     fingerprints.insert(key.clone(), fingerprint);
                 }
-                fingerprints.get(&key).cloned()
+                fingerprints.get(&key).cloned().flatten()
             }
         };
         let id = RunId::of(&spec, data_fingerprint.as_deref());
@@ -212,14 +240,15 @@ pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
             }
         }
     }
-    Ok(Plan {
+    let plan = Plan {
         grid_name: grid.name.clone(),
         grid_description: grid.description.clone(),
         grid_file: grid.file.display().to_string(),
         axis_keys,
         runs,
         policy: grid.policy.clone(),
-    })
+    };
+    Ok((plan, missing))
 }
 
 /// Odometer step over the dimensions, last fastest. Returns false after the last combination.

@@ -241,6 +241,11 @@ baseline:
     # pooled one for attachments never seen in training.
     per_attachment: true
 
+# Named presets to apply (a name, or a list applied in order): bundles of settings layered after
+# the defaults and the dataset manifest, before the grid's `base:`. Built in (src/spec/presets.yaml):
+# `tiny` (tests, demos), `cpu` (nightly sweeps on 2 cores), `paper` (the paper's widths and
+# training); a grid adds its own under `presets:`. null = none.
+preset: null
 # Seed of weight initialisation, data order and augmentation; set per run from the grid's `seeds:`.
 seed: 0
 # CPU threads this run's tensor operations may use (1 per run: two runs use two cores better than

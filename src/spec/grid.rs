@@ -12,17 +12,24 @@
 //!   - { train.lr: [1e-3, 5e-4], train.batch_size: [64, 128] }
 //! exclude:                          # drop the combinations that match every key of a rule
 //!   - { model.name: r_tcn, train.lr: 1e-3 }
+//!   - { model.name: [sins, pdr], loss: [ivl, cnl] }   # a list matches any of its values
 //! include:                          # add runs: base ⊕ these values (× every seed)
 //!   - { model.name: ctin, loss: ivl_cnl }
+//! presets:                          # named bundles of settings, selected by `preset:`
+//!   short: { train: { epochs: 5 } }
+//! roots: { ridi: /data/RIDI }       # where a manifest's dataset lives on this machine
 //! seeds: [1, 2]
 //! ```
+//!
+//! Layers of one run, last wins: defaults, the dataset manifest, the selected presets, the base,
+//! the run's axis (or include) values, its seed.
 
 use super::locate::{KeyPath, Segment, key_text, locate};
 use super::manifest::{self, Manifest};
-use super::{DEFAULTS_NAME, DEFAULTS_YAML, RunSpec, SpecError};
+use super::{DEFAULTS_NAME, DEFAULTS_YAML, PRESETS_NAME, PRESETS_YAML, RunSpec, SpecError};
 use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -48,6 +55,12 @@ struct GridFile {
     exclude: Vec<Mapping>,
     #[serde(default)]
     include: Vec<Mapping>,
+    /// Named presets (name → settings), added to the built-in ones and the extended grid's.
+    #[serde(default)]
+    presets: Option<Mapping>,
+    /// Dataset roots by manifest name, replacing the manifests' own `root:` on this machine.
+    #[serde(default)]
+    roots: Option<BTreeMap<String, String>>,
     /// Default `[0]` (or the extended grid's).
     #[serde(default)]
     seeds: Option<Vec<u64>>,
@@ -92,6 +105,17 @@ pub struct Include {
     pub written_in: Arc<GridSource>,
 }
 
+/// A named preset: a config layer selected by `preset: NAME`.
+#[derive(Debug, Clone)]
+pub struct Preset {
+    pub layer: Value,
+    /// The grid file that defined it; `None` for a built-in one.
+    pub written_in: Option<Arc<GridSource>>,
+}
+
+/// The config key that selects presets (a name or a list of names); never part of a RunSpec.
+pub const PRESET_KEY: &str = "preset";
+
 /// A value set on the command line (`key=value`), for error messages.
 #[derive(Debug, Clone)]
 struct Override {
@@ -111,11 +135,15 @@ pub struct Grid {
     pub description: String,
     pub base: Value,
     pub axes: Vec<Axis>,
-    /// `exclude:` rules: (axis index, value) conditions that all match.
-    pub excludes: Vec<Vec<(usize, Value)>>,
+    /// `exclude:` rules: conditions (axis index, the values that match) that all hold.
+    pub excludes: Vec<Vec<(usize, Vec<Value>)>>,
     pub includes: Vec<Include>,
     pub seeds: Vec<u64>,
     pub policy: super::Policy,
+    /// Every preset this grid can select: built-in, inherited, its own.
+    pub presets: BTreeMap<String, Preset>,
+    /// Dataset roots by manifest name (grid `roots:` and `roots.NAME=PATH` overrides).
+    pub roots: BTreeMap<String, String>,
     overrides: Vec<Override>,
     /// The `base:` this file wrote (without what it inherited), and the grid it extends: a
     /// base value's error points at the file that set it.
@@ -354,13 +382,13 @@ impl Grid {
             }
         }
 
-        // The parent's rules still name its axes; one whose values an axis here replaced with
-        // others can never match, and goes.
-        let mut excludes: Vec<Vec<(usize, Value)>> = parent
+        // The parent's rules still name its axes; values that an axis here no longer has can
+        // never match, and a rule left with a condition no value meets goes.
+        let mut excludes: Vec<Vec<(usize, Vec<Value>)>> = parent
             .as_ref()
             .map(|p| p.excludes.clone())
             .unwrap_or_default();
-        excludes.retain(|rule| rule.iter().all(|(a, v)| axes[*a].values.contains(v)));
+        keep_matchable(&mut excludes, &axes);
         for (r, rule) in wire.exclude.into_iter().enumerate() {
             let origin = KeyPath::keys(["exclude"]).child(Segment::Index(r));
             if rule.is_empty() {
@@ -379,16 +407,29 @@ impl Grid {
                         format!("`{key}` is not an axis: an exclude rule names axis values"),
                     ));
                 };
-                if !axes[index].values.contains(&value) {
+                // A list matches any of its values, unless the list is itself a value of the
+                // axis (an axis over lists, such as `model.r_tcn.channels`).
+                let values = match value {
+                    Value::Sequence(items)
+                        if !axes[index].values.contains(&Value::Sequence(items.clone())) =>
+                    {
+                        items
+                    }
+                    value => vec![value],
+                };
+                if values.is_empty() {
+                    return Err(at(path, "an empty list matches no value".into()));
+                }
+                if let Some(stray) = values.iter().find(|v| !axes[index].values.contains(v)) {
                     return Err(at(
                         path,
                         format!(
-                            "{} is not one of the values of axis `{key}`, so this rule would never match",
-                            crate::plan::value_text(&value)
+                            "{} is not one of the values of axis `{key}`, so this rule would never match it",
+                            crate::plan::value_text(stray)
                         ),
                     ));
                 }
-                conditions.push((index, value));
+                conditions.push((index, values));
             }
             excludes.push(conditions);
         }
@@ -416,6 +457,31 @@ impl Grid {
             });
         }
 
+        let mut presets = parent
+            .as_ref()
+            .map(|p| p.presets.clone())
+            .unwrap_or_else(builtin_presets);
+        for (name, layer) in wire.presets.unwrap_or_default() {
+            let origin = KeyPath::keys(["presets"]);
+            let Some(name) = key_text(&name).filter(|n| is_safe_name(n)) else {
+                return Err(at(
+                    origin,
+                    "expected preset names of letters, digits, '_', '-' or '.'".into(),
+                ));
+            };
+            let path = origin.join(&KeyPath::keys([name.as_str()]));
+            check_preset(&layer).map_err(|(inner, message)| at(path.join(&inner), message))?;
+            presets.insert(
+                name,
+                Preset {
+                    layer,
+                    written_in: Some(written_in.clone()),
+                },
+            );
+        }
+        let mut roots = parent.as_ref().map(|p| p.roots.clone()).unwrap_or_default();
+        roots.extend(wire.roots.unwrap_or_default());
+
         let own_base = Value::Mapping(wire.base.unwrap_or_default());
         let mut base = parent
             .as_ref()
@@ -436,6 +502,8 @@ impl Grid {
             includes,
             seeds,
             policy,
+            presets,
+            roots,
             overrides: Vec::new(),
             own_base,
             parent,
@@ -479,15 +547,24 @@ impl Grid {
         seed: u64,
         error_at: &dyn Fn(KeyPath, String) -> SpecError,
     ) -> Result<RunSpec, SpecError> {
-        let mut config = self.layers(None, values, seed);
+        // The presets and the manifest are chosen by the upper layers, and a preset may choose
+        // the manifest: select the presets first, then the manifest under them.
+        let mut config = self.layers(&[], values, seed);
+        let mut extra = self.preset_layers(&config, error_at)?;
+        if !extra.is_empty() {
+            config = self.layers(&extra, values, seed);
+        }
         let reference = config
             .get("dataset")
             .and_then(|d| d.get("manifest"))
             .and_then(Value::as_str)
             .map(str::to_string);
         if let Some(reference) = reference {
-            let layer = self.manifest_layer(&reference, error_at)?;
-            config = self.layers(Some(layer), values, seed);
+            extra.insert(0, self.manifest_layer(&reference, error_at)?);
+            config = self.layers(&extra, values, seed);
+        }
+        if let Value::Mapping(map) = &mut config {
+            map.remove(PRESET_KEY);
         }
 
         let spec: RunSpec = serde_path_to_error::deserialize(config).map_err(|e| {
@@ -506,11 +583,11 @@ impl Grid {
         Ok(spec)
     }
 
-    /// defaults ⊕ manifest ⊕ base ⊕ point values ⊕ seed.
-    fn layers(&self, manifest: Option<Value>, values: &[(&[String], &Value)], seed: u64) -> Value {
+    /// defaults ⊕ extra (the manifest, the presets) ⊕ base ⊕ point values ⊕ seed.
+    fn layers(&self, extra: &[Value], values: &[(&[String], &Value)], seed: u64) -> Value {
         let mut config = defaults_value();
-        if let Some(layer) = manifest {
-            merge(&mut config, layer);
+        for layer in extra {
+            merge(&mut config, layer.clone());
         }
         merge(&mut config, self.base.clone());
         for (path, value) in values {
@@ -524,7 +601,44 @@ impl Grid {
         config
     }
 
-    /// The config layer of the manifest `reference`, read once per grid.
+    /// The layers of the presets a config selects (`preset: NAME` or a list of names, applied
+    /// in order).
+    fn preset_layers(
+        &self,
+        config: &Value,
+        error_at: &dyn Fn(KeyPath, String) -> SpecError,
+    ) -> Result<Vec<Value>, SpecError> {
+        let names: Vec<&Value> = match config.get(PRESET_KEY) {
+            None | Some(Value::Null) => return Ok(Vec::new()),
+            Some(Value::Sequence(names)) => names.iter().collect(),
+            Some(name) => vec![name],
+        };
+        let known = || self.presets.keys().cloned().collect::<Vec<_>>().join(", ");
+        names
+            .into_iter()
+            .map(|name| {
+                let Some(text) = name.as_str() else {
+                    return Err(error_at(
+                        KeyPath::keys([PRESET_KEY]),
+                        format!(
+                            "expected a preset name or a list of names; known: {}",
+                            known()
+                        ),
+                    ));
+                };
+                match self.presets.get(text) {
+                    Some(preset) => Ok(preset.layer.clone()),
+                    None => Err(error_at(
+                        KeyPath::keys([PRESET_KEY]),
+                        format!("unknown preset `{text}`; known: {}", known()),
+                    )),
+                }
+            })
+            .collect()
+    }
+
+    /// The config layer of the manifest `reference`, read once per grid; a `roots:` entry for
+    /// the manifest's name replaces its root.
     fn manifest_layer(
         &self,
         reference: &str,
@@ -537,7 +651,14 @@ impl Grid {
         let file = manifest::find(reference, &self.file)
             .map_err(|message| error_at(KeyPath::keys(["dataset", "manifest"]), message))?;
         let parsed = Manifest::load(&file)?;
-        let layer = parsed.overlay(file.parent().unwrap_or(Path::new("")));
+        let mut layer = parsed.overlay(file.parent().unwrap_or(Path::new("")));
+        if let Some(root) = self.roots.get(&parsed.name) {
+            set_path(
+                &mut layer,
+                &["dataset".to_string(), "root".to_string()],
+                Value::String(root.clone()),
+            );
+        }
         cache.insert(reference.to_string(), layer.clone());
         Ok(layer)
     }
@@ -566,7 +687,7 @@ impl Grid {
     pub fn is_excluded(&self, choice: &[usize]) -> bool {
         self.excludes.iter().any(|rule| {
             rule.iter()
-                .all(|(axis, value)| &self.axes[*axis].values[choice[*axis]] == value)
+                .all(|(axis, values)| values.contains(&self.axes[*axis].values[choice[*axis]]))
         })
     }
 
@@ -593,6 +714,22 @@ impl Grid {
                 return Err(fail("", "expected key=value (or key=a,b to sweep)".into()));
             };
             let key = key.trim();
+            if let Some(name) = key.strip_prefix("roots.") {
+                if !is_safe_name(name) || value.trim().is_empty() {
+                    return Err(fail(
+                        key,
+                        "expected roots.MANIFEST=PATH, e.g. roots.ridi=/data/RIDI".into(),
+                    ));
+                }
+                self.roots
+                    .insert(name.to_string(), value.trim().to_string());
+                // Manifest layers already read carry the old root.
+                self.manifests
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .clear();
+                continue;
+            }
             let values = override_values(value).map_err(|why| fail(key, why))?;
             if key == "seeds" {
                 let seeds: Option<Vec<u64>> = values.iter().map(Value::as_u64).collect();
@@ -631,12 +768,9 @@ impl Grid {
                 };
                 match existing {
                     Some(index) => {
-                        // Exclude rules on old values that the new ones lack can never match.
-                        self.excludes.retain(|rule| {
-                            rule.iter()
-                                .all(|(a, v)| *a != index || axis.values.contains(v))
-                        });
                         self.axes[index] = axis;
+                        // Exclude rules on old values that the new ones lack can never match.
+                        keep_matchable(&mut self.excludes, &self.axes);
                     }
                     None => self.axes.push(axis),
                 }
@@ -666,7 +800,7 @@ impl Grid {
     /// Removes axis `index`, now fixed at `value`: exclude conditions on it hold or never do.
     fn retire_axis(&mut self, index: usize, value: &Value) {
         self.excludes
-            .retain(|rule| rule.iter().all(|(a, v)| *a != index || v == value));
+            .retain(|rule| rule.iter().all(|(a, v)| *a != index || v.contains(value)));
         for rule in &mut self.excludes {
             rule.retain(|(a, _)| *a != index);
             for (a, _) in rule.iter_mut() {
@@ -765,6 +899,17 @@ impl Grid {
     }
 }
 
+/// Drops from exclude rules the values their axes no longer have, and the rules left with a
+/// condition that no value can meet.
+fn keep_matchable(excludes: &mut Vec<Vec<(usize, Vec<Value>)>>, axes: &[Axis]) {
+    for rule in excludes.iter_mut() {
+        for (axis, values) in rule.iter_mut() {
+            values.retain(|v| axes[*axis].values.contains(v));
+        }
+    }
+    excludes.retain(|rule| rule.iter().all(|(_, values)| !values.is_empty()));
+}
+
 /// True if `base` (a grid's own `base:`) holds a value at `keys` or at a prefix of them that is
 /// not a mapping (which then set everything under it).
 fn sets(base: &Value, keys: &[&str]) -> bool {
@@ -838,6 +983,58 @@ pub fn defaults_value() -> Value {
                 .unwrap_or_else(|e| panic!("{DEFAULTS_NAME} does not parse: {e}"))
         })
         .clone()
+}
+
+/// The built-in presets (`src/spec/presets.yaml`), parsed once per process. A parse failure is
+/// caught by the test suite.
+fn builtin_presets() -> BTreeMap<String, Preset> {
+    static PRESETS: std::sync::OnceLock<BTreeMap<String, Preset>> = std::sync::OnceLock::new();
+    PRESETS
+        .get_or_init(|| {
+            let map: Mapping = serde_yaml::from_str(PRESETS_YAML)
+                .unwrap_or_else(|e| panic!("{PRESETS_NAME} does not parse: {e}"));
+            map.into_iter()
+                .map(|(name, layer)| {
+                    let name = key_text(&name).expect("preset names are strings");
+                    if let Err((path, message)) = check_preset(&layer) {
+                        panic!("{PRESETS_NAME}: preset `{name}` at `{path}`: {message}");
+                    }
+                    (
+                        name,
+                        Preset {
+                            layer,
+                            written_in: None,
+                        },
+                    )
+                })
+                .collect()
+        })
+        .clone()
+}
+
+/// Checks that a preset's keys are config keys with values of the right type: it is laid over
+/// the defaults and deserialised. Errors give the path inside the preset.
+fn check_preset(layer: &Value) -> Result<(), (KeyPath, String)> {
+    if !layer.is_mapping() {
+        return Err((KeyPath::default(), "expected a mapping of settings".into()));
+    }
+    if layer.get(PRESET_KEY).is_some() {
+        return Err((
+            KeyPath::keys([PRESET_KEY]),
+            "a preset cannot select other presets; list several in `preset: [a, b]`".into(),
+        ));
+    }
+    let mut config = defaults_value();
+    merge(&mut config, layer.clone());
+    if let Value::Mapping(map) = &mut config {
+        map.remove(PRESET_KEY);
+    }
+    serde_path_to_error::deserialize::<_, RunSpec>(config)
+        .map(|_| ())
+        .map_err(|e| {
+            let path = KeyPath::from_serde_path(e.path());
+            (path, strip_position(&e.into_inner().to_string()))
+        })
 }
 
 /// Deep merge: mappings merge key by key, anything else replaces.

@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 pub const DEFAULTS_YAML: &str = include_str!("defaults.yaml");
 /// The name under which errors in the embedded defaults are reported (they would be a bug).
 pub const DEFAULTS_NAME: &str = "<embedded defaults.yaml>";
+/// The built-in named presets (`preset: cpu`), embedded like the defaults.
+pub const PRESETS_YAML: &str = include_str!("presets.yaml");
+pub const PRESETS_NAME: &str = "<embedded presets.yaml>";
 
 /// A grid (or defaults) file that cannot be used, with where and why.
 #[derive(Debug, Clone, PartialEq)]

@@ -258,6 +258,16 @@ pub enum SizePreset {
     Paper,
 }
 
+impl SizePreset {
+    pub fn name(self) -> &'static str {
+        match self {
+            SizePreset::Tiny => "tiny",
+            SizePreset::Cpu => "cpu",
+            SizePreset::Paper => "paper",
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelSpec {

@@ -5,6 +5,7 @@ pub mod early_stopping;
 pub mod evaluate;
 pub mod losses;
 pub mod schedule;
+pub mod throughput;
 pub mod trainer;
 
 pub use early_stopping::{EarlyStopping, StopDecision};

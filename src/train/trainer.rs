@@ -143,8 +143,18 @@ pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData
     })
 }
 
+/// The run's Adam (PyTorch's betas; epsilon and weight decay from the spec).
+pub fn adam(spec: &RunSpec) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(spec.train.adam_epsilon as f32)
+        .with_weight_decay(Some(WeightDecayConfig::new(spec.train.weight_decay as f32)))
+        .init()
+}
+
 /// Moves a batch's buffers into tensors (no copy on the training hot path).
-fn batch_tensors(
+pub fn batch_tensors(
     batch: windows::Batch,
     kind: TargetKind,
     device: &Device,
@@ -412,12 +422,7 @@ fn train_and_evaluate(
     let params = trainable_params(&network);
     let fresh = Training {
         network,
-        optimizer: AdamConfig::new()
-            .with_beta_1(0.9)
-            .with_beta_2(0.999)
-            .with_epsilon(spec.train.adam_epsilon as f32)
-            .with_weight_decay(Some(WeightDecayConfig::new(spec.train.weight_decay as f32)))
-            .init(),
+        optimizer: adam(spec),
         stopper: EarlyStopping::new(spec.train.patience, spec.train.min_delta)
             .with_min_epochs(spec.train.min_epochs),
         schedule: LrSchedule::new(&spec.train),

@@ -1,0 +1,306 @@
+//! How long a plan will take on this machine: each run's work, counted from its dataset
+//! (training windows per epoch, validation and test windows), divided by its network's
+//! throughput measured here ([`crate::train::throughput`]), laid out on the sweep's parallel
+//! slots in plan order as the scheduler takes them.
+//!
+//! The figure is an upper bound for the networks (every epoch trained: early stopping usually
+//! ends runs sooner) and leaves out dataset decoding (once per dataset, then cached) and the
+//! non-learned baselines (seconds each).
+
+use crate::data::cache::DatasetCache;
+use crate::data::windows;
+use crate::plan::{Plan, PlannedRun};
+use crate::spec::RunSpec;
+use crate::train::throughput::{self, Throughput, throughput_key};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// Throughputs measured on this machine, kept in a JSON file so that a second `plan` measures
+/// nothing. Entries from another CPU or another version of ctin-exp are not reused.
+#[derive(Debug)]
+pub struct ThroughputStore {
+    file: Option<PathBuf>,
+    machine: String,
+    entries: BTreeMap<String, Throughput>,
+    /// Keys measured by this process (the rest came from the file).
+    measured_now: Vec<String>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct StoreFile {
+    machine: String,
+    entries: BTreeMap<String, Throughput>,
+}
+
+impl ThroughputStore {
+    /// `file`: where measurements are kept (`None`: in memory only).
+    pub fn open(file: Option<PathBuf>) -> ThroughputStore {
+        let machine = machine_id();
+        let entries = file
+            .as_ref()
+            .and_then(|f| std::fs::read(f).ok())
+            .and_then(|bytes| serde_json::from_slice::<StoreFile>(&bytes).ok())
+            .filter(|stored| stored.machine == machine)
+            .map(|stored| stored.entries)
+            .unwrap_or_default();
+        ThroughputStore {
+            file,
+            machine,
+            entries,
+            measured_now: Vec::new(),
+        }
+    }
+
+    pub fn file(&self) -> Option<&PathBuf> {
+        self.file.as_ref()
+    }
+
+    /// This machine's throughput for a run's network (measured now if not known yet).
+    pub fn get(&mut self, spec: &RunSpec) -> Result<Option<Throughput>, String> {
+        if !spec.model.name.is_network() {
+            return Ok(None);
+        }
+        let key = throughput_key(spec);
+        if let Some(known) = self.entries.get(&key) {
+            return Ok(Some(*known));
+        }
+        eprintln!(
+            "measuring {} ({} widths, batch {}, {} thread(s)) on this machine: a few training steps",
+            spec.model.name.display_name(),
+            spec.model.preset.name(),
+            spec.train.batch_size,
+            spec.threads
+        );
+        let Some(measured) = throughput::measure(spec)? else {
+            return Ok(None);
+        };
+        self.entries.insert(key.clone(), measured);
+        self.measured_now.push(key);
+        Ok(Some(measured))
+    }
+
+    /// True if `spec`'s throughput was measured by this process.
+    pub fn measured_now(&self, spec: &RunSpec) -> bool {
+        self.measured_now.contains(&throughput_key(spec))
+    }
+
+    /// Writes the file (atomically) if anything new was measured; a failure to write only
+    /// costs the next `plan` a measurement.
+    pub fn save(&self) -> Result<(), String> {
+        let Some(file) = &self.file else {
+            return Ok(());
+        };
+        if self.measured_now.is_empty() {
+            return Ok(());
+        }
+        let stored = StoreFile {
+            machine: self.machine.clone(),
+            entries: self.entries.clone(),
+        };
+        let bytes = serde_json::to_vec_pretty(&stored).map_err(|e| e.to_string())?;
+        if let Some(folder) = file.parent() {
+            std::fs::create_dir_all(folder)
+                .map_err(|e| format!("cannot create {}: {e}", folder.display()))?;
+        }
+        crate::store::atomic::write_atomic(file, &bytes)
+            .map_err(|e| format!("cannot write {}: {e}", file.display()))
+    }
+}
+
+/// The CPU model, its core count and this program's version: measurements are only valid for
+/// the same three.
+fn machine_id() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, name)| name.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    format!(
+        "{cpu}; {} cores; ctin-exp {}",
+        crate::sched::machine_cores(),
+        crate::CODE_VERSION
+    )
+}
+
+/// The windows one run processes, from its dataset's splits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunWork {
+    /// Training windows per epoch (after `train.max_windows_per_epoch`).
+    pub train_windows: usize,
+    /// Validation windows, evaluated after every epoch.
+    pub val_windows: usize,
+    /// Test windows (both test groups, at the evaluation step).
+    pub test_windows: usize,
+}
+
+impl RunWork {
+    /// Seconds of a network run: every epoch trained and validated (or the run's wall-time
+    /// budget, if smaller), then the test evaluation.
+    pub fn seconds(&self, spec: &RunSpec, speed: &Throughput) -> f64 {
+        let epoch = self.train_windows as f64 / speed.train_windows_per_s
+            + self.val_windows as f64 / speed.inference_windows_per_s;
+        let mut training = epoch * spec.train.epochs as f64;
+        if let Some(budget) = spec.train.max_wall_s {
+            training = training.min(budget);
+        }
+        training + self.test_windows as f64 / speed.inference_windows_per_s
+    }
+}
+
+/// Counts a run's windows from its dataset (loaded through `cache`, so a dataset is decoded
+/// once per plan and a cached one not at all).
+pub fn run_work(spec: &RunSpec, cache: &DatasetCache) -> Result<RunWork, String> {
+    let splits = crate::train::trainer::split_data(spec, cache)?;
+    let p = &spec.preprocess;
+    let strided = |len: usize, step: usize| {
+        if len < p.window {
+            0
+        } else {
+            (len - p.window) / step.max(1) + 1
+        }
+    };
+    let train: usize = splits
+        .train
+        .iter()
+        .map(|s| strided(s.len(), p.train_step))
+        .sum();
+    let val: usize = splits
+        .val
+        .iter()
+        .map(|s| strided(s.len(), p.train_step))
+        .sum();
+    let test: usize = splits
+        .test
+        .iter()
+        .map(|(_, s)| windows::evaluation_starts(s.len(), p.window, p.eval_step).len())
+        .sum();
+    Ok(RunWork {
+        train_windows: spec
+            .train
+            .max_windows_per_epoch
+            .map_or(train, |cap| train.min(cap)),
+        val_windows: val,
+        test_windows: test,
+    })
+}
+
+/// One run's estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunEstimate {
+    /// Has a result already: nothing to do.
+    Done,
+    /// Seconds of work (0 for a non-learned baseline).
+    Seconds(f64),
+    /// No estimate, and why (its dataset is missing or cannot be read).
+    Unknown(String),
+}
+
+/// The plan's estimate.
+#[derive(Debug, Clone)]
+pub struct PlanEstimate {
+    /// One per run of the plan, in plan order.
+    pub runs: Vec<RunEstimate>,
+    /// Runs at once: max(1, cores / threads per run).
+    pub slots: usize,
+    /// Wall time of the runs to do on `slots` slots, in plan order.
+    pub wall_s: f64,
+    /// Their total run time.
+    pub run_s: f64,
+    /// The throughputs used, one per distinct network set-up: (a run that uses it, its speed).
+    pub throughputs: Vec<(PlannedRun, Throughput)>,
+}
+
+/// Estimates the runs of `plan` for which `to_do` is true.
+pub fn estimate(
+    plan: &Plan,
+    to_do: &[bool],
+    cores: usize,
+    store: &mut ThroughputStore,
+    cache: &DatasetCache,
+) -> PlanEstimate {
+    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let slots = (cores / threads.max(1)).max(1);
+    let mut work: BTreeMap<String, Result<RunWork, String>> = BTreeMap::new();
+    let mut throughputs: Vec<(PlannedRun, Throughput)> = Vec::new();
+    let mut runs = Vec::with_capacity(plan.runs.len());
+    for (run, &to_do) in plan.runs.iter().zip(to_do) {
+        if !to_do {
+            runs.push(RunEstimate::Done);
+            continue;
+        }
+        let spec = &run.spec;
+        if !spec.model.name.is_network() {
+            runs.push(RunEstimate::Seconds(0.0));
+            continue;
+        }
+        // The windows depend on the dataset and the windowing only.
+        let key = serde_json::json!({
+            "dataset": spec.dataset, "window": spec.preprocess.window,
+            "train_step": spec.preprocess.train_step, "eval_step": spec.preprocess.eval_step,
+            "cap": spec.train.max_windows_per_epoch,
+        })
+        .to_string();
+        let counted = work
+            .entry(key)
+            .or_insert_with(|| run_work(spec, cache))
+            .clone();
+        let estimate = counted.and_then(|counted| {
+            let speed = store.get(spec)?.expect("a network has a throughput");
+            let key = throughput_key(spec);
+            if !throughputs
+                .iter()
+                .any(|(r, _)| throughput_key(&r.spec) == key)
+            {
+                throughputs.push((run.clone(), speed));
+            }
+            Ok(counted.seconds(spec, &speed))
+        });
+        runs.push(match estimate {
+            Ok(seconds) => RunEstimate::Seconds(seconds),
+            Err(why) => RunEstimate::Unknown(why),
+        });
+    }
+    // The scheduler hands each run, in plan order, to the first slot that frees up.
+    let mut free_at = vec![0.0f64; slots];
+    let mut run_s = 0.0;
+    for run in &runs {
+        if let RunEstimate::Seconds(seconds) = run {
+            let slot = free_at
+                .iter_mut()
+                .min_by(|a, b| a.total_cmp(b))
+                .expect("at least one slot");
+            *slot += seconds;
+            run_s += seconds;
+        }
+    }
+    let wall_s = free_at.into_iter().fold(0.0, f64::max);
+    PlanEstimate {
+        runs,
+        slots,
+        wall_s,
+        run_s,
+        throughputs,
+    }
+}
+
+/// A duration for people: `45 s`, `12 min`, `3 h 20 min`, `2 d 4 h`.
+pub fn human_duration(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min", (s + 30) / 60),
+        3600..86_400 => {
+            let minutes = (s + 30) / 60;
+            format!("{} h {} min", minutes / 60, minutes % 60)
+        }
+        _ => {
+            let hours = (s + 1800) / 3600;
+            format!("{} d {} h", hours / 24, hours % 24)
+        }
+    }
+}
