@@ -326,9 +326,15 @@ base:
     assert!(html.contains("unseen test subjects"));
 
     // A changed file changes the dataset fingerprint, hence the RunId: nothing stale is reused.
-    let before = stdout(&ctin_exp(dir.path(), &["plan", grid.to_str().unwrap()]));
+    let before = stdout(&ctin_exp(
+        dir.path(),
+        &["plan", grid.to_str().unwrap(), "--no-estimate"],
+    ));
     std::fs::write(dir.path().join("walks/s00_w0/info.json"), "{\"imu_init_gyro_bias\": [0,0,0], \"imu_acce_bias\": [0,0,0], \"imu_acce_scale\": [1,1,1]}").unwrap();
-    let after = stdout(&ctin_exp(dir.path(), &["plan", grid.to_str().unwrap()]));
+    let after = stdout(&ctin_exp(
+        dir.path(),
+        &["plan", grid.to_str().unwrap(), "--no-estimate"],
+    ));
     assert!(
         before.contains("done (completed)") && after.contains("to run"),
         "{before}\n{after}"
@@ -353,13 +359,18 @@ base:
         "missing.yaml",
         "name: m\nbase:\n  dataset: { format: asl, root: nowhere }\n",
     );
+    // `plan` lists the run and says what is missing, where it was set; `run` refuses.
     let plan = ctin_exp(dir.path(), &["plan", missing.to_str().unwrap()]);
-    assert_eq!(plan.status.code(), Some(2));
-    let text = stderr(&plan);
-    assert!(
-        text.contains("missing.yaml:3:")
-            && text.contains("at `base.dataset.root`")
-            && text.contains("nowhere"),
-        "{text}"
-    );
+    assert_eq!(plan.status.code(), Some(0), "{}", stderr(&plan));
+    let run = ctin_exp(dir.path(), &["run", missing.to_str().unwrap()]);
+    assert_eq!(run.status.code(), Some(2));
+    for text in [stdout(&plan), stderr(&run)] {
+        assert!(
+            text.contains("missing.yaml:3:")
+                && text.contains("at `base.dataset.root`")
+                && text.contains("nowhere"),
+            "{text}"
+        );
+    }
+    assert!(!dir.path().join("results/m").exists(), "nothing written");
 }

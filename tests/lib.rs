@@ -6,6 +6,7 @@ mod cli;
 mod common;
 mod data;
 mod grammar;
+mod guide;
 mod loaders;
 mod manifests;
 mod metrics;
