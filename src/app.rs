@@ -474,14 +474,7 @@ fn run_grid(
     store.write_plan(&plan)?;
     retire_selected(&plan, &store, overrides)?;
 
-    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
-    let cores = match jobs {
-        Some(jobs) => jobs * threads,
-        None => plan
-            .policy
-            .cores
-            .unwrap_or_else(crate::sched::machine_cores),
-    };
+    let cores = plan.sweep_cores(jobs);
     let options = SweepOptions {
         cores,
         stop: StopFlag::on_signals()
@@ -494,7 +487,7 @@ fn run_grid(
         Box::new(EventLog::new(&store.root().join("events.jsonl"))),
     ]);
     let summary = if plan.policy.executor == crate::spec::ExecutorKind::Slurm {
-        let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+        let threads = plan.threads_per_run();
         let slurm_options = crate::sched::slurm::SlurmOptions {
             program: std::env::current_exe()
                 .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?,
@@ -734,14 +727,8 @@ fn plan_grid(
         .zip(&states)
         .map(|(run, state)| !matches!(state, RunState::Done(_)) && !run.data_missing())
         .collect();
-    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
-    let cores = match jobs {
-        Some(jobs) => jobs * threads,
-        None => plan
-            .policy
-            .cores
-            .unwrap_or_else(crate::sched::machine_cores),
-    };
+    let threads = plan.threads_per_run();
+    let cores = plan.sweep_cores(jobs);
     let estimated = estimate.map(|cache| {
         let mut throughputs = plan::estimate::ThroughputStore::open(
             cache.folder().map(|folder| folder.join("throughput.json")),

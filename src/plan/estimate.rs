@@ -223,7 +223,7 @@ pub fn estimate(
     store: &mut ThroughputStore,
     cache: &DatasetCache,
 ) -> PlanEstimate {
-    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let threads = plan.threads_per_run();
     let slots = (cores / threads.max(1)).max(1);
     let mut work: BTreeMap<String, Result<RunWork, String>> = BTreeMap::new();
     let mut throughputs: Vec<(PlannedRun, Throughput)> = Vec::new();

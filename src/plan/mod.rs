@@ -110,6 +110,25 @@ pub struct Plan {
     pub policy: crate::spec::Policy,
 }
 
+impl Plan {
+    /// Threads per run of the sweep (the most any run asks for): runs at once = cores / this.
+    pub fn threads_per_run(&self) -> usize {
+        self.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1)
+    }
+
+    /// Cores a sweep of this plan uses: `--jobs` runs × threads per run, else the grid's
+    /// `policy.cores`, else the machine's.
+    pub fn sweep_cores(&self, jobs: Option<usize>) -> usize {
+        match jobs {
+            Some(jobs) => jobs * self.threads_per_run(),
+            None => self
+                .policy
+                .cores
+                .unwrap_or_else(crate::sched::machine_cores),
+        }
+    }
+}
+
 /// Expands a grid into its plan, validating every run: every combination of the dimensions
 /// (free axes and zip groups) that no exclude rule drops, then the include entries, each × every
 /// seed. The first invalid run stops expansion with an error naming where the offending value

@@ -123,7 +123,7 @@ pub fn run_sweep(
     }
     let pending: VecDeque<&PlannedRun> = pending.into();
 
-    let threads_per_run = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let threads_per_run = plan.threads_per_run();
     let slots = (options.cores / threads_per_run)
         .max(1)
         .min(pending.len().max(1));

@@ -169,7 +169,7 @@ pub fn run_sweep(
             None => pending.push(run),
         }
     }
-    let threads = plan.runs.iter().map(|r| r.spec.threads).max().unwrap_or(1);
+    let threads = plan.threads_per_run();
     reporter.report(&RunEvent::SweepStarted {
         total: plan.runs.len(),
         to_run: pending.len(),
