@@ -725,7 +725,7 @@ fn plan_grid(
         .runs
         .iter()
         .zip(&states)
-        .map(|(run, state)| !matches!(state, RunState::Done(_)) && !run.data_missing())
+        .map(|(_, state)| !matches!(state, RunState::Done(_)))
         .collect();
     let threads = plan.threads_per_run();
     let cores = plan.sweep_cores(jobs);
@@ -826,10 +826,18 @@ fn write_estimate(
         human_duration(estimated.wall_s),
         human_duration(estimated.run_s)
     )?;
-    for (index, run) in estimated.runs.iter().enumerate() {
+    // Runs without an estimate, counted once per reason.
+    let mut unknown: Vec<(&str, usize)> = Vec::new();
+    for run in &estimated.runs {
         if let RunEstimate::Unknown(why) = run {
-            writeln!(out, "  no estimate for run {}: {why}", index + 1)?;
+            match unknown.iter_mut().find(|(w, _)| w == why) {
+                Some((_, n)) => *n += 1,
+                None => unknown.push((why, 1)),
+            }
         }
+    }
+    for (why, n) in unknown {
+        writeln!(out, "  {n} run(s) not estimated: {why}")?;
     }
     if !estimated.throughputs.is_empty() {
         let kept = match throughputs.file() {

@@ -5,6 +5,7 @@ use crate::common::{ctin_exp, stderr, stdout, write};
 use ctin_exp::plan::expand;
 use ctin_exp::spec::Grid;
 use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -120,7 +121,7 @@ fn rules_that_cannot_work_are_refused_with_their_position() {
 #[test]
 fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
     // Keys whose every value in the pools below is valid for R-ResNet.
-    let pools: [(&str, &[&str]); 4] = [
+    let pools: [(&str, &[&'static str]); 4] = [
         ("train.epochs", &["1", "2", "3", "4"]),
         ("train.batch_size", &["8", "16", "32"]),
         ("train.patience", &["1", "2", "5", "9", "12"]),
@@ -130,7 +131,7 @@ fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
     for case in 0..40 {
         let axes = rng.random_range(1..=pools.len());
         let zip_last_two = axes >= 3 && rng.random_range(0..2) == 1;
-        let mut chosen: Vec<(&str, Vec<&str>)> = Vec::new();
+        let mut chosen: Vec<(&str, Vec<&'static str>)> = Vec::new();
         for (key, pool) in &pools[..axes] {
             let n = rng.random_range(1..=pool.len());
             chosen.push((key, pool[..n].to_vec()));
@@ -154,12 +155,24 @@ fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
                 list(&chosen[axes - 1])
             ));
         }
-        // Random exclude rules over the first axis (and the second where it is free).
-        let mut rules: Vec<Vec<(usize, &str)>> = Vec::new();
+        // Random exclude rules over the first axis (and the second where it is free); a
+        // condition is one value or a list of values (any of which matches).
+        let condition = |rng: &mut StdRng, values: &[&'static str]| -> Vec<&'static str> {
+            let n = if rng.random_range(0..3) == 0 {
+                rng.random_range(1..=values.len())
+            } else {
+                1
+            };
+            let mut picked: Vec<&str> = values.to_vec();
+            picked.shuffle(rng);
+            picked.truncate(n);
+            picked
+        };
+        let mut rules: Vec<Vec<(usize, Vec<&str>)>> = Vec::new();
         for _ in 0..rng.random_range(0..3) {
-            let mut rule = vec![(0, chosen[0].1[rng.random_range(0..chosen[0].1.len())])];
+            let mut rule = vec![(0, condition(&mut rng, &chosen[0].1))];
             if free >= 2 && rng.random_range(0..2) == 1 {
-                rule.push((1, chosen[1].1[rng.random_range(0..chosen[1].1.len())]));
+                rule.push((1, condition(&mut rng, &chosen[1].1)));
             }
             rules.push(rule);
         }
@@ -168,7 +181,10 @@ fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
             for rule in &rules {
                 let items: Vec<String> = rule
                     .iter()
-                    .map(|(a, v)| format!("{}: {v}", chosen[*a].0))
+                    .map(|(a, values)| match values.as_slice() {
+                        [one] => format!("{}: {one}", chosen[*a].0),
+                        many => format!("{}: [{}]", chosen[*a].0, many.join(", ")),
+                    })
                     .collect();
                 text.push_str(&format!("  - {{ {} }}\n", items.join(", ")));
             }
@@ -201,7 +217,7 @@ fn plan_size_uniqueness_and_order_hold_for_generated_grids() {
             }
             let excluded = rules
                 .iter()
-                .any(|rule| rule.iter().all(|(a, v)| chosen[*a].1[at[*a]] == *v));
+                .any(|rule| rule.iter().all(|(a, v)| v.contains(&chosen[*a].1[at[*a]])));
             kept += usize::from(!excluded);
         }
         let grid = parse(&text).unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
@@ -492,6 +508,10 @@ fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
         text.contains("datasets/rooms"),
         "the path looked for: {text}"
     );
+    assert!(
+        text.contains("datasets/rooms.yaml:3:7: at `root`") && text.contains("does not exist"),
+        "the manifest's default root, pointed at: {text}"
+    );
     assert!(text.contains("roots.MANIFEST=PATH"), "{text}");
     // `run` refuses before anything is written.
     let run = ctin_exp(dir.path(), &["run", grid, "--executor", "mock"]);
@@ -520,6 +540,20 @@ fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
     assert_eq!(
         plan.runs[0].spec.dataset.root.as_deref(),
         Some(rooms.to_str().unwrap())
+    );
+    let wrong = ctin_exp(
+        dir.path(),
+        &[
+            "plan",
+            "experiments/g.yaml",
+            "roots.rooms=/no/such/rooms",
+            "--no-estimate",
+        ],
+    );
+    assert!(
+        stdout(&wrong).contains("<command line>: at `roots.rooms`: /no/such/rooms"),
+        "{}",
+        stdout(&wrong)
     );
     let error = ctin_exp(dir.path(), &["plan", "experiments/g.yaml", "roots.=x"]);
     assert_eq!(error.status.code(), Some(2));

@@ -65,6 +65,13 @@ fn file_name(path: &Path) -> String {
 
 /// The recordings under `root`, sorted by path.
 pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, DataError> {
+    if !root.exists() {
+        return Err(DataError::new(
+            root,
+            "dataset.root",
+            "does not exist; expected the dataset's root folder",
+        ));
+    }
     let recordings: Vec<Recording> = match format {
         DatasetFormat::Oxiod => oxiod::recordings(root)
             .into_iter()

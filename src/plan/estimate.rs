@@ -234,6 +234,12 @@ pub fn estimate(
             continue;
         }
         let spec = &run.spec;
+        if run.data_missing() {
+            runs.push(RunEstimate::Unknown(
+                "its dataset is missing (see above)".into(),
+            ));
+            continue;
+        }
         if !spec.model.name.is_network() {
             runs.push(RunEstimate::Seconds(0.0));
             continue;

@@ -172,10 +172,11 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
                     ) {
                         Ok(fingerprint) => Some(fingerprint),
                         Err(e) => {
-                            let error = error_at(
+                            let at_grid = error_at(
                                 crate::spec::KeyPath::keys(["dataset", "root"]),
                                 e.to_string(),
                             );
+                            let error = grid.root_error(&spec, &e.to_string(), at_grid);
                             if !list_missing {
                                 return Err(error);
                             }

@@ -113,6 +113,14 @@ pub struct Preset {
     pub written_in: Option<Arc<GridSource>>,
 }
 
+/// A dataset folder given for a manifest (`roots:` or `roots.NAME=PATH`).
+#[derive(Debug, Clone)]
+pub struct Root {
+    pub path: String,
+    /// The grid file that gave it; `None` for the command line.
+    pub written_in: Option<Arc<GridSource>>,
+}
+
 /// The config key that selects presets (a name or a list of names); never part of a RunSpec.
 pub const PRESET_KEY: &str = "preset";
 
@@ -143,7 +151,7 @@ pub struct Grid {
     /// Every preset this grid can select: built-in, inherited, its own.
     pub presets: BTreeMap<String, Preset>,
     /// Dataset roots by manifest name (grid `roots:` and `roots.NAME=PATH` overrides).
-    pub roots: BTreeMap<String, String>,
+    pub roots: BTreeMap<String, Root>,
     overrides: Vec<Override>,
     /// The `base:` this file wrote (without what it inherited), and the grid it extends: a
     /// base value's error points at the file that set it.
@@ -480,7 +488,18 @@ impl Grid {
             );
         }
         let mut roots = parent.as_ref().map(|p| p.roots.clone()).unwrap_or_default();
-        roots.extend(wire.roots.unwrap_or_default());
+        roots.extend(
+            wire.roots
+                .unwrap_or_default()
+                .into_iter()
+                .map(|(name, path)| {
+                    let root = Root {
+                        path,
+                        written_in: Some(written_in.clone()),
+                    };
+                    (name, root)
+                }),
+        );
 
         let own_base = Value::Mapping(wire.base.unwrap_or_default());
         let mut base = parent
@@ -656,7 +675,7 @@ impl Grid {
             set_path(
                 &mut layer,
                 &["dataset".to_string(), "root".to_string()],
-                Value::String(root.clone()),
+                Value::String(root.path.clone()),
             );
         }
         cache.insert(reference.to_string(), layer.clone());
@@ -721,8 +740,11 @@ impl Grid {
                         "expected roots.MANIFEST=PATH, e.g. roots.ridi=/data/RIDI".into(),
                     ));
                 }
-                self.roots
-                    .insert(name.to_string(), value.trim().to_string());
+                let root = Root {
+                    path: value.trim().to_string(),
+                    written_in: None,
+                };
+                self.roots.insert(name.to_string(), root);
                 // Manifest layers already read carry the old root.
                 self.manifests
                     .lock()
@@ -869,6 +891,54 @@ impl Grid {
             }
         }
         self.base_error_at(run_path, message)
+    }
+
+    /// The error of a run whose dataset root cannot be read, pointed at where the root came
+    /// from: the grid's `roots:` entry, or the manifest's own `root:` (its default) when the
+    /// grid left it alone; otherwise `fallback` (the grid's base or axis set it).
+    pub fn root_error(&self, spec: &RunSpec, message: &str, fallback: SpecError) -> SpecError {
+        let Some(reference) = &spec.dataset.manifest else {
+            return fallback;
+        };
+        let Ok(file) = manifest::find(reference, &self.file) else {
+            return fallback;
+        };
+        let Ok(parsed) = Manifest::load(&file) else {
+            return fallback;
+        };
+        let layer = self.manifest_layer(reference, &|_, m| {
+            SpecError::new(&file, None, KeyPath::default(), m)
+        });
+        let manifest_root = layer
+            .ok()
+            .and_then(|l| l.get("dataset")?.get("root")?.as_str().map(str::to_string));
+        if manifest_root.as_deref() != spec.dataset.root.as_deref() {
+            return fallback;
+        }
+        let name = &parsed.name;
+        if let Some(root) = self.roots.get(name) {
+            let path = KeyPath::keys(["roots", name.as_str()]);
+            let message = format!("{message} (from roots.{name})");
+            return match &root.written_in {
+                Some(grid) => {
+                    let position = locate(&grid.text, &path);
+                    SpecError::new(&grid.file, position, path, message)
+                }
+                None => SpecError::new(Path::new(COMMAND_LINE), None, path, message),
+            };
+        }
+        let text = std::fs::read_to_string(&file).unwrap_or_default();
+        let path = KeyPath::keys(["root"]);
+        let position = locate(&text, &path);
+        SpecError::new(
+            &file,
+            position,
+            path,
+            format!(
+                "{message}; this is manifest `{name}`'s default folder: put or link your copy \
+                 there, or give its folder with roots.{name}=PATH"
+            ),
+        )
     }
 
     fn base_error_at(&self, run_path: KeyPath, message: String) -> SpecError {
