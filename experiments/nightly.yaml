@@ -2,7 +2,7 @@
 # preset, on synthetic walks and on the real TUM-VI rooms, two seeds. Sized to finish within a
 # night on a 2-core machine: `ctin-exp plan experiments/nightly.yaml` prints the estimate from
 # throughput measured on your machine. Recipe (cron, and `compare` against the night before,
-# exit code 6 on a regression): see docs/guide.md, "The nightly sweep".
+# exit code 6 on a regression): see README.md, "The nightly sweep".
 name: nightly
 description: "Nightly: all models, attention and loss ablations (cpu widths; synthetic and TUM-VI)"
 base:

@@ -409,7 +409,22 @@ fn default_report_dir(grid_name: &str) -> PathBuf {
 pub fn load_plan(grid_file: &Path, overrides: &[String]) -> Result<Plan, SpecError> {
     let mut grid = Grid::load(grid_file)?;
     grid.apply_overrides(overrides)?;
-    plan::expand(&grid)
+    let plan = plan::expand(&grid)?;
+    warn_unused_roots(&grid, &plan);
+    Ok(plan)
+}
+
+/// A `roots:` name that matches no manifest of the plan is most likely misspelt: say so.
+fn warn_unused_roots(grid: &Grid, plan: &Plan) {
+    let (unused, used) = grid.unused_roots(plan.runs.iter().map(|r| &r.spec));
+    for name in unused {
+        let uses = if used.is_empty() {
+            "no manifest".to_string()
+        } else {
+            format!("the manifests {}", used.join(", "))
+        };
+        eprintln!("warning: roots.{name} is not used: this grid's runs use {uses}");
+    }
 }
 
 /// The executor a policy names; the process executor passes the cache options on to its runs.
@@ -712,6 +727,7 @@ fn plan_grid(
     let mut grid = Grid::load(grid_file)?;
     grid.apply_overrides(grid_overrides)?;
     let (plan, missing) = plan::expand_listing_missing(&grid)?;
+    warn_unused_roots(&grid, &plan);
     let results = locations
         .results
         .clone()
@@ -767,6 +783,7 @@ fn plan_grid(
             Some(plan::estimate::RunEstimate::Seconds(s)) => {
                 format!("~{}", plan::estimate::human_duration(*s))
             }
+            Some(plan::estimate::RunEstimate::Baseline) => "seconds".to_string(),
             _ => String::new(),
         };
         writeln!(out, "  {id}  {state_text:<18} {time:>12}  {}", run.label)?;
@@ -810,17 +827,15 @@ fn write_estimate(
     threads: usize,
 ) -> Result<(), AppError> {
     use plan::estimate::{RunEstimate, human_duration};
-    let counted = estimated
-        .runs
-        .iter()
-        .filter(|r| matches!(r, RunEstimate::Seconds(_)))
-        .count();
+    let count = |kind: fn(&RunEstimate) -> bool| estimated.runs.iter().filter(|r| kind(r)).count();
+    let networks = count(|r| matches!(r, RunEstimate::Seconds(_)));
+    let baselines = count(|r| matches!(r, RunEstimate::Baseline));
     writeln!(
         out,
-        "estimate: {counted} run(s) to do, {} at a time ({} thread(s) per run): about {} wall \
-         time ({} of run time) if every run trains all its epochs; early stopping usually ends \
-         them sooner. Not counted: decoding a dataset the first time, and the non-learned \
-         baselines (seconds each).",
+        "estimate: {networks} network run(s) to train, {} at a time ({} thread(s) per run): \
+         about {} wall time ({} of run time) if every run trains all its epochs; early stopping \
+         usually ends them sooner. Not counted: decoding a dataset the first time, and \
+         {baselines} non-learned baseline run(s) (seconds each).",
         estimated.slots,
         threads,
         human_duration(estimated.wall_s),

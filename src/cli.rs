@@ -47,7 +47,8 @@ pub enum Command {
         overrides: Vec<String>,
         #[command(flatten)]
         locations: Locations,
-        /// Runs trained at once (default: CPU cores / threads per run).
+        /// Runs trained at once (default: the grid's `policy.cores`, else the machine's cores, /
+        /// threads per run).
         #[arg(long)]
         jobs: Option<usize>,
         #[command(flatten)]
@@ -87,10 +88,12 @@ pub enum Command {
         /// Also print each run's resolved spec as JSON.
         #[arg(long)]
         json: bool,
-        /// Runs at once for the estimate, as for `run` (default: CPU cores / threads per run).
+        /// Runs at once for the estimate, as for `run` (default: the grid's `policy.cores`, else
+        /// the machine's cores, / threads per run).
         #[arg(long)]
         jobs: Option<usize>,
-        /// List the runs only: no dataset is read and no throughput measured.
+        /// List the runs only: no dataset is decoded and no throughput measured (file datasets
+        /// are still fingerprinted, as for every plan).
         #[arg(long)]
         no_estimate: bool,
         #[command(flatten)]

@@ -108,8 +108,8 @@ fn plan_estimates_wall_time_from_measured_throughput() {
     assert!(first.status.success(), "{}", stderr(&first));
     let text = stdout(&first);
     assert!(
-        text.contains("estimate: 2 run(s) to do, 2 at a time")
-            || text.contains("estimate: 2 run(s) to do, 1 at a time"),
+        text.contains("estimate: 2 network run(s) to train, 2 at a time")
+            || text.contains("estimate: 2 network run(s) to train, 1 at a time"),
         "{text}"
     );
     assert_eq!(
@@ -133,7 +133,7 @@ fn plan_estimates_wall_time_from_measured_throughput() {
     );
     let done = stdout(&ctin_exp(dir.path(), &["plan", grid, "--cache-dir", cache]));
     assert!(
-        done.contains("estimate: 0 run(s) to do") && done.contains("about 0 s wall"),
+        done.contains("estimate: 0 network run(s) to train") && done.contains("about 0 s wall"),
         "{done}"
     );
 }

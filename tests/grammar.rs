@@ -444,6 +444,30 @@ fn presets_bundle_settings_and_layer_under_the_base() {
     );
     let error = parse("name: n\npresets:\n  nest: { preset: cpu }\n").unwrap_err();
     assert!(error.contains("cannot select other presets"), "{error}");
+    // A value out of range in a preset is refused where the preset writes it, once a run uses it.
+    let grid =
+        parse("name: r\npresets:\n  none:\n    train: { epochs: 0 }\nbase: { preset: none }\n")
+            .unwrap();
+    let error = expand(&grid).unwrap_err().to_string();
+    assert!(
+        error.starts_with("g.yaml:4:") && error.contains("at `presets.none.train.epochs`"),
+        "{error}"
+    );
+    // A built-in preset beside the base's own model and loss.
+    let grid = parse("name: t\nbase: { preset: tiny, model: { name: ctin }, loss: cnl }\naxes:\n  train.patience: [1]\n").unwrap();
+    assert!(expand(&grid).is_ok(), "tiny + CTIN + CNL is a valid run");
+    // A preset that fits some models and not others is not refused until a run uses it.
+    parse("name: f\npresets:\n  integral: { loss: ivl }\n").unwrap();
+    // A value that only fails beside the run's other settings points at the preset that set it.
+    let grid = parse(
+        "name: c\npresets:\n  integral: { loss: ivl }\nbase:\n  preset: integral\n  model: { name: r_resnet }\n",
+    )
+    .expect("a preset that fits R-TCN is not refused on its own");
+    let error = expand(&grid).unwrap_err().to_string();
+    assert!(
+        error.starts_with("g.yaml:3:") && error.contains("at `presets.integral.loss`"),
+        "{error}"
+    );
 }
 
 #[test]
@@ -505,7 +529,7 @@ fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
     assert_eq!(text.matches("no dataset").count(), 2, "{text}");
     assert!(text.contains("missing datasets"), "{text}");
     assert!(
-        text.contains("datasets/rooms"),
+        text.contains("datasets/rooms: dataset.root: does not exist"),
         "the path looked for: {text}"
     );
     assert!(
@@ -516,7 +540,11 @@ fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
     // `run` refuses before anything is written.
     let run = ctin_exp(dir.path(), &["run", grid, "--executor", "mock"]);
     assert_eq!(run.status.code(), Some(2), "{}", stderr(&run));
-    assert!(stderr(&run).contains("datasets/rooms"), "{}", stderr(&run));
+    assert!(
+        stderr(&run).contains("datasets/rooms: dataset.root: does not exist"),
+        "{}",
+        stderr(&run)
+    );
     assert!(!dir.path().join("results").exists(), "nothing written");
     // `roots.rooms=PATH` points the manifest at the real TUM-VI rooms.
     let rooms = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/tumvi-room-ronin");
@@ -554,6 +582,22 @@ fn dataset_roots_are_parameters_and_a_missing_one_stops_run_but_not_plan() {
         stdout(&wrong).contains("<command line>: at `roots.rooms`: /no/such/rooms"),
         "{}",
         stdout(&wrong)
+    );
+    // A misspelt name is not silently ignored.
+    let typo = ctin_exp(
+        dir.path(),
+        &[
+            "plan",
+            "experiments/g.yaml",
+            "roots.room=/x",
+            "--no-estimate",
+        ],
+    );
+    assert!(
+        stderr(&typo)
+            .contains("warning: roots.room is not used: this grid's runs use the manifests rooms"),
+        "{}",
+        stderr(&typo)
     );
     let error = ctin_exp(dir.path(), &["plan", "experiments/g.yaml", "roots.=x"]);
     assert_eq!(error.status.code(), Some(2));

@@ -143,20 +143,41 @@ fn every_yaml_example_plans_resolves_or_loads() {
 fn check_command(at: &str, line: &str) {
     let words = shlex::split(line).unwrap_or_else(|| panic!("{at}: unbalanced quotes: {line}"));
     let cli = Cli::try_parse_from(&words).unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
-    let (grid, overrides) = match &cli.command {
+    let (grid, overrides, runs) = match &cli.command {
         Command::Run {
             grid, overrides, ..
-        }
-        | Command::Plan {
+        } => (grid, overrides, true),
+        Command::Plan {
             grid, overrides, ..
-        } => (grid, overrides),
+        } => (grid, overrides, false),
         _ => return,
     };
     let grid_file = repo().join(grid);
     let mut grid = Grid::load(&grid_file).unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
     grid.apply_overrides(overrides)
         .unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
-    ctin_exp::plan::expand_listing_missing(&grid).unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
+    let (_, missing) = ctin_exp::plan::expand_listing_missing(&grid)
+        .unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
+    if runs {
+        // A `run` example may name folders of the reader's machine, but only on its own command
+        // line: every dataset it needs is given there (or is here), so it runs as written there.
+        for error in &missing {
+            assert_eq!(
+                error.file,
+                Path::new(ctin_exp::spec::grid::COMMAND_LINE),
+                "{at}: `{line}` would be refused by `run`: {error}"
+            );
+        }
+    }
+    let (unused, _) = grid.unused_roots(
+        ctin_exp::plan::expand_listing_missing(&grid)
+            .unwrap()
+            .0
+            .runs
+            .iter()
+            .map(|r| &r.spec),
+    );
+    assert!(unused.is_empty(), "{at}: `{line}`: unused roots {unused:?}");
 }
 
 #[test]
@@ -175,9 +196,8 @@ fn every_command_line_example_parses_and_its_grid_plans() {
                 check_command(&at, line);
             } else if line.starts_with("cargo ") {
                 continue; // the set-up commands: this test suite is the second
-            } else if let Some((_, job)) = line.split_once("&& ") {
+            } else if let Some(script) = line.split_whitespace().find(|w| w.ends_with(".sh")) {
                 // A crontab line: its command is a script of this repository.
-                let script = job.split_whitespace().next().unwrap();
                 let path = repo().join(script);
                 assert!(path.is_file(), "{at}: {script} does not exist");
                 use std::os::unix::fs::PermissionsExt;

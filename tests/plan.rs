@@ -119,8 +119,12 @@ fn every_grid_in_experiments_plans() {
             assert!(!plan.runs.is_empty(), "{}", path.display());
             for error in &missing {
                 let text = error.to_string();
+                let looked_for = plan.runs.iter().filter(|r| r.data_missing()).any(|r| {
+                    let root = r.spec.dataset.root.as_deref().unwrap_or_default();
+                    text.contains(&format!("{root}: dataset.root: does not exist"))
+                });
                 assert!(
-                    text.contains("datasets/") && text.contains("dataset.root"),
+                    looked_for,
                     "{}: a missing root names the path looked for: {text}",
                     path.display()
                 );
@@ -175,4 +179,17 @@ fn every_grid_in_experiments_plans() {
     for run in &plan3.runs {
         assert!(plan.runs.iter().any(|r| r.id == run.id), "{}", run.label);
     }
+}
+
+#[test]
+fn durations_round_to_the_unit_shown() {
+    use ctin_exp::plan::estimate::human_duration;
+    assert_eq!(human_duration(0.4), "0 s");
+    assert_eq!(human_duration(59.4), "59 s");
+    assert_eq!(human_duration(59.6), "1 min");
+    assert_eq!(human_duration(3569.0), "59 min");
+    assert_eq!(human_duration(3599.0), "1 h 0 min");
+    assert_eq!(human_duration(7.5 * 3600.0), "7 h 30 min");
+    assert_eq!(human_duration(86_399.0), "1 d 0 h");
+    assert_eq!(human_duration(30.0 * 3600.0), "1 d 6 h");
 }

@@ -66,9 +66,11 @@ impl ThroughputStore {
             return Ok(Some(*known));
         }
         eprintln!(
-            "measuring {} ({} widths, batch {}, {} thread(s)) on this machine: a few training steps",
+            "measuring {} ({} widths, loss {}, batch {}, {} thread(s)) on this machine: a few \
+             training steps",
             spec.model.name.display_name(),
             spec.model.preset.name(),
+            spec.loss.name(),
             spec.train.batch_size,
             spec.threads
         );
@@ -108,8 +110,9 @@ impl ThroughputStore {
     }
 }
 
-/// The CPU model, its core count and this program's version: measurements are only valid for
-/// the same three.
+/// The CPU model, its core count and this build of the program (its version, and the size and
+/// modification time of the executable, which change with every build): a measurement is only
+/// reused for the same.
 fn machine_id() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -120,8 +123,19 @@ fn machine_id() -> String {
                 .map(|(_, name)| name.trim().to_string())
         })
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let build = std::env::current_exe()
+        .and_then(std::fs::metadata)
+        .map(|m| {
+            let modified = m
+                .modified()
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0, |d| d.as_secs());
+            format!("{} bytes, built {modified}", m.len())
+        })
+        .unwrap_or_default();
     format!(
-        "{cpu}; {} cores; ctin-exp {}",
+        "{cpu}; {} cores; ctin-exp {} ({build})",
         crate::sched::machine_cores(),
         crate::CODE_VERSION
     )
@@ -194,8 +208,10 @@ pub fn run_work(spec: &RunSpec, cache: &DatasetCache) -> Result<RunWork, String>
 pub enum RunEstimate {
     /// Has a result already: nothing to do.
     Done,
-    /// Seconds of work (0 for a non-learned baseline).
+    /// Seconds of work of a network.
     Seconds(f64),
+    /// A non-learned baseline: seconds, not estimated.
+    Baseline,
     /// No estimate, and why (its dataset is missing or cannot be read).
     Unknown(String),
 }
@@ -241,7 +257,7 @@ pub fn estimate(
             continue;
         }
         if !spec.model.name.is_network() {
-            runs.push(RunEstimate::Seconds(0.0));
+            runs.push(RunEstimate::Baseline);
             continue;
         }
         // The windows depend on the dataset and the windowing only.
@@ -294,19 +310,20 @@ pub fn estimate(
     }
 }
 
-/// A duration for people: `45 s`, `12 min`, `3 h 20 min`, `2 d 4 h`.
+/// A duration for people: `45 s`, `12 min`, `3 h 20 min`, `2 d 4 h` (rounded to the unit shown,
+/// so 3,599 s is `1 h 0 min`, not `60 min`).
 pub fn human_duration(seconds: f64) -> String {
-    let s = seconds.max(0.0).round() as u64;
-    match s {
-        0..60 => format!("{s} s"),
-        60..3600 => format!("{} min", (s + 30) / 60),
-        3600..86_400 => {
-            let minutes = (s + 30) / 60;
-            format!("{} h {} min", minutes / 60, minutes % 60)
-        }
-        _ => {
-            let hours = (s + 1800) / 3600;
-            format!("{} d {} h", hours / 24, hours % 24)
-        }
+    let seconds = seconds.max(0.0);
+    if seconds < 59.5 {
+        return format!("{} s", seconds.round());
     }
+    let minutes = (seconds / 60.0).round() as u64;
+    if minutes < 60 {
+        return format!("{minutes} min");
+    }
+    if minutes < 24 * 60 {
+        return format!("{} h {} min", minutes / 60, minutes % 60);
+    }
+    let hours = (seconds / 3600.0).round() as u64;
+    format!("{} d {} h", hours / 24, hours % 24)
 }

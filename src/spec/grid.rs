@@ -590,15 +590,8 @@ impl Grid {
             let path = KeyPath::from_serde_path(e.path());
             error_at(path, strip_position(&e.into_inner().to_string()))
         })?;
-        spec.validate().map_err(|e| {
-            let path = KeyPath(
-                e.path
-                    .split('.')
-                    .map(|k| Segment::Key(k.to_string()))
-                    .collect(),
-            );
-            error_at(path, e.message)
-        })?;
+        spec.validate()
+            .map_err(|e| error_at(KeyPath::keys(e.path.split('.')), e.message))?;
         Ok(spec)
     }
 
@@ -893,6 +886,40 @@ impl Grid {
         self.base_error_at(run_path, message)
     }
 
+    /// The `roots:` names (grid or command line) that no run's manifest has: most likely a
+    /// misspelt name, which would otherwise be ignored without a word. Also returns the
+    /// manifest names the runs use.
+    pub fn unused_roots<'a>(
+        &self,
+        specs: impl IntoIterator<Item = &'a RunSpec>,
+    ) -> (Vec<String>, Vec<String>) {
+        let mut used: Vec<String> = Vec::new();
+        let mut references: Vec<&str> = Vec::new();
+        for spec in specs {
+            if let Some(reference) = spec.dataset.manifest.as_deref()
+                && !references.contains(&reference)
+            {
+                references.push(reference);
+                let name = manifest::find(reference, &self.file)
+                    .ok()
+                    .and_then(|file| Manifest::load(&file).ok())
+                    .map(|m| m.name);
+                if let Some(name) = name
+                    && !used.contains(&name)
+                {
+                    used.push(name);
+                }
+            }
+        }
+        let unused = self
+            .roots
+            .keys()
+            .filter(|name| !used.contains(name))
+            .cloned()
+            .collect();
+        (unused, used)
+    }
+
     /// The error of a run whose dataset root cannot be read, pointed at where the root came
     /// from: the grid's `roots:` entry, or the manifest's own `root:` (its default) when the
     /// grid left it alone; otherwise `fallback` (the grid's base or axis set it).
@@ -941,6 +968,41 @@ impl Grid {
         )
     }
 
+    /// The error of a value no grid file's base sets, pointed at a preset that sets it: one the
+    /// base selects if any does, else any preset (`presets.NAME.key` in the file that defined
+    /// it, or in the embedded presets).
+    fn preset_error_at(&self, run_path: &KeyPath, message: &str) -> Option<SpecError> {
+        let keys = leading_keys(run_path);
+        let selected: Vec<&str> = match self.base.get(PRESET_KEY) {
+            Some(Value::String(name)) => vec![name.as_str()],
+            Some(Value::Sequence(names)) => names.iter().filter_map(Value::as_str).collect(),
+            _ => Vec::new(),
+        };
+        let setting = |name: &str| {
+            self.presets
+                .get(name)
+                .is_some_and(|p| sets(&p.layer, &keys))
+        };
+        let name = selected
+            .iter()
+            .rev()
+            .copied()
+            .find(|n| setting(n))
+            .or_else(|| self.presets.keys().map(String::as_str).find(|n| setting(n)))?;
+        let in_file = KeyPath::keys(["presets", name]).join(run_path);
+        Some(match &self.presets[name].written_in {
+            Some(grid) => {
+                let position = locate(&grid.text, &in_file);
+                SpecError::new(&grid.file, position, in_file, message)
+            }
+            None => {
+                let in_builtin = KeyPath::keys([name]).join(run_path);
+                let position = locate(PRESETS_YAML, &in_builtin);
+                SpecError::new(Path::new(PRESETS_NAME), position, in_builtin, message)
+            }
+        })
+    }
+
     fn base_error_at(&self, run_path: KeyPath, message: String) -> SpecError {
         let covering = self
             .override_covering(&leading_keys(&run_path))
@@ -961,6 +1023,9 @@ impl Grid {
             level = parent;
         }
         if !sets(&level.own_base, &leading_keys(&run_path)) {
+            if let Some(error) = self.preset_error_at(&run_path, &message) {
+                return error;
+            }
             level = self;
         }
         let in_file = KeyPath::keys(["base"]).join(&run_path);
@@ -1099,6 +1164,9 @@ fn check_preset(layer: &Value) -> Result<(), (KeyPath, String)> {
     if let Value::Mapping(map) = &mut config {
         map.remove(PRESET_KEY);
     }
+    // Only names and types here: range and combination checks (`loss: ivl` is right for R-TCN,
+    // wrong for R-ResNet) wait for the runs that select the preset, whose errors point back at
+    // the preset's value (`preset_error_at`).
     serde_path_to_error::deserialize::<_, RunSpec>(config)
         .map(|_| ())
         .map_err(|e| {
