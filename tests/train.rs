@@ -600,3 +600,74 @@ fn architecture_knobs_are_grid_keys_and_checked_at_plan_time() {
     let counts: Vec<usize> = plan.runs.iter().map(params).collect();
     assert_eq!(counts[0], counts[1]);
 }
+
+/// The faster LSTM forward (`model::recurrent`) against burn's own, on the same module: outputs,
+/// the input's gradient and a weight's gradient agree to float rounding, forwards, backwards in
+/// time, and for the BiLSTM CTIN uses.
+#[test]
+fn the_fast_lstm_matches_burns_forward_and_gradients() {
+    use burn::nn::{BiLstmConfig, LstmConfig};
+    use ctin_exp::model::recurrent;
+    let device = Device::flex().autodiff();
+    let values = |n: usize, seed: u64| -> Vec<f32> {
+        // A fixed, unstructured sequence in [-1.5, 1.5).
+        (0..n)
+            .map(|i| {
+                let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
+                x as f32 / 10_007.0 * 3.0 - 1.5
+            })
+            .collect()
+    };
+    let tensor = |shape: [usize; 3], seed: u64| {
+        let n = shape.iter().product();
+        Tensor::<3>::from_data(TensorData::new(values(n, seed), shape), &device)
+    };
+    let flat = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
+    let assert_close = |what: &str, ours: Vec<f32>, theirs: Vec<f32>| {
+        assert_eq!(ours.len(), theirs.len(), "{what}");
+        let worst = ours
+            .iter()
+            .zip(&theirs)
+            .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "{what}: differs by {worst}");
+    };
+    for (d_in, h, reverse) in [(6, 16, false), (12, 8, true)] {
+        let lstm = LstmConfig::new(d_in, h, true)
+            .with_reverse(reverse)
+            .init(&device);
+        let weights = tensor([3, 40, h], 7);
+        let run = |fast: bool| {
+            let x = tensor([3, 40, d_in], 1).require_grad();
+            let out = if fast {
+                recurrent::lstm(&lstm, x.clone(), reverse)
+            } else {
+                lstm.forward(x.clone(), None).0
+            };
+            let gradients = (out.clone() * weights.clone()).sum().backward();
+            let dx = x.grad(&gradients).unwrap();
+            let dw = lstm
+                .forget_gate
+                .as_ref()
+                .unwrap()
+                .hidden_transform
+                .weight
+                .val()
+                .grad(&gradients)
+                .unwrap()
+                .reshape([1, h, h]);
+            (flat(out), flat(dx), flat(dw))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        assert_close("output", ours.0, theirs.0);
+        assert_close("input gradient", ours.1, theirs.1);
+        assert_close("weight gradient", ours.2, theirs.2);
+    }
+    let bilstm = BiLstmConfig::new(8, 4, true).init(&device);
+    let x = tensor([2, 30, 8], 3);
+    assert_close(
+        "BiLSTM output",
+        flat(recurrent::bilstm(&bilstm, x.clone())),
+        flat(bilstm.forward(x, None).0),
+    );
+}

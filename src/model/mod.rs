@@ -10,6 +10,7 @@ pub mod ctin;
 pub mod dropout;
 pub mod flops;
 pub mod lstm;
+pub mod recurrent;
 pub mod resnet1d;
 pub mod tcn;
 

@@ -39,16 +39,44 @@ pub fn throughput_key(spec: &RunSpec) -> String {
     key.to_string()
 }
 
-/// Timed steps stop after this long (after at least two), so a slow model costs a few steps.
-const MEASURE_FOR: Duration = Duration::from_millis(1500);
-const MAX_STEPS: usize = 6;
+/// How many steps are timed: `warmup` untimed steps first (allocation, first-touch page faults),
+/// then timed ones until `measure_for` has passed and at least `min_steps` were timed, at most
+/// `max_steps`; the median counts.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    pub warmup: usize,
+    pub min_steps: usize,
+    pub max_steps: usize,
+    pub measure_for: Duration,
+}
+
+impl Timing {
+    /// For `plan`'s estimate: a slow model costs a few steps.
+    pub const QUICK: Timing = Timing {
+        warmup: 1,
+        min_steps: 2,
+        max_steps: 6,
+        measure_for: Duration::from_millis(1500),
+    };
+    /// For the benchmark suite (`tests/bench/reference/models.py` times PyTorch the same way).
+    pub const THOROUGH: Timing = Timing {
+        warmup: 2,
+        min_steps: 3,
+        max_steps: 30,
+        measure_for: Duration::from_secs(4),
+    };
+}
 /// The evaluation's batch (`evaluate::predict_velocity`).
 const INFERENCE_BATCH: usize = 256;
 
-/// Measures a network run's throughput: one untimed warm-up step (allocation, first-touch page
-/// faults), then steps until [`MEASURE_FOR`] has passed; the same for inference. `None` for a
-/// non-learned baseline.
+/// Measures a network run's throughput with [`Timing::QUICK`]; `None` for a non-learned
+/// baseline.
 pub fn measure(spec: &RunSpec) -> Result<Option<Throughput>, String> {
+    measure_with(spec, Timing::QUICK)
+}
+
+/// Measures a network run's throughput, training then inference, each timed as `timing` says.
+pub fn measure_with(spec: &RunSpec, timing: Timing) -> Result<Option<Throughput>, String> {
     if !spec.model.name.is_network() {
         return Ok(None);
     }
@@ -61,10 +89,10 @@ pub fn measure(spec: &RunSpec) -> Result<Option<Throughput>, String> {
                 spec.threads
             )
         })?;
-    Ok(Some(pool.install(|| measure_here(spec))))
+    Ok(Some(pool.install(|| measure_here(spec, timing))))
 }
 
-fn measure_here(spec: &RunSpec) -> Throughput {
+fn measure_here(spec: &RunSpec, timing: Timing) -> Throughput {
     let plain = Device::flex();
     let device = plain.clone().autodiff();
     let kind = target_kind(spec.model.name);
@@ -82,7 +110,7 @@ fn measure_here(spec: &RunSpec) -> Throughput {
         let gradients = GradientsParams::from_grads(value.backward(), &network);
         network = optimizer.step(spec.train.lr, network.clone(), gradients);
     };
-    let train_s = time_steps(|| train_step(&mut rng));
+    let train_s = time_steps(timing, || train_step(&mut rng));
 
     let evaluation = network.valid();
     let infer_step = |rng: &mut StdRng| {
@@ -95,19 +123,23 @@ fn measure_here(spec: &RunSpec) -> Throughput {
         // Reading the values back is part of the evaluation's cost.
         let _ = output.into_data();
     };
-    let infer_s = time_steps(|| infer_step(&mut rng));
+    let infer_s = time_steps(timing, || infer_step(&mut rng));
     Throughput {
         train_windows_per_s: batch_size as f64 / train_s,
         inference_windows_per_s: INFERENCE_BATCH as f64 / infer_s,
     }
 }
 
-/// Seconds per step: one warm-up step, then the median of the timed ones.
-fn time_steps(mut step: impl FnMut()) -> f64 {
-    step();
+/// Seconds per step: the median of the timed steps.
+fn time_steps(timing: Timing, mut step: impl FnMut()) -> f64 {
+    for _ in 0..timing.warmup {
+        step();
+    }
     let started = Instant::now();
     let mut times = Vec::new();
-    while times.len() < 2 || (started.elapsed() < MEASURE_FOR && times.len() < MAX_STEPS) {
+    while times.len() < timing.min_steps
+        || (started.elapsed() < timing.measure_for && times.len() < timing.max_steps)
+    {
         let t = Instant::now();
         step();
         times.push(t.elapsed().as_secs_f64());

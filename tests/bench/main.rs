@@ -1,6 +1,13 @@
 //! The benchmark suite (`cargo bench --bench suite`): figures measured on this machine, never
-//! asserted in tests (it is shared and noisy). Prints a table and writes
-//! `reports/bench/data.json`.
+//! asserted in tests (it is shared and noisy). Prints each table as it goes, and writes
+//! `BENCHMARKS.md` (the tables, the machine, the command) and `reports/bench/data.json`.
+//! `CTIN_EXP_BENCH=training,data,metrics,sweep` runs only the sections named (the file then holds
+//! those only).
+//!
+//! `training` (`training.rs`): every network's training and inference throughput beside
+//! PyTorch's, measured side by side in the same run.
+//!
+//! `metrics`: every metric of a 1-hour 200 Hz trajectory.
 //!
 //! `data`: decoding and windowing a 10-minute 200 Hz walk in every on-disk format: the time to
 //! load and validate it, to rotate it into the navigation frame (both frame rotations), and to
@@ -16,6 +23,9 @@ use ctin_exp::data::{Sequence, idol, oxiod, ridi, ronin, source, synthetic};
 use ctin_exp::spec::{DatasetFormat, FrameRotation, Grid, OrientationSource};
 use std::path::Path;
 use std::time::Instant;
+
+mod markdown;
+mod training;
 
 /// Median wall time of `repeats` calls, in milliseconds.
 fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
@@ -62,6 +72,74 @@ fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::pa
 }
 
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let [_, flag, what, model, preset, threads, ..] = args.as_slice()
+        && flag == "--child"
+        && what == "train"
+    {
+        training::child(model, preset, threads.parse().expect("threads"));
+    }
+    let sections =
+        std::env::var("CTIN_EXP_BENCH").unwrap_or_else(|_| "training,data,metrics,sweep".into());
+    let wanted = |name: &str| sections.split(',').any(|s| s.trim() == name);
+    let started = Instant::now();
+    let mut bench = markdown::Bench::default();
+    if wanted("training") {
+        bench.training = Some(training::run());
+    }
+    if wanted("data") {
+        bench.data = Some(data_bench());
+    }
+    if wanted("metrics") {
+        bench.metrics = Some(metrics_bench());
+    }
+    if wanted("sweep") {
+        bench.sweep = Some(sweep_bench());
+    }
+    bench.seconds = started.elapsed().as_secs_f64();
+    let out = Path::new("reports/bench");
+    std::fs::create_dir_all(out).expect("create reports/bench");
+    std::fs::write(
+        out.join("data.json"),
+        serde_json::to_string_pretty(&bench.json()).expect("json"),
+    )
+    .expect("write reports/bench/data.json");
+    std::fs::write("BENCHMARKS.md", bench.markdown()).expect("write BENCHMARKS.md");
+    println!("wrote BENCHMARKS.md and reports/bench/data.json");
+}
+
+/// Every metric of a 1-hour trajectory at 200 Hz (720,000 samples): a drifting prediction
+/// against a looping ground truth.
+fn metrics_bench() -> serde_json::Value {
+    let n = 3600 * 200;
+    let times: Vec<f64> = (0..n).map(|i| i as f64 / 200.0).collect();
+    let truth: Vec<[f64; 2]> = times
+        .iter()
+        .map(|t| [20.0 * (t / 60.0).cos(), 20.0 * (t / 60.0).sin()])
+        .collect();
+    let predicted: Vec<[f64; 2]> = truth
+        .iter()
+        .zip(&times)
+        .map(|(p, t)| [p[0] + 0.001 * t, p[1] - 0.0005 * t])
+        .collect();
+    let velocity = vec![[1.0, 0.0]; n];
+    let spec = ctin_exp::eval::MetricsSpec {
+        convention: ctin_exp::eval::MetricConvention::Rmse,
+        rte_seconds: 60.0,
+        drte_metres: 1.0,
+    };
+    let ms = median_ms(5, || {
+        std::hint::black_box(ctin_exp::eval::metrics::compute_metrics(
+            &spec, &times, &predicted, &truth, &velocity, &velocity,
+        ));
+    });
+    println!(
+        "metrics: ATE, T-RTE, D-RTE, PDE and velocity MSE of a 1-hour 200 Hz trajectory: {ms:.1} ms"
+    );
+    serde_json::json!({ "samples": n, "ms": ms })
+}
+
+fn data_bench() -> serde_json::Value {
     let walk = ten_minute_walk();
     let scratch = std::env::temp_dir().join(format!("ctin-exp-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&scratch);
@@ -147,16 +225,7 @@ fn main() {
         serde_json::json!({ "prepare_ms": ms, "epoch_windows_ms": batches })
     };
     let _ = std::fs::remove_dir_all(&scratch);
-    let sweep = sweep_bench();
-    let report = serde_json::json!({ "data": rows, "window_start": window_start, "sweep": sweep });
-    let out = Path::new("reports/bench");
-    std::fs::create_dir_all(out).expect("create reports/bench");
-    std::fs::write(
-        out.join("data.json"),
-        serde_json::to_string_pretty(&report).expect("json"),
-    )
-    .expect("write reports/bench/data.json");
-    println!("wrote reports/bench/data.json");
+    serde_json::json!({ "formats": rows, "window_start": window_start })
 }
 
 /// Median time to build every training window of one epoch (window 200, step 10) as batches of

@@ -277,11 +277,13 @@ def build(model, preset):
 # --- Timing (the same rule as src/train/throughput.rs) -------------------------------------
 
 
-def time_steps(step, measure_for=1.5, max_steps=6):
-    """Seconds per step: one warm-up step, then the median of at least two timed ones."""
-    step()
+def time_steps(step, warmup=2, min_steps=3, max_steps=30, measure_for=4.0):
+    """Seconds per step: two warm-up steps, then the median of at least three timed ones, more
+    while under 4 s (ctin-exp's Timing::THOROUGH)."""
+    for _ in range(warmup):
+        step()
     started, times = time.perf_counter(), []
-    while len(times) < 2 or (time.perf_counter() - started < measure_for and len(times) < max_steps):
+    while len(times) < min_steps or (time.perf_counter() - started < measure_for and len(times) < max_steps):
         t = time.perf_counter()
         step()
         times.append(time.perf_counter() - t)
@@ -338,7 +340,7 @@ def peak_gflops(threads, n=2048):
     """sgemm rate, n x n, the machine's practical peak for float32 matrix multiplication."""
     torch.set_num_threads(threads)
     a, b = torch.randn(n, n), torch.randn(n, n)
-    seconds = time_steps(lambda: a @ b, measure_for=2.0, max_steps=20)
+    seconds = time_steps(lambda: a @ b)
     return {"threads": threads, "gflops": 2 * n**3 / seconds / 1e9, "torch": torch.__version__}
 
 
