@@ -602,11 +602,12 @@ fn architecture_knobs_are_grid_keys_and_checked_at_plan_time() {
 }
 
 /// The faster LSTM forward (`model::recurrent`) against burn's own, on the same module: outputs,
-/// the input's gradient and a weight's gradient agree to float rounding, forwards, backwards in
-/// time, and for the BiLSTM CTIN uses.
+/// the input's gradient and every weight's and bias's gradient agree to float rounding; forwards
+/// and backwards in time, with and without biases, for windows shorter than a slicing block and
+/// as long as the paper's, and for the BiLSTM CTIN uses.
 #[test]
 fn the_fast_lstm_matches_burns_forward_and_gradients() {
-    use burn::nn::{BiLstmConfig, LstmConfig};
+    use burn::nn::{BiLstm, BiLstmConfig, Linear, Lstm, LstmConfig};
     use ctin_exp::model::recurrent;
     let device = Device::flex().autodiff();
     let values = |n: usize, seed: u64| -> Vec<f32> {
@@ -623,51 +624,96 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
         Tensor::<3>::from_data(TensorData::new(values(n, seed), shape), &device)
     };
     let flat = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
-    let assert_close = |what: &str, ours: Vec<f32>, theirs: Vec<f32>| {
+    let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
         assert_eq!(ours.len(), theirs.len(), "{what}");
         let worst = ours
             .iter()
-            .zip(&theirs)
+            .zip(theirs)
             .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
             .fold(0.0f32, f32::max);
         assert!(worst < 1e-5, "{what}: differs by {worst}");
     };
-    for (d_in, h, reverse) in [(6, 16, false), (12, 8, true)] {
-        let lstm = LstmConfig::new(d_in, h, true)
+    // Every parameter's gradient, flattened, in a fixed order.
+    let linear_grads = |linear: &Linear, gradients: &burn::tensor::Gradients| -> Vec<f32> {
+        let mut out = linear
+            .weight
+            .val()
+            .grad(gradients)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
+        if let Some(bias) = &linear.bias {
+            out.extend(
+                bias.val()
+                    .grad(gradients)
+                    .unwrap()
+                    .into_data()
+                    .try_into_vec::<f32>()
+                    .unwrap(),
+            );
+        }
+        out
+    };
+    let lstm_grads = |lstm: &Lstm, gradients: &burn::tensor::Gradients| -> Vec<f32> {
+        let gates = [
+            &lstm.input_gate,
+            lstm.forget_gate.as_ref().unwrap(),
+            &lstm.output_gate,
+            &lstm.cell_gate,
+        ];
+        gates
+            .iter()
+            .flat_map(|g| {
+                let mut v = linear_grads(&g.input_transform, gradients);
+                v.extend(linear_grads(&g.hidden_transform, gradients));
+                v
+            })
+            .collect()
+    };
+    for (d_in, h, t, reverse, bias) in [
+        (6, 16, 40, false, true),
+        (12, 8, 40, true, true),
+        (5, 4, 3, false, false),
+        (6, 8, 200, true, true),
+    ] {
+        let lstm = LstmConfig::new(d_in, h, bias)
             .with_reverse(reverse)
             .init(&device);
-        let weights = tensor([3, 40, h], 7);
+        let weights = tensor([3, t, h], 7);
         let run = |fast: bool| {
-            let x = tensor([3, 40, d_in], 1).require_grad();
+            let x = tensor([3, t, d_in], 1).require_grad();
             let out = if fast {
-                recurrent::lstm(&lstm, x.clone(), reverse)
+                recurrent::lstm_forward(&lstm, x.clone())
             } else {
                 lstm.forward(x.clone(), None).0
             };
             let gradients = (out.clone() * weights.clone()).sum().backward();
-            let dx = x.grad(&gradients).unwrap();
-            let dw = lstm
-                .forget_gate
-                .as_ref()
-                .unwrap()
-                .hidden_transform
-                .weight
-                .val()
-                .grad(&gradients)
-                .unwrap()
-                .reshape([1, h, h]);
-            (flat(out), flat(dx), flat(dw))
+            let dx = flat(x.grad(&gradients).unwrap());
+            (flat(out), dx, lstm_grads(&lstm, &gradients))
         };
         let (ours, theirs) = (run(true), run(false));
-        assert_close("output", ours.0, theirs.0);
-        assert_close("input gradient", ours.1, theirs.1);
-        assert_close("weight gradient", ours.2, theirs.2);
+        let case = format!("d_in {d_in}, H {h}, T {t}, reverse {reverse}, bias {bias}");
+        assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        assert_close(&format!("{case}: input gradient"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: parameter gradients"), &ours.2, &theirs.2);
     }
     let bilstm = BiLstmConfig::new(8, 4, true).init(&device);
-    let x = tensor([2, 30, 8], 3);
-    assert_close(
-        "BiLSTM output",
-        flat(recurrent::bilstm(&bilstm, x.clone())),
-        flat(bilstm.forward(x, None).0),
-    );
+    let weights = tensor([2, 30, 8], 9);
+    let run = |fast: bool, bilstm: &BiLstm| {
+        let x = tensor([2, 30, 8], 3).require_grad();
+        let out = if fast {
+            recurrent::bilstm_forward(bilstm, x.clone())
+        } else {
+            bilstm.forward(x.clone(), None).0
+        };
+        let gradients = (out.clone() * weights.clone()).sum().backward();
+        let mut params = lstm_grads(&bilstm.forward, &gradients);
+        params.extend(lstm_grads(&bilstm.reverse, &gradients));
+        (flat(out), flat(x.grad(&gradients).unwrap()), params)
+    };
+    let (ours, theirs) = (run(true, &bilstm), run(false, &bilstm));
+    assert_close("BiLSTM output", &ours.0, &theirs.0);
+    assert_close("BiLSTM input gradient", &ours.1, &theirs.1);
+    assert_close("BiLSTM parameter gradients", &ours.2, &theirs.2);
 }

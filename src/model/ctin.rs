@@ -348,7 +348,7 @@ impl Ctin {
             memory = noise.dropout(block.forward(memory), self.encoder_dropout);
         }
         let memory = memory.swap_dims(1, 2); // [B, W, d]
-        let temporal = super::recurrent::bilstm(&self.temporal, embedded.swap_dims(1, 2)); // [B, W, d]
+        let temporal = super::recurrent::bilstm_forward(&self.temporal, embedded.swap_dims(1, 2)); // [B, W, d]
         let [_, d] = self.positions.dims();
         let positions = self.positions.val().reshape([1, w, d]);
         let mut x = temporal + positions;

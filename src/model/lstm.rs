@@ -96,7 +96,7 @@ impl RLstm {
             if i > 0 {
                 x = noise.dropout(x, self.dropout);
             }
-            x = super::recurrent::lstm(layer, x, false); // [B, W, hidden]
+            x = super::recurrent::lstm_forward(layer, x); // [B, W, hidden]
         }
         let x = self.linear2.forward(self.linear1.forward(x)); // [B, W, 2]
         x.swap_dims(1, 2) // [B, 2, W]

@@ -11,18 +11,36 @@
 //! summed in another order: results agree with burn's to float rounding (tested in
 //! `tests/train.rs`).
 
+use burn::nn::activation::Activation;
 use burn::nn::{BiLstm, Lstm};
 use burn::tensor::Tensor;
 use burn::tensor::activation::{sigmoid, tanh};
 
+/// Refuses a module this forward pass does not compute the way burn's would.
+fn check_supported(module: &Lstm) {
+    assert!(
+        module.batch_first
+            && module.clip.is_none()
+            && !module.input_forget
+            && module.forget_gate.is_some()
+            && matches!(module.gate_activation, Activation::Sigmoid(_))
+            && matches!(module.cell_activation, Activation::Tanh(_))
+            && matches!(module.hidden_activation, Activation::Tanh(_)),
+        "model::recurrent computes a batch-first LSTM with sigmoid gates, tanh cell and output, \
+         a forget gate and no clipping; this module differs: use Lstm::forward"
+    );
+}
+
 /// The gates' weights side by side, in the order input, forget, output, cell: the input
 /// weights `[d_in, 4H]`, the hidden weights `[H, 4H]` and the summed biases `[4H]`.
-fn stacked_weights(lstm: &Lstm) -> (Tensor<2>, Tensor<2>, Option<Tensor<1>>) {
-    let forget = lstm
-        .forget_gate
-        .as_ref()
-        .expect("ctin-exp builds its LSTMs with a forget gate");
-    let gates = [&lstm.input_gate, forget, &lstm.output_gate, &lstm.cell_gate];
+fn stacked_weights(module: &Lstm) -> (Tensor<2>, Tensor<2>, Option<Tensor<1>>) {
+    let forget = module.forget_gate.as_ref().expect("checked: a forget gate");
+    let gates = [
+        &module.input_gate,
+        forget,
+        &module.output_gate,
+        &module.cell_gate,
+    ];
     let input = Tensor::cat(
         gates
             .iter()
@@ -48,18 +66,38 @@ fn stacked_weights(lstm: &Lstm) -> (Tensor<2>, Tensor<2>, Option<Tensor<1>>) {
     (input, hidden, biases.map(|b| Tensor::cat(b, 0)))
 }
 
-/// `input` `[B, T, d_in]` (batch first) → hidden states `[B, T, H]`, from a zero state; `reverse`
-/// runs from the last step to the first (the output stays in time order).
+/// `inputs` `[B, T, d_in]` (batch first) → hidden states `[B, T, H]`, from a zero state, in the
+/// module's own direction (`reverse` modules run from the last step to the first; the output
+/// stays in time order). As `module.forward(inputs, None).0`, faster.
+pub fn lstm_forward(module: &Lstm, inputs: Tensor<3>) -> Tensor<3> {
+    run(module, inputs, module.reverse)
+}
+
+/// `inputs` `[B, T, d_in]` → `[B, T, 2H]`: the forward direction's states, then the reverse's,
+/// as `module.forward(inputs, None).0`, faster.
+pub fn bilstm_forward(module: &BiLstm, inputs: Tensor<3>) -> Tensor<3> {
+    assert!(
+        module.batch_first,
+        "model::recurrent computes batch-first LSTMs"
+    );
+    // burn's BiLstm runs its `reverse` module backwards in time whatever its own flag says.
+    let forward = run(&module.forward, inputs.clone(), false);
+    let backward = run(&module.reverse, inputs, true);
+    Tensor::cat(vec![forward, backward], 2)
+}
+
+/// One LSTM over `inputs`, forwards or backwards in time.
 ///
 /// Under autodiff, taking a slice costs its whole source in the backward pass (the gradient is
 /// a zero tensor of the source's shape with the slice's gradient written in). Slicing each step
 /// straight from the `[B, T, d_in]` input would cost T times the input; slicing blocks of √T
 /// steps first, then steps from the block, costs about 2√T times.
-pub fn lstm(lstm: &Lstm, input: Tensor<3>, reverse: bool) -> Tensor<3> {
-    debug_assert!(lstm.batch_first && lstm.clip.is_none() && !lstm.input_forget);
-    let [b, t, d_in] = input.dims();
-    let h = lstm.d_hidden;
-    let (w_input, w_hidden, bias) = stacked_weights(lstm);
+fn run(module: &Lstm, inputs: Tensor<3>, reverse: bool) -> Tensor<3> {
+    check_supported(module);
+    let [b, t, d_in] = inputs.dims();
+    assert!(t > 0, "an LSTM over an empty sequence");
+    let h = module.d_hidden;
+    let (w_input, w_hidden, bias) = stacked_weights(module);
     // [x_t, h_{t-1}] × [W_input; W_hidden]: one product a step for all four gates.
     let w_both = Tensor::cat(vec![w_input.clone(), w_hidden], 0); // [d_in + H, 4H]
     let bias = bias.map(|bias| bias.reshape([1, 4 * h]));
@@ -73,7 +111,7 @@ pub fn lstm(lstm: &Lstm, input: Tensor<3>, reverse: bool) -> Tensor<3> {
     let mut hidden: Option<Tensor<2>> = None;
     for start in starts {
         let end = (start + block).min(t);
-        let steps = input.clone().slice([0..b, start..end, 0..d_in]); // [B, ≤√T, d_in]
+        let steps = inputs.clone().slice([0..b, start..end, 0..d_in]); // [B, ≤√T, d_in]
         let mut offsets: Vec<usize> = (0..end - start).collect();
         if reverse {
             offsets.reverse();
@@ -115,12 +153,4 @@ pub fn lstm(lstm: &Lstm, input: Tensor<3>, reverse: bool) -> Tensor<3> {
 /// Gate `k` (0 input, 1 forget, 2 output) of the stacked sigmoids `[B, 3H]`.
 fn sigmoid_part(sigmoids: &Tensor<2>, b: usize, k: usize, h: usize) -> Tensor<2> {
     sigmoids.clone().slice([0..b, k * h..(k + 1) * h])
-}
-
-/// `input` `[B, T, d_in]` → `[B, T, 2H]`: the forward direction's states, then the reverse's
-/// (as burn's `BiLstm::forward`).
-pub fn bilstm(bilstm: &BiLstm, input: Tensor<3>) -> Tensor<3> {
-    let forward = lstm(&bilstm.forward, input.clone(), false);
-    let backward = lstm(&bilstm.reverse, input, true);
-    Tensor::cat(vec![forward, backward], 2)
 }

@@ -1,11 +1,12 @@
 //! The benchmark suite (`cargo bench --bench suite`): figures measured on this machine, never
 //! asserted in tests (it is shared and noisy). Prints each table as it goes, and writes
 //! `BENCHMARKS.md` (the tables, the machine, the command) and `reports/bench/data.json`.
-//! `CTIN_EXP_BENCH=training,data,metrics,sweep` runs only the sections named (the file then holds
-//! those only).
+//! `CTIN_EXP_BENCH=training,data,metrics,scale` runs only the sections named; a run of fewer than
+//! all four, or without the PyTorch anchor, writes `reports/bench/BENCHMARKS.partial.md` and
+//! leaves BENCHMARKS.md alone.
 //!
 //! `training` (`training.rs`): every network's training and inference throughput beside
-//! PyTorch's, measured side by side in the same run.
+//! PyTorch's, measured in the same run of the suite, one process after the other.
 //!
 //! `metrics`: every metric of a 1-hour 200 Hz trajectory.
 //!
@@ -13,7 +14,7 @@
 //! load and validate it, to rotate it into the navigation frame (both frame rotations), and to
 //! build every training window of one epoch (window 200, step 10) as model input batches.
 //!
-//! `sweep`: planning a 10,000-run grid, a full mock-executor sweep of it (lock, execute, commit
+//! `scale`: planning a 10,000-run grid, a full mock-executor sweep of it (lock, execute, commit
 //! 10,000 results) and the rerun that finds every result and skips it; then the report of those
 //! 10,000 runs × 20 test sequences (every table, bootstrap interval, figure and export).
 
@@ -79,9 +80,24 @@ fn main() {
     {
         training::child(model, preset, threads.parse().expect("threads"));
     }
-    let sections =
-        std::env::var("CTIN_EXP_BENCH").unwrap_or_else(|_| "training,data,metrics,sweep".into());
+    if let [_, flag, what, threads, ..] = args.as_slice()
+        && flag == "--child"
+        && what == "gemm"
+    {
+        training::gemm_child(threads.parse().expect("threads"));
+    }
+    const ALL: [&str; 4] = ["training", "data", "metrics", "scale"];
+    let sections = std::env::var("CTIN_EXP_BENCH").unwrap_or_else(|_| ALL.join(","));
     let wanted = |name: &str| sections.split(',').any(|s| s.trim() == name);
+    let unknown: Vec<&str> = sections
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !ALL.contains(s))
+        .collect();
+    assert!(
+        unknown.is_empty(),
+        "CTIN_EXP_BENCH names {unknown:?}; the sections are {ALL:?}"
+    );
     let started = Instant::now();
     let mut bench = markdown::Bench::default();
     if wanted("training") {
@@ -93,19 +109,31 @@ fn main() {
     if wanted("metrics") {
         bench.metrics = Some(metrics_bench());
     }
-    if wanted("sweep") {
-        bench.sweep = Some(sweep_bench());
+    if wanted("scale") {
+        bench.scale = Some(scale_bench());
     }
     bench.seconds = started.elapsed().as_secs_f64();
-    let out = Path::new("reports/bench");
-    std::fs::create_dir_all(out).expect("create reports/bench");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = repo.join("reports/bench");
+    std::fs::create_dir_all(&out).expect("create reports/bench");
     std::fs::write(
         out.join("data.json"),
         serde_json::to_string_pretty(&bench.json()).expect("json"),
     )
     .expect("write reports/bench/data.json");
-    std::fs::write("BENCHMARKS.md", bench.markdown()).expect("write BENCHMARKS.md");
-    println!("wrote BENCHMARKS.md and reports/bench/data.json");
+    // BENCHMARKS.md is the whole suite beside PyTorch; anything less goes beside the data.
+    let complete = ALL.iter().all(|s| wanted(s))
+        && bench
+            .training
+            .as_ref()
+            .is_some_and(|t| t.torch_version.is_some());
+    let markdown = if complete {
+        repo.join("BENCHMARKS.md")
+    } else {
+        out.join("BENCHMARKS.partial.md")
+    };
+    std::fs::write(&markdown, bench.markdown()).expect("write the benchmark tables");
+    println!("wrote {} and reports/bench/data.json", markdown.display());
 }
 
 /// Every metric of a 1-hour trajectory at 200 Hz (720,000 samples): a drifting prediction
@@ -253,13 +281,17 @@ impl ctin_exp::sched::Reporter for Silent {
     fn report(&mut self, _: &ctin_exp::sched::RunEvent) {}
 }
 
-fn sweep_bench() -> serde_json::Value {
+fn scale_bench() -> serde_json::Value {
     use ctin_exp::sched::{MockExecutor, SweepOptions, run_sweep};
-    let lrs: Vec<String> = (1..=20).map(|i| format!("{}e-4", i)).collect();
-    let seeds: Vec<String> = (0..100).map(|s| s.to_string()).collect();
+    const MODELS: [&str; 5] = ["r_resnet", "r_tcn", "r_lstm", "ctin", "ctin_conv"];
+    const LEARNING_RATES: usize = 20;
+    const SEEDS: usize = 100;
+    let lrs: Vec<String> = (1..=LEARNING_RATES).map(|i| format!("{i}e-4")).collect();
+    let seeds: Vec<String> = (0..SEEDS).map(|s| s.to_string()).collect();
     let text = format!(
         // 7 subjects, 4 seen, 6 walks each: 2 seen + 18 unseen test sequences per run.
-        "name: big\nbase:\n  dataset: {{ subjects: 7, seen_subjects: 4, sequences_per_subject: 6 }}\naxes:\n  model.name: [r_resnet, r_tcn, r_lstm, ctin, ctin_conv]\n  train.lr: [{}]\nseeds: [{}]\n",
+        "name: big\nbase:\n  dataset: {{ subjects: 7, seen_subjects: 4, sequences_per_subject: 6 }}\naxes:\n  model.name: [{}]\n  train.lr: [{}]\nseeds: [{}]\n",
+        MODELS.join(", "),
         lrs.join(", "),
         seeds.join(", ")
     );
@@ -316,7 +348,8 @@ fn sweep_bench() -> serde_json::Value {
         rows / plan.runs.len()
     );
     serde_json::json!({
-        "runs": plan.runs.len(), "plan_s": plan_s, "mock_sweep_s": sweep_s, "rerun_s": rerun_s,
+        "runs": plan.runs.len(), "models": MODELS.len(), "learning_rates": LEARNING_RATES,
+        "seeds": SEEDS, "plan_s": plan_s, "mock_sweep_s": sweep_s, "rerun_s": rerun_s,
         "report_s": report_s, "report_rows": rows,
     })
 }

@@ -9,7 +9,7 @@ pub struct Bench {
     pub training: Option<training::Results>,
     pub data: Option<serde_json::Value>,
     pub metrics: Option<serde_json::Value>,
-    pub sweep: Option<serde_json::Value>,
+    pub scale: Option<serde_json::Value>,
     pub seconds: f64,
 }
 
@@ -62,13 +62,14 @@ impl Bench {
         let training = self.training.as_ref().map(|t| {
             serde_json::json!({
                 "rows": t.rows.iter().map(|(ours, torch)| serde_json::json!({"ours": ours, "torch": torch})).collect::<Vec<_>>(),
-                "sweep_2x1": t.sweep.iter().map(|(m, ours, torch)| serde_json::json!({"model": m, "ours": ours, "torch": torch})).collect::<Vec<_>>(),
-                "sgemm_gflops": t.peak_gflops,
+                "parallel_2x1": t.parallel.iter().map(|(m, ours, torch)| serde_json::json!({"model": m, "ours": ours, "torch": torch})).collect::<Vec<_>>(),
+                "sgemm_gflops_torch": t.peak_gflops,
+                "sgemm_gflops_burn": t.burn_gflops,
                 "torch": t.torch_version,
             })
         });
         serde_json::json!({
-            "training": training, "data": self.data, "metrics": self.metrics, "sweep": self.sweep,
+            "training": training, "data": self.data, "metrics": self.metrics, "scale": self.scale,
             "seconds": self.seconds,
         })
     }
@@ -83,8 +84,10 @@ impl Bench {
              `sh tests/bench/reference/setup.sh` once (the PyTorch anchor's venv, about 5 GB: \
              PyTorch's wheel brings its CUDA libraries), then `cargo bench --bench suite`. \
              Every figure below was measured in that one run, on this machine, one process at \
-             a time (except the sweep rows, which run two at once); this machine is shared, so \
-             expect ±15 % between runs.\n",
+             a time (except the two-at-once rows). The machine is shared with other work: two \
+             runs of the suite 35 minutes apart, on the same code, differed by up to 40 % \
+             (R-ResNet `cpu`, 1 thread: 267 and 378 windows/s), so compare ratios within one \
+             run.\n",
             self.seconds
         );
         let _ = writeln!(md, "## Machine\n");
@@ -159,16 +162,19 @@ impl Bench {
                 num(metrics["ms"].as_f64().unwrap_or(f64::NAN), 1)
             );
         }
-        if let Some(sweep) = &self.sweep {
-            let f = |k: &str| sweep[k].as_f64().unwrap_or(f64::NAN);
+        if let Some(scale) = &self.scale {
+            let f = |k: &str| scale[k].as_f64().unwrap_or(f64::NAN);
             let _ = writeln!(
                 md,
-                "## Planning, sweeping and reporting at scale\n\nA grid of {} runs (5 models × 20 learning rates × 100 seeds): plan **{} s**; a sweep with the mock executor (lock, execute, commit every result) **{} s**; the rerun that finds every result and skips it **{} s**; the report of all of it ({} rows: every table, bootstrap interval, figure and export) **{} s**.\n",
-                sweep["runs"],
+                "## Planning, sweeping and reporting at scale\n\nA grid of {} runs ({} models × {} learning rates × {} seeds), in this process: plan **{} s**; a sweep with the mock executor (lock, execute, commit every result) **{} s**; the rerun that finds every result and skips it **{} s**; the report of all of it ({} rows: every table, bootstrap interval, figure and export) **{} s**.\n",
+                scale["runs"],
+                scale["models"],
+                scale["learning_rates"],
+                scale["seeds"],
                 num(f("plan_s"), 2),
                 num(f("mock_sweep_s"), 2),
                 num(f("rerun_s"), 2),
-                sweep["report_rows"],
+                scale["report_rows"],
                 num(f("report_s"), 2)
             );
         }
@@ -176,26 +182,29 @@ impl Bench {
     }
 
     fn training_tables(&self, md: &mut String, training: &training::Results) {
-        let peak = |threads: usize| {
-            training
-                .peak_gflops
+        let rate = |rates: &[(usize, f64)], threads: usize| {
+            rates
                 .iter()
                 .find(|(t, _)| *t == threads)
                 .map_or(f64::NAN, |(_, g)| *g)
         };
+        let peak = |threads: usize| rate(&training.peak_gflops, threads);
+        let burn_peak = |threads: usize| rate(&training.burn_gflops, threads);
         let torch_of =
             |t: &Option<Measurement>, f: fn(&Measurement) -> f64| t.as_ref().map_or(f64::NAN, f);
         let _ = writeln!(
             md,
-            "## Training throughput\n\nWindows per second of one training step (a batch of {} windows of {} × 6: forward, MSE, backward, Adam), ctin-exp (burn) beside PyTorch running the same architecture at the same widths (`tests/bench/reference/models.py`); ratio = ctin-exp / PyTorch, above 1 is faster. GFLOP per step is counted analytically (3 × the forward pass's multiply-adds × 2, per window × batch); the last column is ctin-exp's achieved rate as a share of the machine's sgemm rate at the same threads ({} / {} GFLOP/s at 1 / 2 threads, PyTorch n = 2048).\n",
+            "## Training throughput\n\nWindows per second of one training step: a random batch of {} windows of {} × 6 made for the step, the forward pass with dropout, MSE, the backward pass, Adam with weight decay; ctin-exp (burn) beside PyTorch running the same architecture at the same widths (`tests/bench/reference/models.py`; the parameter counts show they match). Ratio = ctin-exp / PyTorch; above 1 is faster. GFLOP per step counts the convolutions', matrix products' and LSTM gates' multiply-adds × 2, analytically, × 3 for the backward pass, × the batch (element-wise work is not counted). The last two columns are ctin-exp's achieved rate against the sgemm rate of n = 2048 products at the same threads: MKL's (PyTorch; {} / {} GFLOP/s at 1 / 2 threads), the machine's practical peak, and burn's own ({} / {} GFLOP/s).\n",
             training::BATCH,
             training::WINDOW,
             num(peak(1), 0),
-            num(peak(2), 0)
+            num(peak(2), 0),
+            num(burn_peak(1), 0),
+            num(burn_peak(2), 0)
         );
         let _ = writeln!(
             md,
-            "| model | preset | threads | parameters (ours / PyTorch) | ctin-exp | PyTorch | ratio | GFLOP per step | ctin-exp GFLOP/s | of peak |\n|---|---|---|---|---|---|---|---|---|---|"
+            "| model | preset | threads | parameters (ours / PyTorch) | ctin-exp | PyTorch | ratio | GFLOP per step | ctin-exp GFLOP/s | of MKL sgemm | of burn sgemm |\n|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for (ours, torch) in &training.rows {
             let torch_train = torch_of(torch, |m| m.train_windows_per_s);
@@ -203,7 +212,7 @@ impl Bench {
             let achieved = step_gflop * ours.train_windows_per_s / training::BATCH as f64;
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} / {} | {} | {} | **{}** | {} | {} | {} % |",
+                "| {} | {} | {} | {} / {} | {} | {} | **{}** | {} | {} | {} % | {} % |",
                 ours.model,
                 ours.preset,
                 ours.threads,
@@ -216,7 +225,8 @@ impl Bench {
                 num(ours.train_windows_per_s / torch_train, 2),
                 num(step_gflop, 1),
                 num(achieved, 1),
-                num(100.0 * achieved / peak(ours.threads), 1)
+                num(100.0 * achieved / peak(ours.threads), 1),
+                num(100.0 * achieved / burn_peak(ours.threads), 1)
             );
         }
         let _ = writeln!(
@@ -245,32 +255,35 @@ impl Bench {
         }
         let _ = writeln!(
             md,
-            "\n## Peak memory\n\nPeak resident memory (VmHWM / ru_maxrss) of the process that measured the set-up above: the network, its optimizer state, one training batch's activations and gradients, and one inference batch. PyTorch's includes its own libraries.\n"
+            "\n## Peak memory\n\nPeak resident memory (VmHWM / ru_maxrss) of the process that measured the set-up above, and its growth from before the network was built: the network, its optimizer state, a training batch's activations and gradients, and an inference batch. PyTorch's peak includes its libraries (about 700 MiB with the CUDA wheel), so the growth is the comparable figure.\n"
         );
         let _ = writeln!(
             md,
-            "| model | preset | threads | ctin-exp MiB | PyTorch MiB |\n|---|---|---|---|---|"
+            "| model | preset | threads | ctin-exp peak MiB | growth | PyTorch peak MiB | growth |\n|---|---|---|---|---|---|---|"
         );
         for (ours, torch) in &training.rows {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} |",
                 ours.model,
                 ours.preset,
                 ours.threads,
                 num(ours.peak_rss_mib, 0),
-                num(torch_of(torch, |m| m.peak_rss_mib), 0)
+                num(ours.peak_rss_mib - ours.baseline_rss_mib, 0),
+                num(torch_of(torch, |m| m.peak_rss_mib), 0),
+                num(torch_of(torch, |m| m.peak_rss_mib - m.baseline_rss_mib), 0)
             );
         }
         let _ = writeln!(
             md,
-            "\n## Sweep throughput on 2 cores\n\nTraining windows per second of the whole machine: one run with 2 threads against two 1-thread runs side by side (their sum), at the `cpu` preset. A sweep runs as many runs at once as cores / threads per run, so the better of the two is what a sweep gets; the ratio compares ctin-exp's better with PyTorch's better.\n"
+            "\n## Sweep throughput on {} cores\n\nTraining windows per second of the whole machine at the `cpu` preset: one run with 2 threads, against two 1-thread runs started together (their sum). A sweep runs cores / threads-per-run runs at once, and ctin-exp's default is `threads: 1`, i.e. the 2 × 1 column on 2 cores. The ratio compares ctin-exp's better set-up with PyTorch's better one.\n",
+            std::thread::available_parallelism().map_or(0, |n| n.get())
         );
         let _ = writeln!(
             md,
             "| model | ctin-exp 1 × 2 threads | ctin-exp 2 × 1 thread | PyTorch 1 × 2 threads | PyTorch 2 × 1 thread | ratio |\n|---|---|---|---|---|---|"
         );
-        for (model, ours_2x1, torch_2x1) in &training.sweep {
+        for (model, ours_2x1, torch_2x1) in &training.parallel {
             let single = |threads: usize, torch: bool| {
                 training
                     .rows

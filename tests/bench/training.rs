@@ -1,9 +1,9 @@
 //! Training and inference throughput of every network at its `cpu` and `paper` presets, 1 and 2
 //! threads, ours beside PyTorch's (the same architectures and widths,
-//! `tests/bench/reference/models.py`) measured in the same run, one fresh process per
-//! measurement; each process's peak resident memory; the sweep throughput of 2 runs × 1 thread
-//! against 1 run × 2 threads; and the achieved GFLOP/s of a training step against the machine's
-//! sgemm rate.
+//! `tests/bench/reference/models.py`) measured in the same run of the suite, one fresh process
+//! per measurement, one after the other; each process's peak resident memory; the throughput of
+//! 2 runs × 1 thread at once against 1 run × 2 threads; and the achieved GFLOP/s of a training
+//! step against the sgemm rates of PyTorch (MKL) and of burn on this machine.
 //!
 //! Both sides time the same step (a random batch of 64 windows of 200 × 6, forward, MSE,
 //! backward, Adam) with the same rule: two warm-up steps, then the median of at least three
@@ -25,6 +25,9 @@ pub struct Measurement {
     pub train_windows_per_s: f64,
     pub inference_windows_per_s: f64,
     pub peak_rss_mib: f64,
+    /// The peak before the network was built (PyTorch's includes its libraries, ≈700 MiB with
+    /// the CUDA wheel): `peak_rss_mib` − this is the measurement's own.
+    pub baseline_rss_mib: f64,
 }
 
 /// The networks, as `model.name`.
@@ -33,9 +36,16 @@ pub const PRESETS: [&str; 2] = ["cpu", "paper"];
 pub const BATCH: usize = 64;
 pub const WINDOW: usize = 200;
 
+fn repo() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The run spec a measurement uses. What models.py hardcodes is pinned here too (the loss, the
+/// window, the presets' own dropout), so that a change of the defaults cannot make the two sides
+/// measure different things.
 fn spec_of(model: &str, preset: &str, threads: usize) -> ctin_exp::spec::RunSpec {
     let text = format!(
-        "name: bench\nbase:\n  model: {{ name: {model}, preset: {preset} }}\n  train: {{ batch_size: {BATCH} }}\n  threads: {threads}\n"
+        "name: bench\nbase:\n  model: {{ name: {model}, preset: {preset}, dropout: null }}\n  loss: mse\n  preprocess: {{ window: {WINDOW} }}\n  train: {{ batch_size: {BATCH} }}\n  threads: {threads}\n"
     );
     Grid::parse(Path::new("bench.yaml"), text)
         .expect("bench grid")
@@ -45,6 +55,7 @@ fn spec_of(model: &str, preset: &str, threads: usize) -> ctin_exp::spec::RunSpec
 
 /// The child process's side: measure, print one JSON line. Never returns.
 pub fn child(model: &str, preset: &str, threads: usize) -> ! {
+    let baseline_rss_mib = peak_rss_mib();
     let spec = spec_of(model, preset, threads);
     let timing = ctin_exp::train::throughput::Timing::THOROUGH;
     let speed = ctin_exp::train::throughput::measure_with(&spec, timing)
@@ -61,9 +72,49 @@ pub fn child(model: &str, preset: &str, threads: usize) -> ! {
         train_windows_per_s: speed.train_windows_per_s,
         inference_windows_per_s: speed.inference_windows_per_s,
         peak_rss_mib: peak_rss_mib(),
+        baseline_rss_mib,
     };
     println!("{}", serde_json::to_string(&measurement).expect("json"));
     std::process::exit(0)
+}
+
+/// The child process's side of burn's sgemm rate: the median of five `n × n` products after
+/// two untimed ones (plain device, `threads` threads), printed as GFLOP/s. Never returns.
+pub fn gemm_child(threads: usize) -> ! {
+    const N: usize = 2048;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    let seconds = pool.install(|| {
+        let device = burn::tensor::Device::flex();
+        let a = burn::tensor::Tensor::<2>::ones([N, N], &device);
+        let b = burn::tensor::Tensor::<2>::ones([N, N], &device);
+        let mut times = Vec::new();
+        for i in 0..7 {
+            let started = std::time::Instant::now();
+            let _ = a.clone().matmul(b.clone()).into_data();
+            if i >= 2 {
+                times.push(started.elapsed().as_secs_f64());
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        times[times.len() / 2]
+    });
+    println!("{}", 2.0 * (N as f64).powi(3) / seconds / 1e9);
+    std::process::exit(0)
+}
+
+fn burn_gflops(threads: usize) -> f64 {
+    let output = Command::new(std::env::current_exe().expect("the bench binary"))
+        .args(["--child", "gemm", &threads.to_string()])
+        .output()
+        .expect("start burn's sgemm measurement");
+    assert!(output.status.success(), "burn's sgemm measurement failed");
+    String::from_utf8_lossy(&output.stdout)
+        .trim()
+        .parse()
+        .expect("GFLOP/s")
 }
 
 /// This process's peak resident set (VmHWM), in MiB.
@@ -92,7 +143,7 @@ fn ours_command(model: &str, preset: &str, threads: usize) -> Command {
 pub fn torch_python() -> Option<PathBuf> {
     let python = std::env::var_os("CTIN_EXP_BENCH_PYTHON")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("target/bench-venv/bin/python"));
+        .unwrap_or_else(|| repo().join("target/bench-venv/bin/python"));
     let works = Command::new(&python)
         .args(["-c", "import torch"])
         .output()
@@ -101,52 +152,84 @@ pub fn torch_python() -> Option<PathBuf> {
 }
 
 fn torch_command(python: &Path, model: &str, preset: &str, threads: usize) -> Command {
+    let mut command = python_command(python, threads);
+    command.args(["--model", model, "--preset", preset]).args([
+        "--batch",
+        &BATCH.to_string(),
+        "--window",
+        &WINDOW.to_string(),
+    ]);
+    command
+}
+
+/// models.py with `threads` threads: one thread means one, with no OpenMP or MKL pool beside
+/// PyTorch's own.
+fn python_command(python: &Path, threads: usize) -> Command {
     let mut command = Command::new(python);
     command
-        .arg("tests/bench/reference/models.py")
-        .args(["--model", model, "--preset", preset])
-        .args([
-            "--threads",
-            &threads.to_string(),
-            "--batch",
-            &BATCH.to_string(),
-        ])
-        // One thread means one: no OpenMP or MKL pool beside PyTorch's own.
+        .arg(repo().join("tests/bench/reference/models.py"))
+        .args(["--threads", &threads.to_string()])
         .env("OMP_NUM_THREADS", threads.to_string())
         .env("MKL_NUM_THREADS", threads.to_string());
     command
 }
 
-/// Starts `commands` at once and reads each one's JSON line.
+/// Starts `commands` at once and reads each one's JSON line. A failure names the command, and
+/// stops the others rather than leaving them running.
 fn run_together(commands: Vec<Command>) -> Vec<Measurement> {
-    let children: Vec<_> = commands
+    let mut children: Vec<(String, std::process::Child)> = commands
         .into_iter()
-        .map(|mut c| {
-            c.stdout(std::process::Stdio::piped())
+        .map(|mut command| {
+            let what = format!("{command:?}");
+            let child = command
+                .stdout(std::process::Stdio::piped())
                 .spawn()
-                .expect("start a measurement")
+                .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+            (what, child)
         })
         .collect();
-    children
-        .into_iter()
-        .map(|child| {
-            let output = child.wait_with_output().expect("measurement output");
-            assert!(output.status.success(), "a measurement failed");
-            let text = String::from_utf8_lossy(&output.stdout);
-            let line = text.lines().last().expect("one JSON line");
-            serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}"))
-        })
-        .collect()
+    let mut measurements = Vec::new();
+    while !children.is_empty() {
+        let (what, child) = children.remove(0);
+        let parsed = child
+            .wait_with_output()
+            .map_err(|e| e.to_string())
+            .and_then(|output| {
+                if !output.status.success() {
+                    return Err(format!("exited with {}", output.status));
+                }
+                let text = String::from_utf8_lossy(&output.stdout).to_string();
+                let line = text.lines().last().unwrap_or_default().to_string();
+                serde_json::from_str::<Measurement>(&line).map_err(|e| format!("{e}: {line:?}"))
+            });
+        match parsed {
+            Ok(measurement) => measurements.push(measurement),
+            Err(why) => {
+                for (_, mut other) in children {
+                    let _ = other.kill();
+                    let _ = other.wait();
+                }
+                panic!("{what}: {why}");
+            }
+        }
+    }
+    measurements
 }
 
-/// Every set-up, ours and PyTorch's, one after the other (never side by side: each has the
-/// machine to itself).
+fn run_one(command: Command) -> Measurement {
+    run_together(vec![command]).remove(0)
+}
+
+/// The suite's training section: every set-up, ours then PyTorch's, one process at a time
+/// (each has the machine to itself), then the two-at-once rows.
 pub struct Results {
     pub rows: Vec<(Measurement, Option<Measurement>)>,
-    /// (model, ours: 2 runs × 1 thread summed, PyTorch's the same), at the `cpu` preset.
-    pub sweep: Vec<(String, f64, Option<f64>)>,
-    /// sgemm GFLOP/s at 1 and 2 threads (PyTorch's, the machine's practical peak).
+    /// (model, ours: 2 runs × 1 thread at once, summed; PyTorch's the same), `cpu` preset.
+    pub parallel: Vec<(String, f64, Option<f64>)>,
+    /// sgemm GFLOP/s (n = 2048) at 1 and 2 threads: PyTorch's (MKL: the machine's practical
+    /// peak) and burn's.
     pub peak_gflops: Vec<(usize, f64)>,
+    pub burn_gflops: Vec<(usize, f64)>,
     pub torch_version: Option<String>,
 }
 
@@ -176,13 +259,11 @@ pub fn run() -> Results {
     for preset in PRESETS {
         for model in MODELS {
             for threads in [1, 2] {
-                let ours = run_together(vec![ours_command(model, preset, threads)]).remove(0);
-                let torch = python.as_ref().map(|p| {
-                    run_together(vec![torch_command(p, model, preset, threads)]).remove(0)
-                });
-                let ratio = torch.as_ref().map_or(f64::NAN, |t| {
-                    ours.train_windows_per_s / t.train_windows_per_s
-                });
+                let ours = run_one(ours_command(model, preset, threads));
+                let torch = python
+                    .as_ref()
+                    .map(|p| run_one(torch_command(p, model, preset, threads)));
+                let of_torch = |f: fn(&Measurement) -> f64| torch.as_ref().map_or(f64::NAN, f);
                 println!(
                     "  {:<10} {:<6} {:>3} {:>10} {:>12.1} {:>12.1} {:>7.2} {:>12.1} {:>12.1} {:>8.0} {:>8.0}",
                     model,
@@ -190,21 +271,20 @@ pub fn run() -> Results {
                     threads,
                     ours.params,
                     ours.train_windows_per_s,
-                    torch.as_ref().map_or(f64::NAN, |t| t.train_windows_per_s),
-                    ratio,
+                    of_torch(|t| t.train_windows_per_s),
+                    ours.train_windows_per_s / of_torch(|t| t.train_windows_per_s),
                     ours.inference_windows_per_s,
-                    torch
-                        .as_ref()
-                        .map_or(f64::NAN, |t| t.inference_windows_per_s),
+                    of_torch(|t| t.inference_windows_per_s),
                     ours.peak_rss_mib,
-                    torch.as_ref().map_or(f64::NAN, |t| t.peak_rss_mib),
+                    of_torch(|t| t.peak_rss_mib),
                 );
                 rows.push((ours, torch));
             }
         }
     }
-    // A sweep on 2 cores: two 1-thread runs side by side, against one 2-thread run (above).
-    let mut sweep = Vec::new();
+    // Two 1-thread runs at once (what a sweep with the default `threads: 1` does on 2 cores),
+    // against one 2-thread run (above). Both start together and warm up for two steps first.
+    let mut parallel = Vec::new();
     for model in ["ctin", "r_resnet"] {
         let together = |commands: Vec<Command>| -> f64 {
             run_together(commands)
@@ -223,39 +303,46 @@ pub fn run() -> Results {
             ])
         });
         println!(
-            "  sweep {model} cpu, 2 runs x 1 thread: ours {ours:.1} windows/s, PyTorch {:.1}",
+            "  {model} cpu, 2 runs x 1 thread at once: ours {ours:.1} windows/s, PyTorch {:.1}",
             torch.unwrap_or(f64::NAN)
         );
-        sweep.push((model.to_string(), ours, torch));
+        parallel.push((model.to_string(), ours, torch));
     }
     let mut peak_gflops = Vec::new();
     let mut torch_version = None;
     if let Some(python) = &python {
         for threads in [1, 2] {
-            let output = Command::new(python)
-                .args(["tests/bench/reference/models.py", "--peak-gflops"])
-                .args(["--threads", &threads.to_string()])
+            let output = python_command(python, threads)
+                .arg("--peak-gflops")
                 .output()
-                .expect("sgemm peak");
+                .expect("start PyTorch's sgemm measurement");
+            assert!(
+                output.status.success(),
+                "PyTorch's sgemm measurement failed"
+            );
             let value: serde_json::Value =
                 serde_json::from_slice(&output.stdout).expect("sgemm JSON");
             peak_gflops.push((threads, value["gflops"].as_f64().unwrap_or(f64::NAN)));
             torch_version = value["torch"].as_str().map(str::to_string);
         }
-        println!("  sgemm peak (PyTorch, n = 2048): {peak_gflops:?} GFLOP/s");
+        println!("  sgemm (PyTorch, n = 2048): {peak_gflops:?} GFLOP/s");
     }
+    let burn_gflops: Vec<(usize, f64)> = [1, 2].map(|t| (t, burn_gflops(t))).to_vec();
+    println!("  sgemm (burn, n = 2048): {burn_gflops:?} GFLOP/s");
     Results {
         rows,
-        sweep,
+        parallel,
         peak_gflops,
+        burn_gflops,
         torch_version,
     }
 }
 
 /// FLOPs of one training step, counted analytically: the forward pass of every window of the
-/// batch (`Network::flops`, 2 × multiply-adds of the convolutions, matrix products and LSTM
-/// gates), times 3 for forward + backward (the backward pass costs two forward passes: the
-/// gradients of the inputs and of the weights).
+/// batch (`Network::flops`: 2 × the multiply-adds of the convolutions, matrix products and LSTM
+/// gates; element-wise work is not counted), times 3 for forward + backward (the backward pass
+/// costs two forward passes, the gradients of the inputs and of the weights; the first layer's
+/// input gradient, which nothing needs, is counted too).
 pub fn step_flops(model: &str, preset: &str) -> f64 {
     let spec = spec_of(model, preset, 1);
     let forward = ctin_exp::model::Network::flops(&spec.model, WINDOW).expect("a network") as f64;

@@ -260,13 +260,13 @@ class Lstm(nn.Module):
         return self.linear2(self.linear1(self.lstm(x.transpose(1, 2))[0])).transpose(1, 2)
 
 
-def build(model, preset):
+def build(model, preset, window=200):
     if model == "ctin":
-        return Ctin(preset)
+        return Ctin(preset, window)
     if model == "ctin_conv":
-        return Ctin(preset, attention=False)
+        return Ctin(preset, window, attention=False)
     if model == "r_resnet":
-        return ResNet1d(preset)
+        return ResNet1d(preset, window)
     if model == "r_tcn":
         return Tcn(preset)
     if model == "r_lstm":
@@ -291,10 +291,15 @@ def time_steps(step, warmup=2, min_steps=3, max_steps=30, measure_for=4.0):
     return times[len(times) // 2]
 
 
+def peak_rss_mib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def measure(model_name, preset, threads, batch=64, window=200, inference_batch=256):
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = build(model_name, preset)
+    baseline_rss = peak_rss_mib()  # after `import torch`, before the network
+    model = build(model_name, preset, window)
     params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-6)
     per_window = model_name == "r_resnet"
@@ -331,7 +336,8 @@ def measure(model_name, preset, threads, batch=64, window=200, inference_batch=2
         "train_step_s": train_s,
         "train_windows_per_s": batch / train_s,
         "inference_windows_per_s": inference_batch / infer_s,
-        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mib": peak_rss_mib(),
+        "baseline_rss_mib": baseline_rss,
         "torch": torch.__version__,
     }
 
@@ -350,12 +356,13 @@ def main():
     parser.add_argument("--preset", choices=["tiny", "cpu", "paper"], default="cpu")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch", type=int, default=64)
+    parser.add_argument("--window", type=int, default=200)
     parser.add_argument("--peak-gflops", action="store_true")
     args = parser.parse_args()
     if args.peak_gflops:
         print(json.dumps(peak_gflops(args.threads)))
     else:
-        print(json.dumps(measure(args.model, args.preset, args.threads, args.batch)))
+        print(json.dumps(measure(args.model, args.preset, args.threads, args.batch, args.window)))
 
 
 if __name__ == "__main__":
