@@ -156,7 +156,7 @@ fn check_command(at: &str, line: &str) {
     let mut grid = Grid::load(&grid_file).unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
     grid.apply_overrides(overrides)
         .unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
-    let (_, missing) = ctin_exp::plan::expand_listing_missing(&grid)
+    let (plan, missing) = ctin_exp::plan::expand_listing_missing(&grid)
         .unwrap_or_else(|e| panic!("{at}: `{line}`: {e}"));
     if runs {
         // A `run` example may name folders of the reader's machine, but only on its own command
@@ -169,14 +169,7 @@ fn check_command(at: &str, line: &str) {
             );
         }
     }
-    let (unused, _) = grid.unused_roots(
-        ctin_exp::plan::expand_listing_missing(&grid)
-            .unwrap()
-            .0
-            .runs
-            .iter()
-            .map(|r| &r.spec),
-    );
+    let (unused, _) = grid.unused_roots(plan.runs.iter().map(|r| &r.spec));
     assert!(unused.is_empty(), "{at}: `{line}`: unused roots {unused:?}");
 }
 

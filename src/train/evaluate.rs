@@ -8,8 +8,9 @@ use crate::store::{SequenceResult, SequenceTrajectory};
 use burn::tensor::{Device, Tensor, TensorData};
 use std::time::Instant;
 
-/// Windows per inference batch (bounded memory, whatever the sequence length).
-const INFERENCE_BATCH: usize = 256;
+/// Windows per inference batch (bounded memory, whatever the sequence length); the throughput
+/// measurement times batches of the same size.
+pub const INFERENCE_BATCH: usize = 256;
 
 /// Predicted per-sample velocity of one sequence. `network` must be in evaluation mode
 /// (`valid()`), `device` a plain (non-autodiff) device.

@@ -3,6 +3,7 @@
 //! loss, batch size, Adam and dropout, in a thread pool of the run's size), on random windows:
 //! the cost of a step does not depend on the values.
 
+use super::evaluate::INFERENCE_BATCH;
 use super::losses::loss;
 use super::trainer::{adam, batch_tensors, init_network};
 use crate::data::windows::{Batch, CHANNELS, TargetKind};
@@ -66,8 +67,6 @@ impl Timing {
         measure_for: Duration::from_secs(4),
     };
 }
-/// The evaluation's batch (`evaluate::predict_velocity`).
-const INFERENCE_BATCH: usize = 256;
 
 /// Measures a network run's throughput with [`Timing::QUICK`]; `None` for a non-learned
 /// baseline.

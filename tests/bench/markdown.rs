@@ -25,7 +25,8 @@ fn command_line(program: &str, args: &[&str]) -> String {
         .unwrap_or_default()
 }
 
-fn proc_field(file: &str, key: &str) -> String {
+/// The value of `key: value` in a /proc file (`/proc/cpuinfo`, `/proc/self/status`), trimmed.
+pub fn proc_field(file: &str, key: &str) -> String {
     std::fs::read_to_string(file)
         .ok()
         .and_then(|text| {

@@ -119,15 +119,10 @@ fn burn_gflops(threads: usize) -> f64 {
 
 /// This process's peak resident set (VmHWM), in MiB.
 fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|status| {
-            status
-                .lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|kib| kib.parse::<f64>().ok())
-        })
+    crate::markdown::proc_field("/proc/self/status", "VmHWM")
+        .split_whitespace()
+        .next()
+        .and_then(|kib| kib.parse::<f64>().ok())
         .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
