@@ -187,6 +187,14 @@ impl Grid {
     }
 
     fn parse_in_chain(file: &Path, source: String, chain: &[PathBuf]) -> Result<Grid, SpecError> {
+        if let Some((line, column, what)) = super::locate::foreign_line_break(&source) {
+            return Err(SpecError::new(
+                file,
+                Some((line, column)),
+                KeyPath::default(),
+                format!("{what}; expected lines ending in \\n or \\r\\n"),
+            ));
+        }
         let deserializer = serde_yaml::Deserializer::from_str(&source);
         let wire: GridFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());

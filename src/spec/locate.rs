@@ -8,6 +8,33 @@
 use serde::de::{self, DeserializeSeed, Deserializer, IgnoredAny, MapAccess, SeqAccess, Visitor};
 use std::fmt;
 
+/// The first line break YAML counts but editors do not (a lone `\r`, NEL, U+2028 or U+2029), as
+/// a 1-based line and column in `\n` lines. YAML's error positions count those breaks, so a file
+/// holding one would get positions that point at the wrong place; such files are refused instead.
+pub fn foreign_line_break(source: &str) -> Option<(usize, usize, &'static str)> {
+    let mut chars = source.chars().peekable();
+    let (mut line, mut column) = (1, 1);
+    while let Some(c) = chars.next() {
+        let name = match c {
+            '\n' => {
+                (line, column) = (line + 1, 1);
+                continue;
+            }
+            '\r' if chars.peek() == Some(&'\n') => None,
+            '\r' => Some("a carriage return without a line feed (an old Mac line ending)"),
+            '\u{85}' => Some("a NEL character (U+0085)"),
+            '\u{2028}' => Some("a line separator (U+2028)"),
+            '\u{2029}' => Some("a paragraph separator (U+2029)"),
+            _ => None,
+        };
+        if let Some(name) = name {
+            return Some((line, column, name));
+        }
+        column += 1;
+    }
+    None
+}
+
 /// One step of a key path: a mapping key or a sequence index.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Segment {

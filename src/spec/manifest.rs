@@ -65,6 +65,14 @@ impl Manifest {
                 format!("failed to read the dataset manifest: {e}"),
             )
         })?;
+        if let Some((line, column, what)) = super::locate::foreign_line_break(&text) {
+            return Err(SpecError::new(
+                file,
+                Some((line, column)),
+                KeyPath::default(),
+                format!("{what}; expected lines ending in \\n or \\r\\n"),
+            ));
+        }
         let deserializer = serde_yaml::Deserializer::from_str(&text);
         let manifest: Manifest = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());

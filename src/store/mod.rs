@@ -245,11 +245,10 @@ impl ResultsDir {
         remove_if_present(&self.history_path(id))
     }
 
-    /// Epochs in a run's history so far (0 without one).
+    /// Epochs in a run's history so far (0 without one, or if it cannot be read): the lines
+    /// [`read_history`](Self::read_history) returns, so `status` never counts a torn line.
     pub fn history_epochs(&self, id: &RunId) -> usize {
-        fs::read_to_string(self.history_path(id))
-            .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
-            .unwrap_or(0)
+        self.read_history(id).map(|h| h.len()).unwrap_or(0)
     }
 
     /// A run's history, one JSON object per epoch (empty without one). A line that does not
@@ -261,10 +260,9 @@ impl ResultsDir {
             Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
             Err(e) => return Err(io_error("read the history", &path)(e)),
         };
-        Ok(text
-            .lines()
-            .filter(|line| !line.trim().is_empty())
-            .map_while(|line| serde_json::from_str(line).ok())
+        Ok(history_lines(&text)
+            .into_iter()
+            .map(|(_, value)| value)
             .collect())
     }
 
@@ -277,11 +275,11 @@ impl ResultsDir {
             Err(e) if e.kind() == io::ErrorKind::NotFound => String::new(),
             Err(e) => return Err(io_error("read the history", &path)(e)),
         };
-        let kept: String = text
-            .lines()
-            .filter(|line| !line.trim().is_empty())
+        // Only lines that parse: a torn line kept here would swallow the next append.
+        let kept: String = history_lines(&text)
+            .into_iter()
             .take(epochs)
-            .map(|line| format!("{line}\n"))
+            .map(|(line, _)| format!("{line}\n"))
             .collect();
         atomic::write_atomic(&path, kept.as_bytes())
     }
@@ -393,6 +391,14 @@ impl ResultsDir {
             &serde_json::to_vec_pretty(spec).expect("a spec always serialises"),
         )
     }
+}
+
+/// The lines of a history up to the first that does not parse as JSON, with their values.
+fn history_lines(text: &str) -> Vec<(&str, serde_json::Value)> {
+    text.lines()
+        .filter(|line| !line.trim().is_empty())
+        .map_while(|line| serde_json::from_str(line).ok().map(|value| (line, value)))
+        .collect()
 }
 
 /// Removes a file; a file that is not there is not an error.

@@ -235,7 +235,8 @@ fn gradients_are_finite(gradients: &GradientsParams, network: &Network) -> bool 
     total.is_finite()
 }
 
-fn network_bytes(network: &Network) -> Result<Vec<u8>, String> {
+/// The network's weights as burnpack bytes (what checkpoints and `model.bpk` hold).
+pub fn network_bytes(network: &Network) -> Result<Vec<u8>, String> {
     let bytes = network
         .clone()
         .into_record()
@@ -244,7 +245,9 @@ fn network_bytes(network: &Network) -> Result<Vec<u8>, String> {
     Ok(bytes.to_vec())
 }
 
-fn load_network(network: &Network, bytes: &[u8]) -> Result<Network, String> {
+/// `network` with the weights of `bytes` (burnpack), or why they do not fit it; never a panic on
+/// corrupt bytes (the checkpoint fuzz target holds it to that).
+pub fn load_network(network: &Network, bytes: &[u8]) -> Result<Network, String> {
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
         .map_err(|e| format!("weights: {e}"))?;
     network

@@ -1,0 +1,3 @@
+
+seeds: [1, 2]
+#堦 R-ResNet, R-TCN nd CTYN, atcn]
