@@ -266,3 +266,86 @@ fn the_report_loads_in_headless_chromium_without_errors_and_its_figures_render()
         "{verdict}"
     );
 }
+
+/// Script in a sequence name (a dataset folder) and in a run label (an axis value), shown by
+/// the report as text: the page runs none of it, and no file of the report holds it unescaped.
+#[test]
+fn script_in_sequence_names_and_run_labels_is_shown_as_text_never_run() {
+    let required = std::env::var("CTIN_EXP_BROWSER_TESTS").is_ok_and(|v| v == "1");
+    let Some(program) = chromium() else {
+        assert!(
+            !required,
+            "CTIN_EXP_BROWSER_TESTS=1 but no chromium on PATH"
+        );
+        eprintln!("skipped: no chromium on PATH");
+        return;
+    };
+    use crate::common::{ctin_exp, stderr, write};
+    let dir = tempfile::tempdir().unwrap();
+    write(
+        dir.path(),
+        "small.yaml",
+        "name: small\nbase:\n  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 2, duration_s: 20.0 }\n",
+    );
+    let synth = ctin_exp(
+        dir.path(),
+        &["data", "synth", "data", "--grid", "small.yaml"],
+    );
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    // The RoNIN pattern takes the subject before the last '_': this stays subject s02's.
+    let sequence = "s02_<img src=x onerror=window.xss1=1>";
+    std::fs::rename(
+        dir.path().join("data/s02_w1"),
+        dir.path().join("data").join(sequence),
+    )
+    .unwrap();
+    let label = r"^(.+)_[^_]+$|<script>window.xss2=1</script>";
+    write(
+        dir.path(),
+        "x.yaml",
+        &format!(
+            "name: x\nbase:\n  dataset: {{ format: ronin, root: data, seen_subjects: 2 }}\n\
+             \x20 preprocess: {{ train_step: 20, eval_step: 50 }}\n\
+             \x20 model: {{ name: r_tcn, preset: tiny }}\n\
+             \x20 train: {{ epochs: 2, batch_size: 32 }}\n\
+             axes:\n  dataset.subject_pattern: ['^(.+)_[^_]+$', '{label}']\n"
+        ),
+    );
+    // Real training: the mock executor makes up its sequence names.
+    let run = ctin_exp(dir.path(), &["run", "x.yaml"]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let report = dir.path().join("reports/x");
+    let mut pages = 0;
+    for entry in std::fs::read_dir(&report).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "html" || e == "svg") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            for raw in ["<img src=x", "<script>window.xss2"] {
+                assert!(
+                    !text.contains(raw),
+                    "{} holds {raw} unescaped",
+                    path.display()
+                );
+            }
+            pages += 1;
+        }
+    }
+    assert!(pages > 1, "the report has a page and figures");
+    let mut browser = Browser::start(program);
+    browser.open(&report.join("index.html"));
+    let seen = browser.evaluate(
+        "JSON.stringify({ ran: [window.xss1, window.xss2].filter(x => x !== undefined).length, \
+         text: document.body.innerText, images: document.querySelectorAll('img[onerror]').length })",
+    );
+    assert_eq!(seen["ran"], 0, "injected script ran");
+    assert_eq!(seen["images"], 0, "an injected element was created");
+    let text = seen["text"].as_str().unwrap();
+    assert!(
+        text.contains("<script>window.xss2=1</script>"),
+        "the label is shown as text"
+    );
+    assert!(
+        text.contains(sequence),
+        "the sequence name is shown as text"
+    );
+}

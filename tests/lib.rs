@@ -15,6 +15,7 @@ mod plan;
 mod report;
 mod resume;
 mod sched;
+mod security;
 mod slurm;
 mod spec;
 mod sweep;

@@ -53,17 +53,48 @@ fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
         return;
     }
     let root = tempfile::tempdir().unwrap();
-    // A folder name that a careless script would execute.
-    let dir = root.path().join("it's $(touch pwned) `touch pwned2`");
+    // A folder name, a cache folder and a grid value that a careless script would execute.
+    let dir = root
+        .path()
+        .join("it's $(touch pwned) `touch pwned2`; touch pwned3");
     std::fs::create_dir_all(&dir).unwrap();
-    write(&dir, "g.yaml", &small_grid("sl"));
-    let output = ctin_exp(&dir, &["run", "g.yaml", "--executor", "slurm"]);
-    assert!(output.status.success(), "{}", stderr(&output));
-    assert!(
-        stderr(&output).contains("submitted Slurm job array"),
-        "{}",
-        stderr(&output)
+    let comment = "--comment=$(touch pwned4); `touch pwned5` && touch pwned6 | x";
+    write(
+        &dir,
+        "g.yaml",
+        &format!(
+            "{}policy:\n  sbatch_args: ['{comment}']\n",
+            small_grid("sl")
+        ),
     );
+    let cache = dir.join("cache $(touch pwned7);");
+    let output = ctin_exp(
+        &dir,
+        &[
+            "run",
+            "g.yaml",
+            "--executor",
+            "slurm",
+            "--cache-dir",
+            cache.to_str().unwrap(),
+        ],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let message = stderr(&output);
+    let job = message
+        .split("submitted Slurm job array ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no job submitted: {message}"));
+    // The grid value reached Slurm as one argument, unchanged.
+    let shown = std::process::Command::new("scontrol")
+        .args(["show", "job", job])
+        .output()
+        .unwrap();
+    let shown = String::from_utf8_lossy(&shown.stdout);
+    let literal = comment.trim_start_matches("--comment=");
+    assert!(shown.contains(&format!("Comment={literal}")), "{shown}");
+    assert!(cache.is_dir(), "the tasks used the cache folder as named");
     let store = ResultsDir::new(dir.join("results/sl"));
     for run in store.read_plan().unwrap().runs {
         assert_eq!(
@@ -71,8 +102,15 @@ fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
             RunStatus::Completed
         );
     }
-    for file in ["pwned", "pwned2"] {
-        assert!(!dir.join(file).exists() && !root.path().join(file).exists());
+    for n in ["", "2", "3", "4", "5", "6", "7"] {
+        let file = format!("pwned{n}");
+        for folder in [dir.as_path(), root.path(), std::path::Path::new("/tmp")] {
+            assert!(
+                !folder.join(&file).exists(),
+                "{} ran",
+                folder.join(&file).display()
+            );
+        }
     }
     // Nothing left to do: nothing submitted.
     let again = ctin_exp(&dir, &["run", "g.yaml", "--executor", "slurm"]);

@@ -102,7 +102,7 @@ impl ThroughputStore {
         };
         let bytes = serde_json::to_vec_pretty(&stored).map_err(|e| e.to_string())?;
         if let Some(folder) = file.parent() {
-            std::fs::create_dir_all(folder)
+            crate::store::modes::create_dir_all(folder)
                 .map_err(|e| format!("cannot create {}: {e}", folder.display()))?;
         }
         crate::store::atomic::write_atomic(file, &bytes)

@@ -322,7 +322,7 @@ pub fn render_report(
 
 /// Creates the folder a page and its files go to.
 pub(crate) fn create_dir(out_dir: &Path) -> Result<(), ReportError> {
-    std::fs::create_dir_all(out_dir)
+    crate::store::modes::create_dir_all(out_dir)
         .map_err(crate::store::io_error(
             "create the report directory",
             out_dir,

@@ -152,10 +152,10 @@ impl ProcessExecutor {
     ) -> Result<(std::process::ExitStatus, Option<StopReason>), String> {
         let store = context.store;
         let run_dir = store.run_dir(&run.id);
-        std::fs::create_dir_all(&run_dir)
+        crate::store::modes::create_dir_all(&run_dir)
             .map_err(|e| format!("failed to create {}: {e}", run_dir.display()))?;
         let log_path = run_dir.join("attempts.log");
-        let log = std::fs::OpenOptions::new()
+        let log = crate::store::modes::open_options()
             .create(true)
             .append(true)
             .open(&log_path)

@@ -97,7 +97,7 @@ fn submit(
     options: &SlurmOptions,
 ) -> Result<String, SlurmError> {
     let folder = store.root().join("slurm");
-    std::fs::create_dir_all(&folder)
+    crate::store::modes::create_dir_all(&folder)
         .map_err(crate::store::io_error("create the Slurm folder", &folder))?;
     let folder = std::path::absolute(&folder).unwrap_or(folder);
     // One list per submission, never rewritten: a requeued task reads the list it was given.

@@ -27,11 +27,15 @@ fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, StoreError> {
 
 fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, StoreError> {
     if let Some(parent) = path.parent() {
-        fs::create_dir_all(parent).map_err(io_error("create the directory", parent))?;
+        super::modes::create_dir_all(parent).map_err(io_error("create the directory", parent))?;
     }
     let temp = temp_path(path);
     let result = (|| -> io::Result<()> {
-        let mut file = File::create(&temp)?;
+        let mut file = super::modes::open_options()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&temp)?;
         file.write_all(bytes)?;
         if durable { file.sync_all() } else { Ok(()) }
     })();

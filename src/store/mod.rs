@@ -16,6 +16,7 @@
 //! no reader ever sees a partial file. The file system is the database: no state lives in memory.
 
 pub mod atomic;
+pub mod modes;
 pub mod record;
 pub mod sealed;
 
@@ -25,7 +26,7 @@ pub use record::{
 
 use crate::plan::{Plan, RunId};
 use atomic::{write_atomic, write_new_atomic};
-use std::fs::{self, File, OpenOptions};
+use std::fs::{self, File};
 use std::io;
 use std::path::{Path, PathBuf};
 
@@ -42,6 +43,8 @@ pub enum StoreError {
     Busy { root: PathBuf, lock: PathBuf },
     #[error("failed to read {}: {message}", path.display())]
     Corrupt { path: PathBuf, message: String },
+    #[error("refusing to write under {}: {message}", path.display())]
+    Unsafe { path: PathBuf, message: String },
 }
 
 pub(crate) fn io_error<'a>(
@@ -131,10 +134,10 @@ impl ResultsDir {
 
     /// Creates the directory and takes the sweep lock, refusing if another sweep holds it.
     pub fn lock_sweep(&self) -> Result<SweepLock, StoreError> {
-        fs::create_dir_all(&self.root)
+        modes::create_dir_all(&self.root)
             .map_err(io_error("create the results directory", &self.root))?;
         let path = self.root.join("sweep.lock");
-        let file = OpenOptions::new()
+        let file = modes::open_options()
             .create(true)
             .truncate(false)
             .write(true)
@@ -164,18 +167,35 @@ impl ResultsDir {
     pub fn read_plan(&self) -> Result<Plan, StoreError> {
         let path = self.plan_path();
         let bytes = fs::read(&path).map_err(io_error("read the plan", &path))?;
-        serde_json::from_slice(&bytes).map_err(|e| StoreError::Corrupt {
-            path,
+        let plan: Plan = serde_json::from_slice(&bytes).map_err(|e| StoreError::Corrupt {
+            path: path.clone(),
             message: e.to_string(),
-        })
+        })?;
+        // Run ids become folder names: an edited plan must not name a folder outside `runs/`.
+        if let Some((i, run)) = plan
+            .runs
+            .iter()
+            .enumerate()
+            .find(|(_, r)| !RunId::is_valid(&r.id.0))
+        {
+            return Err(StoreError::Corrupt {
+                path,
+                message: format!(
+                    "runs[{i}]: id {:?} is not a RunId (16 lowercase hex digits)",
+                    run.id.0
+                ),
+            });
+        }
+        Ok(plan)
     }
 
     /// Prepares a run's directory and takes its attempt lock; `None` if another attempt holds it.
     pub fn begin_attempt(&self, id: &RunId) -> Result<Option<AttemptLock>, StoreError> {
         let dir = self.run_dir(id);
-        fs::create_dir_all(&dir).map_err(io_error("create the run directory", &dir))?;
+        modes::create_dir_all(&dir).map_err(io_error("create the run directory", &dir))?;
+        self.refuse_links(id)?;
         let path = dir.join("attempt.lock");
-        let file = OpenOptions::new()
+        let file = modes::open_options()
             .create(true)
             .truncate(false)
             .write(true)
@@ -190,6 +210,21 @@ impl ResultsDir {
                 source: e,
             }),
         }
+    }
+
+    /// Refuses a run folder (or `runs/`) that is a symbolic link: whatever a run writes would
+    /// land outside the results directory, where another user may have pointed it.
+    fn refuse_links(&self, id: &RunId) -> Result<(), StoreError> {
+        for path in [self.root.join("runs"), self.run_dir(id)] {
+            let meta = fs::symlink_metadata(&path).map_err(io_error("inspect", &path))?;
+            if !meta.is_dir() {
+                return Err(StoreError::Unsafe {
+                    path,
+                    message: "is a symbolic link (or not a folder); expected a folder inside the results directory".into(),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Reads a committed result, if there is one.
@@ -229,7 +264,7 @@ impl ResultsDir {
     pub fn append_history(&self, id: &RunId, line: &serde_json::Value) -> Result<(), StoreError> {
         use std::io::Write;
         let path = self.history_path(id);
-        let mut file = OpenOptions::new()
+        let mut file = modes::open_options()
             .create(true)
             .append(true)
             .open(&path)
@@ -317,7 +352,7 @@ impl ResultsDir {
             return Ok(false);
         }
         let folder = self.run_dir(id).join("superseded");
-        fs::create_dir_all(&folder).map_err(io_error("create", &folder))?;
+        modes::create_dir_all(&folder).map_err(io_error("create", &folder))?;
         for n in 1.. {
             let target = folder.join(format!("result-{n}.json"));
             // A hard link never overwrites: the first free number wins, even against a racer.

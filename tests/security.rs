@@ -1,0 +1,177 @@
+//! Security checks: nothing is written outside the results directory (symlinked run folders,
+//! run ids from an edited plan), every file and folder follows the user's umask and is never
+//! world-writable, and grid names cannot become paths.
+
+use crate::common::{TINY_GRID, ctin_exp, stderr, write};
+use ctin_exp::store::ResultsDir;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Every file and folder under `root` with its permission bits.
+fn modes(root: &Path) -> Vec<(PathBuf, u32)> {
+    let mut found = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let meta = std::fs::symlink_metadata(&path).unwrap();
+            found.push((path.clone(), meta.permissions().mode() & 0o777));
+            if meta.is_dir() {
+                stack.push(path);
+            }
+        }
+    }
+    found
+}
+
+/// `ctin-exp ARGS` under `umask MASK` (a shell sets it and `exec`s, so the pid is ctin-exp's).
+fn under_umask(dir: &Path, mask: &str, args: &[&str]) -> std::process::Command {
+    let mut sh = std::process::Command::new("sh");
+    sh.arg("-c")
+        .arg(format!("umask {mask} && exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_ctin-exp"))
+        .args(args)
+        .env(
+            "XDG_CACHE_HOME",
+            std::env::temp_dir().join("ctin-exp-tests"),
+        )
+        .current_dir(dir);
+    sh
+}
+
+#[test]
+fn results_checkpoints_and_reports_follow_the_umask_and_are_never_world_writable() {
+    let dir = tempfile::tempdir().unwrap();
+    write(
+        dir.path(),
+        "g.yaml",
+        &TINY_GRID.replace("epochs: 4", "epochs: 40"),
+    );
+    // umask 000 would make every default-mode file world-writable: stop the sweep once a
+    // checkpoint exists, then look at everything it wrote.
+    let mut child = under_umask(dir.path(), "000", &["run", "g.yaml"])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let results = dir.path().join("results/tiny");
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let has_checkpoint = || {
+        modes(&results)
+            .iter()
+            .any(|(p, _)| p.file_name().is_some_and(|n| n == "checkpoint.bin"))
+    };
+    while !(results.join("plan.json").exists() && has_checkpoint()) {
+        assert!(Instant::now() < deadline, "no checkpoint was written");
+        assert!(child.try_wait().unwrap().is_none(), "the sweep ended early");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    crate::sweep::kill("-TERM", child.id());
+    assert_eq!(
+        child.wait().unwrap().code(),
+        Some(5),
+        "a stopped sweep exits 5"
+    );
+    let written = modes(&results);
+    assert!(written.iter().any(|(p, _)| p.ends_with("checkpoint.bin")));
+    for (path, mode) in &written {
+        assert_eq!(
+            mode & 0o002,
+            0,
+            "{} is world-writable ({mode:o})",
+            path.display()
+        );
+    }
+
+    // umask 077: the user wants nothing readable by others, and gets it.
+    let finish = under_umask(dir.path(), "077", &["run", "g.yaml", "train.epochs=3"])
+        .output()
+        .unwrap();
+    assert!(finish.status.success(), "{}", stderr(&finish));
+    let report = under_umask(dir.path(), "077", &["report", "results/tiny"])
+        .output()
+        .unwrap();
+    assert!(report.status.success(), "{}", stderr(&report));
+    let store = ResultsDir::new(&results);
+    let ids = crate::sweep::planned_ids(&store);
+    let fresh: Vec<(PathBuf, u32)> = modes(&results)
+        .into_iter()
+        .chain(modes(&dir.path().join("reports/tiny")))
+        .filter(|(p, _)| {
+            p.starts_with(dir.path().join("reports"))
+                || ids.iter().any(|id| p.starts_with(store.run_dir(id)))
+        })
+        .filter(|(p, _)| {
+            p.file_name()
+                .is_some_and(|n| n == "result.json" || n == "index.html")
+        })
+        .collect();
+    assert!(fresh.len() >= 2, "{fresh:?}");
+    for (path, mode) in fresh {
+        assert_eq!(
+            mode & 0o077,
+            0,
+            "{} ignores umask 077 ({mode:o})",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn a_run_folder_that_is_a_symbolic_link_is_never_written_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let outside = tempfile::tempdir().unwrap();
+    let grid = write(dir.path(), "g.yaml", TINY_GRID);
+    let plan = ctin_exp::plan::expand(&ctin_exp::spec::Grid::load(&grid).unwrap()).unwrap();
+    let store = ResultsDir::new(dir.path().join("results/tiny"));
+    std::fs::create_dir_all(store.root().join("runs")).unwrap();
+    let target = &plan.runs[0].id;
+    std::os::unix::fs::symlink(outside.path(), store.run_dir(target)).unwrap();
+    let run = ctin_exp(dir.path(), &["run", "g.yaml", "--executor", "mock"]);
+    let message = stderr(&run);
+    assert!(!run.status.success(), "{message}");
+    assert!(message.contains("is a symbolic link"), "{message}");
+    assert!(
+        message.contains(&target.0),
+        "the message names the run folder: {message}"
+    );
+    assert_eq!(
+        std::fs::read_dir(outside.path()).unwrap().count(),
+        0,
+        "nothing was written through the link"
+    );
+    // The other run is unaffected and committed once.
+    let other = &plan.runs[1].id;
+    assert!(store.read_result(other).unwrap().is_some(), "{message}");
+}
+
+#[test]
+fn an_edited_plan_cannot_name_a_folder_outside_the_results() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "g.yaml", TINY_GRID);
+    let run = ctin_exp(dir.path(), &["run", "g.yaml", "--executor", "mock"]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let plan_file = dir.path().join("results/tiny/plan.json");
+    let text = std::fs::read_to_string(&plan_file).unwrap();
+    let id = ResultsDir::new(dir.path().join("results/tiny"))
+        .read_plan()
+        .unwrap()
+        .runs[0]
+        .id
+        .0
+        .clone();
+    std::fs::write(&plan_file, text.replace(&id, "../../../escaped")).unwrap();
+    for args in [
+        vec!["status", "results/tiny"],
+        vec!["report", "results/tiny"],
+    ] {
+        let output = ctin_exp(dir.path(), &args);
+        let message = stderr(&output);
+        assert!(!output.status.success(), "{args:?}: {message}");
+        assert!(
+            message.contains("plan.json") && message.contains("is not a RunId"),
+            "{args:?}: {message}"
+        );
+    }
+    assert!(!dir.path().join("escaped").exists());
+}
