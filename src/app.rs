@@ -535,23 +535,33 @@ fn run_grid(
         templates_dir: Some(locations.templates.clone()),
         without_timings: false,
     };
-    let output = crate::report::render_report(&store, &out, &report_options)?;
-    print_report_location(&output)?;
-    if let Some(signal) = options.stop.requested() {
-        return Err(AppError::Interrupted {
+    let report = crate::report::render_report(&store, &out, &report_options)
+        .map_err(AppError::from)
+        .and_then(|output| print_report_location(&output));
+    let sweep = if let Some(signal) = options.stop.requested() {
+        Err(AppError::Interrupted {
             signal,
             interrupted: summary.interrupted,
-        });
-    }
-    if !summary.all_succeeded() {
-        return Err(AppError::RunsFailed {
+        })
+    } else if !summary.all_succeeded() {
+        Err(AppError::RunsFailed {
             failed: summary.failed,
             diverged: summary.diverged,
             timed_out: summary.timed_out,
             unfinished: summary.not_finished + summary.interrupted,
-        });
+        })
+    } else {
+        Ok(())
+    };
+    match (sweep, report) {
+        // The sweep's own outcome decides the exit code (3 or 5 say what to do next); a report
+        // that could not be written then (a full disk, say) is told, not hidden.
+        (Err(sweep), Err(report)) => {
+            eprintln!("warning: {report}");
+            Err(sweep)
+        }
+        (sweep, report) => sweep.and(report),
     }
-    Ok(())
 }
 
 /// `--rerun-failed` / `--force`: moves the selected runs' results aside so they run again.

@@ -5,6 +5,7 @@ mod browser;
 mod cli;
 mod common;
 mod data;
+mod faults;
 mod fuzz;
 mod grammar;
 mod guide;
