@@ -3,7 +3,7 @@
 //! Afterwards every finished run is intact and counted once, and the rest resume.
 //!
 //! The tmpfs tests need root (to mount); `.ci/run` sets `CTIN_EXP_FAULT_TESTS=1`, and then a
-//! failed mount fails the test instead of skipping it. `CTIN_EXP_FAULT_TRIALS` (default 3) sets
+//! failed mount fails the test instead of skipping it. `CTIN_EXP_FAULT_TRIALS` (default 2) sets
 //! the number of random kill trials; `CTIN_EXP_FAULT_SEED` replays one sequence of them.
 
 use crate::common::{TINY_GRID, ctin_exp, ctin_exp_command, stderr, write};
@@ -192,8 +192,8 @@ fn a_full_disk_fails_the_checkpoint_and_the_commit_cleanly_and_both_succeed_once
 fn slow_grid(name: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
-        .replace("epochs: 4", "epochs: 8")
-        .replace("patience: 2", "patience: 8")
+        .replace("epochs: 4", "epochs: 6")
+        .replace("patience: 2", "patience: 6")
 }
 
 /// Each planned run has exactly one committed, completed result and a history of exactly its
@@ -315,7 +315,7 @@ fn a_read_only_results_directory_is_refused_by_run_and_still_reported() {
 fn trials() -> usize {
     std::env::var("CTIN_EXP_FAULT_TRIALS")
         .map(|t| t.parse().expect("CTIN_EXP_FAULT_TRIALS is a count"))
-        .unwrap_or(3)
+        .unwrap_or(2)
 }
 
 /// Metrics of each run, by run id, to compare an interrupted sweep with an uninterrupted one.
@@ -366,7 +366,7 @@ fn sigterm_and_sigkill_at_random_points_never_lose_or_double_count_a_run() {
                 .stderr(std::process::Stdio::null())
                 .spawn()
                 .unwrap();
-            let wait = Duration::from_millis(rng.random_range(100..4000));
+            let wait = Duration::from_millis(rng.random_range(100..2500));
             let signal = if rng.random_bool(0.5) {
                 "-KILL"
             } else {

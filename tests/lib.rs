@@ -4,6 +4,7 @@ mod baselines;
 mod browser;
 mod cli;
 mod common;
+mod corpus;
 mod data;
 mod faults;
 mod fuzz;

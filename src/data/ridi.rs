@@ -46,6 +46,16 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
         .headers()
         .map_err(|e| DataError::new(&path, "header", e.to_string()))?
         .clone();
+    if header.is_empty() {
+        return Err(DataError::new(
+            &path,
+            "header",
+            format!(
+                "the file is empty; expected a header ({}) and one row per sample",
+                COLUMNS.join(", ")
+            ),
+        ));
+    }
     let mut index = [0usize; COLUMNS.len()];
     for (slot, column) in index.iter_mut().zip(COLUMNS) {
         *slot = header.iter().position(|h| h == column).ok_or_else(|| {

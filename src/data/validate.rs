@@ -75,6 +75,34 @@ pub fn check_finite(file: &Path, field: &str, values: &[Vector3<f64>]) -> Result
     }
 }
 
+/// No phone or body IMU measures more than this specific force (their ranges end at ±16 g).
+pub const MAX_ACCELERATION: f64 = 1000.0;
+/// Nor this angular rate (gyro ranges end at ±2000 °/s ≈ 35 rad/s).
+pub const MAX_ANGULAR_RATE: f64 = 100.0;
+
+/// Each sample's components at most `max` in size (a corrupt or mis-scaled value otherwise).
+pub fn check_magnitude(
+    file: &Path,
+    field: &str,
+    values: &[Vector3<f64>],
+    max: f64,
+    unit: &str,
+) -> Result<(), DataError> {
+    // The largest component, not the norm: the norm of a 1e300 reading overflows to inf.
+    match values.iter().position(|v| v.amax() > max) {
+        Some(row) => Err(DataError::new(
+            file,
+            field,
+            format!(
+                "row {}: a component of {:e} {unit}; expected at most {max} {unit} (a sensor's range)",
+                row + 1,
+                values[row].amax()
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Specific force in m/s²: its mean magnitude must be near gravity, not near 1 (data in g).
 pub fn check_acceleration_units(
     file: &Path,
@@ -82,6 +110,7 @@ pub fn check_acceleration_units(
     acc: &[Vector3<f64>],
 ) -> Result<(), DataError> {
     check_finite(file, field, acc)?;
+    check_magnitude(file, field, acc, MAX_ACCELERATION, "m/s²")?;
     let mean = acc.iter().map(|a| a.norm()).sum::<f64>() / acc.len().max(1) as f64;
     if (0.5..2.0).contains(&mean) {
         return Err(DataError::new(
@@ -192,6 +221,7 @@ pub fn check_sequence(
     }
     check_times(file, "time", &sequence.times)?;
     check_finite(file, "gyro", &sequence.gyro)?;
+    check_magnitude(file, "gyro", &sequence.gyro, MAX_ANGULAR_RATE, "rad/s")?;
     check_acceleration_units(file, "acc", &sequence.acc)?;
     check_finite(file, "position", &sequence.position)?;
     let order = origin.order;

@@ -134,6 +134,10 @@ impl Plan {
 /// seed. The first invalid run stops expansion with an error naming where the offending value
 /// was written. File datasets must exist: their folders are listed and fingerprinted here (once
 /// per folder).
+/// The most runs one grid may expand to: ten times the largest sweep the benchmark suite plans
+/// (10,000 runs), and a guard against a grid whose axes multiply to billions.
+pub const MAX_RUNS: usize = 100_000;
+
 pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
     expand_with(grid, false).map(|(plan, _)| plan)
 }
@@ -154,6 +158,23 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         .iter()
         .map(|axes| grid.axes[axes[0]].values.len())
         .collect();
+    let total = sizes
+        .iter()
+        .fold(1usize, |n, &size| n.saturating_mul(size))
+        .saturating_add(grid.includes.len())
+        .saturating_mul(grid.seeds.len().max(1));
+    if total > MAX_RUNS {
+        let at = crate::spec::KeyPath::keys(["axes"]);
+        return Err(SpecError::new(
+            &grid.file,
+            crate::spec::locate::locate(&grid.source, &at),
+            at,
+            format!(
+                "the grid expands to {total} runs (axes × seeds, before exclusions); at most \
+                 {MAX_RUNS} are planned: narrow the axes or split the grid"
+            ),
+        ));
+    }
     let mut runs = Vec::new();
     let mut seen: BTreeMap<RunId, String> = BTreeMap::new();
     let mut add = |axes: BTreeMap<String, String>,

@@ -197,10 +197,26 @@ impl Grid {
         }
         let deserializer = serde_yaml::Deserializer::from_str(&source);
         let wire: GridFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
-            let key_path = KeyPath::from_serde_path(e.path());
+            let mut key_path = KeyPath::from_serde_path(e.path());
+            // A key path as deep as the nesting limit says nothing a shorter one does not.
+            key_path.0.truncate(MAX_SHOWN_DEPTH);
             let inner = e.into_inner();
-            let position = inner.location().map(|l| (l.line(), l.column()));
-            SpecError::new(file, position, key_path, strip_position(&inner.to_string()))
+            let position = inner
+                .location()
+                .map(|l| (l.line(), l.column()))
+                .or_else(|| {
+                    // Limit errors come without a position: that of the key's first two levels.
+                    let outer = KeyPath(key_path.0.iter().take(2).cloned().collect());
+                    (!outer.0.is_empty())
+                        .then(|| locate(&source, &outer))
+                        .flatten()
+                });
+            SpecError::new(
+                file,
+                position,
+                key_path,
+                explain_limit(&strip_position(&inner.to_string())),
+            )
         })?;
         let at = |path: KeyPath, message: String| {
             let position = locate(&source, &path);
@@ -1217,6 +1233,26 @@ pub fn set_path(root: &mut Value, path: &[String], value: Value) {
         *node = value;
     } else {
         merge(node, value);
+    }
+}
+
+/// Key path segments shown in a parse error (a 128-level path would fill the screen).
+const MAX_SHOWN_DEPTH: usize = 8;
+
+/// The YAML parser's safety limits, said in the user's terms.
+fn explain_limit(message: &str) -> String {
+    match message {
+        "recursion limit exceeded" => {
+            "nested more than 128 levels deep (recursion limit exceeded); \
+             expected a grid of a few levels"
+                .into()
+        }
+        "repetition limit exceeded" => {
+            "aliases expand to too many values (repetition limit exceeded, \
+             as in a \"billion laughs\" file); expected aliases that are used a few times"
+                .into()
+        }
+        _ => message.to_string(),
     }
 }
 

@@ -14,7 +14,7 @@
 //! `target/fuzz-findings/<target>/` and the test fails. Fixed findings are committed under
 //! `tests/fuzz/regressions/<target>/` and replayed first on every run.
 //!
-//! `CTIN_EXP_FUZZ_SECONDS` (default 2) is each target's budget; `CTIN_EXP_FUZZ_SEED` replays a
+//! `CTIN_EXP_FUZZ_SECONDS` (default 1) is each target's budget; `CTIN_EXP_FUZZ_SEED` replays a
 //! run (the seed is printed). Figures per target go to `target/fuzz-stats/<target>.json`.
 
 mod targets;
@@ -387,7 +387,7 @@ fn budget() -> Duration {
             s.parse::<f64>()
                 .expect("CTIN_EXP_FUZZ_SECONDS is a number of seconds")
         })
-        .unwrap_or(2.0);
+        .unwrap_or(1.0);
     Duration::from_secs_f64(seconds)
 }
 

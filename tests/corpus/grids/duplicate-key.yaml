@@ -1,0 +1,4 @@
+name: dup
+base:
+  model: { name: r_tcn }
+  model: { name: ctin }

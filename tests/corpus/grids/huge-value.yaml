@@ -1,0 +1,3 @@
+name: huge
+base:
+  train: { epochs: 1e400 }

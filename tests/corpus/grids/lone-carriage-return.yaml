@@ -1,0 +1,2 @@
+name: cr
+base:  model: { name: r_tcn }

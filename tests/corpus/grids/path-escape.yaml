@@ -1,0 +1,3 @@
+name: ../../outside
+base:
+  model: { name: r_tcn }

@@ -1,0 +1,3 @@
+name: tabs
+base:
+	model: { name: r_tcn }

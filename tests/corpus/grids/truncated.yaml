@@ -1,0 +1,3 @@
+name: cut
+base:
+  model: { name: r_tcn, preset: ti

@@ -1,0 +1,3 @@
+name: typo
+base:
+  modle: { name: r_tcn }

@@ -1,0 +1,3 @@
+name: types
+base:
+  train: { epochs: many }
