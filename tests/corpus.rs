@@ -10,8 +10,8 @@
 //! every expected message from what the binary prints now (review the diff before committing).
 
 use crate::common::{ctin_exp, stderr, stdout};
-use ctin_exp::data::{Sequence, oxiod, ridi, ronin, synthetic};
-use ctin_exp::spec::Grid;
+use crate::fuzz::checks::{copy_tumvi_head, short_walk};
+use ctin_exp::data::{oxiod, ridi, ronin};
 use std::path::{Path, PathBuf};
 
 fn corpus() -> PathBuf {
@@ -20,20 +20,6 @@ fn corpus() -> PathBuf {
 
 fn blessing() -> bool {
     std::env::var("CTIN_EXP_BLESS").is_ok_and(|v| v == "1")
-}
-
-/// A 4 s synthetic walk at 100 Hz with epoch-like timestamps.
-fn walk() -> Sequence {
-    let text = "name: d\nbase:\n  dataset: { subjects: 1, seen_subjects: 1 }\n";
-    let spec = Grid::parse(Path::new("d.yaml"), text.into())
-        .unwrap()
-        .resolve(&[], 0)
-        .unwrap()
-        .dataset;
-    let subject = synthetic::subjects(&spec).remove(0);
-    let mut walk = synthetic::walk(&subject, "w", 4.0, 100.0, 1);
-    walk.times = walk.times.iter().map(|t| 1.5e9 + t).collect();
-    walk
 }
 
 const INFO: &str = r#"{"imu_init_gyro_bias": [0, 0, 0], "imu_acce_bias": [0, 0, 0], "imu_acce_scale": [1, 1, 1], "start_frame": 0}"#;
@@ -57,13 +43,13 @@ fn set_cell(file: &Path, n: usize, column: usize, value: &str) {
 
 fn ridi_case(data: &Path, edit: impl Fn(&Path)) {
     let folder = data.join("s1_body");
-    ridi::write(&folder, &walk()).unwrap();
+    ridi::write(&folder, &short_walk()).unwrap();
     edit(&ridi::data_file(&folder));
 }
 
 fn ronin_case(data: &Path, edit: impl Fn(&Path)) {
     let folder = data.join("a001_1");
-    ronin::write(&folder, &walk()).unwrap();
+    ronin::write(&folder, &short_walk()).unwrap();
     std::fs::write(folder.join("info.json"), INFO).unwrap();
     edit(&folder);
 }
@@ -71,23 +57,8 @@ fn ronin_case(data: &Path, edit: impl Fn(&Path)) {
 /// The first seconds of a real TUM-VI recording in the ASL layout (long enough for one
 /// 20 s segment, the minimum `data inspect` keeps).
 fn asl_case(data: &Path, edit: impl Fn(&Path, &Path)) {
-    let real = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/datasets/tumvi-room-asl/dataset-room1_512_16/mav0");
-    let folder = data.join("dataset-room1_512_16/mav0");
-    for (part, lines) in [("imu0", 4600), ("mocap0", 2800)] {
-        std::fs::create_dir_all(folder.join(part)).unwrap();
-        let text: String = std::fs::read_to_string(real.join(part).join("data.csv"))
-            .unwrap()
-            .lines()
-            .take(lines)
-            .map(|l| format!("{l}\n"))
-            .collect();
-        std::fs::write(folder.join(part).join("data.csv"), text).unwrap();
-    }
-    edit(
-        &folder.join("imu0/data.csv"),
-        &folder.join("mocap0/data.csv"),
-    );
+    let (imu, truth) = copy_tumvi_head(&data.join("dataset-room1_512_16"), 4600, 2800);
+    edit(&imu, &truth);
 }
 
 /// Random bytes, the same on every blessing.
@@ -133,7 +104,7 @@ fn data_cases() -> Vec<(&'static str, WriteCase)> {
         (
             "wrong-units",
             Box::new(|d| {
-                let mut w = walk();
+                let mut w = short_walk();
                 w.acc.iter_mut().for_each(|a| *a /= 9.80665);
                 let folder = d.join("s1_body");
                 ridi::write(&folder, &w).unwrap();
@@ -154,7 +125,7 @@ fn data_cases() -> Vec<(&'static str, WriteCase)> {
             "wrong-quaternion-order",
             Box::new(|d| {
                 // Written x, y, z, w where RoNIN's files store w, x, y, z.
-                let mut w = walk();
+                let mut w = short_walk();
                 let reorder = |q: &nalgebra::UnitQuaternion<f64>| {
                     nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
                         q.i, q.j, q.k, q.w,
@@ -190,7 +161,7 @@ fn data_cases() -> Vec<(&'static str, WriteCase)> {
             "mismatched-lengths",
             Box::new(|d| {
                 let folder = d.join("handheld/data1");
-                oxiod::write(&folder, &walk()).unwrap();
+                oxiod::write(&folder, &short_walk()).unwrap();
                 let vi = folder.join("syn/vi1.csv");
                 let text = std::fs::read_to_string(&vi).unwrap();
                 let kept: Vec<&str> = text.lines().take(250).collect();

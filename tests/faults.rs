@@ -357,11 +357,19 @@ fn sigterm_and_sigkill_at_random_points_never_lose_or_double_count_a_run() {
     ));
 
     let mut log = Vec::new();
+    let mut signals = 0;
     for trial in 0..trials() {
         let dir = tempfile::tempdir().unwrap();
         write(dir.path(), "g.yaml", &slow_grid("chaos"));
         let store = ResultsDir::new(dir.path().join("results/chaos"));
         for interruption in 0..rng.random_range(1..=3) {
+            let finished = store.plan_path().exists()
+                && planned_ids(&store)
+                    .iter()
+                    .all(|id| store.read_result(id).unwrap().is_some());
+            if finished {
+                break; // nothing left to interrupt
+            }
             let mut driver = ctin_exp_command(dir.path(), &["run", "g.yaml", "--jobs", "2"])
                 .stderr(std::process::Stdio::null())
                 .spawn()
@@ -374,26 +382,32 @@ fn sigterm_and_sigkill_at_random_points_never_lose_or_double_count_a_run() {
             };
             let at_driver = rng.random_bool(0.5);
             std::thread::sleep(wait);
-            let target = if at_driver || !store.plan_path().exists() {
-                Some(driver.id())
-            } else {
-                planned_ids(&store)
-                    .iter()
-                    .filter(|id| store.state(id).unwrap() == RunState::Running)
-                    .find_map(|id| run_pid(&store, id))
+            // The driver, or a run in flight (the driver when none is yet).
+            let run = (!at_driver && store.plan_path().exists())
+                .then(|| {
+                    planned_ids(&store)
+                        .into_iter()
+                        .filter(|id| store.state(id).unwrap() == RunState::Running)
+                        .filter_map(|id| run_pid(&store, &id).map(|pid| (id, pid)))
+                        .collect::<Vec<_>>()
+                })
+                .filter(|running| !running.is_empty())
+                .map(|running| running[rng.random_range(0..running.len())].clone());
+            let (pid, whom) = match &run {
+                Some((id, pid)) => (*pid, format!("run {id}")),
+                None => (driver.id(), "the driver".to_string()),
             };
-            if let Some(pid) = target
-                && driver.try_wait().unwrap().is_none()
-            {
-                let _ = Command::new("kill")
+            let hit = driver.try_wait().unwrap().is_none()
+                && Command::new("kill")
                     .args([signal, &pid.to_string()])
-                    .status();
-            }
+                    .status()
+                    .is_ok_and(|s| s.success());
             let _ = driver.wait();
+            signals += usize::from(hit);
             log.push(format!(
-                "trial {trial}.{interruption}: {signal} to the {} after {} ms",
-                if at_driver { "driver" } else { "run" },
-                wait.as_millis()
+                "trial {trial}.{interruption}: {signal} to {whom} after {} ms{}",
+                wait.as_millis(),
+                if hit { "" } else { " (missed: it had ended)" }
             ));
             // A killed driver's runs notice their closed stdin, checkpoint and stop.
             let deadline = Instant::now() + Duration::from_secs(120);
@@ -413,5 +427,9 @@ fn sigterm_and_sigkill_at_random_points_never_lose_or_double_count_a_run() {
         let records = assert_every_run_finished_once(&store);
         assert_eq!(outcomes(&records), outcomes(&reference), "{log:?}");
     }
-    eprintln!("{} kill trials passed:\n{}", trials(), log.join("\n"));
+    eprintln!(
+        "{} kill trials passed, {signals} signals delivered:\n{}",
+        trials(),
+        log.join("\n")
+    );
 }

@@ -175,3 +175,44 @@ fn an_edited_plan_cannot_name_a_folder_outside_the_results() {
     }
     assert!(!dir.path().join("escaped").exists());
 }
+
+#[test]
+fn a_sweep_writes_only_under_its_results_and_report_folders() {
+    // The dataset is read from outside the sweep's folder (`../data`): reading it must not
+    // write there, nor anywhere but `results/` and `reports/`.
+    let top = tempfile::tempdir().unwrap();
+    let dir = top.path().join("sweep");
+    std::fs::create_dir_all(&dir).unwrap();
+    write(
+        top.path(),
+        "small.yaml",
+        "name: small\nbase:\n  dataset: { subjects: 3, seen_subjects: 2, sequences_per_subject: 2, duration_s: 20.0 }\n",
+    );
+    let synth = ctin_exp(
+        top.path(),
+        &["data", "synth", "data", "--grid", "small.yaml"],
+    );
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    let before_data = modes(&top.path().join("data"));
+    write(
+        &dir,
+        "g.yaml",
+        "name: g\nbase:\n  dataset: { format: ronin, root: ../data, seen_subjects: 2 }\n",
+    );
+    let run = ctin_exp(&dir, &["run", "g.yaml", "--executor", "mock"]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert_eq!(
+        modes(&top.path().join("data")),
+        before_data,
+        "the dataset is untouched"
+    );
+    for (path, _) in modes(&dir) {
+        let relative = path.strip_prefix(&dir).unwrap();
+        let first = relative.components().next().unwrap().as_os_str();
+        assert!(
+            first == "results" || first == "reports" || relative == Path::new("g.yaml"),
+            "{} written outside results/ and reports/",
+            path.display()
+        );
+    }
+}

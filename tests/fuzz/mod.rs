@@ -15,9 +15,14 @@
 //! `tests/fuzz/regressions/<target>/` and replayed first on every run.
 //!
 //! `CTIN_EXP_FUZZ_SECONDS` (default 1) is each target's budget; `CTIN_EXP_FUZZ_SEED` replays a
-//! run (the seed is printed). Figures per target go to `target/fuzz-stats/<target>.json`.
+//! run (the seed is printed). Figures per target go to `target/fuzz-stats/<target>.json`;
+//! `CTIN_EXP_FUZZ_CORPUS_OUT=DIR` writes the inputs kept to `DIR/<target>/` (the seed corpus of
+//! the libFuzzer targets).
 
+pub mod checks;
 mod targets;
+
+pub use checks::Verdict;
 
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -35,9 +40,6 @@ const SLOW: Duration = Duration::from_secs(2);
 const HANG: Duration = Duration::from_secs(60);
 /// Inputs kept for mutation (seeds and novel ones).
 const POOL_LIMIT: usize = 400;
-
-/// What one input did: a normalised outcome name for novelty, or a violated invariant.
-pub type Verdict = Result<String, String>;
 
 /// Feeds one input to an entry point and checks what came back.
 pub type Feed = Box<dyn FnMut(&[u8]) -> Verdict>;
@@ -498,6 +500,15 @@ pub fn fuzz(mut target: Target) -> Stats {
         slowest_ms: slowest.as_secs_f64() * 1e3,
         findings,
     };
+    // The inputs kept, as a seed corpus for the coverage-guided targets (tests/fuzz/libfuzzer).
+    if let Ok(out) = std::env::var("CTIN_EXP_FUZZ_CORPUS_OUT") {
+        let dir = PathBuf::from(out).join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for input in &pool {
+            let file = blake3::hash(input).to_hex()[..16].to_string();
+            std::fs::write(dir.join(file), input).unwrap();
+        }
+    }
     let stats_dir = repo().join("target/fuzz-stats");
     std::fs::create_dir_all(&stats_dir).unwrap();
     std::fs::write(

@@ -6,10 +6,14 @@
 //! file), and whatever loads is usable (a plan serialises and reads back, a dataset passed the
 //! loader's own validation).
 
-use super::{Target, Verdict, check};
-use crate::common::{ctin_exp, stderr, write};
-use ctin_exp::data::{Sequence, asl, cache, idol, oxiod, ridi, ronin, synthetic};
-use ctin_exp::spec::{Grid, SpecError};
+use super::checks::{
+    Verdict, copy_tumvi_head, data_verdict, plan_verdict, reseal, short_walk, spec_verdict,
+    unsealed,
+};
+use super::{Target, check};
+use crate::common::{ctin_exp, stderr};
+use ctin_exp::data::{asl, cache, idol, oxiod, ridi, ronin};
+use ctin_exp::spec::Grid;
 use ctin_exp::store::ResultsDir;
 use std::path::{Path, PathBuf};
 
@@ -19,56 +23,6 @@ fn repo() -> PathBuf {
 
 fn shared_datasets() -> PathBuf {
     repo().join("../shared/datasets")
-}
-
-/// A short synthetic walk (4 s at 100 Hz), epoch-like timestamps as real files have.
-fn short_walk() -> Sequence {
-    let text = "name: d\nbase:\n  dataset: { subjects: 1, seen_subjects: 1 }\n";
-    let spec = Grid::parse(Path::new("d.yaml"), text.into())
-        .unwrap()
-        .resolve(&[], 0)
-        .unwrap()
-        .dataset;
-    let subject = synthetic::subjects(&spec).remove(0);
-    let mut walk = synthetic::walk(&subject, "w", 4.0, 100.0, 1);
-    walk.times = walk.times.iter().map(|t| 1.5e9 + t).collect();
-    walk
-}
-
-/// A dataset loader's verdict: an error must name a file under `root` and say something.
-fn data_verdict<T>(result: Result<T, ctin_exp::data::DataError>, root: &Path) -> Verdict {
-    match result {
-        Ok(_) => Ok("loaded".into()),
-        Err(e) if !e.file.starts_with(root) => Err(format!(
-            "the error names {}, outside the input {}: {e}",
-            e.file.display(),
-            root.display()
-        )),
-        Err(e) if e.message.trim().is_empty() || e.field.trim().is_empty() => {
-            Err(format!("an error without field or message: {e:?}"))
-        }
-        Err(e) => Ok(format!("{}: {}", e.field, e.message)),
-    }
-}
-
-/// A grid error must name its file, and a position inside that file's text.
-fn spec_verdict(e: &SpecError) -> Verdict {
-    let shown = e.to_string();
-    if !shown.starts_with(&e.file.display().to_string()) || e.message.trim().is_empty() {
-        return Err(format!(
-            "an error that does not start with its file: {shown}"
-        ));
-    }
-    if let (Some((line, column)), Ok(text)) = (e.position, std::fs::read_to_string(&e.file)) {
-        let lines = text.lines().count().max(1);
-        if line == 0 || line > lines + 1 || column == 0 {
-            return Err(format!(
-                "position {line}:{column} is outside {} ({lines} lines): {shown}",
-                e.file.display()
-            ));
-        }
-    }
-    Ok(e.message.clone())
 }
 
 /// A target that writes each input over `file` (inside `folder`) and calls `load`.
@@ -228,22 +182,6 @@ fn grid_target() -> Target {
     }
 }
 
-/// Expands a grid; what expands must serialise and read back as the same plan.
-fn plan_verdict(grid: &Grid) -> Verdict {
-    match ctin_exp::plan::expand_listing_missing(grid) {
-        Err(e) => spec_verdict(&e),
-        Ok((plan, _missing)) => {
-            let json = serde_json::to_vec(&plan).map_err(|e| format!("plan: {e}"))?;
-            let back: ctin_exp::plan::Plan = serde_json::from_slice(&json)
-                .map_err(|e| format!("the plan does not read back from plan.json: {e}"))?;
-            if back.runs.len() != plan.runs.len() {
-                return Err("the plan read back has other runs".into());
-            }
-            Ok("planned".into())
-        }
-    }
-}
-
 fn overrides_target() -> Target {
     let base = Grid::load(&repo().join("experiments/quick.yaml")).unwrap();
     Target {
@@ -297,39 +235,10 @@ fn ronin_target(file_name: &'static str) -> Target {
         .join("tumvi-room-ronin/tumvi_room1_seg0")
         .join(file_name);
     let seeds = vec![std::fs::read(&file).unwrap(), std::fs::read(real).unwrap()];
-    let (name, dictionary): (&'static str, &'static [&'static str]) = if file_name == "info.json" {
-        (
-            "ronin_info_json",
-            &[
-                "{",
-                "}",
-                "[",
-                "]",
-                ",",
-                ":",
-                "\"start_frame\": ",
-                "\"imu_acce_scale\": ",
-                "null",
-                "1e999",
-                "-1",
-                "\"\"",
-                "true",
-                "\\u0000",
-                "NaN",
-            ],
-        )
+    let (name, dictionary) = if file_name == "info.json" {
+        ("ronin_info_json", JSON_TOKENS)
     } else {
-        (
-            "ronin_hdf5",
-            &[
-                "HDF",
-                "\u{89}HDF\r\n\u{1a}\n",
-                "synced",
-                "pose",
-                "gyro",
-                "acce",
-            ],
-        )
+        ("ronin_hdf5", HDF5_TOKENS)
     };
     file_target(name, folder, file, seeds, dictionary, move |root| {
         data_verdict(ronin::load(&recording, "seq", "s"), root)
@@ -340,21 +249,9 @@ fn ronin_target(file_name: &'static str) -> Target {
 fn asl_target(part: &'static str) -> Target {
     let folder = tempfile::tempdir().unwrap();
     let recording = folder.path().join("dataset-room1_512_16");
-    let real = shared_datasets().join("tumvi-room-asl/dataset-room1_512_16/mav0");
-    let imu: String = std::fs::read_to_string(real.join("imu0/data.csv"))
-        .unwrap()
-        .lines()
-        .take(1200)
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let truth: String = std::fs::read_to_string(real.join("mocap0/data.csv"))
-        .unwrap()
-        .lines()
-        .take(700)
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let imu_file = write_into(&recording.join("mav0/imu0"), "data.csv", &imu);
-    let truth_file = write_into(&recording.join("mav0/mocap0"), "data.csv", &truth);
+    let (imu_file, truth_file) = copy_tumvi_head(&recording, 1200, 700);
+    let imu = std::fs::read_to_string(&imu_file).unwrap();
+    let truth = std::fs::read_to_string(&truth_file).unwrap();
     let (name, file, seed) = match part {
         "imu" => ("asl_imu_csv", imu_file, imu),
         _ => ("asl_truth_csv", truth_file, truth),
@@ -371,11 +268,6 @@ fn asl_target(part: &'static str) -> Target {
         CSV_TOKENS,
         move |root| data_verdict(asl::load(&recording, "room1", "room1", rules), root),
     )
-}
-
-fn write_into(dir: &Path, name: &str, text: &str) -> PathBuf {
-    std::fs::create_dir_all(dir).unwrap();
-    write(dir, name, text)
 }
 
 fn ridi_target() -> Target {
@@ -436,18 +328,6 @@ fn idol_target() -> Target {
             )
         },
     )
-}
-
-/// A sealed file's body (all but its checksum), so a target can reseal mutated contents and
-/// reach the parser behind the checksum.
-fn unsealed(bytes: &[u8]) -> Vec<u8> {
-    bytes[..bytes.len() - 32].to_vec()
-}
-
-fn reseal(body: &[u8]) -> Vec<u8> {
-    let mut bytes = body.to_vec();
-    bytes.extend_from_slice(blake3::hash(body).as_bytes());
-    bytes
 }
 
 /// The tiny R-ResNet of the test grid, its run id, and a checkpoint of its initial weights.
@@ -579,7 +459,18 @@ fn mock_results() -> (tempfile::TempDir, ResultsDir) {
     (folder, store)
 }
 
+const HDF5_TOKENS: &[&str] = &[
+    "HDF",
+    "\u{89}HDF\r\n\u{1a}\n",
+    "synced",
+    "pose",
+    "gyro",
+    "acce",
+];
+
 const JSON_TOKENS: &[&str] = &[
+    "\"start_frame\": ",
+    "\"imu_acce_scale\": ",
     "{",
     "}",
     "[",

@@ -1,0 +1,3 @@
+name: /tmp/outside
+base:
+  model: { name: r_tcn }

@@ -1,0 +1,9 @@
+#![no_main]
+#[path = "../../checks.rs"]
+#[allow(dead_code)]
+mod checks;
+#[path = "../support.rs"]
+#[allow(dead_code)]
+mod support;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| support::enforce(support::overrides(data)));
