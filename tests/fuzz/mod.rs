@@ -329,6 +329,8 @@ fn execute(target: &mut Target, input: &[u8], watched: &Watchdog) -> (Option<Fin
 /// Aborts the process on a hung input, after saving it: the test would otherwise never end.
 struct Watchdog {
     state: InFlight,
+    /// The input being fed, on disk (`target/fuzz-findings/<target>/in-flight.in`).
+    in_flight: PathBuf,
 }
 
 impl Watchdog {
@@ -348,10 +350,15 @@ impl Watchdog {
                 std::thread::sleep(Duration::from_millis(500));
             }
         });
-        Watchdog { state }
+        let in_flight = findings_dir(target).join("in-flight.in");
+        std::fs::create_dir_all(findings_dir(target)).expect("create the findings folder");
+        Watchdog { state, in_flight }
     }
 
     fn start(&self, input: &[u8]) {
+        // On disk too: an abort (stack overflow, failed allocation) ends the process with no
+        // chance to save it; the next run finds it there.
+        std::fs::write(&self.in_flight, input).expect("write the in-flight input");
         *self.state.lock().unwrap() = Some((Instant::now(), input.to_vec()));
     }
 
@@ -431,6 +438,9 @@ pub fn fuzz(mut target: Target) -> Stats {
     install_panic_hook();
     let name = target.name;
     let seed = seed_for(name);
+    // An input left in flight by an earlier run killed the process (abort, stack overflow,
+    // out of memory): a finding, saved before this run overwrites it.
+    let died_on = std::fs::read(findings_dir(name).join("in-flight.in")).ok();
     let watchdog = Watchdog::new(name);
     let started = Instant::now();
     let mut findings: Vec<String> = Vec::new();
@@ -442,6 +452,11 @@ pub fn fuzz(mut target: Target) -> Stats {
     let mut slowest = Duration::ZERO;
     let mut executions = 0u64;
 
+    if let Some(input) = died_on {
+        let why = "an earlier run died on this input (abort, stack overflow or out of memory)";
+        let path = save_finding(name, &input, why);
+        findings.push(format!("{}: {why}", path.display()));
+    }
     let replayed = regressions(name);
     for (path, input) in &replayed {
         let (finding, _) = execute(&mut target, input, &watchdog);
@@ -490,6 +505,7 @@ pub fn fuzz(mut target: Target) -> Stats {
             }
         }
     }
+    let _ = std::fs::remove_file(&watchdog.in_flight);
     let stats = Stats {
         target: name.to_string(),
         seed,

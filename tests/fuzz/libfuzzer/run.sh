@@ -3,7 +3,8 @@
 # corpus the in-process driver keeps. Installs cargo-fuzz if missing; needs the nightly toolchain
 # (`rustup toolchain list` shows it on this workplace's machines). The first build instruments
 # burn and polars: about 20 minutes on 2 cores. Findings land in tests/fuzz/libfuzzer/artifacts/;
-# each target's last libFuzzer status line goes to target/fuzz-stats/libfuzzer.txt.
+# each target's last libFuzzer status line goes to target/fuzz-stats/libfuzzer-<target>.txt, and
+# all of them to target/fuzz-stats/libfuzzer.txt.
 #
 #   sh tests/fuzz/libfuzzer/run.sh [SECONDS] [TARGET...]
 set -eu
@@ -20,7 +21,6 @@ CTIN_EXP_FUZZ_SECONDS=2 CTIN_EXP_FUZZ_CORPUS_OUT="$PWD/$fuzz_dir/corpus" cargo t
 # slow the instrumented burn and polars down.
 cargo +nightly fuzz build --fuzz-dir "$fuzz_dir" -O -s none
 mkdir -p target/fuzz-stats
-: > target/fuzz-stats/libfuzzer.txt
 status=0
 for target in $targets; do
   mkdir -p "$fuzz_dir/corpus/$target"
@@ -34,6 +34,9 @@ for target in $targets; do
   fi
   runs=$(grep -E '^stat::number_of_executed_units' "$log" | awk '{print $2}')
   done_line=$(grep -E '#[0-9]+[[:space:]]+DONE' "$log" | tail -n 1)
-  echo "$target: $verdict; executions ${runs:-?}; ${done_line:-no DONE line}" | tee -a target/fuzz-stats/libfuzzer.txt
+  echo "$target: $verdict; ${seconds} s; executions ${runs:-?}; ${done_line:-no DONE line}" |
+    tee "target/fuzz-stats/libfuzzer-$target.txt"
 done
+# One summary line per target, from this run or an earlier one.
+cat target/fuzz-stats/libfuzzer-*.txt > target/fuzz-stats/libfuzzer.txt
 exit "$status"

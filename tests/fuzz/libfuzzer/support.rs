@@ -10,6 +10,14 @@ use ctin_exp::spec::Grid;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+/// libfuzzer-sys aborts on every panic, even one the code catches: ctin-exp's IDOL loader
+/// catches the panics polars' Arrow reader raises on some corrupt files and refuses the file,
+/// which is the behaviour under test. So panics are printed but not fatal here; one that
+/// escapes the target still is (libfuzzer-sys aborts when the target unwinds).
+pub fn report_panics_without_aborting() {
+    std::panic::set_hook(Box::new(|info| eprintln!("panic (caught or not): {info}")));
+}
+
 /// A violated invariant is a crash for libFuzzer (it saves the input).
 pub fn enforce(verdict: Verdict) {
     if let Err(why) = verdict {

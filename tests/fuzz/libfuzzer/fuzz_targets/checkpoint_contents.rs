@@ -6,4 +6,7 @@ mod checks;
 #[allow(dead_code)]
 mod support;
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| support::enforce(support::checkpoint_contents(data)));
+libfuzzer_sys::fuzz_target!(
+    init: support::report_panics_without_aborting(),
+    |data: &[u8]| support::enforce(support::checkpoint_contents(data))
+);
