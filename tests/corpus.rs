@@ -68,10 +68,10 @@ fn garbage(len: usize) -> Vec<u8> {
     (0..len).map(|_| rng.random()).collect()
 }
 
-/// The data cases: name, and how to write the broken dataset under `data/`.
 /// Writes a broken dataset under the folder it is given.
 type WriteCase = Box<dyn Fn(&Path)>;
 
+/// The data cases: name, and how to write the broken dataset under `data/`.
 fn data_cases() -> Vec<(&'static str, WriteCase)> {
     vec![
         (
@@ -249,6 +249,7 @@ fn every_broken_grid_in_the_corpus_is_refused_with_its_exact_message() {
         }
         assert_eq!(output.status.code(), Some(2), "{name}: {told}");
         assert_eq!(told, std::fs::read_to_string(&expected).unwrap(), "{name}");
-        assert!(took.as_secs() < 10, "{name} took {took:?} to refuse");
+        // A process start and a refusal: 25 ms measured; 5 s allows for a loaded CI machine.
+        assert!(took.as_secs() < 5, "{name} took {took:?} to refuse");
     }
 }

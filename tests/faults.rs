@@ -224,6 +224,11 @@ fn assert_every_run_finished_once(store: &ResultsDir) -> Vec<RunRecord> {
             Vec::<PathBuf>::new(),
             "{id}"
         );
+        // Resumed, not failed and run again: no result was ever moved aside.
+        assert!(
+            !store.run_dir(&id).join("superseded").exists(),
+            "{id} was rerun"
+        );
         records.push(record);
     }
     records
@@ -260,9 +265,17 @@ fn a_disk_that_fills_during_a_sweep_loses_nothing_and_the_sweep_resumes_once_fre
         "runs without a result exit 3: {message}"
     );
     assert!(message.contains("No space left on device"), "{message}");
+    assert!(
+        message.contains("result not committed, the run stays pending"),
+        "{message}"
+    );
+    assert!(
+        message.contains("warning: failed to render the report"),
+        "{message}"
+    );
 
     std::fs::remove_file(filler).unwrap();
-    let output = ctin_exp(dir, &["run", "g.yaml", "--rerun-failed"]);
+    let output = ctin_exp(dir, &["run", "g.yaml"]);
     assert!(output.status.success(), "{}", stderr(&output));
     assert_every_run_finished_once(&store);
 }
@@ -419,10 +432,7 @@ fn sigterm_and_sigkill_at_random_points_never_lose_or_double_count_a_run() {
                 std::thread::sleep(Duration::from_millis(50));
             }
         }
-        let finish = ctin_exp(
-            dir.path(),
-            &["run", "g.yaml", "--jobs", "2", "--rerun-failed"],
-        );
+        let finish = ctin_exp(dir.path(), &["run", "g.yaml", "--jobs", "2"]);
         assert!(finish.status.success(), "{log:?}: {}", stderr(&finish));
         let records = assert_every_run_finished_once(&store);
         assert_eq!(outcomes(&records), outcomes(&reference), "{log:?}");

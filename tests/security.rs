@@ -94,18 +94,35 @@ fn results_checkpoints_and_reports_follow_the_umask_and_are_never_world_writable
     assert!(report.status.success(), "{}", stderr(&report));
     let store = ResultsDir::new(&results);
     let ids = crate::sweep::planned_ids(&store);
+    // Everything in the new runs' folders (they did not exist under umask 000), the folders
+    // themselves, and every file of the report (its folder was made by the first sweep).
     let fresh: Vec<(PathBuf, u32)> = modes(&results)
         .into_iter()
-        .chain(modes(&dir.path().join("reports/tiny")))
-        .filter(|(p, _)| {
-            p.starts_with(dir.path().join("reports"))
-                || ids.iter().any(|id| p.starts_with(store.run_dir(id)))
-        })
-        .filter(|(p, _)| {
-            p.file_name()
-                .is_some_and(|n| n == "result.json" || n == "index.html")
-        })
+        .filter(|(p, _)| ids.iter().any(|id| p.starts_with(store.run_dir(id))))
+        .chain(
+            modes(&dir.path().join("reports/tiny"))
+                .into_iter()
+                .filter(|(p, _)| p.is_file()),
+        )
         .collect();
+    for id in &ids {
+        let folder = store.run_dir(id);
+        let mode = std::fs::metadata(&folder).unwrap().permissions().mode() & 0o777;
+        assert_eq!(
+            mode & 0o077,
+            0,
+            "{} ignores umask 077 ({mode:o})",
+            folder.display()
+        );
+    }
+    for name in ["result.json", "history.jsonl", "index.html"] {
+        assert!(
+            fresh
+                .iter()
+                .any(|(p, _)| p.file_name().is_some_and(|n| n == name)),
+            "no {name} among {fresh:?}"
+        );
+    }
     assert!(fresh.len() >= 2, "{fresh:?}");
     for (path, mode) in fresh {
         assert_eq!(
@@ -118,31 +135,51 @@ fn results_checkpoints_and_reports_follow_the_umask_and_are_never_world_writable
 }
 
 #[test]
-fn a_run_folder_that_is_a_symbolic_link_is_never_written_through() {
-    let dir = tempfile::tempdir().unwrap();
-    let outside = tempfile::tempdir().unwrap();
-    let grid = write(dir.path(), "g.yaml", TINY_GRID);
-    let plan = ctin_exp::plan::expand(&ctin_exp::spec::Grid::load(&grid).unwrap()).unwrap();
-    let store = ResultsDir::new(dir.path().join("results/tiny"));
-    std::fs::create_dir_all(store.root().join("runs")).unwrap();
-    let target = &plan.runs[0].id;
-    std::os::unix::fs::symlink(outside.path(), store.run_dir(target)).unwrap();
-    let run = ctin_exp(dir.path(), &["run", "g.yaml", "--executor", "mock"]);
-    let message = stderr(&run);
-    assert!(!run.status.success(), "{message}");
-    assert!(message.contains("is a symbolic link"), "{message}");
-    assert!(
-        message.contains(&target.0),
-        "the message names the run folder: {message}"
-    );
-    assert_eq!(
-        std::fs::read_dir(outside.path()).unwrap().count(),
-        0,
-        "nothing was written through the link"
-    );
-    // The other run is unaffected and committed once.
-    let other = &plan.runs[1].id;
-    assert!(store.read_result(other).unwrap().is_some(), "{message}");
+fn a_run_folder_or_runs_folder_that_is_a_symbolic_link_is_never_written_through() {
+    // Both executors (in-process mock, and the default: a `run-one` child per run), and a link
+    // at either level.
+    for executor in [&["--executor", "mock"][..], &[][..]] {
+        for link_runs_folder in [false, true] {
+            let dir = tempfile::tempdir().unwrap();
+            let outside = tempfile::tempdir().unwrap();
+            let grid = write(dir.path(), "g.yaml", TINY_GRID);
+            let plan = ctin_exp::plan::expand(&ctin_exp::spec::Grid::load(&grid).unwrap()).unwrap();
+            let store = ResultsDir::new(dir.path().join("results/tiny"));
+            let target = &plan.runs[0].id;
+            let (link, named) = if link_runs_folder {
+                std::fs::create_dir_all(store.root()).unwrap();
+                (store.root().join("runs"), "runs".to_string())
+            } else {
+                std::fs::create_dir_all(store.root().join("runs")).unwrap();
+                (store.run_dir(target), target.0.clone())
+            };
+            std::os::unix::fs::symlink(outside.path(), &link).unwrap();
+            let mut args = vec!["run", "g.yaml"];
+            args.extend_from_slice(executor);
+            let run = ctin_exp(dir.path(), &args);
+            let message = stderr(&run);
+            let case = format!("{executor:?}, link at {}", link.display());
+            assert!(!run.status.success(), "{case}: {message}");
+            assert!(message.contains("is a symbolic link"), "{case}: {message}");
+            assert!(
+                message.contains(&named),
+                "{case}: the message names the folder: {message}"
+            );
+            assert_eq!(
+                std::fs::read_dir(outside.path()).unwrap().count(),
+                0,
+                "{case}: nothing was written through the link"
+            );
+            if !link_runs_folder {
+                // The other run is unaffected and committed once.
+                let other = &plan.runs[1].id;
+                assert!(
+                    store.read_result(other).unwrap().is_some(),
+                    "{case}: {message}"
+                );
+            }
+        }
+    }
 }
 
 #[test]
@@ -174,6 +211,22 @@ fn an_edited_plan_cannot_name_a_folder_outside_the_results() {
         );
     }
     assert!(!dir.path().join("escaped").exists());
+
+    // The grid name picks the report folder.
+    std::fs::write(&plan_file, &text).unwrap();
+    for name in ["../../escaped", "/tmp/escaped"] {
+        let edited = text.replace(
+            "\"grid_name\": \"tiny\"",
+            &format!("\"grid_name\": {name:?}"),
+        );
+        assert_ne!(edited, text, "the plan names its grid");
+        std::fs::write(&plan_file, edited).unwrap();
+        let output = ctin_exp(dir.path(), &["report", "results/tiny"]);
+        let message = stderr(&output);
+        assert!(!output.status.success(), "{name}: {message}");
+        assert!(message.contains("is not a grid name"), "{name}: {message}");
+    }
+    assert!(!dir.path().join("escaped").exists() && !std::path::Path::new("/tmp/escaped").exists());
 }
 
 #[test]

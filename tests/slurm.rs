@@ -58,7 +58,11 @@ fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
         .path()
         .join("it's $(touch pwned) `touch pwned2`; touch pwned3");
     std::fs::create_dir_all(&dir).unwrap();
-    let comment = "--comment=$(touch pwned4); `touch pwned5` && touch pwned6 | x";
+    // Absolute markers: wherever a shell ran it, the file would show up here.
+    let root_text = root.path().display().to_string();
+    let comment = format!(
+        "--comment=$(touch {root_text}/pwned4); `touch {root_text}/pwned5` && touch {root_text}/pwned6 | x"
+    );
     write(
         &dir,
         "g.yaml",

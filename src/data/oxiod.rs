@@ -211,7 +211,7 @@ pub fn load(
 pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
     use std::fmt::Write as _;
     let syn = folder.join("syn");
-    std::fs::create_dir_all(&syn)?;
+    crate::store::modes::create_dir_all(&syn)?;
     let device = sequence
         .orientation_device
         .as_ref()
@@ -236,6 +236,10 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
             sequence.times[i], i, p.x, p.y, p.z, q.i, q.j, q.k, q.w
         );
     }
-    std::fs::write(syn.join("imu1.csv"), imu)?;
-    std::fs::write(syn.join("vi1.csv"), vi)
+    let write = |name: &str, text: &str| {
+        crate::store::atomic::write_atomic(&syn.join(name), text.as_bytes())
+            .map_err(std::io::Error::other)
+    };
+    write("imu1.csv", &imu)?;
+    write("vi1.csv", &vi)
 }

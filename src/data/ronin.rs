@@ -168,7 +168,7 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
 /// `folder/info.json` with neutral calibration), as `ctin-exp data synth` does.
 pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
     use hdf5_pure::FileBuilder;
-    std::fs::create_dir_all(folder)
+    crate::store::modes::create_dir_all(folder)
         .map_err(|e| DataError::new(folder, "folder", format!("failed to create: {e}")))?;
     let n = sequence.len() as u64;
     let flat3 = |v: &[Vector3<f64>]| v.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();

@@ -129,15 +129,15 @@ impl Plan {
     }
 }
 
+/// The most runs one grid may expand to: ten times the largest sweep the benchmark suite plans
+/// (10,000 runs), and a guard against a grid whose axes multiply to billions.
+pub const MAX_RUNS: usize = 100_000;
+
 /// Expands a grid into its plan, validating every run: every combination of the dimensions
 /// (free axes and zip groups) that no exclude rule drops, then the include entries, each × every
 /// seed. The first invalid run stops expansion with an error naming where the offending value
 /// was written. File datasets must exist: their folders are listed and fingerprinted here (once
 /// per folder).
-/// The most runs one grid may expand to: ten times the largest sweep the benchmark suite plans
-/// (10,000 runs), and a guard against a grid whose axes multiply to billions.
-pub const MAX_RUNS: usize = 100_000;
-
 pub fn expand(grid: &Grid) -> Result<Plan, SpecError> {
     expand_with(grid, false).map(|(plan, _)| plan)
 }

@@ -151,9 +151,7 @@ impl ProcessExecutor {
         context: &RunContext,
     ) -> Result<(std::process::ExitStatus, Option<StopReason>), String> {
         let store = context.store;
-        let run_dir = store.run_dir(&run.id);
-        crate::store::modes::create_dir_all(&run_dir)
-            .map_err(|e| format!("failed to create {}: {e}", run_dir.display()))?;
+        let run_dir = store.prepare_run_dir(&run.id).map_err(|e| e.to_string())?;
         let log_path = run_dir.join("attempts.log");
         let log = crate::store::modes::open_options()
             .create(true)

@@ -170,14 +170,7 @@ impl Grid {
 
     /// `chain`: the files that extend this one, innermost last (to refuse cycles).
     fn load_in_chain(file: &Path, chain: &[PathBuf]) -> Result<Grid, SpecError> {
-        let source = std::fs::read_to_string(file).map_err(|e| {
-            SpecError::new(
-                file,
-                None,
-                KeyPath::default(),
-                format!("failed to read the grid file: {e}"),
-            )
-        })?;
+        let source = super::locate::read_spec_file(file, "grid file")?;
         Grid::parse_in_chain(file, source, chain)
     }
 
@@ -187,14 +180,7 @@ impl Grid {
     }
 
     fn parse_in_chain(file: &Path, source: String, chain: &[PathBuf]) -> Result<Grid, SpecError> {
-        if let Some((line, column, what)) = super::locate::foreign_line_break(&source) {
-            return Err(SpecError::new(
-                file,
-                Some((line, column)),
-                KeyPath::default(),
-                format!("{what}; expected lines ending in \\n or \\r\\n"),
-            ));
-        }
+        super::locate::refuse_foreign_line_breaks(file, &source)?;
         let deserializer = serde_yaml::Deserializer::from_str(&source);
         let wire: GridFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let mut key_path = KeyPath::from_serde_path(e.path());

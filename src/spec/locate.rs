@@ -8,6 +8,63 @@
 use serde::de::{self, DeserializeSeed, Deserializer, IgnoredAny, MapAccess, SeqAccess, Visitor};
 use std::fmt;
 
+/// The largest grid or manifest file read (a grid is a few kilobytes; this refuses a wrong path,
+/// a device or a runaway generated file before reading it).
+pub const MAX_SPEC_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a grid or manifest file: a regular file of at most [`MAX_SPEC_FILE_BYTES`], in UTF-8
+/// with line breaks an editor shows. `what` names it in errors ("grid file").
+pub fn read_spec_file(file: &std::path::Path, what: &str) -> Result<String, super::SpecError> {
+    use std::io::Read;
+    let fail = |position, message: String| {
+        super::SpecError::new(file, position, KeyPath::default(), message)
+    };
+    let meta = std::fs::metadata(file)
+        .map_err(|e| fail(None, format!("failed to read the {what}: {e}")))?;
+    if !meta.is_file() {
+        return Err(fail(
+            None,
+            format!("failed to read the {what}: not a regular file"),
+        ));
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(file)
+        .and_then(|f| f.take(MAX_SPEC_FILE_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| fail(None, format!("failed to read the {what}: {e}")))?;
+    if bytes.len() as u64 > MAX_SPEC_FILE_BYTES {
+        return Err(fail(
+            None,
+            format!(
+                "the {what} is larger than {MAX_SPEC_FILE_BYTES} bytes; expected a grid of a few kilobytes"
+            ),
+        ));
+    }
+    let text = String::from_utf8(bytes).map_err(|_| {
+        fail(
+            None,
+            format!("failed to read the {what}: stream did not contain valid UTF-8"),
+        )
+    })?;
+    refuse_foreign_line_breaks(file, &text)?;
+    Ok(text)
+}
+
+/// An error at the first line break [`foreign_line_break`] finds, if any.
+pub fn refuse_foreign_line_breaks(
+    file: &std::path::Path,
+    text: &str,
+) -> Result<(), super::SpecError> {
+    match foreign_line_break(text) {
+        None => Ok(()),
+        Some((line, column, kind)) => Err(super::SpecError::new(
+            file,
+            Some((line, column)),
+            KeyPath::default(),
+            format!("{kind}; expected lines ending in \\n or \\r\\n"),
+        )),
+    }
+}
+
 /// The first line break YAML counts but editors do not (a lone `\r`, NEL, U+2028 or U+2029), as
 /// a 1-based line and column in `\n` lines. YAML's error positions count those breaks, so a file
 /// holding one would get positions that point at the wrong place; such files are refused instead.

@@ -57,22 +57,7 @@ pub struct Manifest {
 impl Manifest {
     /// Reads and parses a manifest; errors name the file, line and key.
     pub fn load(file: &Path) -> Result<Manifest, SpecError> {
-        let text = std::fs::read_to_string(file).map_err(|e| {
-            SpecError::new(
-                file,
-                None,
-                KeyPath::default(),
-                format!("failed to read the dataset manifest: {e}"),
-            )
-        })?;
-        if let Some((line, column, what)) = super::locate::foreign_line_break(&text) {
-            return Err(SpecError::new(
-                file,
-                Some((line, column)),
-                KeyPath::default(),
-                format!("{what}; expected lines ending in \\n or \\r\\n"),
-            ));
-        }
+        let text = super::locate::read_spec_file(file, "dataset manifest")?;
         let deserializer = serde_yaml::Deserializer::from_str(&text);
         let manifest: Manifest = serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());

@@ -31,10 +31,12 @@ fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, 
     }
     let temp = temp_path(path);
     let result = (|| -> io::Result<()> {
+        // A leftover of a crashed writer with the same pid and thread goes first (removing a
+        // symbolic link removes the link); `create_new` then never follows one planted there.
+        let _ = fs::remove_file(&temp);
         let mut file = super::modes::open_options()
             .write(true)
-            .create(true)
-            .truncate(true)
+            .create_new(true)
             .open(&temp)?;
         file.write_all(bytes)?;
         if durable { file.sync_all() } else { Ok(()) }

@@ -171,7 +171,17 @@ impl ResultsDir {
             path: path.clone(),
             message: e.to_string(),
         })?;
-        // Run ids become folder names: an edited plan must not name a folder outside `runs/`.
+        // The grid name names the report folder, run ids the run folders: an edited plan must not
+        // name a folder elsewhere.
+        if !crate::spec::grid::is_safe_name(&plan.grid_name) {
+            return Err(StoreError::Corrupt {
+                path,
+                message: format!(
+                    "grid_name {:?} is not a grid name (letters, digits, '_', '-', '.')",
+                    plan.grid_name
+                ),
+            });
+        }
         if let Some((i, run)) = plan
             .runs
             .iter()
@@ -191,9 +201,7 @@ impl ResultsDir {
 
     /// Prepares a run's directory and takes its attempt lock; `None` if another attempt holds it.
     pub fn begin_attempt(&self, id: &RunId) -> Result<Option<AttemptLock>, StoreError> {
-        let dir = self.run_dir(id);
-        modes::create_dir_all(&dir).map_err(io_error("create the run directory", &dir))?;
-        self.refuse_links(id)?;
+        let dir = self.prepare_run_dir(id)?;
         let path = dir.join("attempt.lock");
         let file = modes::open_options()
             .create(true)
@@ -212,19 +220,31 @@ impl ResultsDir {
         }
     }
 
-    /// Refuses a run folder (or `runs/`) that is a symbolic link: whatever a run writes would
-    /// land outside the results directory, where another user may have pointed it.
-    fn refuse_links(&self, id: &RunId) -> Result<(), StoreError> {
-        for path in [self.root.join("runs"), self.run_dir(id)] {
-            let meta = fs::symlink_metadata(&path).map_err(io_error("inspect", &path))?;
-            if !meta.is_dir() {
-                return Err(StoreError::Unsafe {
-                    path,
-                    message: "is a symbolic link (or not a folder); expected a folder inside the results directory".into(),
-                });
+    /// Creates a run's folder (and `runs/`) and returns it, refusing either if it is a symbolic
+    /// link or not a folder, before anything is created through it: whatever a run writes would
+    /// land outside the results directory, where someone else may have pointed it. Every writer
+    /// of a run folder (the attempt, the process executor's log) starts here.
+    pub fn prepare_run_dir(&self, id: &RunId) -> Result<PathBuf, StoreError> {
+        let runs = self.root.join("runs");
+        let dir = self.run_dir(id);
+        for path in [&runs, &dir] {
+            match fs::symlink_metadata(path) {
+                Ok(meta) if meta.is_dir() => {}
+                Ok(_) => {
+                    return Err(StoreError::Unsafe {
+                        path: path.clone(),
+                        message: "is a symbolic link (or not a folder); expected a folder inside \
+                                  the results directory"
+                            .into(),
+                    });
+                }
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                    modes::create_dir(path).map_err(io_error("create", path))?;
+                }
+                Err(e) => return Err(io_error("inspect", path)(e)),
             }
         }
-        Ok(())
+        Ok(dir)
     }
 
     /// Reads a committed result, if there is one.

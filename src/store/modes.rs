@@ -21,6 +21,18 @@ pub fn create_dir_all(path: &Path) -> io::Result<()> {
         .create(path)
 }
 
+/// Creates one folder with [`DIR_MODE`] (its parents too, if missing); a folder that appeared
+/// meanwhile is not an error.
+pub fn create_dir(path: &Path) -> io::Result<()> {
+    if let Some(parent) = path.parent() {
+        create_dir_all(parent)?;
+    }
+    match DirBuilder::new().mode(DIR_MODE).create(path) {
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists && path.is_dir() => Ok(()),
+        other => other,
+    }
+}
+
 /// `OpenOptions` whose created files get [`FILE_MODE`].
 pub fn open_options() -> OpenOptions {
     let mut options = OpenOptions::new();

@@ -102,7 +102,7 @@ fn install_panic_hook() {
     });
 }
 
-fn repo() -> PathBuf {
+pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
@@ -438,8 +438,8 @@ pub fn fuzz(mut target: Target) -> Stats {
     install_panic_hook();
     let name = target.name;
     let seed = seed_for(name);
-    // An input left in flight by an earlier run killed the process (abort, stack overflow,
-    // out of memory): a finding, saved before this run overwrites it.
+    // An input left in flight by an earlier run that did not finish (it may have killed the
+    // process: abort, stack overflow, out of memory; or the run was stopped): replayed first.
     let died_on = std::fs::read(findings_dir(name).join("in-flight.in")).ok();
     let watchdog = Watchdog::new(name);
     let started = Instant::now();
@@ -453,9 +453,12 @@ pub fn fuzz(mut target: Target) -> Stats {
     let mut executions = 0u64;
 
     if let Some(input) = died_on {
-        let why = "an earlier run died on this input (abort, stack overflow or out of memory)";
-        let path = save_finding(name, &input, why);
-        findings.push(format!("{}: {why}", path.display()));
+        // If it kills the process again, it is left in flight again: every run fails on it.
+        let (finding, _) = execute(&mut target, &input, &watchdog);
+        executions += 1;
+        if let Some(finding) = finding {
+            report(&input, &finding, &mut findings);
+        }
     }
     let replayed = regressions(name);
     for (path, input) in &replayed {
@@ -487,8 +490,10 @@ pub fn fuzz(mut target: Target) -> Stats {
         dictionary: target.dictionary,
         max_len,
     };
-    let deadline = started + budget();
-    while Instant::now() < deadline && findings.len() < 10 {
+    // The budget is for mutations: replaying seeds on a loaded machine must not use it up.
+    let replays = executions;
+    let deadline = Instant::now() + budget();
+    while (Instant::now() < deadline || executions == replays) && findings.len() < 10 {
         let parent = &pool[mutator.rng.random_range(0..pool.len())];
         let other = &pool[mutator.rng.random_range(0..pool.len())];
         let input = mutator.mutate(parent, other);

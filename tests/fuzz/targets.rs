@@ -10,16 +10,12 @@ use super::checks::{
     Verdict, copy_tumvi_head, data_verdict, plan_verdict, reseal, short_walk, spec_verdict,
     unsealed,
 };
-use super::{Target, check};
+use super::{Target, check, repo};
 use crate::common::{ctin_exp, stderr};
 use ctin_exp::data::{asl, cache, idol, oxiod, ridi, ronin};
 use ctin_exp::spec::Grid;
 use ctin_exp::store::ResultsDir;
 use std::path::{Path, PathBuf};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn shared_datasets() -> PathBuf {
     repo().join("../shared/datasets")

@@ -25,11 +25,16 @@ pub fn enforce(verdict: Verdict) {
     }
 }
 
+/// Written to a file and loaded, as `ctin-exp` reads a grid (so error positions are checked
+/// against the file's text).
 pub fn grid(data: &[u8]) -> Verdict {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return Ok("not UTF-8".into());
-    };
-    match Grid::parse(Path::new("fuzz.yaml"), text.to_string()) {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    let file = DIR
+        .get_or_init(|| tempfile::tempdir().unwrap())
+        .path()
+        .join("fuzz.yaml");
+    std::fs::write(&file, data).unwrap();
+    match Grid::load(&file) {
         Ok(grid) => plan_verdict(&grid),
         Err(e) => spec_verdict(&e),
     }
