@@ -717,3 +717,83 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
     assert_close("BiLSTM input gradient", &ours.1, &theirs.1);
     assert_close("BiLSTM parameter gradients", &ours.2, &theirs.2);
 }
+
+/// The batched convolution (`model::batched_conv`) against burn's own, on the same module:
+/// outputs, the input's gradient and the weight's and bias's gradients agree to float rounding,
+/// for every kernel, stride, padding and dilation the networks use and some they do not.
+#[test]
+fn the_batched_convolution_matches_burns_forward_and_gradients() {
+    use burn::nn::PaddingConfig1d;
+    use burn::nn::conv::Conv1dConfig;
+    use ctin_exp::model::batched_conv;
+    let device = Device::flex().autodiff();
+    let tensor = |shape: [usize; 3], seed: u64| {
+        // A fixed, unstructured sequence in [-1.5, 1.5).
+        let n: usize = shape.iter().product();
+        let values: Vec<f32> = (0..n)
+            .map(|i| {
+                let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
+                x as f32 / 10_007.0 * 3.0 - 1.5
+            })
+            .collect();
+        Tensor::<3>::from_data(TensorData::new(values, shape), &device)
+    };
+    let flat = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
+    let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
+        assert_eq!(ours.len(), theirs.len(), "{what}");
+        let worst = ours
+            .iter()
+            .zip(theirs)
+            .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "{what}: differs by {worst}");
+    };
+    // (in, out, kernel, stride, padding, dilation, bias, length): R-ResNet's input convolution,
+    // its k3 / stride 2 / 1×1 downsample shapes down to 7 samples, R-TCN's causal dilated one
+    // (left padding only), CTIN's same-padded ones, and odd lengths where a stride drops a sample.
+    for (cin, cout, kernel, stride, padding, dilation, bias, length) in [
+        (6, 8, 7, 2, (3, 3), 1, false, 200),
+        (8, 8, 3, 1, (1, 1), 1, false, 50),
+        (8, 16, 3, 2, (1, 1), 1, false, 13),
+        (8, 16, 1, 2, (0, 0), 1, false, 13),
+        (16, 12, 1, 1, (0, 0), 1, true, 7),
+        (6, 10, 3, 1, (8, 0), 4, true, 40),
+        (5, 7, 5, 3, (2, 1), 2, true, 31),
+    ] {
+        let conv = Conv1dConfig::new(cin, cout, kernel)
+            .with_stride(stride)
+            .with_dilation(dilation)
+            .with_padding(PaddingConfig1d::Explicit(padding.0, padding.1))
+            .with_bias(bias)
+            .init(&device);
+        let run = |batched: bool| {
+            let x = tensor([3, cin, length], 1).require_grad();
+            let out = if batched {
+                batched_conv::conv1d(&conv, x.clone())
+            } else {
+                conv.forward(x.clone())
+            };
+            let weights = tensor(out.dims(), 7);
+            let gradients = (out.clone() * weights).sum().backward();
+            let mut parameters = flat(conv.weight.val().grad(&gradients).unwrap());
+            if let Some(bias) = &conv.bias {
+                let grad = bias.val().grad(&gradients).unwrap();
+                parameters.extend(grad.into_data().try_into_vec::<f32>().unwrap());
+            }
+            (
+                out.dims(),
+                flat(out),
+                flat(x.grad(&gradients).unwrap()),
+                parameters,
+            )
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!(
+            "{cin}→{cout}, k {kernel}, stride {stride}, padding {padding:?}, dilation {dilation}, length {length}"
+        );
+        assert_eq!(ours.0, theirs.0, "{case}: shape");
+        assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: input gradient"), &ours.2, &theirs.2);
+        assert_close(&format!("{case}: parameter gradients"), &ours.3, &theirs.3);
+    }
+}

@@ -2,6 +2,7 @@
 //! CoTNet-style local self-attention and the global multi-head self-attention, both mapping
 //! `[B, c, W]` to `[B, c, W]`.
 
+use super::batched_conv::conv1d;
 use super::same_conv as conv;
 use burn::module::Module;
 use burn::nn::conv::Conv1d;
@@ -56,15 +57,13 @@ impl LocalAttention {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, c, w] = x.dims();
         let (k, g) = (self.kernel, self.groups);
-        let static_context = relu(self.key_bn.forward(self.key.forward(x.clone()))); // C1 [B, c, W]
-        let value = self.value_bn.forward(self.value.forward(x.clone())); // [B, c, W]
-        let weights = relu(
-            self.weight_bn.forward(
-                self.weight1
-                    .forward(Tensor::cat(vec![static_context.clone(), x], 1)),
-            ),
-        );
-        let weights = softmax(self.weight2.forward(weights).reshape([b, g, k, w]), 2); // [B, g, k, W]
+        let static_context = relu(self.key_bn.forward(conv1d(&self.key, x.clone()))); // C1 [B, c, W]
+        let value = self.value_bn.forward(conv1d(&self.value, x.clone())); // [B, c, W]
+        let weights = relu(self.weight_bn.forward(conv1d(
+            &self.weight1,
+            Tensor::cat(vec![static_context.clone(), x], 1),
+        )));
+        let weights = softmax(conv1d(&self.weight2, weights).reshape([b, g, k, w]), 2); // [B, g, k, W]
         // The values of each sample's k neighbours (zero beyond the window's ends).
         let pad = Tensor::<3>::zeros([b, c, k / 2], &value.device());
         let padded = Tensor::cat(vec![pad.clone(), value, pad], 2); // [B, c, W + k − 1]
@@ -126,9 +125,9 @@ impl GlobalAttention {
         let [b, c, w] = x.dims();
         let h = self.heads;
         let split = |t: Tensor<3>| t.reshape([b, h, c / h, w]).swap_dims(2, 3); // [B, h, W, c/h]
-        let q = split(self.query.forward(x.clone()));
-        let k = split(self.key.forward(x.clone()));
-        let v = split(self.value.forward(x));
+        let q = split(conv1d(&self.query, x.clone()));
+        let k = split(conv1d(&self.key, x.clone()));
+        let v = split(conv1d(&self.value, x));
         let scores = q.matmul(k.swap_dims(2, 3)) / ((c / h) as f64).sqrt(); // [B, h, W, W]
         let context = softmax(scores, 3).matmul(v); // [B, h, W, c/h]
         context.swap_dims(2, 3).reshape([b, c, w])

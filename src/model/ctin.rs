@@ -20,6 +20,7 @@
 //! four decoder layers, k = 3 with 4 groups in the local attention, log-σ clamped at log(1e-3).
 
 use super::attention::{GlobalAttention, LocalAttention};
+use super::batched_conv::conv1d;
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
 use crate::spec::{CovarianceParam, ModelSpec, SizePreset};
@@ -210,7 +211,7 @@ impl Mixer {
         match self {
             Mixer::Local(m) => m.forward(x),
             Mixer::Global(m) => m.forward(x),
-            Mixer::Conv(m) => m.forward(x),
+            Mixer::Conv(m) => conv1d(m, x),
         }
     }
 }
@@ -255,10 +256,10 @@ impl Bottleneck {
 
     /// `[B, d, W]` → `[B, d, W]`
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let out = relu(self.bn1.forward(self.reduce.forward(x.clone())));
+        let out = relu(self.bn1.forward(conv1d(&self.reduce, x.clone())));
         let out = relu(self.bn2.forward(self.local.forward(out)));
         let out = self.global.forward(out);
-        let out = self.bn3.forward(self.expand.forward(out));
+        let out = self.bn3.forward(conv1d(&self.expand, out));
         relu(out + x)
     }
 }
@@ -338,7 +339,7 @@ impl Ctin {
         noise: &mut Noise,
     ) -> (Tensor<3>, Tensor<3>) {
         let [b, _, w] = x.dims();
-        let embedded = self.embed_bn.forward(self.embed_conv.forward(x)); // [B, d, W]
+        let embedded = self.embed_bn.forward(conv1d(&self.embed_conv, x)); // [B, d, W]
         let embedded = self
             .embed_linear
             .forward(embedded.swap_dims(1, 2))

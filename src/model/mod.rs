@@ -6,6 +6,7 @@
 //! `T = W` for those that predict one per sample (R-TCN, R-LSTM, CTIN).
 
 pub mod attention;
+pub mod batched_conv;
 pub mod ctin;
 pub mod dropout;
 pub mod flops;

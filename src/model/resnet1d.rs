@@ -10,6 +10,7 @@
 //! then its global self-attention (the pair CTIN's bottleneck uses), so the block keeps its shape.
 
 use super::attention::{GlobalAttention, LocalAttention};
+use super::batched_conv::conv1d;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
 use crate::spec::{ModelKind, ModelSpec, SizePreset};
@@ -208,7 +209,7 @@ impl SecondStage {
     /// `[B, planes, L]` → `[B, planes, L]`
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         match self {
-            SecondStage::Conv(conv) => conv.forward(x),
+            SecondStage::Conv(conv) => conv1d(conv, x),
             SecondStage::Attention(pair) => {
                 let x = relu(pair.bn.forward(pair.local.forward(x)));
                 pair.global.forward(x)
@@ -256,10 +257,10 @@ impl BasicBlock {
     /// `[B, in, L]` → `[B, planes, L / stride]`
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let identity = match &self.downsample {
-            Some(shortcut) => shortcut.bn.forward(shortcut.conv.forward(x.clone())),
+            Some(shortcut) => shortcut.bn.forward(conv1d(&shortcut.conv, x.clone())),
             None => x.clone(),
         };
-        let out = relu(self.bn1.forward(self.conv1.forward(x)));
+        let out = relu(self.bn1.forward(conv1d(&self.conv1, x)));
         let out = self.bn2.forward(self.second.forward(out));
         relu(out + identity)
     }
@@ -282,12 +283,12 @@ pub struct ResNet1d {
 impl ResNet1d {
     /// `[B, 6, W]` → `[B, 2]`
     pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<2> {
-        let x = relu(self.input_bn.forward(self.input_conv.forward(x))); // [B, w, W/2]
+        let x = relu(self.input_bn.forward(conv1d(&self.input_conv, x))); // [B, w, W/2]
         let mut x = self.pool.forward(x); // [B, w, W/4]
         for block in &self.blocks {
             x = block.forward(x); // … [B, 8w, W/32 + 1]
         }
-        let x = self.transform_bn.forward(self.transform.forward(x)); // [B, 128, 7]
+        let x = self.transform_bn.forward(conv1d(&self.transform, x)); // [B, 128, 7]
         let [batch, channels, length] = x.dims();
         let x = x.reshape([batch, channels * length]); // [B, 896]
         let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout); // [B, 512]

@@ -7,6 +7,7 @@
 //! RoNIN wraps its convolutions in weight normalisation; burn has no weight-norm layer, so these
 //! are plain convolutions (this changes the parameterisation, not the function class).
 
+use super::batched_conv::conv1d;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
 use crate::spec::{ModelSpec, SizePreset};
@@ -122,10 +123,10 @@ impl TemporalBlock {
 
     /// `[B, in, W]` → `[B, out, W]`, causal.
     fn forward(&self, x: Tensor<3>, noise: &mut Noise, dropout: f64) -> Tensor<3> {
-        let out = noise.dropout(relu(self.conv1.forward(x.clone())), dropout);
-        let out = noise.dropout(relu(self.conv2.forward(out)), dropout);
+        let out = noise.dropout(relu(conv1d(&self.conv1, x.clone())), dropout);
+        let out = noise.dropout(relu(conv1d(&self.conv2, out)), dropout);
         let shortcut = match &self.residual {
-            Some(conv) => conv.forward(x),
+            Some(conv) => conv1d(conv, x),
             None => x,
         };
         relu(out + shortcut)
