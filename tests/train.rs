@@ -601,6 +601,33 @@ fn architecture_knobs_are_grid_keys_and_checked_at_plan_time() {
     assert_eq!(counts[0], counts[1]);
 }
 
+/// A tensor of a fixed, unstructured sequence in [-1.5, 1.5), different for each seed.
+fn unstructured_tensor(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
+    let n: usize = shape.iter().product();
+    let values: Vec<f32> = (0..n)
+        .map(|i| {
+            let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
+            x as f32 / 10_007.0 * 3.0 - 1.5
+        })
+        .collect();
+    Tensor::<3>::from_data(TensorData::new(values, shape), device)
+}
+
+fn flat(t: Tensor<3>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+/// Every element within `tolerance`, relative to 1 + |theirs|.
+fn assert_close_relative(what: &str, ours: &[f32], theirs: &[f32], tolerance: f32) {
+    assert_eq!(ours.len(), theirs.len(), "{what}");
+    let worst = ours
+        .iter()
+        .zip(theirs)
+        .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+        .fold(0.0f32, f32::max);
+    assert!(worst < tolerance, "{what}: differs by {worst}");
+}
+
 /// The faster LSTM forward (`model::recurrent`) against burn's own, on the same module: outputs,
 /// the input's gradient and every weight's and bias's gradient agree to float rounding; forwards
 /// and backwards in time, with and without biases, for windows shorter than a slicing block and
@@ -610,29 +637,9 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
     use burn::nn::{BiLstm, BiLstmConfig, Linear, Lstm, LstmConfig};
     use ctin_exp::model::recurrent;
     let device = Device::flex().autodiff();
-    let values = |n: usize, seed: u64| -> Vec<f32> {
-        // A fixed, unstructured sequence in [-1.5, 1.5).
-        (0..n)
-            .map(|i| {
-                let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
-                x as f32 / 10_007.0 * 3.0 - 1.5
-            })
-            .collect()
-    };
-    let tensor = |shape: [usize; 3], seed: u64| {
-        let n = shape.iter().product();
-        Tensor::<3>::from_data(TensorData::new(values(n, seed), shape), &device)
-    };
-    let flat = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
-    let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
-        assert_eq!(ours.len(), theirs.len(), "{what}");
-        let worst = ours
-            .iter()
-            .zip(theirs)
-            .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
-            .fold(0.0f32, f32::max);
-        assert!(worst < 1e-5, "{what}: differs by {worst}");
-    };
+    let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-5);
     // Every parameter's gradient, flattened, in a fixed order.
     let linear_grads = |linear: &Linear, gradients: &burn::tensor::Gradients| -> Vec<f32> {
         let mut out = linear
@@ -727,27 +734,9 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
     use burn::nn::conv::Conv1dConfig;
     use ctin_exp::model::batched_conv;
     let device = Device::flex().autodiff();
-    let tensor = |shape: [usize; 3], seed: u64| {
-        // A fixed, unstructured sequence in [-1.5, 1.5).
-        let n: usize = shape.iter().product();
-        let values: Vec<f32> = (0..n)
-            .map(|i| {
-                let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
-                x as f32 / 10_007.0 * 3.0 - 1.5
-            })
-            .collect();
-        Tensor::<3>::from_data(TensorData::new(values, shape), &device)
-    };
-    let flat = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
-    let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
-        assert_eq!(ours.len(), theirs.len(), "{what}");
-        let worst = ours
-            .iter()
-            .zip(theirs)
-            .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
-            .fold(0.0f32, f32::max);
-        assert!(worst < 1e-4, "{what}: differs by {worst}");
-    };
+    let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
     // (in, out, kernel, stride, padding, dilation, bias, length): R-ResNet's input convolution,
     // its k3 / stride 2 / 1×1 downsample shapes down to 7 samples, R-TCN's causal dilated one
     // (left padding only), CTIN's same-padded ones, and odd lengths where a stride drops a sample.
