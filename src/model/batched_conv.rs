@@ -21,8 +21,8 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
         PaddingConfig1d::Valid => (0, 0),
         PaddingConfig1d::Same => return conv.forward(x),
     };
-    // Without gradients to track (evaluation), burn's forward convolution is as fast or faster
-    // (measured: R-ResNet inference 5–20 % slower batched); the gain is in the backward pass.
+    // Without gradients to track (evaluation), burn's forward convolution needs no gathered
+    // copy, and batching showed no inference gain within the noise: the gain is in training.
     if conv.groups != 1 || !conv.weight.val().is_require_grad() {
         return conv.forward(x);
     }
