@@ -23,7 +23,8 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     };
     // Without gradients to track (evaluation), burn's forward convolution needs no gathered
     // copy, and batching showed no inference gain within the noise: the gain is in training.
-    if conv.groups != 1 || !conv.weight.val().is_require_grad() {
+    let weight = conv.weight.val(); // [out, in, k]
+    if conv.groups != 1 || !weight.is_require_grad() {
         return conv.forward(x);
     }
     let [batch, channels, length] = x.dims();
@@ -53,7 +54,6 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     };
     let columns = columns.reshape([batch * length_out, kernel * channels]);
 
-    let weight = conv.weight.val(); // [out, in, k]
     let channels_out = weight.dims()[0];
     // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
     let weight = weight
