@@ -786,3 +786,107 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
         assert_close(&format!("{case}: parameter gradients"), &ours.3, &theirs.3);
     }
 }
+
+/// The fused attention (`model::fused_attention`) against burn's own `MultiHeadAttention` on the
+/// same module: outputs, the inputs' gradients and every projection's weight and bias gradients
+/// agree to float rounding, for the decoder's causal self-attention and its cross-attention
+/// (fewer or more keys than queries), down to one sample; and without autodiff (evaluation).
+#[test]
+fn the_fused_attention_matches_burns_attention_and_gradients() {
+    use burn::nn::attention::{MhaInput, MultiHeadAttentionConfig, generate_autoregressive_mask};
+    use ctin_exp::model::fused_attention::multi_head_attention;
+    for device in [Device::flex().autodiff(), Device::flex()] {
+        let tracked = device.is_autodiff();
+        let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+        let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
+            assert_close_relative(what, ours, theirs, 1e-4)
+        };
+        // (batch, heads, d_model, queries, keys, causal)
+        for (batch, heads, width, queries, keys, causal) in [
+            (2, 2, 8, 7, 7, true),
+            (3, 4, 16, 5, 9, false),
+            (2, 2, 8, 9, 4, false),
+            (2, 1, 4, 1, 1, true),
+            (2, 8, 64, 40, 40, true),
+        ] {
+            let mha = MultiHeadAttentionConfig::new(width, heads)
+                .with_dropout(0.0)
+                .init(&device);
+            let run = |fused: bool| {
+                let mut query = tensor([batch, queries, width], 3);
+                let mut context = if causal {
+                    query.clone()
+                } else {
+                    tensor([batch, keys, width], 5)
+                };
+                if tracked {
+                    query = query.require_grad();
+                    if !causal {
+                        context = context.require_grad();
+                    }
+                }
+                let out = if fused {
+                    multi_head_attention(&mha, query.clone(), context.clone(), causal)
+                } else {
+                    let input = MhaInput::new(query.clone(), context.clone(), context.clone());
+                    let input = if causal {
+                        input.mask_attn(generate_autoregressive_mask(batch, queries, &device))
+                    } else {
+                        input
+                    };
+                    mha.forward(input).context
+                };
+                if !tracked {
+                    return (out.dims(), flat(out), Vec::new());
+                }
+                let gradients = (out.clone() * tensor(out.dims(), 7)).sum().backward();
+                let mut grads = flat(query.grad(&gradients).unwrap());
+                if !causal {
+                    grads.extend(flat(context.grad(&gradients).unwrap()));
+                }
+                for linear in [&mha.query, &mha.key, &mha.value, &mha.output] {
+                    let weight = linear.weight.val().grad(&gradients).unwrap();
+                    grads.extend(weight.into_data().try_into_vec::<f32>().unwrap());
+                    let bias = linear
+                        .bias
+                        .as_ref()
+                        .unwrap()
+                        .val()
+                        .grad(&gradients)
+                        .unwrap();
+                    grads.extend(bias.into_data().try_into_vec::<f32>().unwrap());
+                }
+                (out.dims(), flat(out), grads)
+            };
+            let (ours, theirs) = (run(true), run(false));
+            let case = format!(
+                "autodiff {tracked}, batch {batch}, {heads} heads, width {width}, {queries} queries, {keys} keys, causal {causal}"
+            );
+            assert_eq!(ours.0, theirs.0, "{case}: shape");
+            assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
+            assert_eq!(ours.2.len(), theirs.2.len(), "{case}: gradients");
+            assert_close(&format!("{case}: gradients"), &ours.2, &theirs.2);
+        }
+    }
+}
+
+/// The attention softmax's exponential, against f64's over its whole domain (x ≤ 0): within 2
+/// units in the last place wherever e^x is a normal f32, and tiny (never NaN) below.
+#[test]
+fn the_fast_exponential_is_within_two_ulp() {
+    use ctin_exp::model::fused_attention::exp_non_positive;
+    let mut worst = 0.0f64;
+    for i in 0..=2_000_000u32 {
+        let x = -87.0f32 * i as f32 / 2_000_000.0;
+        let ours = exp_non_positive(x) as f64;
+        let exact = (x as f64).exp();
+        let ulp = f32::EPSILON as f64 * exact;
+        worst = worst.max((ours - exact).abs() / ulp);
+    }
+    assert!(worst <= 2.0, "worst error {worst} ulp");
+    for x in [-87.5f32, -100.0, -1e30, f32::NEG_INFINITY] {
+        let y = exp_non_positive(x);
+        assert!((0.0..2e-38).contains(&y), "e^{x} → {y}");
+    }
+    assert_eq!(exp_non_positive(0.0), 1.0);
+}

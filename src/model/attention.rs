@@ -3,6 +3,7 @@
 //! `[B, c, W]` to `[B, c, W]`.
 
 use super::batched_conv::conv1d;
+use super::fused_attention::attention;
 use super::same_conv as conv;
 use burn::module::Module;
 use burn::nn::conv::Conv1d;
@@ -128,8 +129,7 @@ impl GlobalAttention {
         let q = split(conv1d(&self.query, x.clone()));
         let k = split(conv1d(&self.key, x.clone()));
         let v = split(conv1d(&self.value, x));
-        let scores = q.matmul(k.swap_dims(2, 3)) / ((c / h) as f64).sqrt(); // [B, h, W, W]
-        let context = softmax(scores, 3).matmul(v); // [B, h, W, c/h]
+        let context = attention(q, k, v, false); // [B, h, W, c/h]
         context.swap_dims(2, 3).reshape([b, c, w])
     }
 }

@@ -21,18 +21,19 @@
 
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batched_conv::conv1d;
+use super::fused_attention::multi_head_attention;
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
 use crate::spec::{CovarianceParam, ModelSpec, SizePreset};
 use burn::module::{Module, Param};
-use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::attention::{MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::conv::Conv1d;
 use burn::nn::{
     BatchNorm, BatchNormConfig, BiLstm, BiLstmConfig, Initializer, LayerNorm, LayerNormConfig,
     Linear, LinearConfig,
 };
 use burn::tensor::activation::{gelu, relu};
-use burn::tensor::{Bool, Device, Tensor};
+use burn::tensor::{Device, Tensor};
 
 /// The smallest σ the uncertainty head can express (TLIO's clamp).
 pub const MIN_LOG_SIGMA: f64 = -6.907_755_278_982_137; // ln(1e-3)
@@ -279,23 +280,11 @@ pub struct DecoderLayer {
 
 impl DecoderLayer {
     /// `x`, `memory`: `[B, W, d]` → `[B, W, d]`
-    fn forward(
-        &self,
-        x: Tensor<3>,
-        memory: Tensor<3>,
-        mask: Tensor<3, Bool>,
-        noise: &mut Noise,
-        p: f64,
-    ) -> Tensor<3> {
-        let attended = self
-            .self_attention
-            .forward(MhaInput::self_attn(x.clone()).mask_attn(mask))
-            .context;
+    fn forward(&self, x: Tensor<3>, memory: Tensor<3>, noise: &mut Noise, p: f64) -> Tensor<3> {
+        // Masked (causal) self-attention: sample i attends to samples 0..=i.
+        let attended = multi_head_attention(&self.self_attention, x.clone(), x.clone(), true);
         let x = self.norm1.forward(x + noise.dropout(attended, p));
-        let crossed = self
-            .cross_attention
-            .forward(MhaInput::new(x.clone(), memory.clone(), memory))
-            .context;
+        let crossed = multi_head_attention(&self.cross_attention, x.clone(), memory, false);
         let x = self.norm2.forward(x + noise.dropout(crossed, p));
         let fed = self
             .feed_forward_out
@@ -338,7 +327,7 @@ impl Ctin {
         x: Tensor<3>,
         noise: &mut Noise,
     ) -> (Tensor<3>, Tensor<3>) {
-        let [b, _, w] = x.dims();
+        let [_, _, w] = x.dims();
         let embedded = self.embed_bn.forward(conv1d(&self.embed_conv, x)); // [B, d, W]
         let embedded = self
             .embed_linear
@@ -353,9 +342,8 @@ impl Ctin {
         let [_, d] = self.positions.dims();
         let positions = self.positions.val().reshape([1, w, d]);
         let mut x = temporal + positions;
-        let mask = burn::nn::attention::generate_autoregressive_mask(b, w, &x.device());
         for layer in &self.decoder {
-            x = layer.forward(x, memory.clone(), mask.clone(), noise, self.decoder_dropout);
+            x = layer.forward(x, memory.clone(), noise, self.decoder_dropout);
         }
         let velocity = self
             .velocity

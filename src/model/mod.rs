@@ -7,12 +7,16 @@
 //!
 //! Convolutions are called through [`batched_conv::conv1d`], not `Conv1d::forward`: in training
 //! it is one product over the whole batch (R-ResNet and R-TCN train 1.3–2× faster with it).
+//! Attention goes through [`fused_attention`] (`attention`, or `multi_head_attention` for burn's
+//! `MultiHeadAttention`), not burn's forward: one autodiff node with its own backward pass in
+//! place of burn's chain of full-size element-wise nodes over the scores.
 
 pub mod attention;
 pub mod batched_conv;
 pub mod ctin;
 pub mod dropout;
 pub mod flops;
+pub mod fused_attention;
 pub mod lstm;
 pub mod recurrent;
 pub mod resnet1d;

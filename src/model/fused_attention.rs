@@ -1,0 +1,344 @@
+//! Scaled dot-product attention as one autodiff operation, with its own backward pass.
+//!
+//! Under autodiff, burn builds attention from its parts: the `[B, h, W_q, W_k]` scores are
+//! scaled, masked, shifted by their row maximum, exponentiated, summed and divided, each a graph
+//! node with its own full-size temporary, and the backward pass walks all of them again (CTIN's
+//! decoder has eight such attentions over 200 × 200 scores per window, its encoder one more).
+//! Here the scores are made by one product, turned into probabilities in one pass per row that
+//! stays in cache, and the backward pass is the four products of the chain rule plus one more
+//! pass per row for the softmax (dS = P ⊙ (dP − rowsum(dP ⊙ P))). The probabilities are kept for
+//! the backward pass, as burn keeps its intermediate results.
+//!
+//! It runs on burn's CPU backend (`Flex`) with f32 tensors, with or without autodiff; anything
+//! else takes [`attention_reference`], the same mathematics in burn's own operations, which is
+//! also what the tests compare this with.
+
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::nn::Linear;
+use burn::nn::attention::MultiHeadAttention;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Bool, DType, Tensor, TensorData};
+use rayon::prelude::*;
+
+type Tracked = Autodiff<Flex>;
+
+/// softmax(q·kᵀ / √d) · v per batch element and head: `q: [B, h, W_q, d]`, `k: [B, h, W_k, d]`,
+/// `v: [B, h, W_k, d_v]` → `[B, h, W_q, d_v]`. `causal`: query i attends to keys 0..=i only
+/// (then `W_q = W_k`).
+pub fn attention(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<4> {
+    let [_, _, queries, width] = q.dims();
+    let keys = k.dims()[2];
+    assert!(
+        !causal || queries == keys,
+        "causal attention needs as many keys ({keys}) as queries ({queries})"
+    );
+    let scale = 1.0 / (width as f32).sqrt();
+    let all_f32 = [&q, &k, &v].iter().all(|t| t.dtype() == DType::F32);
+    if all_f32 {
+        if let (Ok(qp), Ok(kp), Ok(vp)) = (
+            q.clone().try_into_primitive::<Tracked>(),
+            k.clone().try_into_primitive::<Tracked>(),
+            v.clone().try_into_primitive::<Tracked>(),
+        ) {
+            return Tensor::from_primitive::<Tracked>(tracked(qp, kp, vp, scale, causal));
+        }
+        if let (Ok(qp), Ok(kp), Ok(vp)) = (
+            q.clone().try_into_primitive::<Flex>(),
+            k.clone().try_into_primitive::<Flex>(),
+            v.clone().try_into_primitive::<Flex>(),
+        ) {
+            return Tensor::from_primitive::<Flex>(forward(qp, kp, vp, scale, causal).0);
+        }
+    }
+    attention_reference(q, k, v, causal)
+}
+
+/// [`attention`] in burn's own operations (mask filled with −∞ before the softmax).
+pub fn attention_reference(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<4> {
+    let [batch, heads, queries, width] = q.dims();
+    let keys = k.dims()[2];
+    let q_device = q.device();
+    let scores = q.matmul(k.swap_dims(2, 3)) / (width as f64).sqrt();
+    let scores = if causal {
+        // Key j > query i is in the future.
+        let future: Vec<bool> = (0..queries)
+            .flat_map(|i| (0..keys).map(move |j| j > i))
+            .collect();
+        let future =
+            Tensor::<2, Bool>::from_data(TensorData::new(future, [queries, keys]), &q_device);
+        scores.mask_fill(
+            future
+                .reshape([1, 1, queries, keys])
+                .expand([batch, heads, queries, keys]),
+            f32::NEG_INFINITY,
+        )
+    } else {
+        scores
+    };
+    softmax(scores, 3).matmul(v)
+}
+
+/// burn's `MultiHeadAttention` (its parameters, so checkpoints are unchanged) through
+/// [`attention`]: `query: [B, W_q, d]`, `context: [B, W_k, d]` → `[B, W_q, d]`. `causal` is the
+/// decoder's self-attention mask (burn's `generate_autoregressive_mask`). The module must be
+/// built without dropout, as CTIN's are (its dropout is drawn from the run's own stream).
+pub fn multi_head_attention(
+    mha: &MultiHeadAttention,
+    query: Tensor<3>,
+    context: Tensor<3>,
+    causal: bool,
+) -> Tensor<3> {
+    let [batch, queries, d_model] = query.dims();
+    let keys = context.dims()[1];
+    let (heads, width) = (mha.n_heads, mha.d_k);
+    let project = |x: Tensor<3>, linear: &Linear, length: usize| {
+        linear
+            .forward(x)
+            .reshape([batch, length, heads, width])
+            .swap_dims(1, 2) // [B, h, W, d_k]
+    };
+    let q = project(query, &mha.query, queries);
+    let k = project(context.clone(), &mha.key, keys);
+    let v = project(context, &mha.value, keys);
+    let attended = attention(q, k, v, causal)
+        .swap_dims(1, 2)
+        .reshape([batch, queries, d_model]);
+    mha.output.forward(attended)
+}
+
+/// The forward pass on the backend's tensors: the output and the probabilities `[B, h, W_q,
+/// W_k]` the backward pass needs.
+fn forward(
+    q: FlexTensor,
+    k: FlexTensor,
+    v: FlexTensor,
+    scale: f32,
+    causal: bool,
+) -> (FlexTensor, FlexTensor) {
+    let scores = Flex::float_matmul(q, Flex::float_swap_dims(k, 2, 3));
+    let probabilities = map_rows(scores, |i, row| softmax_row(row, i, scale, causal));
+    let output = Flex::float_matmul(probabilities.clone(), v);
+    (output, probabilities)
+}
+
+/// The attention as one node of burn's autodiff graph, its parents q, k and v.
+fn tracked(
+    q: FloatTensor<Tracked>,
+    k: FloatTensor<Tracked>,
+    v: FloatTensor<Tracked>,
+    scale: f32,
+    causal: bool,
+) -> FloatTensor<Tracked> {
+    let prepared = AttentionStep
+        .prepare::<NoCheckpointing>([q.node(), k.node(), v.node()])
+        .compute_bound()
+        .stateful();
+    let (qp, kp, vp) = (
+        q.primitive().clone(),
+        k.primitive().clone(),
+        v.primitive().clone(),
+    );
+    match prepared {
+        OpsKind::Tracked(prep) => {
+            let (output, probabilities) =
+                forward(qp.clone(), kp.clone(), vp.clone(), scale, causal);
+            let state = AttentionState {
+                q: qp,
+                k: kp,
+                v: vp,
+                probabilities,
+                scale,
+            };
+            prep.finish(state, output)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(forward(qp, kp, vp, scale, causal).0),
+    }
+}
+
+#[derive(Debug)]
+struct AttentionStep;
+
+/// What the backward pass reads: the inputs and the probabilities (masked entries are 0, so the
+/// mask needs no keeping).
+#[derive(Debug, Clone)]
+struct AttentionState {
+    q: FlexTensor,
+    k: FlexTensor,
+    v: FlexTensor,
+    probabilities: FlexTensor,
+    scale: f32,
+}
+
+impl Backward<Flex, 3> for AttentionStep {
+    type State = AttentionState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_output = grads.consume::<Flex>(&ops.node); // dO [B, h, W_q, d_v]
+        let [q_node, k_node, v_node] = ops.parents;
+        let AttentionState {
+            q,
+            k,
+            v,
+            probabilities,
+            scale,
+        } = ops.state;
+        if let Some(node) = v_node {
+            // dV = Pᵀ · dO
+            let grad_v = Flex::float_matmul(
+                Flex::float_swap_dims(probabilities.clone(), 2, 3),
+                grad_output.clone(),
+            );
+            grads.register::<Flex>(node.id, grad_v);
+        }
+        if q_node.is_none() && k_node.is_none() {
+            return;
+        }
+        // dP = dO · Vᵀ, then through the softmax and the scale: dS = P ⊙ (dP − rowsum(dP ⊙ P)) · s.
+        let grad_probabilities = Flex::float_matmul(grad_output, Flex::float_swap_dims(v, 2, 3));
+        let grad_scores = softmax_backward(grad_probabilities, &probabilities, scale);
+        if let Some(node) = q_node {
+            // dQ = dS · K
+            grads.register::<Flex>(node.id, Flex::float_matmul(grad_scores.clone(), k));
+        }
+        if let Some(node) = k_node {
+            // dK = dSᵀ · Q
+            let grad_k = Flex::float_matmul(Flex::float_swap_dims(grad_scores, 2, 3), q);
+            grads.register::<Flex>(node.id, grad_k);
+        }
+    }
+}
+
+/// A contiguous f32 copy of `tensor`'s elements, and its shape.
+fn values(tensor: FlexTensor) -> (Vec<f32>, burn::tensor::Shape) {
+    let shape = tensor.shape();
+    let data = tensor.into_data();
+    let values = data
+        .try_into_vec::<f32>()
+        .expect("fused attention runs on f32 tensors (checked by `attention`)");
+    (values, shape)
+}
+
+/// Applies `row_op(query index, row)` to every row (last dimension) of a rank-4 tensor, rows in
+/// parallel on the run's thread pool.
+fn map_rows(tensor: FlexTensor, row_op: impl Fn(usize, &mut [f32]) + Sync) -> FlexTensor {
+    let (mut data, shape) = values(tensor);
+    let dims = shape.dims::<4>();
+    let (queries, keys) = (dims[2], dims[3]);
+    if keys > 0 {
+        data.par_chunks_mut(keys)
+            .enumerate()
+            .for_each(|(row, values)| row_op(row % queries, values));
+    }
+    FlexTensor::from_data(TensorData::new(data, shape))
+}
+
+/// Scores of query `i` → its attention probabilities, in place: scaled, keys after `i` zeroed
+/// when causal, softmax over the rest (shifted by their maximum, so every exponent is ≤ 0).
+fn softmax_row(row: &mut [f32], i: usize, scale: f32, causal: bool) {
+    let visible = if causal { i + 1 } else { row.len() };
+    let (seen, future) = row.split_at_mut(visible.min(row.len()));
+    let max = seen
+        .iter()
+        .fold(f32::NEG_INFINITY, |max, &x| max.max(x * scale));
+    // Three loops without a loop-carried dependency or a call, so each vectorises.
+    seen.iter_mut()
+        .for_each(|x| *x = exp_non_positive(*x * scale - max));
+    let inverse = 1.0 / sum(seen);
+    seen.iter_mut().for_each(|x| *x *= inverse);
+    future.fill(0.0);
+}
+
+/// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C
+/// library's `expf` is a call per element: 14 % of a CTIN step in a profile, with the sigmoids').
+/// x = n·ln 2 + r
+/// with |r| ≤ ln 2 / 2, eʳ by its Taylor series to r⁷ (remainder < 6·10⁻⁹), 2ⁿ from the
+/// exponent bits. Below −87 the result is clamped to e⁻⁸⁷ ≈ 1.6·10⁻³⁸ (2ⁿ must stay normal),
+/// which is 0 beside the row maximum's e⁰ = 1.
+#[inline(always)]
+pub fn exp_non_positive(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_145_75; // ln 2 split so n·LN2_HI is exact
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.max(-87.0);
+    // Round to nearest for t ≤ 0: truncation toward zero of t − ½.
+    let n = (x * std::f32::consts::LOG2_E - 0.5) as i32;
+    let nf = n as f32;
+    let r = x - nf * LN2_HI - nf * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    p * f32::from_bits(((n + 127) as u32) << 23)
+}
+
+/// Σ values, in eight running sums so the compiler can keep them in one vector register (one
+/// running sum is a chain of dependent additions).
+fn sum(values: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = values.chunks_exact(8);
+    let rest: f32 = chunks.remainder().iter().sum();
+    for chunk in chunks {
+        for (lane, &x) in lanes.iter_mut().zip(chunk) {
+            *lane += x;
+        }
+    }
+    lanes.iter().sum::<f32>() + rest
+}
+
+/// Σ a·b, as [`sum`].
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let (a_chunks, b_chunks) = (a.chunks_exact(8), b.chunks_exact(8));
+    let rest: f32 = a_chunks
+        .remainder()
+        .iter()
+        .zip(b_chunks.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in a_chunks.zip(b_chunks) {
+        for ((lane, &a), &b) in lanes.iter_mut().zip(a).zip(b) {
+            *lane += a * b;
+        }
+    }
+    lanes.iter().sum::<f32>() + rest
+}
+
+/// The softmax's and the scale's backward pass, in the buffer of `grad_probabilities`:
+/// dS = P ⊙ (dP − rowsum(dP ⊙ P)) · scale.
+fn softmax_backward(
+    grad_probabilities: FlexTensor,
+    probabilities: &FlexTensor,
+    scale: f32,
+) -> FlexTensor {
+    let probabilities = probabilities.to_contiguous();
+    let p: &[f32] = probabilities
+        .as_slice()
+        .expect("the probabilities are contiguous");
+    let (mut grad, shape) = values(grad_probabilities);
+    let keys = shape.dims::<4>()[3];
+    if keys > 0 {
+        grad.par_chunks_mut(keys)
+            .zip(p.par_chunks(keys))
+            .for_each(|(dp, p)| {
+                let dot = dot(dp, p);
+                for (d, &p) in dp.iter_mut().zip(p) {
+                    *d = p * (*d - dot) * scale;
+                }
+            });
+    }
+    FlexTensor::from_data(TensorData::new(grad, shape))
+}
