@@ -794,7 +794,7 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
 #[test]
 fn the_fused_attention_matches_burns_attention_and_gradients() {
     use burn::nn::attention::{MhaInput, MultiHeadAttentionConfig, generate_autoregressive_mask};
-    use ctin_exp::model::fused_attention::multi_head_attention;
+    use ctin_exp::model::fused_attention::{self, multi_head_attention};
     for device in [Device::flex().autodiff(), Device::flex()] {
         let tracked = device.is_autodiff();
         let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
@@ -866,6 +866,44 @@ fn the_fused_attention_matches_burns_attention_and_gradients() {
             assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
             assert_eq!(ours.2.len(), theirs.2.len(), "{case}: gradients");
             assert_close(&format!("{case}: gradients"), &ours.2, &theirs.2);
+
+            // The fallback in burn's operations (other backends and dtypes) agrees as well.
+            let width_per_head = width / heads;
+            let split = |length: usize, seed: u64| {
+                let t = tensor([batch * heads, length, width_per_head], seed).reshape([
+                    batch,
+                    heads,
+                    length,
+                    width_per_head,
+                ]);
+                if tracked { t.require_grad() } else { t }
+            };
+            let (q, k, v) = (split(queries, 11), split(keys, 12), split(keys, 13));
+            let output = |fused: bool| {
+                let out = if fused {
+                    fused_attention::attention(q.clone(), k.clone(), v.clone(), causal)
+                } else {
+                    fused_attention::attention_reference(q.clone(), k.clone(), v.clone(), causal)
+                };
+                let values = out.clone().into_data().try_into_vec::<f32>().unwrap();
+                if !tracked {
+                    return (values, Vec::new());
+                }
+                let gradients = out.sum().backward();
+                let mut grads = Vec::new();
+                for input in [&q, &k, &v] {
+                    let grad = input.grad(&gradients).unwrap().into_data();
+                    grads.extend(grad.try_into_vec::<f32>().unwrap());
+                }
+                (values, grads)
+            };
+            let (fused, reference) = (output(true), output(false));
+            assert_close(&format!("{case}: reference output"), &fused.0, &reference.0);
+            assert_close(
+                &format!("{case}: reference gradients"),
+                &fused.1,
+                &reference.1,
+            );
         }
     }
 }

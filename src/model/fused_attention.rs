@@ -10,8 +10,8 @@
 //! the backward pass, as burn keeps its intermediate results.
 //!
 //! It runs on burn's CPU backend (`Flex`) with f32 tensors, with or without autodiff; anything
-//! else takes [`attention_reference`], the same mathematics in burn's own operations, which is
-//! also what the tests compare this with.
+//! else takes [`attention_reference`], the same mathematics in burn's own operations. The tests
+//! compare it with burn's own `MultiHeadAttention` and with the fallback, values and gradients.
 
 use burn::backend::TensorMetadata;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
