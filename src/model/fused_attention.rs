@@ -89,13 +89,18 @@ pub fn attention_reference(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: boo
 /// burn's `MultiHeadAttention` (its parameters, so checkpoints are unchanged) through
 /// [`attention`]: `query: [B, W_q, d]`, `context: [B, W_k, d]` → `[B, W_q, d]`. `causal` is the
 /// decoder's self-attention mask (burn's `generate_autoregressive_mask`). The module must be
-/// built without dropout, as CTIN's are (its dropout is drawn from the run's own stream).
+/// built without dropout, as CTIN's are (its dropout is drawn from the run's own stream), and
+/// with burn's plain softmax: this computes neither, so it refuses a module that asks for them.
 pub fn multi_head_attention(
     mha: &MultiHeadAttention,
     query: Tensor<3>,
     context: Tensor<3>,
     causal: bool,
 ) -> Tensor<3> {
+    assert!(
+        mha.dropout.prob == 0.0 && !mha.quiet_softmax,
+        "multi_head_attention computes no attention dropout and no quiet softmax"
+    );
     let [batch, queries, d_model] = query.dims();
     let keys = context.dims()[1];
     let (heads, width) = (mha.n_heads, mha.d_k);
@@ -324,10 +329,9 @@ fn softmax_backward(
     probabilities: &FlexTensor,
     scale: f32,
 ) -> FlexTensor {
-    let probabilities = probabilities.to_contiguous();
     let p: &[f32] = probabilities
         .as_slice()
-        .expect("the probabilities are contiguous");
+        .expect("the probabilities are contiguous: `forward` made them");
     let (mut grad, shape) = values(grad_probabilities);
     let keys = shape.dims::<4>()[3];
     if keys > 0 {
