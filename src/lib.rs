@@ -4,8 +4,9 @@
 //! `spec` (grid YAML → typed run specs) → `plan` (expansion, RunIds) → `sched` (executors, the
 //! local scheduler) → `train` / `model` / `data` / `eval` (one run) → `store` (results on disk,
 //! the commit protocol) → `analysis` (polars tables) → `report` (HTML, SVG figures).
-//! `app` ties them together for the command line.
+//! `app` ties them together for the command line; `allocator` tunes the C allocator for training.
 
+pub mod allocator;
 pub mod analysis;
 pub mod app;
 pub mod baselines;

@@ -912,7 +912,7 @@ fn the_fused_attention_matches_burns_attention_and_gradients() {
 /// units in the last place wherever e^x is a normal f32, and tiny (never NaN) below.
 #[test]
 fn the_fast_exponential_is_within_two_ulp() {
-    use ctin_exp::model::fused_attention::exp_non_positive;
+    use ctin_exp::model::vector::exp_non_positive;
     let mut worst = 0.0f64;
     for i in 0..=2_000_000u32 {
         let x = -87.0f32 * i as f32 / 2_000_000.0;

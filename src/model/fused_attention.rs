@@ -28,6 +28,8 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, DType, Tensor, TensorData};
 use rayon::prelude::*;
 
+use super::vector::{dot, exp_non_positive, max, sum, with_vector_units};
+
 type Tracked = Autodiff<Flex>;
 
 /// softmax(q·kᵀ / √d) · v per batch element and head: `q: [B, h, W_q, d]`, `k: [B, h, W_k, d]`,
@@ -129,7 +131,11 @@ fn forward(
     causal: bool,
 ) -> (FlexTensor, FlexTensor) {
     let scores = Flex::float_matmul(q, Flex::float_swap_dims(k, 2, 3));
-    let probabilities = map_rows(scores, |i, row| softmax_row(row, i, scale, causal));
+    let probabilities = map_rows(
+        scores,
+        #[inline(always)]
+        |i, row| softmax_row(row, i, scale, causal),
+    );
     let output = Flex::float_matmul(probabilities.clone(), v);
     (output, probabilities)
 }
@@ -226,100 +232,55 @@ impl Backward<Flex, 3> for AttentionStep {
     }
 }
 
-/// A contiguous f32 copy of `tensor`'s elements, and its shape.
-fn values(tensor: FlexTensor) -> (Vec<f32>, burn::tensor::Shape) {
-    let shape = tensor.shape();
-    let data = tensor.into_data();
-    let values = data
-        .try_into_vec::<f32>()
-        .expect("fused attention runs on f32 tensors (checked by `attention`)");
-    (values, shape)
+/// `tensor` with a contiguous buffer of exactly its elements, to be changed in place through
+/// `storage_mut`. A product's fresh output already is one, so nothing is copied; anything else is
+/// copied once (and a shared buffer once more by `storage_mut`'s copy-on-write). Going through
+/// `TensorData` instead copied every buffer: a fifth of a CTIN step in a profile.
+fn contiguous(tensor: FlexTensor) -> FlexTensor {
+    let elements = tensor.shape().num_elements();
+    let exact = tensor.layout().contiguous_offsets() == Some((0, elements))
+        && tensor.bytes().len() == elements * std::mem::size_of::<f32>();
+    if exact {
+        tensor
+    } else {
+        tensor.to_contiguous()
+    }
 }
 
 /// Applies `row_op(query index, row)` to every row (last dimension) of a rank-4 tensor, rows in
 /// parallel on the run's thread pool.
 fn map_rows(tensor: FlexTensor, row_op: impl Fn(usize, &mut [f32]) + Sync) -> FlexTensor {
-    let (mut data, shape) = values(tensor);
-    let dims = shape.dims::<4>();
-    let (queries, keys) = (dims[2], dims[3]);
+    let mut tensor = contiguous(tensor);
+    let [_, _, queries, keys] = tensor.shape().dims::<4>();
     if keys > 0 {
-        data.par_chunks_mut(keys)
+        tensor
+            .storage_mut::<f32>()
+            .par_chunks_mut(keys)
             .enumerate()
-            .for_each(|(row, values)| row_op(row % queries, values));
+            .for_each(|(row, values)| {
+                with_vector_units(
+                    #[inline(always)]
+                    || row_op(row % queries, values),
+                )
+            });
     }
-    FlexTensor::from_data(TensorData::new(data, shape))
+    tensor
 }
 
 /// Scores of query `i` → its attention probabilities, in place: scaled, keys after `i` zeroed
 /// when causal, softmax over the rest (shifted by their maximum, so every exponent is ≤ 0).
+#[inline(always)]
 fn softmax_row(row: &mut [f32], i: usize, scale: f32, causal: bool) {
     let visible = if causal { i + 1 } else { row.len() };
     let (seen, future) = row.split_at_mut(visible.min(row.len()));
-    let max = seen
-        .iter()
-        .fold(f32::NEG_INFINITY, |max, &x| max.max(x * scale));
+    // The scale is positive, so the maximum of the scaled scores is the scaled maximum.
+    let max = max(seen) * scale;
     // Three loops without a loop-carried dependency or a call, so each vectorises.
     seen.iter_mut()
         .for_each(|x| *x = exp_non_positive(*x * scale - max));
     let inverse = 1.0 / sum(seen);
     seen.iter_mut().for_each(|x| *x *= inverse);
     future.fill(0.0);
-}
-
-/// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C
-/// library's `expf` is a call per element: 14 % of a CTIN step in a profile, with the sigmoids').
-/// x = n·ln 2 + r
-/// with |r| ≤ ln 2 / 2, eʳ by its Taylor series to r⁷ (remainder < 6·10⁻⁹), 2ⁿ from the
-/// exponent bits. Below −87 the result is clamped to e⁻⁸⁷ ≈ 1.6·10⁻³⁸ (2ⁿ must stay normal),
-/// which is 0 beside the row maximum's e⁰ = 1.
-#[inline(always)]
-pub fn exp_non_positive(x: f32) -> f32 {
-    const LN2_HI: f32 = 0.693_145_75; // ln 2 split so n·LN2_HI is exact
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    let x = x.max(-87.0);
-    // Round to nearest for t ≤ 0: truncation toward zero of t − ½.
-    let n = (x * std::f32::consts::LOG2_E - 0.5) as i32;
-    let nf = n as f32;
-    let r = x - nf * LN2_HI - nf * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
-    p * f32::from_bits(((n + 127) as u32) << 23)
-}
-
-/// Σ values, in eight running sums so the compiler can keep them in one vector register (one
-/// running sum is a chain of dependent additions).
-fn sum(values: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let chunks = values.chunks_exact(8);
-    let rest: f32 = chunks.remainder().iter().sum();
-    for chunk in chunks {
-        for (lane, &x) in lanes.iter_mut().zip(chunk) {
-            *lane += x;
-        }
-    }
-    lanes.iter().sum::<f32>() + rest
-}
-
-/// Σ a·b, as [`sum`].
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let (a_chunks, b_chunks) = (a.chunks_exact(8), b.chunks_exact(8));
-    let rest: f32 = a_chunks
-        .remainder()
-        .iter()
-        .zip(b_chunks.remainder())
-        .map(|(a, b)| a * b)
-        .sum();
-    for (a, b) in a_chunks.zip(b_chunks) {
-        for ((lane, &a), &b) in lanes.iter_mut().zip(a).zip(b) {
-            *lane += a * b;
-        }
-    }
-    lanes.iter().sum::<f32>() + rest
 }
 
 /// The softmax's and the scale's backward pass, in the buffer of `grad_probabilities`:
@@ -332,17 +293,23 @@ fn softmax_backward(
     let p: &[f32] = probabilities
         .as_slice()
         .expect("the probabilities are contiguous: `forward` made them");
-    let (mut grad, shape) = values(grad_probabilities);
-    let keys = shape.dims::<4>()[3];
+    let mut grad = contiguous(grad_probabilities);
+    let keys = grad.shape().dims::<4>()[3];
     if keys > 0 {
-        grad.par_chunks_mut(keys)
+        grad.storage_mut::<f32>()
+            .par_chunks_mut(keys)
             .zip(p.par_chunks(keys))
             .for_each(|(dp, p)| {
-                let dot = dot(dp, p);
-                for (d, &p) in dp.iter_mut().zip(p) {
-                    *d = p * (*d - dot) * scale;
-                }
+                with_vector_units(
+                    #[inline(always)]
+                    || {
+                        let dot = dot(dp, p);
+                        for (d, &p) in dp.iter_mut().zip(p) {
+                            *d = p * (*d - dot) * scale;
+                        }
+                    },
+                )
             });
     }
-    FlexTensor::from_data(TensorData::new(grad, shape))
+    grad
 }

@@ -21,6 +21,7 @@ pub mod lstm;
 pub mod recurrent;
 pub mod resnet1d;
 pub mod tcn;
+pub mod vector;
 
 pub use dropout::Noise;
 

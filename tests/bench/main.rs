@@ -73,6 +73,8 @@ fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::pa
 }
 
 fn main() {
+    // As `ctin-exp` itself does, so the children train as a user's runs do.
+    ctin_exp::allocator::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     if let [_, flag, what, model, preset, threads, ..] = args.as_slice()
         && flag == "--child"
