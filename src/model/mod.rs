@@ -10,6 +10,8 @@
 //! Attention goes through [`fused_attention`] (`attention`, or `multi_head_attention` for burn's
 //! `MultiHeadAttention`), not burn's forward: one autodiff node with its own backward pass in
 //! place of burn's chain of full-size element-wise nodes over the scores.
+//! Their element-wise loops use [`vector`]'s kernels, run through its AVX2 + FMA dispatch.
+//! Training processes also set the C allocator up with `crate::allocator` (kept freed memory).
 
 pub mod attention;
 pub mod batched_conv;
