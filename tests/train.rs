@@ -908,6 +908,52 @@ fn the_fused_attention_matches_burns_attention_and_gradients() {
     }
 }
 
+/// Under the allocator settings `ctin-exp` makes at start-up, a large buffer freed and allocated
+/// again reuses the same pages: a thread allocating 64 MiB three times over takes (almost) no page
+/// faults after its first round. With glibc's defaults each round is a fresh mapping, 16,384
+/// faults of 4 KiB pages, as training steps were.
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn freed_memory_is_reused_without_page_faults() {
+    assert!(ctin_exp::allocator::keep_freed_memory());
+    // A thread started after the settings, so it shares the main heap (see `allocator`).
+    let faults = std::thread::spawn(|| {
+        const SIZE: usize = 64 << 20;
+        let touch = |value: u8| {
+            let buffer = vec![value; SIZE];
+            assert!(buffer.iter().step_by(4096).all(|&b| b == value));
+        };
+        touch(1); // the heap grows once
+        let before = thread_minor_faults();
+        for value in 2..5 {
+            touch(value);
+        }
+        thread_minor_faults() - before
+    })
+    .join()
+    .expect("the allocating thread");
+    assert!(
+        faults < 1000,
+        "{faults} page faults in three rounds of 64 MiB (16,384 per round if none is reused)"
+    );
+}
+
+/// Minor page faults of the calling thread so far (`/proc/thread-self/stat`, field 10).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn thread_minor_faults() -> u64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    // The command name (field 2) is in parentheses and may hold spaces: count after it.
+    let after_name = &stat[stat
+        .rfind(')')
+        .expect("stat has the command in parentheses")
+        + 2..];
+    after_name
+        .split(' ')
+        .nth(7) // fields 3, 4, … 10
+        .and_then(|field| field.parse().ok())
+        .expect("minflt in /proc/thread-self/stat")
+}
+
 /// The attention softmax's exponential, against f64's over its whole domain (x ≤ 0): within 2
 /// units in the last place wherever e^x is a normal f32, and tiny (never NaN) below.
 #[test]
