@@ -909,16 +909,35 @@ fn the_fused_attention_matches_burns_attention_and_gradients() {
 }
 
 /// Under the allocator settings `ctin-exp` makes at start-up, a large buffer freed and allocated
-/// again reuses the same pages: a thread allocating 64 MiB three times over takes (almost) no page
-/// faults after its first round. With glibc's defaults each round is a fresh mapping, 16,384
-/// faults of 4 KiB pages, as training steps were.
+/// again reuses the same pages: a thread allocating 48 MiB three times over takes (almost) no page
+/// faults after its first round. With glibc's defaults each round is a fresh mapping (above its
+/// 32 MiB largest mmap threshold), 12,288 faults of 4 KiB pages, as training steps were.
+///
+/// It runs in a fresh process of this test binary, as `ctin-exp` applies the settings: before
+/// other threads have heaps of their own. In this process, with tests running beside it, the new
+/// thread could be handed another thread's heap, which is capped at 64 MiB.
 #[test]
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn freed_memory_is_reused_without_page_faults() {
+    const PROBE: &str = "CTIN_EXP_ALLOCATOR_PROBE";
+    const NAME: &str = "train::freed_memory_is_reused_without_page_faults";
+    if std::env::var_os(PROBE).is_none() {
+        let output = std::process::Command::new(std::env::current_exe().expect("the test binary"))
+            .args(["--exact", NAME, "--test-threads", "1", "--nocapture"])
+            .env(PROBE, "1")
+            .output()
+            .expect("run the test binary");
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success() && stdout.contains("1 passed"),
+            "the probe process did not pass its one test:\n{stdout}{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        return;
+    }
     assert!(ctin_exp::allocator::keep_freed_memory());
-    // A thread started after the settings, so it shares the main heap (see `allocator`).
     let faults = std::thread::spawn(|| {
-        const SIZE: usize = 64 << 20;
+        const SIZE: usize = 48 << 20;
         let touch = |value: u8| {
             let buffer = vec![value; SIZE];
             assert!(buffer.iter().step_by(4096).all(|&b| b == value));
@@ -934,7 +953,7 @@ fn freed_memory_is_reused_without_page_faults() {
     .expect("the allocating thread");
     assert!(
         faults < 1000,
-        "{faults} page faults in three rounds of 64 MiB (16,384 per round if none is reused)"
+        "{faults} page faults in three rounds of 48 MiB (12,288 per round if none is reused)"
     );
 }
 
