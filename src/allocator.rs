@@ -17,7 +17,9 @@
 
 /// Applies the settings above to glibc's allocator. Call it first thing in `main`, before any
 /// thread is started: the arena limit only binds threads that have not allocated yet. Returns
-/// whether glibc accepted every setting (false on other C libraries, where it does nothing).
+/// whether glibc reported every setting accepted (false on other C libraries, where it does
+/// nothing). glibc reports success even for a parameter it does not know, so the true answer is
+/// the behaviour: `train::freed_memory_is_reused_without_page_faults` counts the page faults.
 pub fn keep_freed_memory() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
@@ -30,8 +32,8 @@ pub fn keep_freed_memory() -> bool {
             (libc::M_TOP_PAD, TOP_PAD),
         ];
         settings.iter().all(|&(parameter, value)| {
-            // `mallopt` only changes the allocator's tuning parameters (it returns 0 for a value it
-            // refuses); it takes no pointers and is safe to call at any time.
+            // `mallopt` only changes the allocator's tuning parameters; it takes no pointers and
+            // is safe to call at any time.
             #[allow(unsafe_code)]
             let accepted = unsafe { libc::mallopt(parameter, value) };
             accepted == 1

@@ -16,9 +16,9 @@ pub fn with_vector_units<R>(work: impl FnOnce() -> R) -> R {
 
 /// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C
 /// library's `expf` is a call per element: 14 % of a CTIN step in a profile, with the sigmoids').
-/// x = n·ln 2 + r with |r| ≤ ln 2 / 2 (n nearest to x / ln 2), eʳ by its Taylor series to r⁷ (remainder < 6·10⁻⁹), 2ⁿ from the
-/// exponent bits. Below −87 the result is clamped to e⁻⁸⁷ ≈ 1.6·10⁻³⁸ (2ⁿ must stay normal),
-/// which is 0 beside the row maximum's e⁰ = 1.
+/// x = n·ln 2 + r with n the integer nearest x / ln 2, so |r| ≤ ln 2 / 2; eʳ by its Taylor series
+/// to r⁷ (remainder < 6·10⁻⁹), 2ⁿ from the exponent bits. Below −87 the result is clamped to
+/// e⁻⁸⁷ ≈ 1.6·10⁻³⁸ (2ⁿ must stay normal), which is 0 beside the row maximum's e⁰ = 1.
 #[inline(always)]
 pub fn exp_non_positive(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75; // ln 2 split so n·LN2_HI is exact
