@@ -249,7 +249,8 @@ fn every_broken_grid_in_the_corpus_is_refused_with_its_exact_message() {
         }
         assert_eq!(output.status.code(), Some(2), "{name}: {told}");
         assert_eq!(told, std::fs::read_to_string(&expected).unwrap(), "{name}");
-        // A process start and a refusal: 25 ms measured; 5 s allows for a loaded CI machine.
+        // A process start and a refusal: 10–25 ms measured (deep-nesting.yaml too, since the
+        // nesting check reads it in linear time; it took 1–2 s before); 5 s is a hang guard.
         assert!(took.as_secs() < 5, "{name} took {took:?} to refuse");
     }
 }

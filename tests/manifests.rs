@@ -269,3 +269,25 @@ fn data_list_shows_each_manifest_and_what_its_root_holds() {
         "{text}"
     );
 }
+
+#[test]
+fn a_manifest_of_deeply_nested_brackets_is_refused_where_its_type_is_wrong() {
+    // 800 kB of brackets where a list of names belongs: refused at the first inner bracket,
+    // without the whole-text scan (quadratic in depth: hours at this size).
+    let dir = tempfile::tempdir().unwrap();
+    let depth = 400_000;
+    let text = format!(
+        "name: deep\nformat: synthetic\nsubjects: {}a{}\n",
+        "[".repeat(depth),
+        "]".repeat(depth)
+    );
+    let file = write(dir.path(), "deep.yaml", &text);
+    let error = ctin_exp::spec::manifest::Manifest::load(&file).expect_err("not a list of names");
+    assert_eq!(error.position, Some((3, 12)), "{error}");
+    assert!(
+        error
+            .message
+            .contains("invalid type: sequence, expected a string"),
+        "{error}"
+    );
+}

@@ -149,3 +149,88 @@ fn an_axis_value_mapping_merges_into_the_defaults() {
         "keys not in the axis value keep their defaults"
     );
 }
+
+/// The parser's own refusal of `text`, read whole (the slow path `yaml_limits` avoids).
+fn whole_text_refusal(text: &str) -> String {
+    let deserializer = serde_yaml::Deserializer::from_str(text);
+    serde_path_to_error::deserialize::<_, serde_yaml::Value>(deserializer)
+        .expect_err("nested beyond the parser's limit")
+        .to_string()
+}
+
+#[test]
+fn deep_flow_nesting_is_refused_from_a_shortened_copy_exactly_as_from_the_whole_text() {
+    use ctin_exp::spec::yaml_limits;
+    let deep = |open: &str, close: &str, depth: usize| {
+        format!("{}1{}", open.repeat(depth), close.repeat(depth))
+    };
+    let cases = [
+        format!("name: d\nx: {}\n", deep("[", "]", 3000)),
+        format!("name: d\nx: {}\n", deep("{a: ", "}", 1500)),
+        // Block levels first, then flow: the limit counts both.
+        format!("a:\n  b:\n    - c: {}\n", deep("[", "]", 2000)),
+        // Brackets in quotes and comments before the deep part do not count, nor shift it.
+        format!(
+            "q: \"[[[{{\\\"]\" # [[[[\nr: 'it''s [['\nx: [{}, 'a']\n",
+            deep("[", "]", 2000)
+        ),
+    ];
+    for text in &cases {
+        assert!(
+            yaml_limits::shortened_past_excess_nesting(text).is_some(),
+            "the lexical pass sees the excess in {:.40}",
+            text
+        );
+        let fast = yaml_limits::deserialize::<serde_yaml::Value>(text)
+            .expect_err("nested beyond the parser's limit")
+            .to_string();
+        assert!(fast.contains("recursion limit exceeded"), "{fast}");
+        assert_eq!(fast, whole_text_refusal(text));
+    }
+}
+
+#[test]
+fn brackets_the_lexical_pass_misreads_still_parse_as_the_parser_reads_them() {
+    use ctin_exp::spec::yaml_limits;
+    let brackets = "[".repeat(1300);
+    // In a quoted scalar or a comment: not nesting, and not taken for it.
+    for text in [
+        format!("a: \"{brackets}\"\n"),
+        format!("a: 1 # {brackets}\n"),
+    ] {
+        assert!(yaml_limits::shortened_past_excess_nesting(&text).is_none());
+        assert!(yaml_limits::deserialize::<serde_yaml::Value>(&text).is_ok());
+    }
+    // In a block scalar, or inside a plain scalar: text as well.
+    let text = format!("a: |\n  {brackets}\n\n  x\nb: 2\nc: x {brackets}\n");
+    assert!(yaml_limits::shortened_past_excess_nesting(&text).is_none());
+    let value = yaml_limits::deserialize::<serde_yaml::Value>(&text).expect("a block scalar");
+    assert_eq!(
+        value["a"].as_str(),
+        Some(format!("{brackets}\n\nx\n").as_str())
+    );
+    assert_eq!(value["b"].as_i64(), Some(2));
+    // Where the pass is fooled (an unquoted bracket run after a plain scalar's line break), the
+    // shortened copy is not refused before the excess, and the whole text is parsed.
+    let text = format!("a: x\n  {brackets}\nb: 2\n");
+    assert!(yaml_limits::shortened_past_excess_nesting(&text).is_some());
+    let value = yaml_limits::deserialize::<serde_yaml::Value>(&text).expect("a plain scalar");
+    assert_eq!(value["a"].as_str(), Some(format!("x {brackets}").as_str()));
+}
+
+#[test]
+fn a_grid_as_large_as_allowed_and_all_brackets_is_refused_for_its_depth() {
+    // 800 kB of nesting: the whole-text scanner would take hours (quadratic in depth).
+    let depth = 400_000;
+    let text = format!(
+        "name: d\nbase:\n  x: {}1{}\n",
+        "[".repeat(depth),
+        "]".repeat(depth)
+    );
+    let error = parse(&text).expect_err("nested beyond the parser's limit");
+    assert_eq!(
+        error.to_string(),
+        "grid.yaml:3:132: at `base.x[0][0][0][0][0][0]`: nested more than 128 levels deep \
+         (recursion limit exceeded); expected a grid of a few levels"
+    );
+}

@@ -26,6 +26,7 @@
 
 use super::locate::{KeyPath, Segment, key_text, locate};
 use super::manifest::{self, Manifest};
+use super::yaml_limits;
 use super::{DEFAULTS_NAME, DEFAULTS_YAML, PRESETS_NAME, PRESETS_YAML, RunSpec, SpecError};
 use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
@@ -181,8 +182,7 @@ impl Grid {
 
     fn parse_in_chain(file: &Path, source: String, chain: &[PathBuf]) -> Result<Grid, SpecError> {
         super::locate::refuse_foreign_line_breaks(file, &source)?;
-        let deserializer = serde_yaml::Deserializer::from_str(&source);
-        let wire: GridFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let wire: GridFile = yaml_limits::deserialize(&source).map_err(|e| {
             let mut key_path = KeyPath::from_serde_path(e.path());
             // A key path as deep as the nesting limit says nothing a shorter one does not.
             key_path.0.truncate(MAX_SHOWN_DEPTH);
@@ -201,7 +201,7 @@ impl Grid {
                 file,
                 position,
                 key_path,
-                explain_limit(&strip_position(&inner.to_string())),
+                yaml_limits::explain_limit(&strip_position(&inner.to_string()), "grid"),
             )
         })?;
         let at = |path: KeyPath, message: String| {
@@ -1224,23 +1224,6 @@ pub fn set_path(root: &mut Value, path: &[String], value: Value) {
 
 /// Key path segments shown in a parse error (a 128-level path would fill the screen).
 const MAX_SHOWN_DEPTH: usize = 8;
-
-/// The YAML parser's safety limits, said in the user's terms.
-fn explain_limit(message: &str) -> String {
-    match message {
-        "recursion limit exceeded" => {
-            "nested more than 128 levels deep (recursion limit exceeded); \
-             expected a grid of a few levels"
-                .into()
-        }
-        "repetition limit exceeded" => {
-            "aliases expand to too many values (repetition limit exceeded, \
-             as in a \"billion laughs\" file); expected aliases that are used a few times"
-                .into()
-        }
-        _ => message.to_string(),
-    }
-}
 
 /// serde_yaml appends " at line X column Y" to messages; we print the position ourselves.
 fn strip_position(message: &str) -> String {

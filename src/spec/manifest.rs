@@ -58,8 +58,7 @@ impl Manifest {
     /// Reads and parses a manifest; errors name the file, line and key.
     pub fn load(file: &Path) -> Result<Manifest, SpecError> {
         let text = super::locate::read_spec_file(file, "dataset manifest")?;
-        let deserializer = serde_yaml::Deserializer::from_str(&text);
-        let manifest: Manifest = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let manifest: Manifest = super::yaml_limits::deserialize(&text).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());
             let inner = e.into_inner();
             let position = inner.location().map(|l| (l.line(), l.column()));
@@ -68,6 +67,7 @@ impl Manifest {
                 Some(i) => message[..i].to_string(),
                 None => message,
             };
+            let message = super::yaml_limits::explain_limit(&message, "manifest");
             SpecError::new(file, position, key_path, message)
         })?;
         if manifest.train_step == 0 {

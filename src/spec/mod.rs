@@ -6,6 +6,7 @@ pub mod locate;
 pub mod manifest;
 pub mod policy;
 pub mod run;
+pub mod yaml_limits;
 
 pub use grid::{Axis, Grid};
 pub use locate::KeyPath;
