@@ -787,6 +787,120 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
     }
 }
 
+/// The fused batch norm (`model::batch_norm`) against burn's `BatchNorm` followed by burn's add
+/// and ReLU, on rows spanning several parallel blocks: outputs, the gradients of the input, the
+/// shortcut, γ and β, and the running statistics after two training steps agree to float
+/// rounding; in evaluation (no autodiff) the running statistics normalise.
+#[test]
+fn the_fused_batch_norm_matches_burns_batch_norm_add_and_relu() {
+    use burn::module::Module;
+    use burn::nn::BatchNormConfig;
+    use ctin_exp::model::batch_norm::{batch_norm_rows, batch_norm_rows_reference};
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
+    let device = Device::flex().autodiff();
+    let rows_of = |rows: usize, channels: usize, seed: u64, device: &Device| {
+        unstructured_tensor([1, rows, channels], seed, device).reshape([rows, channels])
+    };
+    let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+    // (rows, channels, shortcut, relu): one block, a block and a bit, R-ResNet's shapes.
+    for (rows, channels, with_shortcut, relu) in [
+        (5, 3, false, false),
+        (300, 8, true, true),
+        (700, 32, false, true),
+        (448, 64, true, false),
+    ] {
+        let case = format!("{rows} × {channels}, shortcut {with_shortcut}, relu {relu}");
+        // Two modules alike (clones would share their running statistics), γ and β away from 1
+        // and 0 so that their use is tested.
+        let make = || {
+            let mut bn = BatchNormConfig::new(channels).init(&device);
+            bn.gamma = bn.gamma.map(|_| {
+                (rows_of(1, channels, 11, &device).reshape([channels]) + 1.0).require_grad()
+            });
+            bn.beta = bn.beta.map(|_| {
+                rows_of(1, channels, 13, &device)
+                    .reshape([channels])
+                    .require_grad()
+            });
+            bn
+        };
+        let run = |fused: bool, bn: &burn::nn::BatchNorm| {
+            let mut outputs = Vec::new();
+            let mut gradients = Vec::new();
+            // Two steps, so the running statistics blend twice; an offset mean tests centring.
+            for step in 0..2 {
+                let x = (rows_of(rows, channels, 3 + step, &device) * 4.0 + 20.0).require_grad();
+                let shortcut = rows_of(rows, channels, 5 + step, &device).require_grad();
+                let shortcut_in = with_shortcut.then(|| shortcut.clone());
+                let y = if fused {
+                    batch_norm_rows(bn, x.clone(), shortcut_in, relu)
+                } else {
+                    batch_norm_rows_reference(bn, x.clone(), shortcut_in, relu)
+                };
+                let weights = rows_of(rows, channels, 7 + step, &device);
+                let grads = (y.clone() * weights).sum().backward();
+                outputs.extend(values(y));
+                gradients.extend(values(x.grad(&grads).unwrap()));
+                if with_shortcut {
+                    gradients.extend(values(
+                        shortcut.grad(&grads).unwrap().reshape([1, rows * channels]),
+                    ));
+                }
+                for parameter in [&bn.gamma, &bn.beta] {
+                    let grad = parameter.val().grad(&grads).unwrap();
+                    gradients.extend(grad.into_data().try_into_vec::<f32>().unwrap());
+                }
+            }
+            let mut running = bn
+                .running_mean
+                .value_sync()
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
+            running.extend(
+                bn.running_var
+                    .value_sync()
+                    .into_data()
+                    .try_into_vec::<f32>()
+                    .unwrap(),
+            );
+            (outputs, gradients, running)
+        };
+        let bn = make();
+        let (ours, theirs) = (run(true, &bn), run(false, &make()));
+        assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        assert_close(&format!("{case}: gradients"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: running statistics"), &ours.2, &theirs.2);
+
+        // Evaluation: the same module's running statistics, on a device without autodiff.
+        let plain = Device::flex();
+        let bn = bn.valid();
+        let x = rows_of(rows, channels, 17, &plain) * 4.0 + 20.0;
+        let shortcut = with_shortcut.then(|| rows_of(rows, channels, 19, &plain));
+        let ours = values(batch_norm_rows(&bn, x.clone(), shortcut.clone(), relu));
+        let theirs = values(batch_norm_rows_reference(&bn, x, shortcut, relu));
+        assert_close(&format!("{case}: evaluation"), &ours, &theirs);
+    }
+    // A NaN in the input reaches the output (burn's ReLU keeps it; `f32::max` would not), so
+    // that a run fed bad data is seen to diverge.
+    let mut poisoned = vec![0.5f32; 40 * 4];
+    poisoned[3 * 4 + 1] = f32::NAN;
+    let x = Tensor::<2>::from_data(TensorData::new(poisoned, [40, 4]), &device);
+    let nan_mask = |fused: bool| {
+        let bn = BatchNormConfig::new(4).init(&device);
+        let y = if fused {
+            batch_norm_rows(&bn, x.clone(), None, true)
+        } else {
+            batch_norm_rows_reference(&bn, x.clone(), None, true)
+        };
+        values(y).iter().map(|v| v.is_nan()).collect::<Vec<_>>()
+    };
+    let (ours, theirs) = (nan_mask(true), nan_mask(false));
+    assert!(ours.iter().any(|&nan| nan), "the NaN was lost");
+    assert_eq!(ours, theirs, "NaN positions");
+}
+
 /// The fused attention (`model::fused_attention`) against burn's own `MultiHeadAttention` on the
 /// same module: outputs, the inputs' gradients and every projection's weight and bias gradients
 /// agree to float rounding, for the decoder's causal self-attention and its cross-attention

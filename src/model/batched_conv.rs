@@ -7,61 +7,221 @@
 //! the k taps make one `[batch·length, k·in] × [k·in, out]` product instead, tall enough for the
 //! wide kernels, and autodiff's matmul backward is two more such products. The parameters stay
 //! burn's own `Conv1d`'s, so weights, initialisation and checkpoints do not change.
+//!
+//! The gather is one autodiff operation ([`taps`]), parallel over the batch, with a scatter-add
+//! as its backward pass. Built from burn's pad, slices and concatenation instead, the backward
+//! pass made a zero tensor of the input's size per tap and added them up, on one thread.
+//! [`conv1d_rows`] keeps activations channels-last from one convolution to the next (R-ResNet),
+//! so no layout copy sits between them.
 
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::nn::PaddingConfig1d;
 use burn::nn::conv::Conv1d;
-use burn::tensor::{Slice, Tensor, ops::PadMode};
+use burn::tensor::{DType, Slice, Tensor, TensorData, ops::PadMode};
+use rayon::prelude::*;
+
+use super::fused_attention::contiguous;
+
+type Tracked = Autodiff<Flex>;
 
 /// `conv.forward(x)` for `x: [B, in, L]` → `[B, out, L_out]`, as one product.
 pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
-    // Our networks pad explicitly; `Same` (burn's own rule) goes to burn, as grouped
-    // convolutions do (their products are per group and small either way).
+    // Without gradients to track (evaluation), burn's forward convolution needs no gathered
+    // copy, and batching showed no inference gain within the noise: the gain is in training.
+    let same = matches!(conv.padding, PaddingConfig1d::Same);
+    if conv.groups != 1 || same || !conv.weight.is_require_grad() {
+        return conv.forward(x);
+    }
+    let [batch, _, _] = x.dims();
+    let (rows, length_out) = conv1d_rows(conv, x.swap_dims(1, 2));
+    let channels_out = rows.dims()[1];
+    rows.reshape([batch, length_out, channels_out])
+        .swap_dims(1, 2)
+}
+
+/// The convolution of channels-last `x: [B, L, in]`: the product `[B·L_out, out]` (row b·L_out + t
+/// is sample t of batch element b) and `L_out`. Ungrouped convolutions with explicit padding
+/// (or none), as R-ResNet's are; anything else panics.
+pub fn conv1d_rows(conv: &Conv1d, x: Tensor<3>) -> (Tensor<2>, usize) {
+    assert_eq!(
+        conv.groups, 1,
+        "conv1d_rows computes ungrouped convolutions"
+    );
     let (left, right) = match conv.padding {
         PaddingConfig1d::Explicit(left, right) => (left, right),
         PaddingConfig1d::Valid => (0, 0),
-        PaddingConfig1d::Same => return conv.forward(x),
+        PaddingConfig1d::Same => panic!("conv1d_rows needs explicit padding"),
     };
-    // Without gradients to track (evaluation), burn's forward convolution needs no gathered
-    // copy, and batching showed no inference gain within the noise: the gain is in training.
-    let weight = conv.weight.val(); // [out, in, k]
-    if conv.groups != 1 || !weight.is_require_grad() {
-        return conv.forward(x);
-    }
-    let [batch, channels, length] = x.dims();
+    let [_, length, channels] = x.dims();
     let kernel = conv.kernel_size;
     let span = conv.dilation * (kernel - 1) + 1;
     let padded = length + left + right;
     assert!(padded >= span, "convolution input shorter than its kernel");
-    let length_out = (padded - span) / conv.stride + 1;
+    let geometry = Taps {
+        kernel,
+        stride: conv.stride,
+        dilation: conv.dilation,
+        left,
+        length_out: (padded - span) / conv.stride + 1,
+    };
+    let columns = taps(x, geometry); // [B·L_out, k·in], tap-major
 
-    let x = x.swap_dims(1, 2); // [B, L, in]
-    let x = if left + right > 0 {
-        x.pad([(left, right), (0, 0)], PadMode::Constant(0.0))
-    } else {
-        x
-    };
-    // Tap j of output sample t reads input sample t·stride + j·dilation.
-    let tap = |j: usize| {
-        let start = j * conv.dilation;
-        let end = start + conv.stride * (length_out - 1) + 1;
-        let along_time = Slice::new(start as isize, Some(end as isize), conv.stride as isize);
-        x.clone().slice([Slice::full(), along_time, Slice::full()]) // [B, L_out, in]
-    };
-    let columns = if kernel == 1 {
-        tap(0)
-    } else {
-        Tensor::cat((0..kernel).map(tap).collect(), 2) // [B, L_out, k·in], tap-major
-    };
-    let columns = columns.reshape([batch * length_out, kernel * channels]);
-
+    let weight = conv.weight.val(); // [out, in, k]
     let channels_out = weight.dims()[0];
     // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
     let weight = weight
         .permute([2, 1, 0])
         .reshape([kernel * channels, channels_out]);
-    let mut y = columns.matmul(weight); // [B·L_out, out]
+    let mut y = columns.matmul(weight);
     if let Some(bias) = &conv.bias {
         y = y + bias.val().unsqueeze_dim(0);
     }
-    y.reshape([batch, length_out, channels_out]).swap_dims(1, 2)
+    (y, geometry.length_out)
+}
+
+/// Where a convolution's taps read: output sample t's tap j is input sample
+/// t·stride + j·dilation − left (zero outside the input).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Taps {
+    pub kernel: usize,
+    pub stride: usize,
+    pub dilation: usize,
+    pub left: usize,
+    pub length_out: usize,
+}
+
+impl Taps {
+    /// The input sample tap `j` of output sample `t` reads, if inside `length`.
+    #[inline]
+    fn source(&self, t: usize, j: usize, length: usize) -> Option<usize> {
+        (t * self.stride + j * self.dilation)
+            .checked_sub(self.left)
+            .filter(|&i| i < length)
+    }
+}
+
+/// The convolution's columns: `x: [B, L, C]` → `[B·L_out, k·C]`, row (b, t) holding tap j's
+/// C channels at j·C.
+pub fn taps(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
+    if x.dtype() == DType::F32 {
+        if let Ok(xp) = x.clone().try_into_primitive::<Tracked>() {
+            let prepared = TapStep { geometry }
+                .prepare::<NoCheckpointing>([xp.node()])
+                .compute_bound()
+                .stateful();
+            let columns = gather(xp.primitive(), geometry);
+            let output = match prepared {
+                OpsKind::Tracked(prep) => prep.finish(xp.primitive().shape().dims::<3>(), columns),
+                OpsKind::UnTracked(prep) => prep.finish(columns),
+            };
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let Ok(xp) = x.clone().try_into_primitive::<Flex>() {
+            return Tensor::from_primitive::<Flex>(gather(&xp, geometry));
+        }
+    }
+    taps_reference(x, geometry)
+}
+
+/// [`taps`] in burn's operations: pad, one strided slice per tap, concatenation.
+pub fn taps_reference(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
+    let [batch, length, channels] = x.dims();
+    let Taps {
+        kernel,
+        stride,
+        dilation,
+        left,
+        length_out,
+    } = geometry;
+    // Enough on the right for the last tap of the last sample.
+    let right =
+        ((length_out - 1) * stride + (kernel - 1) * dilation + 1).saturating_sub(left + length);
+    let x = x.pad([(left, right), (0, 0)], PadMode::Constant(0.0));
+    let tap = |j: usize| {
+        let start = j * dilation;
+        let end = start + stride * (length_out - 1) + 1;
+        let along_time = Slice::new(start as isize, Some(end as isize), stride as isize);
+        x.clone().slice([Slice::full(), along_time, Slice::full()]) // [B, L_out, C]
+    };
+    let columns = Tensor::cat((0..kernel).map(tap).collect(), 2);
+    columns.reshape([batch * length_out, kernel * channels])
+}
+
+/// The forward gather, parallel over batch elements.
+fn gather(x: &FlexTensor, geometry: Taps) -> FlexTensor {
+    let [batch, length, channels] = x.shape().dims::<3>();
+    let x = contiguous(x.clone());
+    let xs: &[f32] = x.as_slice().expect("`contiguous` made it one run");
+    let row = geometry.kernel * channels;
+    let mut columns = vec![0.0f32; batch * geometry.length_out * row];
+    if !columns.is_empty() {
+        columns
+            .par_chunks_mut(geometry.length_out * row)
+            .zip(xs.par_chunks(length * channels))
+            .for_each(|(out, x)| {
+                for (t, out) in out.chunks_exact_mut(row).enumerate() {
+                    for (j, out) in out.chunks_exact_mut(channels).enumerate() {
+                        if let Some(i) = geometry.source(t, j, length) {
+                            out.copy_from_slice(&x[i * channels..(i + 1) * channels]);
+                        }
+                    }
+                }
+            });
+    }
+    FlexTensor::from_data(TensorData::new(columns, [batch * geometry.length_out, row]))
+}
+
+#[derive(Debug)]
+struct TapStep {
+    geometry: Taps,
+}
+
+impl Backward<Flex, 1> for TapStep {
+    /// The input's shape `[B, L, C]`.
+    type State = [usize; 3];
+
+    /// The scatter-add: each input sample collects the gradient of every tap that read it.
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_columns = grads.consume::<Flex>(&ops.node);
+        let [Some(node)] = ops.parents else {
+            return;
+        };
+        let [batch, length, channels] = ops.state;
+        let geometry = self.geometry;
+        let grad_columns = contiguous(grad_columns);
+        let dcols: &[f32] = grad_columns
+            .as_slice()
+            .expect("`contiguous` made it one run");
+        let row = geometry.kernel * channels;
+        let mut dx = vec![0.0f32; batch * length * channels];
+        if !dx.is_empty() {
+            dx.par_chunks_mut(length * channels)
+                .zip(dcols.par_chunks(geometry.length_out * row))
+                .for_each(|(dx, dcols)| {
+                    for (t, dcols) in dcols.chunks_exact(row).enumerate() {
+                        for (j, d) in dcols.chunks_exact(channels).enumerate() {
+                            if let Some(i) = geometry.source(t, j, length) {
+                                let target = &mut dx[i * channels..(i + 1) * channels];
+                                for (x, d) in target.iter_mut().zip(d) {
+                                    *x += d;
+                                }
+                            }
+                        }
+                    }
+                });
+        }
+        let dx = FlexTensor::from_data(TensorData::new(dx, [batch, length, channels]));
+        grads.register::<Flex>(node.id, dx);
+    }
 }

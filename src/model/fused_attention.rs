@@ -236,7 +236,7 @@ impl Backward<Flex, 3> for AttentionStep {
 /// `storage_mut`. A product's fresh output already is one, so nothing is copied; anything else is
 /// copied once (and a shared buffer once more by `storage_mut`'s copy-on-write). Going through
 /// `TensorData` instead copied every buffer: a fifth of a CTIN step in a profile.
-fn contiguous(tensor: FlexTensor) -> FlexTensor {
+pub(super) fn contiguous(tensor: FlexTensor) -> FlexTensor {
     let elements = tensor.shape().num_elements();
     let exact = tensor.layout().contiguous_offsets() == Some((0, elements))
         && tensor.bytes().len() == elements * std::mem::size_of::<f32>();

@@ -6,7 +6,10 @@
 //! `T = W` for those that predict one per sample (R-TCN, R-LSTM, CTIN).
 //!
 //! Convolutions are called through [`batched_conv::conv1d`], not `Conv1d::forward`: in training
-//! it is one product over the whole batch (R-ResNet and R-TCN train 1.3–2× faster with it).
+//! it is one product over the whole batch (R-ResNet and R-TCN train 1.3–2× faster with it), its
+//! taps gathered by one parallel autodiff node. R-ResNet keeps its activations channels-last
+//! (`batched_conv::conv1d_rows`) and normalises them with [`batch_norm`]'s fused batch norm +
+//! shortcut + ReLU, which runs on every thread of the run (burn's runs element-wise work on one).
 //! Attention goes through [`fused_attention`] (`attention`, or `multi_head_attention` for burn's
 //! `MultiHeadAttention`), not burn's forward: one autodiff node with its own backward pass in
 //! place of burn's chain of full-size element-wise nodes over the scores.
@@ -14,6 +17,7 @@
 //! Training processes also set the C allocator up with `crate::allocator` (kept freed memory).
 
 pub mod attention;
+pub mod batch_norm;
 pub mod batched_conv;
 pub mod ctin;
 pub mod dropout;

@@ -10,7 +10,8 @@
 //! then its global self-attention (the pair CTIN's bottleneck uses), so the block keeps its shape.
 
 use super::attention::{GlobalAttention, LocalAttention};
-use super::batched_conv::conv1d;
+use super::batch_norm::batch_norm_rows;
+use super::batched_conv::conv1d_rows;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
 use crate::spec::{ModelKind, ModelSpec, SizePreset};
@@ -206,13 +207,17 @@ pub struct AttentionPair {
 }
 
 impl SecondStage {
-    /// `[B, planes, L]` → `[B, planes, L]`
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+    /// Channels-last `[B, L, planes]` → rows `[B·L, planes]`.
+    fn forward(&self, x: Tensor<3>) -> Tensor<2> {
+        let [batch, length, planes] = x.dims();
         match self {
-            SecondStage::Conv(conv) => conv1d(conv, x),
+            SecondStage::Conv(conv) => conv1d_rows(conv, x).0,
             SecondStage::Attention(pair) => {
+                // CTIN's attention modules take `[B, C, L]`.
+                let x = x.swap_dims(1, 2);
                 let x = relu(pair.bn.forward(pair.local.forward(x)));
-                pair.global.forward(x)
+                let x = pair.global.forward(x);
+                x.swap_dims(1, 2).reshape([batch * length, planes])
             }
         }
     }
@@ -254,15 +259,22 @@ impl BasicBlock {
         }
     }
 
-    /// `[B, in, L]` → `[B, planes, L / stride]`
+    /// Channels-last `[B, L, in]` → `[B, L / stride, planes]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let [batch, length, channels] = x.dims();
         let identity = match &self.downsample {
-            Some(shortcut) => shortcut.bn.forward(conv1d(&shortcut.conv, x.clone())),
-            None => x.clone(),
+            Some(shortcut) => {
+                let (y, _) = conv1d_rows(&shortcut.conv, x.clone());
+                batch_norm_rows(&shortcut.bn, y, None, false)
+            }
+            None => x.clone().reshape([batch * length, channels]),
         };
-        let out = relu(self.bn1.forward(conv1d(&self.conv1, x)));
-        let out = self.bn2.forward(self.second.forward(out));
-        relu(out + identity)
+        let (out, length) = conv1d_rows(&self.conv1, x);
+        let out = batch_norm_rows(&self.bn1, out, None, true); // [B·L', planes]
+        let planes = out.dims()[1];
+        let out = self.second.forward(out.reshape([batch, length, planes]));
+        let out = batch_norm_rows(&self.bn2, out, Some(identity), true);
+        out.reshape([batch, length, planes])
     }
 }
 
@@ -281,16 +293,28 @@ pub struct ResNet1d {
 }
 
 impl ResNet1d {
-    /// `[B, 6, W]` → `[B, 2]`
+    /// `[B, 6, W]` → `[B, 2]`. Activations stay channels-last (`[B, L, C]`, or `[B·L, C]` rows
+    /// as the products give them) from the input convolution to the output transform, so no
+    /// layout copy sits between a convolution and the next (see [`conv1d_rows`]); only burn's
+    /// max pool sees `[B, C, L]`.
     pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<2> {
-        let x = relu(self.input_bn.forward(conv1d(&self.input_conv, x))); // [B, w, W/2]
-        let mut x = self.pool.forward(x); // [B, w, W/4]
+        let batch = x.dims()[0];
+        let (x, length) = conv1d_rows(&self.input_conv, x.swap_dims(1, 2));
+        let x = batch_norm_rows(&self.input_bn, x, None, true); // [B·W/2, w]
+        let planes = x.dims()[1];
+        let x = x.reshape([batch, length, planes]).swap_dims(1, 2);
+        let mut x = self.pool.forward(x).swap_dims(1, 2); // [B, W/4, w]
         for block in &self.blocks {
-            x = block.forward(x); // … [B, 8w, W/32 + 1]
+            x = block.forward(x); // … [B, W/32 + 1, 8w]
         }
-        let x = self.transform_bn.forward(conv1d(&self.transform, x)); // [B, 128, 7]
-        let [batch, channels, length] = x.dims();
-        let x = x.reshape([batch, channels * length]); // [B, 896]
+        let (x, length) = conv1d_rows(&self.transform, x);
+        let x = batch_norm_rows(&self.transform_bn, x, None, false); // [B·7, 128]
+        let channels = x.dims()[1];
+        // Flattened channel-major, as RoNIN's `[B, 128, 7]` is (fc1's weights expect that order).
+        let x = x
+            .reshape([batch, length, channels])
+            .swap_dims(1, 2)
+            .reshape([batch, channels * length]); // [B, 896]
         let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout); // [B, 512]
         let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout); // [B, 512]
         self.fc3.forward(x) // [B, 2]

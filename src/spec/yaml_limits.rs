@@ -16,12 +16,12 @@
 use serde::de::DeserializeOwned;
 
 /// yaml_serde's recursion limit: containers nested deeper are refused.
-const PARSER_DEPTH_LIMIT: usize = 128;
+pub const PARSER_DEPTH_LIMIT: usize = 128;
 
 /// How far past the excess the shortened copy reaches. libyaml gives up a simple key (an
 /// implicit `key:` whose colon is still ahead) 1024 characters after it starts, so by then
 /// every token before the excess is what it is in the whole text.
-const SIMPLE_KEY_REACH: usize = 1024;
+pub const SIMPLE_KEY_REACH: usize = 1024;
 
 /// A YAML error with the key path where it happened.
 pub type TrackedError = serde_path_to_error::Error<serde_yaml::Error>;

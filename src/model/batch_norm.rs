@@ -1,0 +1,455 @@
+//! Batch norm over channels-last rows, with the residual add and the ReLU that follow it in
+//! R-ResNet, as one autodiff operation that runs on every thread of the run.
+//!
+//! burn's batch norm wants `[B, C, L]` and computes its statistics through a `swap_dims` and a
+//! reshape, each a copy, then the normalisation, the add and the ReLU as separate element-wise
+//! nodes; its backward pass swaps and copies again. Below 256 K elements (all of R-ResNet's
+//! activations at the presets) burn's CPU backend runs element-wise work on one thread, so at two
+//! threads the second one idled through all of it (a per-thread profile: only gemm used it).
+//! Here the input is a convolution's product `[B·L, C]` as it comes (one row per sample, channels
+//! contiguous), the statistics are per-thread partial sums over row blocks, and normalisation,
+//! shortcut and ReLU are one pass; the backward pass is two more.
+//!
+//! The parameters and running statistics stay burn's `BatchNorm`'s, updated as burn updates them:
+//! batch mean and biased variance normalise, and running ← (1 − momentum)·running +
+//! momentum·batch, with the biased variance as burn uses it. The tests compare values, gradients
+//! and running statistics with burn's own `BatchNorm` on the same rows.
+
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::nn::BatchNorm;
+use burn::tensor::activation::relu;
+use burn::tensor::{DType, Tensor, TensorData};
+use rayon::prelude::*;
+
+use super::fused_attention::contiguous;
+use super::vector::with_vector_units;
+
+type Tracked = Autodiff<Flex>;
+
+/// Rows per parallel block: enough work per task (≥ 8 K values at 32 channels) that rayon's
+/// overhead stays small, few enough partial sums that combining them costs nothing.
+const ROWS_PER_BLOCK: usize = 256;
+
+/// `act(bn(x) + shortcut)` for channels-last rows `x: [N, C]` (N = batch · length), `act` ReLU
+/// when `relu`. In training (an autodiff device and the layer's training flag on) it normalises
+/// with the batch statistics and updates the running ones; otherwise it uses the running ones.
+pub fn batch_norm_rows(
+    bn: &BatchNorm,
+    x: Tensor<2>,
+    shortcut: Option<Tensor<2>>,
+    relu_after: bool,
+) -> Tensor<2> {
+    let training = x.device().is_autodiff() && bn.training.is_enabled();
+    if !training {
+        return inference(bn, x, shortcut, relu_after);
+    }
+    if x.dtype() == DType::F32
+        && let Some(fused) = tracked(bn, &x, shortcut.as_ref(), relu_after)
+    {
+        return fused;
+    }
+    batch_norm_rows_reference(bn, x, shortcut, relu_after)
+}
+
+/// [`batch_norm_rows`] in burn's own operations (burn's `BatchNorm` on `[N, C]` normalises per
+/// column, as needed here).
+pub fn batch_norm_rows_reference(
+    bn: &BatchNorm,
+    x: Tensor<2>,
+    shortcut: Option<Tensor<2>>,
+    relu_after: bool,
+) -> Tensor<2> {
+    let y = bn.forward(x);
+    let y = match shortcut {
+        Some(shortcut) => y + shortcut,
+        None => y,
+    };
+    if relu_after { relu(y) } else { y }
+}
+
+/// With the running statistics: one scale and shift per channel.
+fn inference(
+    bn: &BatchNorm,
+    x: Tensor<2>,
+    shortcut: Option<Tensor<2>>,
+    relu_after: bool,
+) -> Tensor<2> {
+    let device = x.device();
+    let mean = bn.running_mean.value().to_device(&device);
+    let variance = bn.running_var.value().to_device(&device);
+    let scale = bn.gamma.val() / (variance + bn.epsilon).sqrt();
+    let shift = bn.beta.val() - mean * scale.clone();
+    let y = x * scale.unsqueeze_dim(0) + shift.unsqueeze_dim(0);
+    let y = match shortcut {
+        Some(shortcut) => y + shortcut,
+        None => y,
+    };
+    if relu_after { relu(y) } else { y }
+}
+
+/// The fused training pass on `Autodiff<Flex>`; `None` for tensors of another backend.
+fn tracked(
+    bn: &BatchNorm,
+    x: &Tensor<2>,
+    shortcut: Option<&Tensor<2>>,
+    relu_after: bool,
+) -> Option<Tensor<2>> {
+    let x = x.clone().try_into_primitive::<Tracked>().ok()?;
+    let gamma = bn.gamma.val().try_into_primitive::<Tracked>().ok()?;
+    let beta = bn.beta.val().try_into_primitive::<Tracked>().ok()?;
+    let shortcut = match shortcut {
+        Some(s) => Some(s.clone().try_into_primitive::<Tracked>().ok()?),
+        None => None,
+    };
+    let forward = forward(
+        x.primitive(),
+        gamma.primitive(),
+        beta.primitive(),
+        shortcut.as_ref().map(|s| s.primitive()),
+        bn.epsilon as f32,
+        relu_after,
+    );
+    update_running_statistics(bn, &forward.mean, &forward.variance);
+    let state = || NormState {
+        x: x.primitive().clone(),
+        output: relu_after.then(|| forward.output.clone()),
+        mean: forward.mean.clone(),
+        inverse_std: forward.inverse_std.clone(),
+        gamma: contiguous_values(gamma.primitive()).into_owned(),
+    };
+    // The node's parents: the shortcut is a fourth when there is one.
+    let output = match &shortcut {
+        None => finish(
+            NormStep::<3>
+                .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node()])
+                .compute_bound()
+                .stateful(),
+            state,
+            forward.output.clone(),
+        ),
+        Some(s) => finish(
+            NormStep::<4>
+                .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node(), s.node()])
+                .compute_bound()
+                .stateful(),
+            state,
+            forward.output.clone(),
+        ),
+    };
+    Some(Tensor::from_primitive::<Tracked>(output))
+}
+
+/// Records the node (with its state, when a parent needs gradients) and returns its output.
+fn finish<const N: usize>(
+    prepared: OpsKind<NormStep<N>, Flex, NormState, NoCheckpointing, N>,
+    state: impl FnOnce() -> NormState,
+    output: FlexTensor,
+) -> FloatTensor<Tracked>
+where
+    NormStep<N>: Backward<Flex, N, State = NormState>,
+{
+    match prepared {
+        OpsKind::Tracked(prep) => prep.finish(state(), output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
+    }
+}
+
+/// running ← (1 − momentum)·running + momentum·batch, in burn's operations as burn does it.
+fn update_running_statistics(bn: &BatchNorm, mean: &[f32], variance: &[f32]) {
+    let device = bn.gamma.val().device();
+    let as_tensor = |values: &[f32]| {
+        Tensor::<1>::from_data(TensorData::new(values.to_vec(), [values.len()]), &device)
+    };
+    let momentum = bn.momentum;
+    let blend = |running: Tensor<1>, batch: &[f32]| {
+        running.to_device(&device).mul_scalar(1.0 - momentum) + as_tensor(batch) * momentum
+    };
+    let running_mean = blend(bn.running_mean.value_sync(), mean);
+    let running_var = blend(bn.running_var.value_sync(), variance);
+    bn.running_mean.update(running_mean.detach());
+    bn.running_var.update(running_var.detach());
+}
+
+/// What the forward pass computed: the output and the batch statistics.
+struct Forward {
+    output: FlexTensor,
+    mean: Vec<f32>,
+    variance: Vec<f32>,
+    inverse_std: Vec<f32>,
+}
+
+/// The f32 values of a tensor in row-major order, copied only when it is not one contiguous run.
+fn contiguous_values(tensor: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
+    match tensor.as_slice::<f32>() {
+        Some(values) => std::borrow::Cow::Borrowed(values),
+        None => std::borrow::Cow::Owned(tensor.to_contiguous().storage::<f32>().to_vec()),
+    }
+}
+
+/// The training pass: the batch statistics, then normalisation, shortcut and ReLU in one pass
+/// over each block of rows.
+fn forward(
+    x: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    shortcut: Option<&FlexTensor>,
+    epsilon: f32,
+    relu: bool,
+) -> Forward {
+    let [rows, channels] = x.shape().dims::<2>();
+    let xs = contiguous_values(x);
+    let mean = column_sums(&xs, &xs, channels, |_, x, _| x)
+        .into_iter()
+        .map(|s| (s / rows as f64) as f32)
+        .collect::<Vec<_>>();
+    let variance = column_sums(&xs, &xs, channels, |c, x, _| {
+        let d = x - mean[c];
+        d * d
+    })
+    .into_iter()
+    .map(|s| (s / rows as f64) as f32)
+    .collect::<Vec<_>>();
+    let inverse_std: Vec<f32> = variance
+        .iter()
+        .map(|v| 1.0 / (v + epsilon).sqrt())
+        .collect();
+    let gamma = contiguous_values(gamma);
+    let beta = contiguous_values(beta);
+    let scale: Vec<f32> = gamma.iter().zip(&inverse_std).map(|(g, s)| g * s).collect();
+    let shift: Vec<f32> = (0..channels)
+        .map(|c| beta[c] - mean[c] * scale[c])
+        .collect();
+    let shortcut = shortcut.map(contiguous_values);
+    let mut output = vec![0.0f32; rows * channels];
+    let block = ROWS_PER_BLOCK * channels;
+    output
+        .par_chunks_mut(block)
+        .zip(xs.par_chunks(block))
+        .enumerate()
+        .for_each(|(i, (out, x))| {
+            let added = shortcut
+                .as_ref()
+                .map(|s| &s[i * block..i * block + out.len()]);
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    for (r, (out, x)) in out
+                        .chunks_exact_mut(channels)
+                        .zip(x.chunks_exact(channels))
+                        .enumerate()
+                    {
+                        for c in 0..channels {
+                            out[c] = x[c] * scale[c] + shift[c];
+                        }
+                        if let Some(added) = added {
+                            let added = &added[r * channels..(r + 1) * channels];
+                            for c in 0..channels {
+                                out[c] += added[c];
+                            }
+                        }
+                        if relu {
+                            // Not `max(0.0)`, which turns NaN into 0: a NaN must reach the
+                            // loss, as through burn's ReLU, so that the run is seen to diverge.
+                            for v in out.iter_mut() {
+                                *v = if *v < 0.0 { 0.0 } else { *v };
+                            }
+                        }
+                    }
+                },
+            )
+        });
+    Forward {
+        output: flex(output, [rows, channels]),
+        mean,
+        variance,
+        inverse_std,
+    }
+}
+
+/// Σ over rows of `term(column, a, b)` for two `[N, C]` buffers read side by side, per column:
+/// f32 partial sums per block of rows (in parallel), added up in f64.
+fn column_sums(
+    a: &[f32],
+    b: &[f32],
+    channels: usize,
+    term: impl Fn(usize, f32, f32) -> f32 + Sync,
+) -> Vec<f64> {
+    let block = ROWS_PER_BLOCK * channels;
+    let partials: Vec<Vec<f32>> = a
+        .par_chunks(block)
+        .zip(b.par_chunks(block))
+        .map(|(a, b)| {
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    let mut sums = vec![0.0f32; channels];
+                    for (a, b) in a.chunks_exact(channels).zip(b.chunks_exact(channels)) {
+                        for c in 0..channels {
+                            sums[c] += term(c, a[c], b[c]);
+                        }
+                    }
+                    sums
+                },
+            )
+        })
+        .collect();
+    let mut total = vec![0.0f64; channels];
+    for partial in partials {
+        for (t, p) in total.iter_mut().zip(partial) {
+            *t += p as f64;
+        }
+    }
+    total
+}
+
+fn flex(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+#[derive(Debug)]
+struct NormStep<const N: usize>;
+
+/// What the backward pass reads.
+#[derive(Debug, Clone)]
+struct NormState {
+    x: FlexTensor,
+    /// The output, whose sign is the ReLU's mask; `None` without a ReLU.
+    output: Option<FlexTensor>,
+    mean: Vec<f32>,
+    inverse_std: Vec<f32>,
+    gamma: Vec<f32>,
+}
+
+/// The gradients of one pass: input, γ, β, and the gradient before the batch norm's output
+/// was added to the shortcut (the shortcut's own gradient).
+struct Gradient {
+    x: FlexTensor,
+    gamma: FlexTensor,
+    beta: FlexTensor,
+    summed: FlexTensor,
+}
+
+/// dz = dy ⊙ [y > 0] (or dy), dβ = Σ dz, dγ = Σ dz·x̂, dx = γ·σ⁻¹·(dz − mean(dz) − x̂·mean(dz·x̂)),
+/// x̂ = (x − μ)·σ⁻¹, sums and means over rows.
+fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
+    let [rows, channels] = state.x.shape().dims::<2>();
+    let mut dz = contiguous(grad_output);
+    if let Some(output) = &state.output {
+        let y = contiguous_values(output);
+        dz.storage_mut::<f32>()
+            .par_chunks_mut(ROWS_PER_BLOCK * channels)
+            .zip(y.par_chunks(ROWS_PER_BLOCK * channels))
+            .for_each(|(dz, y)| {
+                with_vector_units(
+                    #[inline(always)]
+                    || {
+                        for (d, &y) in dz.iter_mut().zip(y) {
+                            *d = if y <= 0.0 { 0.0 } else { *d }; // as burn's: NaN passes
+                        }
+                    },
+                )
+            });
+    }
+    let dz_tensor = dz;
+    let dz = dz_tensor
+        .as_slice::<f32>()
+        .expect("`contiguous` made it one run");
+    let xs = contiguous_values(&state.x);
+    let (mean, inverse_std) = (&state.mean, &state.inverse_std);
+    let beta_grad = column_sums(dz, dz, channels, |_, d, _| d);
+    // Centred before the product, so that a large mean cancels nothing.
+    let dz_centred_x = column_sums(dz, &xs, channels, |c, d, x| d * (x - mean[c]));
+    let gamma_grad: Vec<f64> = (0..channels)
+        .map(|c| dz_centred_x[c] * inverse_std[c] as f64)
+        .collect();
+    let n = rows as f64;
+    let mean_dz: Vec<f32> = beta_grad.iter().map(|s| (s / n) as f32).collect();
+    let mean_dz_xhat: Vec<f32> = gamma_grad.iter().map(|s| (s / n) as f32).collect();
+    let scale: Vec<f32> = state
+        .gamma
+        .iter()
+        .zip(inverse_std)
+        .map(|(g, s)| g * s)
+        .collect();
+    let mut dx = vec![0.0f32; rows * channels];
+    let block = ROWS_PER_BLOCK * channels;
+    dx.par_chunks_mut(block)
+        .zip(dz.par_chunks(block))
+        .zip(xs.par_chunks(block))
+        .for_each(|((dx, dz), x)| {
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    for ((dx, dz), x) in dx
+                        .chunks_exact_mut(channels)
+                        .zip(dz.chunks_exact(channels))
+                        .zip(x.chunks_exact(channels))
+                    {
+                        for c in 0..channels {
+                            let x_hat = (x[c] - mean[c]) * inverse_std[c];
+                            dx[c] = scale[c] * (dz[c] - mean_dz[c] - x_hat * mean_dz_xhat[c]);
+                        }
+                    }
+                },
+            )
+        });
+    let per_channel = |sums: &[f64]| {
+        FlexTensor::from_data(TensorData::new(
+            sums.iter().map(|&s| s as f32).collect::<Vec<f32>>(),
+            [channels],
+        ))
+    };
+    Gradient {
+        x: flex(dx, [rows, channels]),
+        gamma: per_channel(&gamma_grad),
+        beta: per_channel(&beta_grad),
+        summed: dz_tensor,
+    }
+}
+
+impl Backward<Flex, 3> for NormStep<3> {
+    type State = NormState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_output = grads.consume::<Flex>(&ops.node);
+        let gradient = backward(&ops.state, grad_output);
+        let gradients = [gradient.x, gradient.gamma, gradient.beta];
+        for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
+            if let Some(node) = parent {
+                grads.register::<Flex>(node.id, gradient);
+            }
+        }
+    }
+}
+
+impl Backward<Flex, 4> for NormStep<4> {
+    type State = NormState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 4>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_output = grads.consume::<Flex>(&ops.node);
+        let gradient = backward(&ops.state, grad_output);
+        let gradients = [gradient.x, gradient.gamma, gradient.beta, gradient.summed];
+        for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
+            if let Some(node) = parent {
+                grads.register::<Flex>(node.id, gradient);
+            }
+        }
+    }
+}
