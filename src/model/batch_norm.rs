@@ -151,10 +151,7 @@ fn finish<const N: usize>(
     prepared: OpsKind<NormStep<N>, Flex, NormState, NoCheckpointing, N>,
     state: impl FnOnce() -> NormState,
     output: FlexTensor,
-) -> FloatTensor<Tracked>
-where
-    NormStep<N>: Backward<Flex, N, State = NormState>,
-{
+) -> FloatTensor<Tracked> {
     match prepared {
         OpsKind::Tracked(prep) => prep.finish(state(), output),
         OpsKind::UnTracked(prep) => prep.finish(output),
@@ -414,32 +411,14 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
     }
 }
 
-impl Backward<Flex, 3> for NormStep<3> {
+/// One impl for both arities: the parents are x, γ and β, then the shortcut when there is one
+/// (N = 4); zipping with the parents drops the shortcut's gradient when N = 3.
+impl<const N: usize> Backward<Flex, N> for NormStep<N> {
     type State = NormState;
 
     fn backward(
         self,
-        ops: Ops<Self::State, 3>,
-        grads: &mut Gradients,
-        _checkpointer: &mut Checkpointer,
-    ) {
-        let grad_output = grads.consume::<Flex>(&ops.node);
-        let gradient = backward(&ops.state, grad_output);
-        let gradients = [gradient.x, gradient.gamma, gradient.beta];
-        for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, gradient);
-            }
-        }
-    }
-}
-
-impl Backward<Flex, 4> for NormStep<4> {
-    type State = NormState;
-
-    fn backward(
-        self,
-        ops: Ops<Self::State, 4>,
+        ops: Ops<Self::State, N>,
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {

@@ -88,7 +88,9 @@ impl Bench {
              a time (except the two-at-once rows). The machine is shared with other work: two \
              runs of the suite 35 minutes apart, on the same code, differed by up to 40 % \
              (R-ResNet `cpu`, 1 thread: 267 and 378 windows/s), so compare ratios within one \
-             run.\n",
+             run. For that reason each training row runs ctin-exp, PyTorch, PyTorch, ctin-exp \
+             and shows each side's mean of its two runs (peak memory: the larger), so that a \
+             slower or faster phase of the machine during a row shifts both sides alike.\n",
             self.seconds
         );
         let _ = writeln!(md, "## Machine\n");
@@ -277,7 +279,7 @@ impl Bench {
         }
         let _ = writeln!(
             md,
-            "\n## Sweep throughput on {} cores\n\nTraining windows per second of the whole machine at the `cpu` preset: one run with 2 threads, against two 1-thread runs started together (their sum). A sweep runs cores / threads-per-run runs at once, and ctin-exp's default is `threads: 1`, i.e. the 2 × 1 column on 2 cores. The ratio compares ctin-exp's better set-up with PyTorch's better one.\n",
+            "\n## Sweep throughput on {} cores\n\nTraining windows per second of the whole machine at the `cpu` preset: one run with 2 threads, against two 1-thread runs started together (their sum; the mean of two such pairs, in the order ctin-exp, PyTorch, PyTorch, ctin-exp). A sweep runs cores / threads-per-run runs at once, and ctin-exp's default is `threads: 1`, i.e. the 2 × 1 column on 2 cores. The ratio compares ctin-exp's better set-up with PyTorch's better one.\n",
             std::thread::available_parallelism().map_or(0, |n| n.get())
         );
         let _ = writeln!(

@@ -30,6 +30,20 @@ pub struct Measurement {
     pub baseline_rss_mib: f64,
 }
 
+impl Measurement {
+    /// Two runs of one set-up as one: mean throughputs, the larger peak memory.
+    fn mean_with(self, other: Measurement) -> Measurement {
+        Measurement {
+            train_windows_per_s: (self.train_windows_per_s + other.train_windows_per_s) / 2.0,
+            inference_windows_per_s: (self.inference_windows_per_s + other.inference_windows_per_s)
+                / 2.0,
+            peak_rss_mib: self.peak_rss_mib.max(other.peak_rss_mib),
+            baseline_rss_mib: self.baseline_rss_mib.max(other.baseline_rss_mib),
+            ..self
+        }
+    }
+}
+
 /// The networks, as `model.name`.
 pub const MODELS: [&str; 5] = ["ctin", "ctin_conv", "r_resnet", "r_tcn", "r_lstm"];
 pub const PRESETS: [&str; 2] = ["cpu", "paper"];
@@ -215,7 +229,8 @@ fn run_one(command: Command) -> Measurement {
     run_together(vec![command]).remove(0)
 }
 
-/// The suite's training section: every set-up, ours then PyTorch's, one process at a time
+/// The suite's training section: every set-up twice each, ours and PyTorch's in the order
+/// A B B A, one process at a time
 /// (each has the machine to itself), then the two-at-once rows.
 pub struct Results {
     pub rows: Vec<(Measurement, Option<Measurement>)>,
@@ -254,10 +269,15 @@ pub fn run() -> Results {
     for preset in PRESETS {
         for model in MODELS {
             for threads in [1, 2] {
-                let ours = run_one(ours_command(model, preset, threads));
-                let torch = python
-                    .as_ref()
-                    .map(|p| run_one(torch_command(p, model, preset, threads)));
+                // In the order ours, PyTorch's, PyTorch's, ours, each side's figures the mean of
+                // its two runs: the machine is shared, and a phase of it running slower or
+                // faster through the row then shifts both sides alike.
+                let first = run_one(ours_command(model, preset, threads));
+                let torch = python.as_ref().map(|p| {
+                    let first = run_one(torch_command(p, model, preset, threads));
+                    first.mean_with(run_one(torch_command(p, model, preset, threads)))
+                });
+                let ours = first.mean_with(run_one(ours_command(model, preset, threads)));
                 let of_torch = |f: fn(&Measurement) -> f64| torch.as_ref().map_or(f64::NAN, f);
                 println!(
                     "  {:<10} {:<6} {:>3} {:>10} {:>12.1} {:>12.1} {:>7.2} {:>12.1} {:>12.1} {:>8.0} {:>8.0}",
@@ -278,7 +298,8 @@ pub fn run() -> Results {
         }
     }
     // Two 1-thread runs at once (what a sweep with the default `threads: 1` does on 2 cores),
-    // against one 2-thread run (above). Both start together and warm up for two steps first.
+    // against one 2-thread run (above). Both start together and warm up for two steps first;
+    // each side's figure is the mean of two such pairs, in the order A B B A.
     let mut parallel = Vec::new();
     for model in ["ctin", "r_resnet"] {
         let together = |commands: Vec<Command>| -> f64 {
@@ -287,16 +308,24 @@ pub fn run() -> Results {
                 .map(|m| m.train_windows_per_s)
                 .sum()
         };
-        let ours = together(vec![
-            ours_command(model, "cpu", 1),
-            ours_command(model, "cpu", 1),
-        ]);
-        let torch = python.as_ref().map(|p| {
+        let ours_pair = || {
+            together(vec![
+                ours_command(model, "cpu", 1),
+                ours_command(model, "cpu", 1),
+            ])
+        };
+        let torch_pair = |p: &PathBuf| {
             together(vec![
                 torch_command(p, model, "cpu", 1),
                 torch_command(p, model, "cpu", 1),
             ])
-        });
+        };
+        // A B B A, as the rows above.
+        let first = ours_pair();
+        let torch = python
+            .as_ref()
+            .map(|p| (torch_pair(p) + torch_pair(p)) / 2.0);
+        let ours = (first + ours_pair()) / 2.0;
         println!(
             "  {model} cpu, 2 runs x 1 thread at once: ours {ours:.1} windows/s, PyTorch {:.1}",
             torch.unwrap_or(f64::NAN)
