@@ -276,18 +276,47 @@ fn a_manifest_of_deeply_nested_brackets_is_refused_where_its_type_is_wrong() {
     // without the whole-text scan (quadratic in depth: hours at this size).
     let dir = tempfile::tempdir().unwrap();
     let depth = 400_000;
+    // The required fields after the nesting are in the parser's shortened copy too.
     let text = format!(
-        "name: deep\nformat: synthetic\nsubjects: {}a{}\n",
+        "name: deep\nsubjects: {}a{}\nformat: synthetic\nrate_hz: 200\n\
+         orientation: {{ train: ground_truth, test: ground_truth }}\ntrain_step: 25\n",
         "[".repeat(depth),
         "]".repeat(depth)
     );
     let file = write(dir.path(), "deep.yaml", &text);
     let error = ctin_exp::spec::manifest::Manifest::load(&file).expect_err("not a list of names");
-    assert_eq!(error.position, Some((3, 12)), "{error}");
+    assert_eq!(error.position, Some((2, 12)), "{error}");
     assert!(
         error
             .message
             .contains("invalid type: sequence, expected a string"),
         "{error}"
     );
+}
+
+#[test]
+fn a_valid_manifest_that_fools_the_nesting_pass_still_loads() {
+    // A description's continuation line of brackets looks like deep nesting to the lexical
+    // pass; the shortened copy must not be refused for the fields after it.
+    let dir = tempfile::tempdir().unwrap();
+    let brackets = "[".repeat(1500);
+    let text = format!(
+        "description: walks\n  {brackets}\nname: fooled\nformat: synthetic\nrate_hz: 200\n\
+         orientation: {{ train: ground_truth, test: ground_truth }}\ntrain_step: 25\n"
+    );
+    let excess = ctin_exp::spec::yaml_limits::shortened_past_excess_nesting(&text);
+    assert!(excess.is_some_and(|e| !e.rest_kept), "the pass is fooled");
+    let file = write(dir.path(), "fooled.yaml", &text);
+    let manifest = ctin_exp::spec::manifest::Manifest::load(&file).expect("a valid manifest");
+    assert_eq!(manifest.name, "fooled");
+    assert_eq!(manifest.description, format!("walks {brackets}"));
+    // Balanced brackets: the copy keeps the fields after them (and shortens the description,
+    // which the copy's parse accepts, so the whole text is parsed).
+    let balanced = format!("{brackets}{}", "]".repeat(1500));
+    let text = text.replace(&brackets, &balanced);
+    let excess = ctin_exp::spec::yaml_limits::shortened_past_excess_nesting(&text);
+    assert!(excess.is_some_and(|e| e.rest_kept), "the pass is fooled");
+    let file = write(dir.path(), "fooled.yaml", &text);
+    let manifest = ctin_exp::spec::manifest::Manifest::load(&file).expect("a valid manifest");
+    assert_eq!(manifest.description, format!("walks {balanced}"));
 }

@@ -3,9 +3,10 @@
 //!
 //! burn's batch norm wants `[B, C, L]` and computes its statistics through a `swap_dims` and a
 //! reshape, each a copy, then the normalisation, the add and the ReLU as separate element-wise
-//! nodes; its backward pass swaps and copies again. Below 256 K elements (all of R-ResNet's
-//! activations at the presets) burn's CPU backend runs element-wise work on one thread, so at two
-//! threads the second one idled through all of it (a per-thread profile: only gemm used it).
+//! nodes; its backward pass swaps and copies again. Below 256 K elements (every R-ResNet
+//! activation at the `cpu` preset, all but the input block's at `paper`) burn's CPU backend runs
+//! element-wise work on one thread, so at two threads the second one idled through it (a
+//! per-thread profile: only gemm used it).
 //! Here the input is a convolution's product `[B·L, C]` as it comes (one row per sample, channels
 //! contiguous), the statistics are per-thread partial sums over row blocks, and normalisation,
 //! shortcut and ReLU are one pass; the backward pass is two more.

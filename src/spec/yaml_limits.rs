@@ -6,12 +6,15 @@
 //! revisits one pending simple key per open `[` or `{` on every token). A 40 kB line of brackets
 //! took 1–2 s to refuse and a 1 MiB one (the largest grid read) would take hours. So when a
 //! cheap lexical pass sees flow collections open more than 128 deep, the parser first reads a
-//! shortened copy: the text up to a little past that point, with the open collections closed.
-//! If that copy is refused for its depth, so is the whole file, at the same place: the events
-//! before the cut are the same, and a cut can only lower the depth. So is a refusal of something
-//! before the excess (a typed field given a sequence): the parser reads events in order. Anything
-//! else, a lexical pass that was wrong included, falls back to parsing the whole text. (One
-//! difference remains: a syntax error after the cut, which the whole text would report first.)
+//! shortened copy: each such collection cut a little past that point and closed there, the text
+//! after it kept. If that copy is refused for its depth, so is the whole file, at the same place:
+//! the events before the first cut are the same, and a cut can only lower the depth. So is a
+//! refusal of something before the first excess (a typed field given a sequence): the parser
+//! reads events in order, and every field after the cuts is still there. Anything else, a
+//! lexical pass that was wrong included, falls back to parsing the whole text. (Two differences
+//! remain: a syntax error inside a cut part, which the whole text would report first; and, where
+//! the lexical pass was fooled by a plain scalar holding brackets, that scalar is shortened in
+//! the copy, which changes nothing for a string field.)
 
 use serde::de::DeserializeOwned;
 
@@ -31,7 +34,8 @@ pub type TrackedError = serde_path_to_error::Error<serde_yaml::Error>;
 pub fn deserialize<T: DeserializeOwned>(source: &str) -> Result<T, TrackedError> {
     if let Some(excess) = shortened_past_excess_nesting(source)
         && let Err(refusal) = deserialize_whole::<T>(&excess.shortened)
-        && (is_depth_refusal(refusal.inner()) || is_before(refusal.inner(), &excess))
+        && (is_depth_refusal(refusal.inner())
+            || (excess.rest_kept && is_before(refusal.inner(), &excess)))
     {
         return Err(refusal);
     }
@@ -75,23 +79,39 @@ pub fn explain_limit(message: &str, what: &str) -> String {
 /// the shortened copy of the text that the parser reads first.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExcessNesting {
-    /// 1-based line and column (in characters) of the bracket that opened one level too many.
+    /// 1-based line and column (in characters) of the first bracket that opened one level too
+    /// many.
     pub line: usize,
     pub column: usize,
-    /// The text to [`SIMPLE_KEY_REACH`] bytes past that bracket, the collections still open
-    /// there closed.
+    /// The text with every too-deep flow collection cut [`SIMPLE_KEY_REACH`] bytes past its
+    /// excess and closed there, and the text after the collection kept.
     pub shortened: String,
+    /// Whether the text after each cut collection is kept. Not when one never closes: then the
+    /// copy ends at its cut, and only a refusal for depth may stand (a field after the cut
+    /// would be missing from the copy).
+    pub rest_kept: bool,
+}
+
+/// A flow collection open more than [`PARSER_DEPTH_LIMIT`] deep, outermost bracket first.
+struct DeepRun {
+    excess_at: usize,
+    /// Where it is cut (inclusive) and the closers for what is open there, innermost first.
+    cut: Option<(usize, String)>,
 }
 
 /// The lexical pass: brackets that open flow collections, outside quoted scalars, comments and
 /// block scalars (`|`, `>`). In block context a bracket opens a collection only where a value
 /// starts (after `: `, `- `, `? ` or an indentation); `a [b` there is plain text. `None` when
-/// the nesting stays within the limit, or when the text ends before the cut (then the whole
-/// text is short past the excess and cheap to scan).
+/// no collection goes [`SIMPLE_KEY_REACH`] bytes past the limit (the whole text is then cheap
+/// to scan).
 pub fn shortened_past_excess_nesting(source: &str) -> Option<ExcessNesting> {
     let bytes = source.as_bytes();
     let mut closers: Vec<u8> = Vec::new(); // innermost last
-    let mut excess: Option<(usize, usize, usize)> = None; // byte index, line, column
+    let mut first_excess: Option<(usize, usize)> = None; // line, column
+    let mut run: Option<DeepRun> = None;
+    // (cut, closers, where the text resumes): the parts left out of the copy.
+    let mut cuts: Vec<(usize, String, usize)> = Vec::new();
+    let mut rest_kept = true;
     let (mut line, mut line_start) = (1, 0);
     // The indentation of the current line, and the last non-blank byte before this one on it.
     let mut indent = 0;
@@ -118,7 +138,10 @@ pub fn shortened_past_excess_nesting(source: &str) -> Option<ExcessNesting> {
                 continue;
             }
             b'"' | b'\'' if after_blank || matches!(last_token_byte, Some(b'[' | b'{' | b',')) => {
-                i = end_of_quoted(bytes, i)? + 1;
+                match end_of_quoted(bytes, i) {
+                    Some(end) => i = end + 1,
+                    None => break, // unterminated: as the end of the text
+                }
                 last_token_byte = Some(byte);
                 continue;
             }
@@ -140,40 +163,77 @@ pub fn shortened_past_excess_nesting(source: &str) -> Option<ExcessNesting> {
             }
             b'[' | b'{' if in_flow || value_start => {
                 closers.push(if byte == b'[' { b']' } else { b'}' });
-                if excess.is_none() && closers.len() > PARSER_DEPTH_LIMIT {
+                if run.is_none() && closers.len() > PARSER_DEPTH_LIMIT {
                     let column = source[line_start..i].chars().count() + 1;
-                    excess = Some((i, line, column));
+                    first_excess.get_or_insert((line, column));
+                    run = Some(DeepRun {
+                        excess_at: i,
+                        cut: None,
+                    });
                 }
             }
-            b']' | b'}' if in_flow => match closers.pop() {
-                Some(closer) if closer == byte => {}
-                _ => return None, // unbalanced: the parser's own error says where
-            },
+            b']' | b'}' if in_flow => {
+                if closers.pop() != Some(byte) {
+                    // Unbalanced: the parser stops there with its own error, so nothing after it
+                    // is scanned; before any deep collection the whole text is cheap.
+                    run.as_ref()?;
+                    break;
+                }
+                if closers.is_empty()
+                    && let Some(DeepRun { cut, .. }) = run.take()
+                    && let Some((at, closing)) = cut
+                {
+                    cuts.push((at, closing, i + 1));
+                }
+            }
             _ => {}
         }
         if !matches!(byte, b' ' | b'\t' | b'\r') {
             last_token_byte = Some(byte);
         }
         // Cut after an ASCII byte only, so the cut is a character boundary.
-        if let Some((at, line, column)) = excess
-            && i >= at + SIMPLE_KEY_REACH
+        if let Some(deep) = &mut run
+            && deep.cut.is_none()
+            && i >= deep.excess_at + SIMPLE_KEY_REACH
             && byte.is_ascii()
         {
-            let mut shortened = String::with_capacity(i + 3 + closers.len());
-            shortened.push_str(&source[..=i]);
-            // The blank keeps a closer from joining a plain scalar or a colon.
-            shortened.push(' ');
-            shortened.extend(closers.iter().rev().map(|&c| c as char));
-            shortened.push('\n');
-            return Some(ExcessNesting {
-                line,
-                column,
-                shortened,
-            });
+            deep.cut = Some((i, closers.iter().rev().map(|&c| c as char).collect()));
         }
         i += 1;
     }
-    None
+    // A collection still open at the end (or where the scan stopped) ends the copy at its cut.
+    if let Some(DeepRun {
+        cut: Some((at, closing)),
+        ..
+    }) = run
+    {
+        cuts.push((at, closing, bytes.len()));
+        rest_kept = false;
+    }
+    let (line, column) = first_excess?;
+    if cuts.is_empty() {
+        return None;
+    }
+    let mut shortened = String::with_capacity(source.len().min(1 << 16));
+    let mut from = 0;
+    for (at, closing, resume) in cuts {
+        shortened.push_str(&source[from..=at]);
+        // The blank keeps a closer from joining a plain scalar or a colon.
+        shortened.push(' ');
+        shortened.push_str(&closing);
+        from = resume;
+    }
+    if rest_kept {
+        shortened.push_str(&source[from..]);
+    } else {
+        shortened.push('\n');
+    }
+    Some(ExcessNesting {
+        line,
+        column,
+        shortened,
+        rest_kept,
+    })
 }
 
 /// The index of the line break that ends the line holding `from` (or the text's length).
