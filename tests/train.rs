@@ -901,6 +901,53 @@ fn the_fused_batch_norm_matches_burns_batch_norm_add_and_relu() {
     assert_eq!(ours, theirs, "NaN positions");
 }
 
+/// R-ResNet as it runs (channels-last, the batched convolution, the fused batch norm) against
+/// `forward_reference`, burn's own layers channels first as RoNIN's code reads, on copies of one
+/// module: outputs and the input's gradient in training (which passes back through every
+/// layer), then the evaluation outputs, which read the running statistics both updated; for
+/// R-ResNet and R-ResNet-Atts.
+#[test]
+fn r_resnet_channels_last_matches_burns_layers_channels_first() {
+    use burn::module::Module;
+    use ctin_exp::model::resnet1d::ResNet1dConfig;
+    let device = Device::flex().autodiff();
+    let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+    for attention in [false, true] {
+        let config = ResNet1dConfig {
+            attention,
+            ..ResNet1dConfig::preset(SizePreset::Tiny, 64, Some(0.0))
+        };
+        let base = config.init(&device);
+        let run = |fast: bool| {
+            // A copy of its own (clones would share their running statistics).
+            let network = config.init(&device).load_record(base.clone().into_record());
+            let forward = |x: Tensor<3>, network: &ctin_exp::model::resnet1d::ResNet1d| {
+                if fast {
+                    network.forward(x, &mut Noise::Eval)
+                } else {
+                    network.forward_reference(x, &mut Noise::Eval)
+                }
+            };
+            let x = unstructured_tensor([16, 6, 64], 3, &device).require_grad();
+            let y = forward(x.clone(), &network);
+            let weights = unstructured_tensor([1, 16, 2], 7, &device).reshape([16, 2]);
+            let grads = (y.clone() * weights).sum().backward();
+            let gradient = flat(x.grad(&grads).unwrap());
+            let evaluation = network.valid();
+            let x = unstructured_tensor([5, 6, 64], 9, &Device::flex());
+            (values(y), gradient, values(forward(x, &evaluation)))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!("attention {attention}");
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-4);
+        // Batch norm's backward pass subtracts per-channel means, which magnifies rounding over
+        // ten layers: R-ResNet-Atts' input gradients differ by 1.6e-4 at this batch (8e-4 at a
+        // batch of 5); a wrong formula differs by far more (see the fused batch norm's test).
+        assert_close_relative(&format!("{case}: input gradient"), &ours.1, &theirs.1, 1e-3);
+        assert_close_relative(&format!("{case}: evaluation"), &ours.2, &theirs.2, 1e-4);
+    }
+}
+
 /// The fused attention (`model::fused_attention`) against burn's own `MultiHeadAttention` on the
 /// same module: outputs, the inputs' gradients and every projection's weight and bias gradients
 /// agree to float rounding, for the decoder's causal self-attention and its cross-attention

@@ -67,12 +67,7 @@ pub fn batch_norm_rows_reference(
     shortcut: Option<Tensor<2>>,
     relu_after: bool,
 ) -> Tensor<2> {
-    let y = bn.forward(x);
-    let y = match shortcut {
-        Some(shortcut) => y + shortcut,
-        None => y,
-    };
-    if relu_after { relu(y) } else { y }
+    add_and_activate(bn.forward(x), shortcut, relu_after)
 }
 
 /// With the running statistics: one scale and shift per channel.
@@ -88,6 +83,11 @@ fn inference(
     let scale = bn.gamma.val() / (variance + bn.epsilon).sqrt();
     let shift = bn.beta.val() - mean * scale.clone();
     let y = x * scale.unsqueeze_dim(0) + shift.unsqueeze_dim(0);
+    add_and_activate(y, shortcut, relu_after)
+}
+
+/// The batch norm's output `y` + the shortcut, then the ReLU, in burn's operations.
+fn add_and_activate(y: Tensor<2>, shortcut: Option<Tensor<2>>, relu_after: bool) -> Tensor<2> {
     let y = match shortcut {
         Some(shortcut) => y + shortcut,
         None => y,

@@ -276,6 +276,24 @@ impl BasicBlock {
         let out = batch_norm_rows(&self.bn2, out, Some(identity), true);
         out.reshape([batch, length, planes])
     }
+
+    /// [`BasicBlock::forward`] with burn's own layers, channels first: `[B, in, L]` →
+    /// `[B, planes, L / stride]`.
+    fn forward_reference(&self, x: Tensor<3>) -> Tensor<3> {
+        let identity = match &self.downsample {
+            Some(shortcut) => shortcut.bn.forward(shortcut.conv.forward(x.clone())),
+            None => x.clone(),
+        };
+        let out = relu(self.bn1.forward(self.conv1.forward(x)));
+        let out = match &self.second {
+            SecondStage::Conv(conv) => conv.forward(out),
+            SecondStage::Attention(pair) => {
+                let out = relu(pair.bn.forward(pair.local.forward(out)));
+                pair.global.forward(out)
+            }
+        };
+        relu(self.bn2.forward(out) + identity)
+    }
 }
 
 #[derive(Module, Debug)]
@@ -318,5 +336,22 @@ impl ResNet1d {
         let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout); // [B, 512]
         let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout); // [B, 512]
         self.fc3.forward(x) // [B, 2]
+    }
+
+    /// [`ResNet1d::forward`] as burn's own layers compute it, channels first (`Conv1d::forward`,
+    /// `BatchNorm::forward`, `relu`), as RoNIN's code reads; the tests compare the two, outputs,
+    /// gradients and running statistics.
+    pub fn forward_reference(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<2> {
+        let x = relu(self.input_bn.forward(self.input_conv.forward(x))); // [B, w, W/2]
+        let mut x = self.pool.forward(x); // [B, w, W/4]
+        for block in &self.blocks {
+            x = block.forward_reference(x);
+        }
+        let x = self.transform_bn.forward(self.transform.forward(x)); // [B, 128, 7]
+        let [batch, channels, length] = x.dims();
+        let x = x.reshape([batch, channels * length]);
+        let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout);
+        let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout);
+        self.fc3.forward(x)
     }
 }
