@@ -29,7 +29,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::fused_attention::contiguous;
+use super::flex_buffers::{contiguous, from_values, values};
 use super::vector::with_vector_units;
 
 type Tracked = Autodiff<Flex>;
@@ -39,7 +39,7 @@ type Tracked = Autodiff<Flex>;
 const ROWS_PER_BLOCK: usize = 256;
 
 /// `act(bn(x) + shortcut)` for channels-last rows `x: [N, C]` (N = batch · length), `act` ReLU
-/// when `relu`. In training (an autodiff device and the layer's training flag on) it normalises
+/// when `relu_after`. In training (an autodiff device and the layer's training flag on) it normalises
 /// with the batch statistics and updates the running ones; otherwise it uses the running ones.
 pub fn batch_norm_rows(
     bn: &BatchNorm,
@@ -123,7 +123,7 @@ fn tracked(
         output: relu_after.then(|| forward.output.clone()),
         mean: forward.mean.clone(),
         inverse_std: forward.inverse_std.clone(),
-        gamma: contiguous_values(gamma.primitive()).into_owned(),
+        gamma: values(gamma.primitive()).into_owned(),
     };
     // The node's parents: the shortcut is a fourth when there is one.
     let output = match &shortcut {
@@ -162,8 +162,11 @@ fn finish<const N: usize>(
 /// running ← (1 − momentum)·running + momentum·batch, in burn's operations as burn does it.
 fn update_running_statistics(bn: &BatchNorm, mean: &[f32], variance: &[f32]) {
     let device = bn.gamma.val().device();
-    let as_tensor = |values: &[f32]| {
-        Tensor::<1>::from_data(TensorData::new(values.to_vec(), [values.len()]), &device)
+    let as_tensor = |statistic: &[f32]| {
+        Tensor::<1>::from_data(
+            TensorData::new(statistic.to_vec(), [statistic.len()]),
+            &device,
+        )
     };
     let momentum = bn.momentum;
     let blend = |running: Tensor<1>, batch: &[f32]| {
@@ -183,14 +186,6 @@ struct Forward {
     inverse_std: Vec<f32>,
 }
 
-/// The f32 values of a tensor in row-major order, copied only when it is not one contiguous run.
-fn contiguous_values(tensor: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
-    match tensor.as_slice::<f32>() {
-        Some(values) => std::borrow::Cow::Borrowed(values),
-        None => std::borrow::Cow::Owned(tensor.to_contiguous().storage::<f32>().to_vec()),
-    }
-}
-
 /// The training pass: the batch statistics, then normalisation, shortcut and ReLU in one pass
 /// over each block of rows.
 fn forward(
@@ -202,7 +197,7 @@ fn forward(
     relu: bool,
 ) -> Forward {
     let [rows, channels] = x.shape().dims::<2>();
-    let xs = contiguous_values(x);
+    let xs = values(x);
     let mean = column_sums(&xs, &xs, channels, |_, x, _| x)
         .into_iter()
         .map(|s| (s / rows as f64) as f32)
@@ -218,13 +213,13 @@ fn forward(
         .iter()
         .map(|v| 1.0 / (v + epsilon).sqrt())
         .collect();
-    let gamma = contiguous_values(gamma);
-    let beta = contiguous_values(beta);
+    let gamma = values(gamma);
+    let beta = values(beta);
     let scale: Vec<f32> = gamma.iter().zip(&inverse_std).map(|(g, s)| g * s).collect();
     let shift: Vec<f32> = (0..channels)
         .map(|c| beta[c] - mean[c] * scale[c])
         .collect();
-    let shortcut = shortcut.map(contiguous_values);
+    let shortcut = shortcut.map(values);
     let mut output = vec![0.0f32; rows * channels];
     let block = ROWS_PER_BLOCK * channels;
     output
@@ -264,7 +259,7 @@ fn forward(
             )
         });
     Forward {
-        output: flex(output, [rows, channels]),
+        output: from_values(output, [rows, channels]),
         mean,
         variance,
         inverse_std,
@@ -307,10 +302,6 @@ fn column_sums(
     total
 }
 
-fn flex(values: Vec<f32>, shape: [usize; 2]) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
-}
-
 #[derive(Debug)]
 struct NormStep<const N: usize>;
 
@@ -340,7 +331,7 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
     let [rows, channels] = state.x.shape().dims::<2>();
     let mut dz = contiguous(grad_output);
     if let Some(output) = &state.output {
-        let y = contiguous_values(output);
+        let y = values(output);
         dz.storage_mut::<f32>()
             .par_chunks_mut(ROWS_PER_BLOCK * channels)
             .zip(y.par_chunks(ROWS_PER_BLOCK * channels))
@@ -359,7 +350,7 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
     let dz = dz_tensor
         .as_slice::<f32>()
         .expect("`contiguous` made it one run");
-    let xs = contiguous_values(&state.x);
+    let xs = values(&state.x);
     let (mean, inverse_std) = (&state.mean, &state.inverse_std);
     let beta_grad = column_sums(dz, dz, channels, |_, d, _| d);
     // Centred before the product, so that a large mean cancels nothing.
@@ -398,14 +389,10 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
                 },
             )
         });
-    let per_channel = |sums: &[f64]| {
-        FlexTensor::from_data(TensorData::new(
-            sums.iter().map(|&s| s as f32).collect::<Vec<f32>>(),
-            [channels],
-        ))
-    };
+    let per_channel =
+        |sums: &[f64]| from_values(sums.iter().map(|&s| s as f32).collect(), [channels]);
     Gradient {
-        x: flex(dx, [rows, channels]),
+        x: from_values(dx, [rows, channels]),
         gamma: per_channel(&gamma_grad),
         beta: per_channel(&beta_grad),
         summed: dz_tensor,

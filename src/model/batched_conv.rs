@@ -23,10 +23,10 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::nn::PaddingConfig1d;
 use burn::nn::conv::Conv1d;
-use burn::tensor::{DType, Slice, Tensor, TensorData, ops::PadMode};
+use burn::tensor::{DType, Slice, Tensor, ops::PadMode};
 use rayon::prelude::*;
 
-use super::fused_attention::contiguous;
+use super::flex_buffers::{contiguous, from_values};
 
 type Tracked = Autodiff<Flex>;
 
@@ -174,7 +174,7 @@ fn gather(x: &FlexTensor, geometry: Taps) -> FlexTensor {
                 }
             });
     }
-    FlexTensor::from_data(TensorData::new(columns, [batch * geometry.length_out, row]))
+    from_values(columns, [batch * geometry.length_out, row])
 }
 
 #[derive(Debug)]
@@ -221,7 +221,7 @@ impl Backward<Flex, 1> for TapStep {
                     }
                 });
         }
-        let dx = FlexTensor::from_data(TensorData::new(dx, [batch, length, channels]));
+        let dx = from_values(dx, [batch, length, channels]);
         grads.register::<Flex>(node.id, dx);
     }
 }

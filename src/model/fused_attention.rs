@@ -28,6 +28,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, DType, Tensor, TensorData};
 use rayon::prelude::*;
 
+use super::flex_buffers::contiguous;
 use super::vector::{dot, exp_non_positive, max, sum, with_vector_units};
 
 type Tracked = Autodiff<Flex>;
@@ -229,21 +230,6 @@ impl Backward<Flex, 3> for AttentionStep {
             let grad_k = Flex::float_matmul(Flex::float_swap_dims(grad_scores, 2, 3), q);
             grads.register::<Flex>(node.id, grad_k);
         }
-    }
-}
-
-/// `tensor` with a contiguous buffer of exactly its elements, to be changed in place through
-/// `storage_mut`. A product's fresh output already is one, so nothing is copied; anything else is
-/// copied once (and a shared buffer once more by `storage_mut`'s copy-on-write). Going through
-/// `TensorData` instead copied every buffer: a fifth of a CTIN step in a profile.
-pub(super) fn contiguous(tensor: FlexTensor) -> FlexTensor {
-    let elements = tensor.shape().num_elements();
-    let exact = tensor.layout().contiguous_offsets() == Some((0, elements))
-        && tensor.bytes().len() == elements * std::mem::size_of::<f32>();
-    if exact {
-        tensor
-    } else {
-        tensor.to_contiguous()
     }
 }
 

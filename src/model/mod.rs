@@ -21,6 +21,7 @@ pub mod batch_norm;
 pub mod batched_conv;
 pub mod ctin;
 pub mod dropout;
+pub mod flex_buffers;
 pub mod flops;
 pub mod fused_attention;
 pub mod lstm;

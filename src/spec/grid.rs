@@ -26,7 +26,7 @@
 
 use super::locate::{KeyPath, Segment, key_text, locate};
 use super::manifest::{self, Manifest};
-use super::yaml_limits;
+use super::yaml_limits::{self, strip_position};
 use super::{DEFAULTS_NAME, DEFAULTS_YAML, PRESETS_NAME, PRESETS_YAML, RunSpec, SpecError};
 use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
@@ -1224,14 +1224,6 @@ pub fn set_path(root: &mut Value, path: &[String], value: Value) {
 
 /// Key path segments shown in a parse error (a 128-level path would fill the screen).
 const MAX_SHOWN_DEPTH: usize = 8;
-
-/// serde_yaml appends " at line X column Y" to messages; we print the position ourselves.
-fn strip_position(message: &str) -> String {
-    match message.rfind(" at line ") {
-        Some(i) => message[..i].to_string(),
-        None => message.to_string(),
-    }
-}
 
 /// A name that is safe as a single path component.
 pub fn is_safe_name(name: &str) -> bool {

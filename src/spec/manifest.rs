@@ -13,6 +13,7 @@
 //! ```
 
 use super::locate::KeyPath;
+use super::yaml_limits;
 use super::{DatasetFormat, OrientationSource, SpecError};
 use serde::Deserialize;
 use serde_yaml::{Mapping, Value};
@@ -58,16 +59,12 @@ impl Manifest {
     /// Reads and parses a manifest; errors name the file, line and key.
     pub fn load(file: &Path) -> Result<Manifest, SpecError> {
         let text = super::locate::read_spec_file(file, "dataset manifest")?;
-        let manifest: Manifest = super::yaml_limits::deserialize(&text).map_err(|e| {
+        let manifest: Manifest = yaml_limits::deserialize(&text).map_err(|e| {
             let key_path = KeyPath::from_serde_path(e.path());
             let inner = e.into_inner();
             let position = inner.location().map(|l| (l.line(), l.column()));
-            let message = inner.to_string();
-            let message = match message.rfind(" at line ") {
-                Some(i) => message[..i].to_string(),
-                None => message,
-            };
-            let message = super::yaml_limits::explain_limit(&message, "manifest");
+            let message = yaml_limits::strip_position(&inner.to_string());
+            let message = yaml_limits::explain_limit(&message, "manifest");
             SpecError::new(file, position, key_path, message)
         })?;
         if manifest.train_step == 0 {

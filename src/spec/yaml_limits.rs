@@ -58,6 +58,15 @@ fn is_before(error: &serde_yaml::Error, excess: &ExcessNesting) -> bool {
         .is_some_and(|at| (at.line(), at.column()) < (excess.line, excess.column))
 }
 
+/// serde_yaml appends " at line X column Y" to messages; errors here print the position
+/// themselves.
+pub fn strip_position(message: &str) -> String {
+    match message.rfind(" at line ") {
+        Some(i) => message[..i].to_string(),
+        None => message.to_string(),
+    }
+}
+
 /// The parser's limit messages, said in the user's terms (`message` without its position;
 /// `what` is the kind of file, as in "expected a grid of a few levels").
 pub fn explain_limit(message: &str, what: &str) -> String {
