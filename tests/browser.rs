@@ -252,6 +252,14 @@ fn the_report_loads_in_headless_chromium_without_errors_and_its_figures_render()
     }
     let title = browser.evaluate("JSON.stringify(document.title)");
     assert_eq!(title, "ctin-exp report: paperlike");
+    // The Claims table is there, and every run it links to is a row of the Runs table.
+    let claims = browser.evaluate(
+        "JSON.stringify([document.querySelectorAll('#claims-table tbody tr').length, \
+         [...document.querySelectorAll('#claims-table a')].filter(a => \
+         !document.getElementById(a.getAttribute('href').slice(1))).length])",
+    );
+    assert!(claims[0].as_u64().unwrap() > 0, "{claims}");
+    assert_eq!(claims[1], 0, "claim links without a run row: {claims}");
 
     browser.open(&dir.path().join("cmp/index.html"));
     assert_eq!(

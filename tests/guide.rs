@@ -73,7 +73,8 @@ fn scratch() -> tempfile::TempDir {
     dir
 }
 
-const GRID_KEYS: [&str; 12] = [
+const GRID_KEYS: [&str; 13] = [
+    "claims",
     "name",
     "description",
     "extends",
@@ -273,6 +274,44 @@ fn the_key_table_is_the_one_generated_from_the_defaults() {
         text[start..end] == table,
         "experiments/README.md's key table differs from src/spec/defaults.yaml; \
          CTIN_EXP_BLESS=1 cargo test guide:: rewrites it"
+    );
+}
+
+/// The Claims section of the report of the committed TUM-VI fixture results, as `summary.md`
+/// renders it (from `## Claims` up to the next section).
+fn fixture_claims_section() -> String {
+    let store = ctin_exp::store::ResultsDir::new(repo().join("tests/fixtures/tumvi-claims"));
+    let out = tempfile::tempdir().unwrap();
+    let options = ctin_exp::report::ReportOptions {
+        without_timings: true,
+        ..Default::default()
+    };
+    ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
+    let summary = std::fs::read_to_string(out.path().join("summary.md")).unwrap();
+    let start = summary.find("## Claims\n").expect("a Claims section") + "## Claims\n".len();
+    let end = start + summary[start..].find("\n## ").expect("a section after it");
+    summary[start..end].trim().to_string() + "\n"
+}
+
+#[test]
+fn the_claims_example_is_what_the_report_computes_from_the_fixture_results() {
+    const BEGIN: &str = "<!-- claims-example:begin -->\n";
+    const END: &str = "<!-- claims-example:end -->";
+    let page = repo().join("reports/README.md");
+    let text = std::fs::read_to_string(&page).unwrap();
+    let start = text.find(BEGIN).expect("the begin marker") + BEGIN.len();
+    let end = text.find(END).expect("the end marker");
+    let section = fixture_claims_section();
+    assert!(section.contains("| claim |"), "a claims table: {section}");
+    if std::env::var("CTIN_EXP_BLESS").as_deref() == Ok("1") {
+        let updated = format!("{}{}{}", &text[..start], section, &text[end..]);
+        std::fs::write(&page, updated).unwrap();
+        return;
+    }
+    assert!(
+        text[start..end] == section,
+        "reports/README.md's claims example differs from the report of \
+         tests/fixtures/tumvi-claims; CTIN_EXP_BLESS=1 cargo test guide:: rewrites it"
     );
 }
 

@@ -2,6 +2,7 @@
 
 mod baselines;
 mod browser;
+mod claims;
 mod cli;
 mod common;
 mod corpus;

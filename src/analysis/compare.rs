@@ -2,6 +2,7 @@
 //! metric, matched by run label (axis values and seed, which survive code changes that alter
 //! RunIds), per-method paired bootstrap intervals, and the regressions beyond a threshold.
 
+use super::claims::{self, Claim, ClaimResult, Verdict};
 use super::{METRICS, stats};
 use crate::store::{RunRecord, RunStatus};
 use polars::prelude::*;
@@ -52,12 +53,47 @@ pub struct MethodDelta {
     pub regressions: Vec<String>,
 }
 
+/// One claim instance judged in either directory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClaimDelta {
+    /// The instance as both sides name it ([`ClaimResult::key`]).
+    pub key: String,
+    pub base: Option<ClaimResult>,
+    pub new: Option<ClaimResult>,
+}
+
+impl ClaimDelta {
+    pub fn base_verdict(&self) -> Option<Verdict> {
+        self.base.as_ref().map(|c| c.verdict)
+    }
+
+    pub fn new_verdict(&self) -> Option<Verdict> {
+        self.new.as_ref().map(|c| c.verdict)
+    }
+
+    /// Judged on both sides, with different verdicts.
+    pub fn changed(&self) -> bool {
+        self.base.is_some() && self.new.is_some() && self.base_verdict() != self.new_verdict()
+    }
+
+    /// A conclusion that stopped holding: reproduced in base, refuted or inconclusive in new.
+    pub fn is_regression(&self) -> bool {
+        self.base_verdict() == Some(Verdict::Reproduced)
+            && matches!(
+                self.new_verdict(),
+                Some(Verdict::Refuted | Verdict::Inconclusive)
+            )
+    }
+}
+
 /// Everything `ctin-exp compare` reports.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison {
     pub threshold_pct: f64,
     pub runs: Vec<RunDelta>,
     pub methods: Vec<MethodDelta>,
+    /// Every claim instance of either side: the changed verdicts first.
+    pub claims: Vec<ClaimDelta>,
 }
 
 impl Comparison {
@@ -71,7 +107,33 @@ impl Comparison {
                 .iter()
                 .filter(|m| !m.regressions.is_empty())
                 .count()
+            + self.claims.iter().filter(|c| c.is_regression()).count()
     }
+}
+
+/// Pairs the claim instances of two directories by key, the changed verdicts first (then in
+/// base's order, then the instances only new has).
+pub fn claim_deltas(base: Vec<ClaimResult>, new: Vec<ClaimResult>) -> Vec<ClaimDelta> {
+    let mut new_by_key: BTreeMap<String, ClaimResult> =
+        new.iter().map(|c| (c.key(), c.clone())).collect();
+    let mut deltas: Vec<ClaimDelta> = base
+        .into_iter()
+        .map(|b| ClaimDelta {
+            key: b.key(),
+            new: new_by_key.remove(&b.key()),
+            base: Some(b),
+        })
+        .collect();
+    deltas.extend(new.into_iter().filter_map(|n| {
+        new_by_key.remove(&n.key()).map(|n| ClaimDelta {
+            key: n.key(),
+            base: None,
+            new: Some(n),
+        })
+    }));
+    // A stable sort keeps each part in its order.
+    deltas.sort_by_key(|d| !d.changed());
+    deltas
 }
 
 fn evaluated(record: &RunRecord) -> bool {
@@ -97,6 +159,7 @@ pub fn compare(
     base: &[RunRecord],
     new: &[RunRecord],
     axis_keys: &[String],
+    claims: &[Claim],
     threshold_pct: f64,
 ) -> PolarsResult<Comparison> {
     let by_key = |records: &[RunRecord]| -> BTreeMap<String, RunRecord> {
@@ -138,8 +201,16 @@ pub fn compare(
         runs.push(delta);
     }
 
-    let base_errors = stats::errors_by_method(&super::results_table(base, axis_keys)?)?;
-    let new_errors = stats::errors_by_method(&super::results_table(new, axis_keys)?)?;
+    let (base_table, new_table) = (
+        super::results_table(base, axis_keys)?,
+        super::results_table(new, axis_keys)?,
+    );
+    let claims = claim_deltas(
+        claims::judge(claims, base, &base_table)?,
+        claims::judge(claims, new, &new_table)?,
+    );
+    let base_errors = stats::errors_by_method(&base_table)?;
+    let new_errors = stats::errors_by_method(&new_table)?;
     let mut methods = Vec::new();
     for (key, reference) in &base_errors {
         let Some(other) = new_errors.get(key) else {
@@ -176,5 +247,6 @@ pub fn compare(
         threshold_pct,
         runs,
         methods,
+        claims,
     })
 }

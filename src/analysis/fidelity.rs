@@ -15,7 +15,11 @@ pub fn table_2_loss(model: ModelKind) -> Option<LossKind> {
         ModelKind::Ctin | ModelKind::CtinConv => Some(LossKind::IvlCnl),
         ModelKind::RLstm | ModelKind::RTcn => Some(LossKind::GlobalPos),
         ModelKind::RResnet | ModelKind::RResnetAtts => Some(LossKind::Mse),
-        ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => None,
+        ModelKind::Sins
+        | ModelKind::Pdr
+        | ModelKind::Ridi
+        | ModelKind::Still
+        | ModelKind::MeanVelocity => None,
     }
 }
 
@@ -38,6 +42,10 @@ pub fn ground_truth_seen(spec: &RunSpec) -> String {
             spec.baseline.pdr.align_seconds
         ),
         ModelKind::Pdr => "start position only".to_string(),
+        ModelKind::Still => "start position only (it never moves)".to_string(),
+        ModelKind::MeanVelocity => {
+            "start position; the training split's mean ground-truth velocity".to_string()
+        }
         ModelKind::Ridi => {
             "start position; fitted to the training split's ground-truth velocities".to_string()
         }

@@ -2,8 +2,11 @@
 //! sequence), the summary by dataset, test group and method (mean ± std over seeds), and the
 //! paper's tables computed from them.
 
+pub mod claims;
 pub mod compare;
 pub mod fidelity;
+pub mod floor;
+pub mod hypothesis;
 pub mod improvement;
 pub mod paper;
 pub mod stats;
@@ -56,41 +59,126 @@ pub fn dataset_label(record: &RunRecord) -> String {
     parts.join(" ")
 }
 
-/// One row per evaluated run × test sequence (completed runs, and timed-out ones evaluated at
-/// their best epoch so far, told apart by `status`); axis values as `axis:<key>` columns.
-pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResult<DataFrame> {
-    let rows: Vec<(&RunRecord, &crate::store::SequenceResult)> = records
+/// The method label of a null model run beside a learned run: its display name, then the
+/// learned run's `eval.*` axis values (the only settings besides the dataset that change what a
+/// null model scores).
+pub fn null_method_label(record: &RunRecord, model: crate::spec::ModelKind) -> String {
+    let mut parts = vec![model.display_name().to_string()];
+    for (key, value) in &record.axes {
+        if key.starts_with("eval.") {
+            parts.push(format!("{key}={value}"));
+        }
+    }
+    parts.join(" ")
+}
+
+/// One row of the results table: a sequence of a run, or of a null model beside it.
+struct TableRow<'a> {
+    record: &'a RunRecord,
+    sequence: &'a crate::store::SequenceResult,
+    /// The null model whose result this is (`None`: the run's own).
+    null: Option<crate::spec::ModelKind>,
+    dataset: String,
+    method: String,
+}
+
+/// The rows of [`results_table`]: every evaluated run's sequences, then the null models' where
+/// no run of the grid already is that null model. A null model scores the same beside every
+/// learned run of a dataset (the split is the dataset's), so each (dataset, method) takes them
+/// from the first record that has them.
+fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
+    let evaluated: Vec<&RunRecord> = records
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
-        .flat_map(|r| r.sequences.iter().map(move |s| (r, s)))
         .collect();
-    let text = |f: &dyn Fn(&RunRecord, &crate::store::SequenceResult) -> String| -> Vec<String> {
-        rows.iter().map(|(r, s)| f(r, s)).collect()
-    };
+    let mut rows: Vec<TableRow> = Vec::new();
+    let mut methods: std::collections::BTreeSet<(String, String)> = Default::default();
+    for record in &evaluated {
+        let (dataset, method) = (dataset_label(record), method_label(record));
+        methods.insert((dataset.clone(), method.clone()));
+        rows.extend(record.sequences.iter().map(|sequence| TableRow {
+            record,
+            sequence,
+            null: None,
+            dataset: dataset.clone(),
+            method: method.clone(),
+        }));
+    }
+    for record in &evaluated {
+        for null in &record.null_models {
+            let (dataset, method) = (dataset_label(record), null_method_label(record, null.model));
+            if !methods.insert((dataset.clone(), method.clone())) {
+                continue;
+            }
+            rows.extend(null.sequences.iter().map(|sequence| TableRow {
+                record,
+                sequence,
+                null: Some(null.model),
+                dataset: dataset.clone(),
+                method: method.clone(),
+            }));
+        }
+    }
+    rows
+}
+
+/// One row per evaluated run × test sequence (completed runs, and timed-out ones evaluated at
+/// their best epoch so far, told apart by `status`), then the null models run beside them;
+/// axis values as `axis:<key>` columns.
+pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResult<DataFrame> {
+    let rows = table_rows(records);
+    let text = |f: &dyn Fn(&TableRow) -> String| -> Vec<String> { rows.iter().map(f).collect() };
     let number = |f: &dyn Fn(&crate::store::SequenceResult) -> f64| -> Vec<f64> {
-        rows.iter().map(|(_, s)| f(s)).collect()
+        rows.iter().map(|row| f(row.sequence)).collect()
     };
+    let learned = |row: &TableRow| row.null.is_none();
     let mut columns = vec![
-        Column::new("run_id".into(), text(&|r, _| r.run_id.0.clone())),
-        Column::new("dataset".into(), text(&|r, _| dataset_label(r))),
-        Column::new("method".into(), text(&|r, _| method_label(r))),
+        Column::new("run_id".into(), text(&|row| row.record.run_id.0.clone())),
+        Column::new("dataset".into(), text(&|row| row.dataset.clone())),
+        Column::new("method".into(), text(&|row| row.method.clone())),
         Column::new(
             "model".into(),
-            text(&|r, _| r.spec.model.name.name().to_string()),
+            text(&|row| {
+                row.null
+                    .unwrap_or(row.record.spec.model.name)
+                    .name()
+                    .to_string()
+            }),
         ),
-        Column::new("loss".into(), text(&|r, _| r.spec.loss.name().to_string())),
-        Column::new("status".into(), text(&|r, _| r.status.name().to_string())),
+        Column::new(
+            "loss".into(),
+            text(&|row| match row.null {
+                None => row.record.spec.loss.name().to_string(),
+                Some(_) => "none".to_string(),
+            }),
+        ),
+        Column::new(
+            "status".into(),
+            text(&|row| match row.null {
+                None => row.record.status.name().to_string(),
+                Some(_) => RunStatus::Completed.name().to_string(),
+            }),
+        ),
         Column::new(
             "seed".into(),
-            rows.iter().map(|(r, _)| r.seed).collect::<Vec<u64>>(),
+            rows.iter().map(|row| row.record.seed).collect::<Vec<u64>>(),
         ),
-        Column::new("group".into(), text(&|_, s| s.group.name().to_string())),
-        Column::new("sequence".into(), text(&|_, s| s.sequence.clone())),
-        Column::new("subject".into(), text(&|_, s| s.subject.clone())),
-        Column::new("attachment".into(), text(&|_, s| s.attachment.clone())),
+        Column::new(
+            "group".into(),
+            text(&|row| row.sequence.group.name().to_string()),
+        ),
+        Column::new(
+            "sequence".into(),
+            text(&|row| row.sequence.sequence.clone()),
+        ),
+        Column::new("subject".into(), text(&|row| row.sequence.subject.clone())),
+        Column::new(
+            "attachment".into(),
+            text(&|row| row.sequence.attachment.clone()),
+        ),
         Column::new(
             "convention".into(),
-            text(&|r, _| r.spec.eval.convention.name().to_string()),
+            text(&|row| row.record.spec.eval.convention.name().to_string()),
         ),
         Column::new("ate".into(), number(&|s| s.metrics.ate)),
         Column::new("t_rte".into(), number(&|s| s.metrics.t_rte)),
@@ -102,25 +190,41 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
         Column::new(
             "rte_frames".into(),
             rows.iter()
-                .map(|(_, s)| s.metrics.rte_frames as u64)
+                .map(|row| row.sequence.metrics.rte_frames as u64)
                 .collect::<Vec<u64>>(),
         ),
         Column::new("inference_s".into(), number(&|s| s.inference_s)),
         Column::new(
             "trainable_params".into(),
             rows.iter()
-                .map(|(r, _)| r.trainable_params.map(|p| p as u64))
+                .map(|row| {
+                    row.record
+                        .trainable_params
+                        .filter(|_| learned(row))
+                        .map(|p| p as u64)
+                })
                 .collect::<Vec<Option<u64>>>(),
         ),
         Column::new(
             "flops_per_window".into(),
             rows.iter()
-                .map(|(r, _)| r.flops_per_window)
+                .map(|row| row.record.flops_per_window.filter(|_| learned(row)))
                 .collect::<Vec<Option<u64>>>(),
         ),
     ];
     for key in axis_keys {
-        let values = text(&|r, _| r.axes.get(key).cloned().unwrap_or_default());
+        // A null model has none of its learned run's settings but the dataset's and eval's.
+        let values = text(&|row| {
+            let shared =
+                row.null.is_none() || key.starts_with("dataset.") || key.starts_with("eval.");
+            match (shared, row.record.axes.get(key)) {
+                (true, Some(value)) => value.clone(),
+                _ if key == "model.name" => {
+                    row.null.map(|m| m.name().to_string()).unwrap_or_default()
+                }
+                _ => String::new(),
+            }
+        });
         columns.push(Column::new(format!("axis:{key}").into(), values));
     }
     DataFrame::new_infer_height(columns)
@@ -275,14 +379,21 @@ pub struct EfficiencyRow {
     pub sequences: usize,
 }
 
-/// Size, cost, measured inference time and errors per dataset and method.
+/// Size, cost, measured inference time and errors per dataset and method (the null models left
+/// out: they have no size or cost to report).
 pub fn efficiency(table: &DataFrame) -> PolarsResult<Vec<EfficiencyRow>> {
     if table.height() == 0 {
         return Ok(Vec::new());
     }
+    let not_null = crate::spec::ModelKind::NULL_MODELS
+        .iter()
+        .fold(lit(true), |keep, m| {
+            keep.and(col("model").neq(lit(m.name())))
+        });
     let summary = table
         .clone()
         .lazy()
+        .filter(not_null)
         .group_by([col("dataset"), col("method")])
         .agg([
             col("model").first(),

@@ -1,8 +1,9 @@
 //! Whether a difference between two methods is larger than the noise: a paired bootstrap over
 //! test sequences (both methods are tested on the same sequences) that also resamples each
-//! method's seeds, so that both sources of variation widen the interval.
+//! method's seeds, so that both sources of variation widen the interval. The one bootstrap of
+//! the crate: the report's comparisons, `compare` and the claims' verdicts all draw from it.
 
-use super::{METRICS, TRAJECTORY_ERRORS};
+use super::METRICS;
 use polars::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -11,10 +12,10 @@ use std::collections::BTreeMap;
 /// Bootstrap resamples per comparison.
 pub const RESAMPLES: usize = 1000;
 
-/// Per method: seed → sequence → trajectory errors (ATE, T-RTE, D-RTE).
-pub type SeedSequenceErrors = BTreeMap<u64, BTreeMap<String, [f64; TRAJECTORY_ERRORS]>>;
+/// Per method: seed → sequence → every metric of [`METRICS`], in its order.
+pub type SeedSequenceErrors = BTreeMap<u64, BTreeMap<String, [f64; METRICS.len()]>>;
 
-/// The trajectory errors of every run × sequence, by (dataset, group, method).
+/// The metrics of every run × sequence, by (dataset, group, method).
 pub fn errors_by_method(
     table: &DataFrame,
 ) -> PolarsResult<BTreeMap<(String, String, String), SeedSequenceErrors>> {
@@ -30,7 +31,7 @@ pub fn errors_by_method(
         text("sequence")?,
     );
     let seed = table.column("seed")?.u64()?.clone();
-    let metrics: Vec<Float64Chunked> = METRICS[..TRAJECTORY_ERRORS]
+    let metrics: Vec<Float64Chunked> = METRICS
         .iter()
         .map(|(m, _)| Ok(table.column(m)?.f64()?.clone()))
         .collect::<PolarsResult<_>>()?;
@@ -50,7 +51,7 @@ pub fn errors_by_method(
     Ok(out)
 }
 
-/// The bootstrap estimate of `other − reference` in one trajectory error.
+/// The bootstrap estimate of `other − reference` in one metric.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Difference {
     /// Mean over the shared sequences of each method's mean over seeds.
@@ -77,90 +78,155 @@ pub struct Comparison {
     pub sequences: usize,
     pub reference_seeds: usize,
     pub other_seeds: usize,
-    /// Per trajectory error; `None` with fewer than two sequences and fewer than two seeds on
-    /// either side (nothing to resample).
-    pub errors: [Option<Difference>; TRAJECTORY_ERRORS],
+    /// Per trajectory error (ATE, T-RTE, D-RTE); `None` with fewer than two sequences and fewer
+    /// than two seeds on either side (nothing to resample).
+    pub errors: [Option<Difference>; super::TRAJECTORY_ERRORS],
 }
 
-/// Compares `other` against `reference`: sequences are resampled in pairs, each method's seeds
-/// independently. `label` seeds the generator, so the same inputs give the same interval.
+/// Two methods' values of one metric on the sequences both have in every seed: seeds ×
+/// sequences per method, the columns in the same (sequence) order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Paired {
+    /// The sequences of the columns, sorted.
+    pub sequences: Vec<String>,
+    pub reference: Vec<Vec<f64>>,
+    pub other: Vec<Vec<f64>>,
+}
+
+impl Paired {
+    /// The paired matrices of metric `m` (an index into [`METRICS`]).
+    pub fn of(reference: &SeedSequenceErrors, other: &SeedSequenceErrors, m: usize) -> Paired {
+        let mut shared: Vec<&String> = match reference.values().next() {
+            Some(first) => first.keys().collect(),
+            None => Vec::new(),
+        };
+        shared.retain(|s| {
+            reference.values().all(|r| r.contains_key(*s))
+                && other.values().all(|r| r.contains_key(*s))
+        });
+        if other.is_empty() {
+            shared.clear();
+        }
+        let matrix = |runs: &SeedSequenceErrors| -> Vec<Vec<f64>> {
+            runs.values()
+                .map(|by_sequence| shared.iter().map(|s| by_sequence[*s][m]).collect())
+                .collect()
+        };
+        Paired {
+            sequences: shared.iter().map(|s| s.to_string()).collect(),
+            reference: matrix(reference),
+            other: matrix(other),
+        }
+    }
+
+    /// Whether resampling can say anything: two or more sequences, or two or more seeds on each
+    /// side.
+    pub fn resamplable(&self) -> bool {
+        !self.sequences.is_empty()
+            && (self.sequences.len() >= 2 || (self.reference.len() >= 2 && self.other.len() >= 2))
+    }
+
+    /// Per sequence, each method's mean over its seeds: (reference, other).
+    pub fn seed_means(&self) -> Vec<(f64, f64)> {
+        let mean =
+            |m: &[Vec<f64>], j: usize| m.iter().map(|row| row[j]).sum::<f64>() / m.len() as f64;
+        (0..self.sequences.len())
+            .map(|j| (mean(&self.reference, j), mean(&self.other, j)))
+            .collect()
+    }
+
+    /// The two-level stratified bootstrap: [`RESAMPLES`] draws of (reference mean, other mean),
+    /// each from the test sequences resampled in pairs (the same picks for both methods) and
+    /// each method's seeds resampled on their own (a seed's weight is how often it was drawn).
+    /// Returns the means of the data as they are, then the draws.
+    pub fn bootstrap(&self, rng: &mut StdRng) -> ((f64, f64), Vec<(f64, f64)>) {
+        let (a, b) = (&self.reference, &self.other);
+        let sequences = self.sequences.len();
+        let mean_of = |m: &[Vec<f64>], seed_weights: &[f64], picks: &[usize]| -> f64 {
+            let total: f64 = seed_weights.iter().sum();
+            let mut sum = 0.0;
+            for &j in picks {
+                let column: f64 = m.iter().zip(seed_weights).map(|(row, w)| w * row[j]).sum();
+                sum += column / total;
+            }
+            sum / picks.len() as f64
+        };
+        let all: Vec<usize> = (0..sequences).collect();
+        let observed = (
+            mean_of(a, &vec![1.0; a.len()], &all),
+            mean_of(b, &vec![1.0; b.len()], &all),
+        );
+        let mut draws = Vec::with_capacity(RESAMPLES);
+        let mut picks = vec![0; sequences];
+        let (mut wa, mut wb) = (vec![0.0; a.len()], vec![0.0; b.len()]);
+        for _ in 0..RESAMPLES {
+            picks
+                .iter_mut()
+                .for_each(|p| *p = rng.random_range(0..sequences));
+            for weights in [&mut wa, &mut wb] {
+                let n = weights.len();
+                weights.iter_mut().for_each(|w| *w = 0.0);
+                for _ in 0..n {
+                    weights[rng.random_range(0..n)] += 1.0;
+                }
+            }
+            draws.push((mean_of(a, &wa, &picks), mean_of(b, &wb, &picks)));
+        }
+        (observed, draws)
+    }
+}
+
+/// The generator of one comparison: seeded from its label, so the same inputs give the same
+/// interval and a report its same bytes.
+pub fn labelled_rng(label: &str) -> StdRng {
+    StdRng::from_seed(*blake3::hash(label.as_bytes()).as_bytes())
+}
+
+/// The 2.5 % and 97.5 % points of `draws` (sorted in place).
+pub fn interval_95(draws: &mut [f64]) -> (f64, f64) {
+    draws.sort_by(f64::total_cmp);
+    let last = draws.len() - 1;
+    let at = |q: f64| draws[((q * last as f64).round() as usize).min(last)];
+    (at(0.025), at(0.975))
+}
+
+/// The bootstrap interval of `other − reference` in metric `m`; `None` where nothing can be
+/// resampled. `label` names the comparison (it seeds the generator).
+pub fn difference(
+    reference: &SeedSequenceErrors,
+    other: &SeedSequenceErrors,
+    m: usize,
+    label: &str,
+) -> Option<Difference> {
+    let paired = Paired::of(reference, other, m);
+    if !paired.resamplable() {
+        return None;
+    }
+    let ((reference_mean, other_mean), draws) =
+        paired.bootstrap(&mut labelled_rng(&format!("{label}:{m}")));
+    let mut differences: Vec<f64> = draws.iter().map(|(a, b)| b - a).collect();
+    let (low, high) = interval_95(&mut differences);
+    Some(Difference {
+        reference_mean,
+        other_mean,
+        difference: other_mean - reference_mean,
+        low,
+        high,
+    })
+}
+
+/// Compares `other` against `reference` in the trajectory errors: sequences are resampled in
+/// pairs, each method's seeds independently. `label` seeds the generator.
 pub fn compare(
     reference: &SeedSequenceErrors,
     other: &SeedSequenceErrors,
     label: &str,
 ) -> Comparison {
-    // Sequences every seed of both methods has.
-    let mut shared: Vec<&String> = match reference.values().next() {
-        Some(first) => first.keys().collect(),
-        None => Vec::new(),
-    };
-    shared.retain(|s| {
-        reference.values().all(|m| m.contains_key(*s)) && other.values().all(|m| m.contains_key(*s))
-    });
-    let matrix = |runs: &SeedSequenceErrors, m: usize| -> Vec<Vec<f64>> {
-        runs.values()
-            .map(|by_sequence| shared.iter().map(|s| by_sequence[*s][m]).collect())
-            .collect()
-    };
-    let resamplable = shared.len() >= 2 || (reference.len() >= 2 && other.len() >= 2);
-    let errors = std::array::from_fn(|m| {
-        if shared.is_empty() || other.is_empty() || !resamplable {
-            return None;
-        }
-        let mut rng =
-            StdRng::from_seed(*blake3::hash(format!("{label}:{m}").as_bytes()).as_bytes());
-        Some(bootstrap(
-            &matrix(reference, m),
-            &matrix(other, m),
-            &mut rng,
-        ))
-    });
+    let sequences = Paired::of(reference, other, 0).sequences.len();
     Comparison {
-        sequences: shared.len(),
+        sequences,
         reference_seeds: reference.len(),
         other_seeds: other.len(),
-        errors,
-    }
-}
-
-/// `a` and `b` are seeds × sequences with the same sequence columns.
-fn bootstrap(a: &[Vec<f64>], b: &[Vec<f64>], rng: &mut StdRng) -> Difference {
-    let sequences = a[0].len();
-    let mean_of = |m: &[Vec<f64>], seed_weights: &[f64], picks: &[usize]| -> f64 {
-        let total: f64 = seed_weights.iter().sum();
-        let mut sum = 0.0;
-        for &j in picks {
-            let column: f64 = m.iter().zip(seed_weights).map(|(row, w)| w * row[j]).sum();
-            sum += column / total;
-        }
-        sum / picks.len() as f64
-    };
-    let all: Vec<usize> = (0..sequences).collect();
-    let reference_mean = mean_of(a, &vec![1.0; a.len()], &all);
-    let other_mean = mean_of(b, &vec![1.0; b.len()], &all);
-    let mut draws = Vec::with_capacity(RESAMPLES);
-    let mut picks = vec![0; sequences];
-    let (mut wa, mut wb) = (vec![0.0; a.len()], vec![0.0; b.len()]);
-    for _ in 0..RESAMPLES {
-        picks
-            .iter_mut()
-            .for_each(|p| *p = rng.random_range(0..sequences));
-        for weights in [&mut wa, &mut wb] {
-            let n = weights.len();
-            weights.iter_mut().for_each(|w| *w = 0.0);
-            for _ in 0..n {
-                weights[rng.random_range(0..n)] += 1.0;
-            }
-        }
-        draws.push(mean_of(b, &wb, &picks) - mean_of(a, &wa, &picks));
-    }
-    draws.sort_by(f64::total_cmp);
-    let at = |q: f64| draws[((q * (RESAMPLES - 1) as f64).round() as usize).min(RESAMPLES - 1)];
-    Difference {
-        reference_mean,
-        other_mean,
-        difference: other_mean - reference_mean,
-        low: at(0.025),
-        high: at(0.975),
+        errors: std::array::from_fn(|m| difference(reference, other, m, label)),
     }
 }

@@ -1,7 +1,9 @@
-//! The non-learned baselines of the paper's Table 2: SINS, PDR and RIDI. A grid names them as
-//! `model.name: sins | pdr | ridi`; they run on the same test sequences as the networks and give
+//! The non-learned baselines of the paper's Table 2 (SINS, PDR and RIDI) and the null models
+//! (`still`, `mean_velocity`). A grid names them as `model.name: sins | pdr | ridi | still |
+//! mean_velocity`; they run on the same test sequences as the networks and give
 //! the same per-sequence metrics, so their rows sit in the same tables and figures.
 
+pub mod null;
 pub mod pdr;
 pub mod ridi;
 pub mod sins;
@@ -93,6 +95,7 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
         }
         _ => None,
     };
+    let null_velocity = null::velocity_of_model(spec.model.name, splits);
     let fit_seconds = started.elapsed().as_secs_f64();
     let (sequences, trajectories) = splits
         .test
@@ -101,7 +104,7 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
             let orientation =
                 select_orientation(sequence, p.orientation_test, p.device_max_error_deg)?;
             let begun = Instant::now();
-            let positions = track(spec, ridi.as_ref(), sequence, orientation)?;
+            let positions = track(spec, ridi.as_ref(), null_velocity, sequence, orientation)?;
             let inference_s = begun.elapsed().as_secs_f64();
             Ok(result(&metrics, *group, sequence, &positions, inference_s))
         })
@@ -119,6 +122,7 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
 fn track(
     spec: &RunSpec,
     ridi: Option<&ridi::Ridi>,
+    null_velocity: [f64; 2],
     sequence: &Sequence,
     orientation: &[UnitQuaternion<f64>],
 ) -> Result<Vec<[f64; 2]>, String> {
@@ -166,6 +170,7 @@ fn track(
             let velocity = stitch_window_predictions(&sequence.times, &starts, window, &per_window);
             integrate_velocity(&sequence.times, &velocity, truth[0])
         }
+        ModelKind::Still | ModelKind::MeanVelocity => null::track(sequence, null_velocity),
         other => unreachable!("{} is a network, not a baseline", other.name()),
     })
 }

@@ -98,7 +98,11 @@ impl Network {
             ModelKind::Ctin | ModelKind::CtinConv => {
                 Network::Ctin(ctin::CtinConfig::from_spec(spec, window).init(device))
             }
-            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => unreachable!(
+            ModelKind::Sins
+            | ModelKind::Pdr
+            | ModelKind::Ridi
+            | ModelKind::Still
+            | ModelKind::MeanVelocity => unreachable!(
                 "{} is a non-learned baseline: the trainer runs it without a network",
                 spec.name.name()
             ),
@@ -117,7 +121,11 @@ impl Network {
             ModelKind::Ctin | ModelKind::CtinConv => {
                 Some(ctin::CtinConfig::from_spec(spec, window).flops())
             }
-            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => None,
+            ModelKind::Sins
+            | ModelKind::Pdr
+            | ModelKind::Ridi
+            | ModelKind::Still
+            | ModelKind::MeanVelocity => None,
         }
     }
 
@@ -304,7 +312,11 @@ pub fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), (String, Strin
             positive("r_lstm.hidden", c.hidden)?;
             positive("r_lstm.layers", c.layers)?;
         }
-        ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => {}
+        ModelKind::Sins
+        | ModelKind::Pdr
+        | ModelKind::Ridi
+        | ModelKind::Still
+        | ModelKind::MeanVelocity => {}
     }
     Ok(())
 }

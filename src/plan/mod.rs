@@ -111,6 +111,10 @@ pub struct Plan {
     /// The grid's `policy:` (how the sweep is carried out; no part of any RunId).
     #[serde(default)]
     pub policy: crate::spec::Policy,
+    /// The grid's own `claims:` (the paper's are built in; see `analysis::claims`). Not part
+    /// of any RunId: a claim is judged on results, it changes none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub claims: Vec<crate::spec::ClaimSpec>,
 }
 
 impl Plan {
@@ -311,6 +315,7 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         axis_keys,
         runs,
         policy: grid.policy.clone(),
+        claims: grid.claims.clone(),
     };
     Ok((plan, missing))
 }

@@ -2,7 +2,7 @@
 
 use super::html::committed_records;
 use super::{ReportError, templates};
-use crate::analysis::compare::{self, Comparison};
+use crate::analysis::compare::{self, ClaimDelta, Comparison};
 use crate::analysis::{METRICS, TRAJECTORY_ERRORS};
 use crate::store::ResultsDir;
 use crate::store::atomic::write_atomic;
@@ -24,6 +24,24 @@ struct CompareContext {
     methods: Vec<MethodView>,
     only_base: usize,
     only_new: usize,
+    /// Every claim instance of either side, the changed verdicts first.
+    claims: Vec<ClaimDeltaView>,
+    claims_changed: usize,
+}
+
+#[derive(Debug, Serialize)]
+struct ClaimDeltaView {
+    claim: String,
+    dataset: String,
+    group: String,
+    methods: String,
+    base: String,
+    new: String,
+    /// `base → new` verdicts.
+    base_verdict: String,
+    new_verdict: String,
+    changed: bool,
+    regression: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -75,7 +93,20 @@ pub fn render_compare(
         }
     }
     // Runs planned but without a result count as missing on their side.
-    let comparison = compare::compare(&base_records, &new_records, &axis_keys, threshold_pct)?;
+    let mut grid_claims = base_plan.claims.clone();
+    for claim in &new_plan.claims {
+        if !grid_claims.contains(claim) {
+            grid_claims.push(claim.clone());
+        }
+    }
+    let claims = crate::analysis::claims::all_claims(&grid_claims);
+    let comparison = compare::compare(
+        &base_records,
+        &new_records,
+        &axis_keys,
+        &claims,
+        threshold_pct,
+    )?;
     let context = context(base, new, &base_plan, &new_plan, &comparison);
     let html = templates::render("compare.html", &context, templates_dir)?;
     let markdown = templates::render("compare.md", &context, templates_dir)?;
@@ -192,5 +223,39 @@ fn context(
                 regression: m.regressions.join("; "),
             })
             .collect(),
+        claims_changed: comparison.claims.iter().filter(|c| c.changed()).count(),
+        claims: comparison.claims.iter().map(claim_delta_view).collect(),
+    }
+}
+
+fn claim_delta_view(delta: &ClaimDelta) -> ClaimDeltaView {
+    let either = delta
+        .base
+        .as_ref()
+        .or(delta.new.as_ref())
+        .expect("a delta has a side");
+    let effect = |c: &Option<crate::analysis::claims::ClaimResult>| match c {
+        Some(c) if c.low_pct.is_finite() => format!(
+            "{:+.1} % [{:+.1}, {:+.1}]",
+            c.effect_pct, c.low_pct, c.high_pct
+        ),
+        Some(c) if c.effect_pct.is_finite() => format!("{:+.1} %", c.effect_pct),
+        Some(_) => "–".into(),
+        None => "not judged".into(),
+    };
+    let verdict = |v: Option<crate::analysis::claims::Verdict>| {
+        v.map_or("not judged".to_string(), |v| v.name().to_string())
+    };
+    ClaimDeltaView {
+        claim: either.words.clone(),
+        dataset: either.dataset.clone(),
+        group: either.group.clone(),
+        methods: format!("{} vs {}", either.better, either.than),
+        base: effect(&delta.base),
+        new: effect(&delta.new),
+        base_verdict: verdict(delta.base_verdict()),
+        new_verdict: verdict(delta.new_verdict()),
+        changed: delta.changed(),
+        regression: delta.is_regression(),
     }
 }

@@ -8,6 +8,8 @@
 
 use super::figures::{self, FigureSection};
 use super::templates;
+use crate::analysis::claims::{self, ClaimResult, Verdict, paper_dataset};
+use crate::analysis::floor::{self, FloorCheck};
 use crate::analysis::improvement::{self, Improvement, MeanImprovement, Pair};
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS, paper, stats};
 use crate::plan::Plan;
@@ -73,6 +75,36 @@ struct ReportContext {
     /// Per results table whose runs come from more than one code version: what is mixed.
     mixed_versions: Vec<String>,
     mock: bool,
+    /// Every claim instance the results hold, with its verdict (see `analysis::claims`).
+    claims: Vec<ClaimView>,
+    /// Verdict → instances, in the order reproduced, inconclusive, refuted.
+    claim_counts: Vec<(String, usize)>,
+    claims_alpha: f64,
+    /// Where the best learned method does not beat `still` beyond the noise, and which metrics do.
+    floor_warnings: Vec<String>,
+}
+
+/// One claim instance, formatted.
+#[derive(Debug, Serialize)]
+struct ClaimView {
+    origin: String,
+    claim: String,
+    dataset: String,
+    group: String,
+    /// The two methods compared (the claimed winner first).
+    methods: String,
+    /// The paper's figure of the same effect, where it prints one.
+    paper: String,
+    /// Our effect with its 95 % interval.
+    effect: String,
+    p_holm: String,
+    prob_improvement: String,
+    verdict: String,
+    /// Sequences × seeds it rests on.
+    sample: String,
+    hint: String,
+    /// RunIds of the runs it rests on, for links to their rows.
+    runs: Vec<String>,
 }
 
 /// Table 1: one dataset as the runs used it, and the paper's row where it is one of its own.
@@ -193,6 +225,9 @@ struct Cell {
     text: String,
     /// Bold: the best of its column, or a difference larger than the noise.
     strong: bool,
+    /// A learned method that does not beat `still` beyond the noise on this metric (marked †).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    floor: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -235,6 +270,7 @@ pub fn committed_records(
                     record
                         .sequences
                         .iter_mut()
+                        .chain(record.null_models.iter_mut().flat_map(|n| &mut n.sequences))
                         .for_each(|s| s.inference_s = 0.0);
                 }
                 records.push(record)
@@ -261,6 +297,8 @@ pub fn render_report(
     let improvements = improvement::improvements(&summary);
     let means = improvement::mean_improvements(&improvements);
     let comparisons = comparisons(&table, &summary)?;
+    let floors = floor::floor_checks(&summary, &stats::errors_by_method(&table)?);
+    let claims = claims::judge(&claims::all_claims(&plan.claims), &records, &table)?;
     let paper_comparable = PaperComparable::of(&records);
     let figure_sections = figures::figures(store, &records, &table, &summary)?;
     let count = |status| records.iter().filter(|r| r.status == status).count();
@@ -283,7 +321,7 @@ pub fn render_report(
             .map(|(_, h)| h.to_string())
             .collect(),
         datasets: dataset_views(&records),
-        accuracy: accuracy_views(&summary, &improvements, &paper_comparable),
+        accuracy: accuracy_views(&summary, &improvements, &paper_comparable, &floors),
         mean_improvements: means
             .iter()
             .map(|m| mean_improvement_view(m, &improvements))
@@ -299,6 +337,16 @@ pub fn render_report(
         runs: records.iter().map(run_row).collect(),
         mixed_versions: mixed_versions(&records),
         mock: records.iter().any(|r| r.executor == "mock"),
+        claim_counts: [Verdict::Reproduced, Verdict::Inconclusive, Verdict::Refuted]
+            .iter()
+            .map(|v| {
+                let n = claims.iter().filter(|c| c.verdict == *v).count();
+                (v.name().to_string(), n)
+            })
+            .collect(),
+        claims: claims.iter().map(claim_view).collect(),
+        claims_alpha: claims::ALPHA,
+        floor_warnings: floors.iter().filter_map(floor_warning).collect(),
     };
 
     let html = templates::render("index.html", &context, templates_dir)?;
@@ -382,9 +430,83 @@ fn dataset_views(records: &[RunRecord]) -> Vec<DatasetView> {
         .collect()
 }
 
-/// The paper's name of a dataset label, where the dataset is one of the paper's.
-fn paper_dataset(dataset: &str) -> Option<&'static str> {
-    paper::table_1_row(dataset).map(|row| row.dataset)
+/// A claim instance as the Claims table shows it.
+fn claim_view(c: &ClaimResult) -> ClaimView {
+    let signed = |x: f64| {
+        if x.is_finite() {
+            format!("{x:+.1} %")
+        } else {
+            "–".into()
+        }
+    };
+    let effect = if c.low_pct.is_finite() {
+        format!(
+            "{} [{:+.1}, {:+.1}]",
+            signed(c.effect_pct),
+            c.low_pct,
+            c.high_pct
+        )
+    } else {
+        signed(c.effect_pct)
+    };
+    ClaimView {
+        origin: c.origin.name().to_string(),
+        claim: c.words.clone(),
+        dataset: c.dataset.clone(),
+        group: c.group.clone(),
+        methods: format!("{} vs {}", c.better, c.than),
+        paper: c.paper_pct.map(signed).unwrap_or_default(),
+        effect,
+        p_holm: if c.p_holm.is_finite() {
+            format!("{:.3}", c.p_holm)
+        } else {
+            "–".into()
+        },
+        prob_improvement: if c.prob_improvement.is_finite() {
+            format!("{:.0} %", c.prob_improvement * 100.0)
+        } else {
+            "–".into()
+        },
+        verdict: c.verdict.name().to_string(),
+        sample: format!("{} × {} / {}", c.sequences, c.better_seeds, c.than_seeds),
+        hint: c.hint.clone(),
+        runs: c.runs.clone(),
+    }
+}
+
+/// The warning of a dataset × group where the best learned method does not beat `still`.
+fn floor_warning(f: &FloorCheck) -> Option<String> {
+    if f.untestable {
+        return Some(format!(
+            "{}, {}: {} paired test sequence(s) and a single seed on a side: nothing can tell a \
+             learned model from {} (no motion) here; more test sequences would.",
+            f.dataset, f.group, f.sequences, f.still
+        ));
+    }
+    if f.undiscriminating.is_empty() {
+        return None;
+    }
+    let names = |metrics: &[usize]| -> String {
+        metrics
+            .iter()
+            .map(|&m| METRICS[m].1)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let which = if f.discriminating.is_empty() {
+        "no metric of this report does".to_string()
+    } else {
+        format!("{} do", names(&f.discriminating))
+    };
+    Some(format!(
+        "{}, {}: the best learned method does not beat {} (no motion) beyond the noise on {}: \
+         there these metrics do not tell a model that learned the walk from one that learned \
+         nothing; {which}.",
+        f.dataset,
+        f.group,
+        f.still,
+        names(&f.undiscriminating)
+    ))
 }
 
 fn pct(value: f64) -> String {
@@ -430,6 +552,7 @@ fn accuracy_views(
     summary: &[SummaryRow],
     improvements: &[Improvement],
     comparable: &PaperComparable,
+    floors: &[FloorCheck],
 ) -> Vec<AccuracyView> {
     let datasets: BTreeSet<&str> = summary.iter().map(|r| r.dataset.as_str()).collect();
     datasets
@@ -452,6 +575,12 @@ fn accuracy_views(
                                 .fold(f64::INFINITY, f64::min)
                         })
                         .collect();
+                    let floor = floors
+                        .iter()
+                        .find(|f| f.dataset == dataset && f.group == *group);
+                    let below = |method: &str, m: usize| {
+                        floor.is_some_and(|f| f.not_below.contains(&(method.to_string(), m)))
+                    };
                     AccuracyGroupView {
                         group: group.to_string(),
                         rows: in_group
@@ -465,6 +594,7 @@ fn accuracy_views(
                                     .map(|(m, &(mean, std))| Cell {
                                         text: mean_std(mean, std),
                                         strong: in_group.len() > 1 && mean == best[m],
+                                        floor: below(&r.method, m),
                                     })
                                     .collect(),
                                 seeds: r.seeds,
@@ -583,10 +713,12 @@ fn difference_cell(difference: Option<stats::Difference>) -> Cell {
         Some(d) => Cell {
             text: format!("{:+.3} [{:+.3}, {:+.3}]", d.difference, d.low, d.high),
             strong: d.is_clear(),
+            floor: false,
         },
         None => Cell {
             text: "too few sequences and seeds".into(),
             strong: false,
+            floor: false,
         },
     }
 }

@@ -102,7 +102,8 @@ model:
   # place of each basic block's second convolution, the ablation), `r_tcn` (RoNIN temporal convolution network, one velocity per sample)
   # or `r_lstm` (RoNIN's 3 x 100 LSTM, one velocity per sample); or a non-learned baseline (knobs under `baseline:`): `sins` (strap-down
   # integration), `pdr` (step detection x stride along the device heading) or `ridi` (regression
-  # of velocity from IMU windows).
+  # of velocity from IMU windows); or a null model: `still` (no motion) or `mean_velocity` (the
+  # training split's mean velocity). Both null models also run beside every learned model.
   name: r_resnet
   # Size preset: `tiny` (tests, seconds per epoch), `cpu` (nightly sweeps on 2 cores),
   # `paper` (the widths of the paper's Table 3).

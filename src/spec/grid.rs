@@ -68,6 +68,9 @@ struct GridFile {
     /// How the sweep is carried out (not part of any RunId); default the extended grid's.
     #[serde(default)]
     policy: Option<super::Policy>,
+    /// Conclusions to check (see `spec::claims`), after the extended grid's.
+    #[serde(default)]
+    claims: Vec<super::ClaimSpec>,
 }
 
 /// A grid file's path and text, to point errors at what was written where.
@@ -149,6 +152,8 @@ pub struct Grid {
     pub includes: Vec<Include>,
     pub seeds: Vec<u64>,
     pub policy: super::Policy,
+    /// The claims to give a verdict in the report: the extended grid's, then this one's.
+    pub claims: Vec<super::ClaimSpec>,
     /// Every preset this grid can select: built-in, inherited, its own.
     pub presets: BTreeMap<String, Preset>,
     /// Dataset roots by manifest name (grid `roots:` and `roots.NAME=PATH` overrides).
@@ -256,6 +261,20 @@ impl Grid {
         if let Err((key, message)) = policy.validate() {
             return Err(at(KeyPath::keys(["policy", key]), message));
         }
+        for (i, claim) in wire.claims.iter().enumerate() {
+            if let Err((path, message)) = super::claims::check(claim, None) {
+                let in_file = KeyPath::keys(["claims"])
+                    .child(Segment::Index(i))
+                    .join(&path);
+                return Err(at(in_file, message));
+            }
+        }
+        let own_claims = wire.claims.len();
+        let mut claims = parent
+            .as_ref()
+            .map(|p| p.claims.clone())
+            .unwrap_or_default();
+        claims.extend(wire.claims.iter().cloned());
         let written_in = Arc::new(GridSource {
             file: file.to_path_buf(),
             text: source.clone(),
@@ -524,7 +543,7 @@ impl Grid {
             (true, Some(parent)) => parent.description.clone(),
             _ => wire.description,
         };
-        Ok(Grid {
+        let grid = Grid {
             file: file.to_path_buf(),
             name,
             description,
@@ -534,6 +553,7 @@ impl Grid {
             includes,
             seeds,
             policy,
+            claims,
             presets,
             roots,
             overrides: Vec::new(),
@@ -541,7 +561,30 @@ impl Grid {
             parent,
             source,
             manifests: Arc::default(),
-        })
+        };
+        grid.check_claim_values(own_claims)?;
+        Ok(grid)
+    }
+
+    /// Checks the values of this file's own claims (the last `own` of [`Grid::claims`]) against
+    /// the grid's first run config: `model.name=ctn` is refused here, not silently matched by
+    /// nothing. (A grid whose first run does not resolve is refused by the plan instead.)
+    fn check_claim_values(&self, own: usize) -> Result<(), SpecError> {
+        let first = vec![0; self.axes.len()];
+        let Ok(sample) = self.resolve(&first, self.seeds[0]) else {
+            return Ok(());
+        };
+        let inherited = self.claims.len() - own;
+        for (i, claim) in self.claims.iter().enumerate().skip(inherited) {
+            if let Err((path, message)) = super::claims::check(claim, Some(&sample)) {
+                let in_file = KeyPath::keys(["claims"])
+                    .child(Segment::Index(i - inherited))
+                    .join(&path);
+                let position = locate(&self.source, &in_file);
+                return Err(SpecError::new(&self.file, position, in_file, message));
+            }
+        }
+        Ok(())
     }
 
     /// Resolves one point of the grid: defaults ⊕ base ⊕ the chosen value of each axis ⊕ seed.

@@ -1,6 +1,7 @@
 //! User input: the grid file (YAML v1), the embedded defaults, dataset manifests, and the typed run spec they resolve
 //! to. Every refusal is a [`SpecError`] naming the file, line:column and key path.
 
+pub mod claims;
 pub mod grid;
 pub mod locate;
 pub mod manifest;
@@ -8,6 +9,7 @@ pub mod policy;
 pub mod run;
 pub mod yaml_limits;
 
+pub use claims::{ClaimGroup, ClaimMetric, ClaimSpec, Selector};
 pub use grid::{Axis, Grid};
 pub use locate::KeyPath;
 pub use policy::{ExecutorKind, Policy, RunOrder};

@@ -146,6 +146,11 @@ pub enum ModelKind {
     Pdr,
     /// RIDI: regression of heading-frame velocity from IMU windows, then integration.
     Ridi,
+    /// A null model: no motion at all (the trajectory stays at its start). The floor every
+    /// learned model must beat for a metric to say it learned something.
+    Still,
+    /// A null model: the training split's mean navigation-frame velocity, integrated.
+    MeanVelocity,
 }
 
 impl ModelKind {
@@ -160,6 +165,8 @@ impl ModelKind {
             ModelKind::Sins => "sins",
             ModelKind::Pdr => "pdr",
             ModelKind::Ridi => "ridi",
+            ModelKind::Still => "still",
+            ModelKind::MeanVelocity => "mean_velocity",
         }
     }
 
@@ -175,6 +182,8 @@ impl ModelKind {
             ModelKind::Sins => "SINS",
             ModelKind::Pdr => "PDR",
             ModelKind::Ridi => "RIDI",
+            ModelKind::Still => "Still",
+            ModelKind::MeanVelocity => "Mean velocity",
         }
     }
 
@@ -189,8 +198,26 @@ impl ModelKind {
             | ModelKind::RLstm
             | ModelKind::Ctin
             | ModelKind::CtinConv => true,
-            ModelKind::Sins | ModelKind::Pdr | ModelKind::Ridi => false,
+            ModelKind::Sins
+            | ModelKind::Pdr
+            | ModelKind::Ridi
+            | ModelKind::Still
+            | ModelKind::MeanVelocity => false,
         }
+    }
+
+    /// The null models, run beside every learned model (see `baselines::null`).
+    pub const NULL_MODELS: [ModelKind; 2] = [ModelKind::Still, ModelKind::MeanVelocity];
+
+    /// True for the models that learn from the training split (the networks and RIDI): the
+    /// ones the null models are run beside and must be beaten by.
+    pub fn is_learned(self) -> bool {
+        self.is_network() || self == ModelKind::Ridi
+    }
+
+    /// True for `still` and `mean_velocity`.
+    pub fn is_null(self) -> bool {
+        Self::NULL_MODELS.contains(&self)
     }
 
     /// True for the models with an uncertainty head (the ones the likelihood losses need).

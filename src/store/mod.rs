@@ -21,7 +21,8 @@ pub mod record;
 pub mod sealed;
 
 pub use record::{
-    RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S, TrajectoryFile,
+    NullModelResult, RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S,
+    TrajectoryFile,
 };
 
 use crate::plan::{Plan, RunId};

@@ -46,6 +46,14 @@ pub struct SequenceResult {
     pub inference_s: f64,
 }
 
+/// A null model's results on the test sequences of the learned run it was run beside.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NullModelResult {
+    /// `still` or `mean_velocity`.
+    pub model: crate::spec::ModelKind,
+    pub sequences: Vec<SequenceResult>,
+}
+
 /// The committed result of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
@@ -82,6 +90,11 @@ pub struct RunRecord {
     #[serde(default)]
     pub dataset: Option<DatasetSummary>,
     pub sequences: Vec<SequenceResult>,
+    /// The null models on the same test sequences, for a learned run (empty otherwise, and in
+    /// results written before they were run): committed with the run, so they are never
+    /// computed twice or lost apart from it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub null_models: Vec<NullModelResult>,
 }
 
 impl RunRecord {
@@ -128,6 +141,7 @@ impl RunRecord {
             data_fingerprint: run.data_fingerprint.clone(),
             dataset: None,
             sequences: Vec::new(),
+            null_models: Vec::new(),
         }
     }
 }

@@ -114,7 +114,11 @@ pub fn split_data(spec: &RunSpec, cache: &DatasetCache) -> Result<DatasetSplits,
 }
 
 pub fn prepare_data(spec: &RunSpec, cache: &DatasetCache) -> Result<PreparedData, String> {
-    let splits = split_data(spec, cache)?;
+    prepare_splits(spec, split_data(spec, cache)?)
+}
+
+/// The splits as the network reads them (checked to hold a window each, rotated, normalised).
+pub fn prepare_splits(spec: &RunSpec, splits: DatasetSplits) -> Result<PreparedData, String> {
     let summary = DatasetSummary::of_splits(spec, &splits);
     let DatasetSplits { train, val, test } = splits;
     let p = &spec.preprocess;
@@ -444,14 +448,22 @@ fn train_and_evaluate(
         let summary = DatasetSummary::of_splits(spec, &splits);
         let outcome = crate::baselines::run(spec, &splits)?;
         write_trajectories(run, context, outcome.trajectories)?;
+        let null_models = if spec.model.name.is_learned() {
+            crate::baselines::null::beside(spec, &splits)
+        } else {
+            Vec::new()
+        };
         return Ok(Outcome::ended(RunRecord {
             train_seconds: outcome.fit_seconds,
             sequences: outcome.sequences,
+            null_models,
             dataset: Some(summary),
             ..RunRecord::for_run(run, "local", RunStatus::Completed)
         }));
     }
-    let data = prepare_data(spec, cache)?;
+    let splits = split_data(spec, cache)?;
+    let null_models = crate::baselines::null::beside(spec, &splits);
+    let data = prepare_splits(spec, splits)?;
     let window = spec.preprocess.window;
     let plain = Device::flex();
     let device = plain.clone().autodiff();
@@ -696,6 +708,7 @@ fn train_and_evaluate(
         trainable_params: Some(params),
         train_seconds,
         sequences,
+        null_models,
         dataset: Some(data.summary.clone()),
         ..RunRecord::for_run(run, "local", status)
     }))

@@ -1,0 +1,663 @@
+//! Claims: the conclusions an ablation is run for ("attention helps CTIN"), each checked on the
+//! paired per-sequence results and given a verdict.
+//!
+//! A claim says that the methods one selector picks have a smaller error than those another
+//! picks, on one metric, in each dataset × test group where both are present. Claims come from
+//! the paper (built in below, applied wherever a sweep has the methods they name) and from the
+//! grid's `claims:` (`spec::claims`). Each (claim, dataset, group, pair of methods) is an
+//! instance with:
+//! - the effect: the claimed winner's improvement over the other, (other − winner) / other in
+//!   %, of the means over sequences of the means over seeds, with a 95 % interval from the
+//!   two-level bootstrap of `stats` (test sequences resampled in pairs, seeds within each
+//!   method);
+//! - Wilcoxon's signed-rank test on the per-sequence differences of the seed means, two-sided,
+//!   Holm-corrected over every instance of the report (the family);
+//! - the probability of improvement: the share of paired sequences the claimed winner wins
+//!   (a tie counts half);
+//! - the verdict: reproduced (interval above zero and the corrected test rejects at 5 %),
+//!   refuted (interval below zero), inconclusive otherwise, with a sample-size hint.
+
+use super::hypothesis::{holm, signed_rank};
+use super::improvement::improvement_pct;
+use super::stats::{self, Paired, SeedSequenceErrors};
+use super::{METRICS, paper};
+use crate::spec::{ClaimSpec, ModelKind, RunSpec, Selector};
+use crate::store::{RunRecord, RunStatus};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// The family-wise error rate of the corrected test.
+pub const ALPHA: f64 = 0.05;
+
+/// Where a claim comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Origin {
+    /// The paper's Table 2 (accuracy per dataset and test group).
+    Table2,
+    /// The paper's Fig. 3 (the attention ablation).
+    Fig3,
+    /// The paper's Fig. 4 (the loss ablation).
+    Fig4,
+    /// The paper's premise that a learned model has learned something: it beats standing still.
+    Floor,
+    /// The grid's own `claims:`.
+    Grid,
+}
+
+impl Origin {
+    pub fn name(self) -> &'static str {
+        match self {
+            Origin::Table2 => "paper, Table 2",
+            Origin::Fig3 => "paper, Fig. 3",
+            Origin::Fig4 => "paper, Fig. 4",
+            Origin::Floor => "null model",
+            Origin::Grid => "grid",
+        }
+    }
+}
+
+/// Which datasets a claim applies to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Scope {
+    Every,
+    /// One dataset, by its report name or the name of its manifest (the label's first word).
+    Only(String),
+    /// Every dataset that is not one of the paper's (where the paper's own direction applies).
+    NotThePapers,
+}
+
+impl Scope {
+    fn admits(&self, dataset: &str) -> bool {
+        match self {
+            Scope::Every => true,
+            Scope::Only(name) => {
+                dataset == name || dataset.split_whitespace().next() == Some(name.as_str())
+            }
+            Scope::NotThePapers => paper_dataset(dataset).is_none(),
+        }
+    }
+}
+
+/// One claim, before it meets the results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Claim {
+    pub origin: Origin,
+    pub better: Selector,
+    pub than: Vec<Selector>,
+    /// Index into [`METRICS`].
+    pub metric: usize,
+    pub group: Option<String>,
+    pub scope: Scope,
+}
+
+impl Claim {
+    /// A grid's claim.
+    pub fn from_spec(spec: &ClaimSpec) -> Claim {
+        Claim {
+            origin: Origin::Grid,
+            better: spec.better.clone(),
+            than: spec.than.clone(),
+            metric: metric_index(spec.metric.column()),
+            group: spec.group.map(|g| g.name().to_string()),
+            scope: spec.dataset.clone().map_or(Scope::Every, Scope::Only),
+        }
+    }
+}
+
+/// The position of a metric column in [`METRICS`].
+pub fn metric_index(column: &str) -> usize {
+    METRICS
+        .iter()
+        .position(|(c, _)| *c == column)
+        .unwrap_or_else(|| panic!("{column} is one of METRICS"))
+}
+
+fn model(kind: ModelKind) -> Selector {
+    Selector {
+        conditions: vec![("model.name".into(), kind.name().into())],
+    }
+}
+
+fn claim(origin: Origin, better: Selector, than: Vec<Selector>, metric: &str) -> Claim {
+    Claim {
+        origin,
+        better,
+        than,
+        metric: metric_index(metric),
+        group: None,
+        scope: Scope::Every,
+    }
+}
+
+/// The paper's name of a dataset label, where the dataset is one of the paper's.
+pub fn paper_dataset(dataset: &str) -> Option<&'static str> {
+    paper::table_1_row(dataset).map(|row| row.dataset)
+}
+
+/// The paper's claims, in the order the report lists them.
+///
+/// - Table 2: CTIN against each RoNIN variant on ATE, T-RTE and D-RTE. On the paper's own
+///   datasets the direction is the table's (CTIN's printed improvement: positive, CTIN better;
+///   negative, the variant better, as for R-ResNet's ATE on RoNIN seen and R-TCN's T-RTE on RIDI
+///   unseen, which the paper points out; zero, no claim); elsewhere CTIN better. Then each of the
+///   table's networks better than SINS and than PDR on ATE.
+/// - Fig. 3: CTIN better than CTIN-Conv and R-ResNet-Atts better than R-ResNet on ATE, velocity
+///   MSE and PDE; CTIN-Conv better than R-ResNet and R-ResNet-Atts on ATE.
+/// - Fig. 4: CTIN trained with IVL+CNL better than with MSE, IVL and CNL on ATE and D-RTE.
+/// - Everywhere: every learned model better than `still` on ATE.
+pub fn paper_claims() -> Vec<Claim> {
+    use ModelKind::*;
+    let mut claims = Vec::new();
+    let networks = [RLstm, RResnet, RTcn, Ctin];
+    for variant in [RLstm, RResnet, RTcn] {
+        for (m, metric) in ["ate", "t_rte", "d_rte"].into_iter().enumerate() {
+            claims.push(Claim {
+                scope: Scope::NotThePapers,
+                ..claim(Origin::Table2, model(Ctin), vec![model(variant)], metric)
+            });
+            for row in paper::TABLE_2.iter().filter(|r| r.metric == m) {
+                let pct = paper::table_2_improvement(row.dataset, row.group, m, variant.name())
+                    .expect("Table 2 has every RoNIN variant");
+                let (better, than) = match pct.partial_cmp(&0.0) {
+                    Some(std::cmp::Ordering::Greater) => (Ctin, variant),
+                    Some(std::cmp::Ordering::Less) => (variant, Ctin),
+                    _ => continue,
+                };
+                claims.push(Claim {
+                    group: Some(row.group.to_string()),
+                    scope: Scope::Only(row.dataset.to_string()),
+                    ..claim(Origin::Table2, model(better), vec![model(than)], metric)
+                });
+            }
+        }
+    }
+    for network in networks {
+        claims.push(claim(
+            Origin::Table2,
+            model(network),
+            vec![model(Sins), model(Pdr)],
+            "ate",
+        ));
+    }
+    for metric in ["ate", "velocity_mse", "pde"] {
+        claims.push(claim(
+            Origin::Fig3,
+            model(Ctin),
+            vec![model(CtinConv)],
+            metric,
+        ));
+        claims.push(claim(
+            Origin::Fig3,
+            model(RResnetAtts),
+            vec![model(RResnet)],
+            metric,
+        ));
+    }
+    claims.push(claim(
+        Origin::Fig3,
+        model(CtinConv),
+        vec![model(RResnet), model(RResnetAtts)],
+        "ate",
+    ));
+    let ctin_with = |loss: &str| Selector {
+        conditions: vec![
+            ("model.name".into(), "ctin".into()),
+            ("loss".into(), loss.into()),
+        ],
+    };
+    for metric in ["ate", "d_rte"] {
+        claims.push(claim(
+            Origin::Fig4,
+            ctin_with("ivl_cnl"),
+            vec![ctin_with("mse"), ctin_with("ivl"), ctin_with("cnl")],
+            metric,
+        ));
+    }
+    for learned in [RLstm, RResnet, RResnetAtts, RTcn, Ctin, CtinConv, Ridi] {
+        debug_assert!(learned.is_learned());
+        claims.push(claim(
+            Origin::Floor,
+            model(learned),
+            vec![model(Still)],
+            "ate",
+        ));
+    }
+    claims
+}
+
+/// What a claim needs to know of a method besides its errors.
+#[derive(Debug, Clone)]
+struct MethodFacts {
+    /// The resolved config its runs share, as JSON (selectors match on it).
+    config: serde_json::Value,
+    /// Its axis values besides the dataset's (like is paired with like on these).
+    axes: BTreeMap<String, String>,
+    model: ModelKind,
+    runs: BTreeSet<String>,
+}
+
+/// The facts of every method of the results table, by (dataset, method), taken from the
+/// records the way `results_table` takes its rows (a null model from the first record that
+/// carries it).
+fn method_facts(records: &[RunRecord]) -> BTreeMap<(String, String), MethodFacts> {
+    let mut facts: BTreeMap<(String, String), MethodFacts> = BTreeMap::new();
+    let evaluated = records
+        .iter()
+        .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut));
+    let config_of = |spec: &RunSpec| serde_json::to_value(spec).expect("a RunSpec serialises");
+    for record in evaluated.clone() {
+        let key = (super::dataset_label(record), super::method_label(record));
+        facts
+            .entry(key)
+            .or_insert_with(|| MethodFacts {
+                config: config_of(&record.spec),
+                axes: record
+                    .axes
+                    .iter()
+                    .filter(|(k, _)| !k.starts_with("dataset."))
+                    .map(|(k, v)| (k.clone(), v.clone()))
+                    .collect(),
+                model: record.spec.model.name,
+                runs: BTreeSet::new(),
+            })
+            .runs
+            .insert(record.run_id.0.clone());
+    }
+    for record in evaluated {
+        for beside in &record.null_models {
+            let null_model = beside.model;
+            let key = (
+                super::dataset_label(record),
+                super::null_method_label(record, null_model),
+            );
+            if facts.contains_key(&key) {
+                continue;
+            }
+            // A null model has the dataset's and evaluation's settings, none of training's.
+            let mut config = config_of(&record.spec);
+            config["model"] = serde_json::json!({ "name": null_model.name() });
+            config["loss"] = serde_json::Value::Null;
+            config["train"] = serde_json::Value::Null;
+            let mut axes: BTreeMap<String, String> = record
+                .axes
+                .iter()
+                .filter(|(k, _)| k.starts_with("eval."))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
+            axes.insert("model.name".into(), null_model.name().into());
+            facts.insert(
+                key,
+                MethodFacts {
+                    config,
+                    axes,
+                    model: null_model,
+                    runs: BTreeSet::from([record.run_id.0.clone()]),
+                },
+            );
+        }
+    }
+    facts
+}
+
+/// A claim's verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Verdict {
+    Reproduced,
+    Inconclusive,
+    Refuted,
+}
+
+impl Verdict {
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Reproduced => "reproduced",
+            Verdict::Inconclusive => "inconclusive",
+            Verdict::Refuted => "refuted",
+        }
+    }
+}
+
+/// One claim instance with its verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClaimResult {
+    pub origin: Origin,
+    /// The claim in words (`CTIN better than R-ResNet on ATE (m)`).
+    pub words: String,
+    pub dataset: String,
+    pub group: String,
+    pub metric: usize,
+    /// The methods it compared: the claimed winner, the other.
+    pub better: String,
+    pub than: String,
+    /// The paper's own figure of the same effect where it prints one (Table 2).
+    pub paper_pct: Option<f64>,
+    pub sequences: usize,
+    pub better_seeds: usize,
+    pub than_seeds: usize,
+    /// A learned method of the two has a single seed (its seed noise is unmeasured; a null
+    /// model's single seed is all it has).
+    pub single_seed_learned: bool,
+    /// (than − better) / than in %, and its 95 % interval (NaN where nothing resamples).
+    pub effect_pct: f64,
+    pub low_pct: f64,
+    pub high_pct: f64,
+    /// Two-sided signed-rank p-value, and after Holm's correction over the report's family.
+    pub p_value: f64,
+    pub p_holm: f64,
+    /// Share of paired sequences the claimed winner wins (ties half).
+    pub prob_improvement: f64,
+    pub verdict: Verdict,
+    /// For an inconclusive verdict: what would settle it.
+    pub hint: String,
+    /// The RunIds of both methods' runs.
+    pub runs: Vec<String>,
+}
+
+impl ClaimResult {
+    /// What identifies the instance across two results directories (for `compare`).
+    pub fn key(&self) -> String {
+        format!(
+            "{} | {} {} | {} vs {}",
+            self.words, self.dataset, self.group, self.better, self.than
+        )
+    }
+}
+
+/// A selector in words: a model's display name where it names only the model.
+fn selector_words(selector: &Selector) -> String {
+    match selector.conditions.as_slice() {
+        [(key, value)] if key == "model.name" => serde_yaml::from_str::<ModelKind>(value)
+            .map(|m| m.display_name().to_string())
+            .unwrap_or_else(|_| selector.to_string()),
+        _ => selector
+            .conditions
+            .iter()
+            .map(|(k, v)| {
+                if k == "model.name" {
+                    serde_yaml::from_str::<ModelKind>(v)
+                        .map(|m| m.display_name().to_string())
+                        .unwrap_or_else(|_| format!("{k}={v}"))
+                } else {
+                    format!("{k}={v}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" "),
+    }
+}
+
+/// The paper's printed figure of an instance, where it has one: Table 2's improvement of CTIN
+/// over a RoNIN variant, or the improvement its errors give for the other pairs it tabulates.
+fn paper_figure(
+    origin: Origin,
+    dataset: &str,
+    group: &str,
+    metric: usize,
+    better: ModelKind,
+    than: ModelKind,
+) -> Option<f64> {
+    if origin != Origin::Table2 || metric >= super::TRAJECTORY_ERRORS {
+        return None;
+    }
+    let dataset = paper_dataset(dataset)?;
+    let variant = |m: ModelKind| paper::RONIN_VARIANTS.contains(&m.name());
+    if better == ModelKind::Ctin && variant(than) {
+        return paper::table_2_improvement(dataset, group, metric, than.name());
+    }
+    let value = |m: ModelKind| paper::table_2_value(dataset, group, metric, m.name());
+    Some(improvement_pct(value(than)?, value(better)?))
+}
+
+/// The like-with-like pairs of a claim in one dataset × group: a method the winner's selector
+/// picks with one the other's picks that agrees with it on every other axis, where the sweep has
+/// such pairs; otherwise every pair (as the paper compares CTIN with its loss against RoNIN's
+/// models with theirs).
+fn pairs<'a>(
+    better: &[&'a String],
+    than: &[&'a String],
+    facts: &BTreeMap<&String, &MethodFacts>,
+    keys: &BTreeSet<&str>,
+) -> Vec<(&'a String, &'a String)> {
+    let settings = |method: &String| -> BTreeMap<&String, &String> {
+        facts[method]
+            .axes
+            .iter()
+            .filter(|(k, _)| !keys.contains(k.as_str()))
+            .collect()
+    };
+    let all: Vec<(&String, &String)> = better
+        .iter()
+        .flat_map(|b| than.iter().map(move |t| (*b, *t)))
+        .filter(|(b, t)| b != t)
+        .collect();
+    let alike: Vec<(&String, &String)> = all
+        .iter()
+        .copied()
+        .filter(|(b, t)| settings(b) == settings(t))
+        .collect();
+    if alike.is_empty() { all } else { alike }
+}
+
+/// Every instance of `claims` the results hold, with verdicts (Holm over all of them), in the
+/// order of the claims, then dataset, group and methods.
+pub fn judge(
+    claims: &[Claim],
+    records: &[RunRecord],
+    table: &polars::prelude::DataFrame,
+) -> polars::prelude::PolarsResult<Vec<ClaimResult>> {
+    let errors = stats::errors_by_method(table)?;
+    let facts = method_facts(records);
+    // (dataset, group) → its methods.
+    let mut cells: BTreeMap<(&String, &String), Vec<&String>> = BTreeMap::new();
+    for (dataset, group, method) in errors.keys() {
+        cells.entry((dataset, group)).or_default().push(method);
+    }
+    let mut results = Vec::new();
+    let mut seen: BTreeSet<String> = BTreeSet::new();
+    for claim in claims {
+        for than_selector in &claim.than {
+            // The settings the claim varies: keys both sides name with different values (`loss`
+            // in "loss=ivl_cnl than loss=mse": the same method but for its loss), or, where
+            // they share none, every key either names.
+            let mut keys: BTreeSet<&str> = claim
+                .better
+                .conditions
+                .iter()
+                .filter(|(k, v)| {
+                    than_selector
+                        .conditions
+                        .iter()
+                        .any(|(k2, v2)| k2 == k && v2 != v)
+                })
+                .map(|(k, _)| k.as_str())
+                .collect();
+            if keys.is_empty() {
+                keys = claim.better.keys().chain(than_selector.keys()).collect();
+            }
+            let words = format!(
+                "{} better than {} on {}",
+                selector_words(&claim.better),
+                selector_words(than_selector),
+                METRICS[claim.metric].1
+            );
+            for ((dataset, group), methods) in &cells {
+                if !claim.scope.admits(dataset) || claim.group.as_ref().is_some_and(|g| g != *group)
+                {
+                    continue;
+                }
+                let here: BTreeMap<&String, &MethodFacts> = methods
+                    .iter()
+                    .filter_map(|m| {
+                        facts
+                            .get(&((*dataset).clone(), (*m).clone()))
+                            .map(|f| (*m, f))
+                    })
+                    .collect();
+                let picked = |selector: &Selector| -> Vec<&String> {
+                    here.iter()
+                        .filter(|(_, f)| selector.matches(&f.config))
+                        .map(|(m, _)| *m)
+                        .collect()
+                };
+                let (better, than) = (picked(&claim.better), picked(than_selector));
+                for (b, t) in pairs(&better, &than, &here, &keys) {
+                    let key = |m: &String| ((*dataset).clone(), (*group).clone(), m.clone());
+                    let result = instance(
+                        claim,
+                        &words,
+                        dataset,
+                        group,
+                        (b, &errors[&key(b)], here[b]),
+                        (t, &errors[&key(t)], here[t]),
+                    );
+                    // A claim the paper and the grid both make is judged once.
+                    if seen.insert(result.key()) {
+                        results.push(result);
+                    }
+                }
+            }
+        }
+    }
+    let adjusted = holm(&results.iter().map(|r| r.p_value).collect::<Vec<_>>());
+    let family = results.len();
+    for (result, p_holm) in results.iter_mut().zip(adjusted) {
+        result.p_holm = p_holm;
+        (result.verdict, result.hint) = verdict(result, family);
+    }
+    Ok(results)
+}
+
+/// One instance's statistics (the verdict waits for the family's correction).
+fn instance(
+    claim: &Claim,
+    words: &str,
+    dataset: &str,
+    group: &str,
+    better: (&String, &SeedSequenceErrors, &MethodFacts),
+    than: (&String, &SeedSequenceErrors, &MethodFacts),
+) -> ClaimResult {
+    let m = claim.metric;
+    // The other method is the reference: the effect is its error the winner removes.
+    let paired = Paired::of(than.1, better.1, m);
+    let seed_means = paired.seed_means();
+    let differences: Vec<f64> = seed_means.iter().map(|(t, b)| t - b).collect();
+    let test = signed_rank(&differences);
+    let wins: f64 = differences
+        .iter()
+        .map(|d| match d.partial_cmp(&0.0) {
+            Some(std::cmp::Ordering::Greater) => 1.0,
+            Some(std::cmp::Ordering::Equal) => 0.5,
+            _ => 0.0,
+        })
+        .sum();
+    let relative = |than_mean: f64, better_mean: f64| improvement_pct(than_mean, better_mean);
+    let (effect_pct, low_pct, high_pct) = if paired.resamplable() {
+        let label = format!("claim|{dataset}|{group}|{}|{}|{m}", better.0, than.0);
+        let ((t, b), draws) = paired.bootstrap(&mut stats::labelled_rng(&label));
+        let mut effects: Vec<f64> = draws.iter().map(|(t, b)| relative(*t, *b)).collect();
+        let (low, high) = stats::interval_95(&mut effects);
+        (relative(t, b), low, high)
+    } else if let [(t, b)] = seed_means.as_slice() {
+        (relative(*t, *b), f64::NAN, f64::NAN)
+    } else {
+        (f64::NAN, f64::NAN, f64::NAN)
+    };
+    let mut runs: Vec<String> = better.2.runs.iter().chain(&than.2.runs).cloned().collect();
+    runs.sort();
+    runs.dedup();
+    ClaimResult {
+        origin: claim.origin,
+        words: words.to_string(),
+        dataset: dataset.to_string(),
+        group: group.to_string(),
+        metric: m,
+        better: better.0.clone(),
+        than: than.0.clone(),
+        paper_pct: paper_figure(
+            claim.origin,
+            dataset,
+            group,
+            m,
+            better.2.model,
+            than.2.model,
+        ),
+        sequences: paired.sequences.len(),
+        better_seeds: better.1.len(),
+        than_seeds: than.1.len(),
+        single_seed_learned: [(&better, better.1.len()), (&than, than.1.len())]
+            .iter()
+            .any(|(side, seeds)| side.2.model.is_learned() && *seeds < 2),
+        effect_pct,
+        low_pct,
+        high_pct,
+        p_value: test.p_value,
+        p_holm: f64::NAN,
+        prob_improvement: if differences.is_empty() {
+            f64::NAN
+        } else {
+            wins / differences.len() as f64
+        },
+        verdict: Verdict::Inconclusive,
+        hint: String::new(),
+        runs,
+    }
+}
+
+/// The verdict of an instance whose corrected p-value is known (`family`: how many instances
+/// the correction is over), and for an inconclusive one what would settle it. The interval's
+/// half-width shrinks as 1/√n, so at the observed effect e and half-width h over n sequences
+/// about n·(h/e)² sequences would bring its edge to zero; and the signed-rank test cannot reach
+/// p < α/m with fewer than the n where 2/2ⁿ < α/m, whatever the effect.
+fn verdict(r: &ClaimResult, family: usize) -> (Verdict, String) {
+    if r.low_pct > 0.0 && r.p_holm < ALPHA {
+        return (Verdict::Reproduced, String::new());
+    }
+    if r.high_pct < 0.0 {
+        return (Verdict::Refuted, String::new());
+    }
+    let seeds = if r.single_seed_learned {
+        "; ≥ 2 seeds per learned method would also measure the seed noise"
+    } else {
+        ""
+    };
+    let hint = if !r.low_pct.is_finite() {
+        format!(
+            "{} test sequence(s) and one seed on a side: nothing to resample; more test sequences would settle it{seeds}",
+            r.sequences
+        )
+    } else if !r.effect_pct.is_finite() || r.effect_pct == 0.0 {
+        "no effect observed: more runs would not make one appear".to_string()
+    } else if r.low_pct > 0.0 {
+        let mut n = 1;
+        while 2.0 * 0.5f64.powi(n as i32) * family as f64 >= ALPHA {
+            n += 1;
+        }
+        if r.sequences < n {
+            format!(
+                "the interval excludes zero, but the signed-rank test cannot reject over {family} claims with fewer than {n} paired test sequences (here {})",
+                r.sequences
+            )
+        } else {
+            format!(
+                "the interval excludes zero, the corrected test does not (p = {:.3}): more test sequences than {} would settle it",
+                r.p_holm, r.sequences
+            )
+        }
+    } else {
+        let half = (r.high_pct - r.low_pct) / 2.0;
+        let needed = (r.sequences as f64 * (half / r.effect_pct).powi(2)).ceil() as usize;
+        format!(
+            "at the observed effect ({:+.1} %), about {} paired test sequences (here {}) would bring the interval past zero{seeds}",
+            r.effect_pct,
+            needed.max(r.sequences + 1),
+            r.sequences
+        )
+    };
+    (Verdict::Inconclusive, hint)
+}
+
+/// The paper's claims and the grid's own, as one list.
+pub fn all_claims(grid_claims: &[ClaimSpec]) -> Vec<Claim> {
+    let mut claims = paper_claims();
+    claims.extend(grid_claims.iter().map(Claim::from_spec));
+    claims
+}

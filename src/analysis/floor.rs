@@ -1,0 +1,99 @@
+//! The floor every learned model must clear: the null model `still` (no motion). Where a
+//! learned model's interval against it does not lie below zero on a metric, that metric cannot
+//! tell it from a model that learned nothing; where even the best method does not clear it, the
+//! metric does not discriminate on that dataset at all (in a 3 × 3 m room ATE is small for
+//! anything that stays near the start), and the report says which metrics do.
+
+use super::stats::{self, SeedSequenceErrors};
+use super::{METRICS, SummaryRow};
+use crate::spec::ModelKind;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// One dataset × test group that has `still` beside learned models.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FloorCheck {
+    pub dataset: String,
+    pub group: String,
+    /// The `still` method it compares against.
+    pub still: String,
+    /// (learned method, metric index) whose interval against `still` does not lie below zero.
+    pub not_below: BTreeSet<(String, usize)>,
+    /// Metrics where the best learned method (by mean) does not clear `still`: the warning.
+    pub undiscriminating: Vec<usize>,
+    /// Metrics where it does.
+    pub discriminating: Vec<usize>,
+    /// Nothing could be resampled (one test sequence, and one seed on a side): no metric can
+    /// tell a learned model from `still` here, and nothing is marked.
+    pub untestable: bool,
+    /// Paired test sequences.
+    pub sequences: usize,
+}
+
+/// Checks every dataset × group of `summary` that has a `still` method and learned ones.
+pub fn floor_checks(
+    summary: &[SummaryRow],
+    errors: &BTreeMap<(String, String, String), SeedSequenceErrors>,
+) -> Vec<FloorCheck> {
+    let mut cells: BTreeMap<(&str, &str), Vec<&SummaryRow>> = BTreeMap::new();
+    for row in summary {
+        cells
+            .entry((row.dataset.as_str(), row.group.as_str()))
+            .or_default()
+            .push(row);
+    }
+    let model_of = |row: &SummaryRow| serde_yaml::from_str::<ModelKind>(&row.model).ok();
+    let mut checks = Vec::new();
+    for ((dataset, group), rows) in cells {
+        let Some(still) = rows.iter().find(|r| model_of(r) == Some(ModelKind::Still)) else {
+            continue;
+        };
+        let learned: Vec<&&SummaryRow> = rows
+            .iter()
+            .filter(|r| model_of(r).is_some_and(ModelKind::is_learned))
+            .collect();
+        if learned.is_empty() {
+            continue;
+        }
+        let key = |method: &str| (dataset.to_string(), group.to_string(), method.to_string());
+        let reference = &errors[&key(&still.method)];
+        // None where nothing can be resampled.
+        let clears = |method: &str, m: usize| {
+            let label = format!("floor|{dataset}|{group}|{method}");
+            stats::difference(reference, &errors[&key(method)], m, &label).map(|d| d.high < 0.0)
+        };
+        let mut check = FloorCheck {
+            dataset: dataset.to_string(),
+            group: group.to_string(),
+            still: still.method.clone(),
+            not_below: BTreeSet::new(),
+            undiscriminating: Vec::new(),
+            discriminating: Vec::new(),
+            untestable: learned.iter().all(|r| clears(&r.method, 0).is_none()),
+            sequences: stats::Paired::of(reference, &errors[&key(&learned[0].method)], 0)
+                .sequences
+                .len(),
+        };
+        if check.untestable {
+            checks.push(check);
+            continue;
+        }
+        for m in 0..METRICS.len() {
+            for row in &learned {
+                if clears(&row.method, m) == Some(false) {
+                    check.not_below.insert((row.method.clone(), m));
+                }
+            }
+            let best = learned
+                .iter()
+                .min_by(|a, b| a.metrics[m].0.total_cmp(&b.metrics[m].0))
+                .expect("learned is not empty");
+            if clears(&best.method, m) != Some(true) {
+                check.undiscriminating.push(m);
+            } else {
+                check.discriminating.push(m);
+            }
+        }
+        checks.push(check);
+    }
+    checks
+}

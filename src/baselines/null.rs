@@ -1,0 +1,89 @@
+//! The null models: what a method that learned nothing scores. `still` predicts no motion (the
+//! trajectory stays at its start); `mean_velocity` predicts the training split's mean
+//! navigation-frame velocity at every instant. They are run beside every learned model, on the
+//! same test sequences, so a report can say where a metric cannot tell a model that learned the
+//! walk from one that did not (in a small room, ATE of standing still is small).
+
+use super::{result, velocity_of};
+use crate::data::{DatasetSplits, Sequence};
+use crate::spec::{ModelKind, RunSpec};
+use crate::store::{NullModelResult, SequenceResult, SequenceTrajectory};
+use std::time::Instant;
+
+/// The mean horizontal ground-truth velocity over every sample of the training split (zero if
+/// it has none).
+pub fn mean_velocity(train: &[Sequence]) -> [f64; 2] {
+    let (mut sum, mut count) = ([0.0, 0.0], 0usize);
+    for sequence in train {
+        for v in sequence.velocity_xy() {
+            sum[0] += v[0];
+            sum[1] += v[1];
+            count += 1;
+        }
+    }
+    if count == 0 {
+        return [0.0, 0.0];
+    }
+    [sum[0] / count as f64, sum[1] / count as f64]
+}
+
+/// The trajectory of a null model on `sequence`: the start position, moved by `velocity`
+/// (zero for `still`) from the first sample on.
+pub fn track(sequence: &Sequence, velocity: [f64; 2]) -> Vec<[f64; 2]> {
+    let start = [sequence.position[0].x, sequence.position[0].y];
+    let t0 = sequence.times[0];
+    sequence
+        .times
+        .iter()
+        .map(|t| {
+            let dt = t - t0;
+            [start[0] + velocity[0] * dt, start[1] + velocity[1] * dt]
+        })
+        .collect()
+}
+
+/// The constant velocity `model` (a null model) predicts after seeing `splits`.
+pub fn velocity_of_model(model: ModelKind, splits: &DatasetSplits) -> [f64; 2] {
+    match model {
+        ModelKind::MeanVelocity => mean_velocity(&splits.train),
+        _ => [0.0, 0.0],
+    }
+}
+
+/// One null model on every test sequence: its results and trajectories.
+pub fn evaluate(
+    spec: &RunSpec,
+    model: ModelKind,
+    splits: &DatasetSplits,
+) -> (Vec<SequenceResult>, Vec<SequenceTrajectory>) {
+    let metrics = spec.eval.metrics();
+    let velocity = velocity_of_model(model, splits);
+    splits
+        .test
+        .iter()
+        .map(|(group, sequence)| {
+            let begun = Instant::now();
+            let positions = track(sequence, velocity);
+            // The metric's velocity is the positions' own forward difference, as for every
+            // baseline: the constant itself here.
+            debug_assert_eq!(
+                velocity_of(&sequence.times, &positions).len(),
+                sequence.len()
+            );
+            let inference_s = begun.elapsed().as_secs_f64();
+            result(&metrics, *group, sequence, &positions, inference_s)
+        })
+        .unzip()
+}
+
+/// Both null models on the run's test sequences, for the record of a learned run (they cost
+/// milliseconds, and need nothing but the splits the run already holds).
+pub fn beside(spec: &RunSpec, splits: &DatasetSplits) -> Vec<NullModelResult> {
+    ModelKind::NULL_MODELS
+        .iter()
+        .map(|&model| NullModelResult {
+            model,
+            sequences: evaluate(spec, model, splits).0,
+        })
+        .collect()
+}

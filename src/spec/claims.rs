@@ -1,0 +1,239 @@
+//! A grid's own claims (`claims:`): conclusions the sweep is run to check, each given a verdict in
+//! the report (see `analysis::claims`). The grid language only says what is claimed:
+//!
+//! ```text
+//! claims:
+//!   - { better: "model.name=ctin", than: "model.name=ctin_conv", metric: ate, group: unseen }
+//!   - { better: "model.name=ctin loss=ivl_cnl", than: ["loss=mse", "loss=ivl"], metric: d_rte }
+//! ```
+//!
+//! `better` and `than` select methods by settings: space-separated `key=value` conditions on the
+//! resolved run config (the keys of the grid language), all of which must hold. `than` may be a
+//! list: the claim is then checked against each. `group` (`seen` | `unseen`) and `dataset` (a
+//! dataset's name in the report) narrow where it applies; without them it applies to every test
+//! group of every dataset that has both sides.
+
+use super::locate::{KeyPath, Segment};
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// A metric a claim is judged on; the names are the report's metric columns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClaimMetric {
+    Ate,
+    TRte,
+    DRte,
+    Pde,
+    VelocityMse,
+}
+
+impl ClaimMetric {
+    /// The results table's column of this metric.
+    pub fn column(self) -> &'static str {
+        match self {
+            ClaimMetric::Ate => "ate",
+            ClaimMetric::TRte => "t_rte",
+            ClaimMetric::DRte => "d_rte",
+            ClaimMetric::Pde => "pde",
+            ClaimMetric::VelocityMse => "velocity_mse",
+        }
+    }
+}
+
+/// A test group a claim is narrowed to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClaimGroup {
+    Seen,
+    Unseen,
+}
+
+impl ClaimGroup {
+    pub fn name(self) -> &'static str {
+        match self {
+            ClaimGroup::Seen => "seen",
+            ClaimGroup::Unseen => "unseen",
+        }
+    }
+}
+
+/// A set of methods: the runs whose resolved config has every `key=value` of it.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Selector {
+    /// (dotted key path, value as written), in the order written.
+    pub conditions: Vec<(String, String)>,
+}
+
+impl Selector {
+    /// Parses `key=value key=value`.
+    pub fn parse(text: &str) -> Result<Selector, String> {
+        let mut conditions = Vec::new();
+        for token in text.split_whitespace() {
+            let Some((key, value)) = token.split_once('=') else {
+                return Err(super::yaml_limits::shorten_quoted(&format!(
+                    "expected `key=value` conditions separated by spaces, got {token:?}"
+                )));
+            };
+            if key.is_empty() || value.is_empty() {
+                return Err(super::yaml_limits::shorten_quoted(&format!(
+                    "expected a key and a value on both sides of `=`, got {token:?}"
+                )));
+            }
+            if conditions.iter().any(|(k, _): &(String, String)| k == key) {
+                return Err(format!("`{key}` is given twice"));
+            }
+            conditions.push((key.to_string(), value.to_string()));
+        }
+        if conditions.is_empty() {
+            return Err("expected at least one `key=value` condition".into());
+        }
+        Ok(Selector { conditions })
+    }
+
+    /// The keys it conditions on.
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.conditions.iter().map(|(k, _)| k.as_str())
+    }
+
+    /// Whether a run's resolved config (as JSON) has every condition. Values are compared as
+    /// YAML reads them, so `lr=5e-4` matches `0.0005`.
+    pub fn matches(&self, config: &serde_json::Value) -> bool {
+        self.conditions.iter().all(|(key, value)| {
+            let Some(found) = key.split('.').try_fold(config, |v, k| v.get(k)) else {
+                return false;
+            };
+            written_value(value) == *found
+        })
+    }
+}
+
+/// A condition's value as YAML reads it, as JSON (numbers, booleans and null typed).
+fn written_value(text: &str) -> serde_json::Value {
+    serde_yaml::from_str::<serde_yaml::Value>(text)
+        .ok()
+        .and_then(|v| serde_json::to_value(v).ok())
+        .unwrap_or_else(|| serde_json::Value::String(text.to_string()))
+}
+
+impl TryFrom<String> for Selector {
+    type Error = String;
+    fn try_from(text: String) -> Result<Self, String> {
+        Selector::parse(&text)
+    }
+}
+
+impl From<Selector> for String {
+    fn from(selector: Selector) -> String {
+        selector.to_string()
+    }
+}
+
+impl std::fmt::Display for Selector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts: Vec<String> = self
+            .conditions
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        f.write_str(&parts.join(" "))
+    }
+}
+
+/// One claim as a grid writes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClaimSpec {
+    pub better: Selector,
+    #[serde(deserialize_with = "one_or_many")]
+    pub than: Vec<Selector>,
+    pub metric: ClaimMetric,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub group: Option<ClaimGroup>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset: Option<String>,
+}
+
+/// `than:` as one selector or a list of them.
+fn one_or_many<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Vec<Selector>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+    let texts = match OneOrMany::deserialize(deserializer).map_err(|_| {
+        serde::de::Error::custom("expected a selector (`key=value ...`) or a list of them")
+    })? {
+        OneOrMany::One(text) => vec![text],
+        OneOrMany::Many(texts) => texts,
+    };
+    if texts.is_empty() {
+        return Err(serde::de::Error::custom("expected at least one selector"));
+    }
+    texts
+        .into_iter()
+        .map(|t| Selector::parse(&t).map_err(serde::de::Error::custom))
+        .collect()
+}
+
+/// Checks every condition of `claim` against the config language: its key must be one the
+/// embedded defaults define (a leaf, not a section), and, where a resolved run config `sample`
+/// is at hand, its value one that key accepts (the sample with that value must still be a
+/// valid config). Returns the key path (under the claim) and the message of the first problem.
+pub fn check(claim: &ClaimSpec, sample: Option<&super::RunSpec>) -> Result<(), (KeyPath, String)> {
+    let defaults = super::grid::defaults_value();
+    let sample = sample.map(|s| serde_json::to_value(s).expect("a RunSpec serialises"));
+    let selectors = std::iter::once((KeyPath::keys(["better"]), &claim.better)).chain(
+        claim
+            .than
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (KeyPath::keys(["than"]).child(Segment::Index(i)), s)),
+    );
+    for (path, selector) in selectors {
+        for (key, value) in &selector.conditions {
+            let mut node = &defaults;
+            for part in key.split('.') {
+                match node.get(part) {
+                    Some(next) => node = next,
+                    None => {
+                        return Err((
+                            path,
+                            format!(
+                                "`{key}` is not a key of the run config (see experiments/README.md)"
+                            ),
+                        ));
+                    }
+                }
+            }
+            if node.is_mapping() {
+                return Err((path, format!("`{key}` is a section; name one of its keys")));
+            }
+            if let Some(sample) = &sample
+                && let Err(message) = accepts(sample, key, value)
+            {
+                return Err((path, format!("`{key}={value}`: {message}")));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whether `key` accepts `value`: `sample` with that one value replaced must still deserialise
+/// as a run config.
+fn accepts(sample: &serde_json::Value, key: &str, value: &str) -> Result<(), String> {
+    let mut changed = sample.clone();
+    let mut node = &mut changed;
+    for part in key.split('.') {
+        match node.get_mut(part) {
+            Some(next) => node = next,
+            // A key the defaults have and this config does not (an optional one left out).
+            None => return Ok(()),
+        }
+    }
+    *node = written_value(value);
+    serde_json::from_value::<super::RunSpec>(changed)
+        .map(|_| ())
+        .map_err(|e| super::yaml_limits::error_text(&e.to_string()))
+}
