@@ -64,7 +64,7 @@ pub enum AppError {
     /// Slurm could not be reached or refused the job.
     #[error("Slurm: {0}")]
     Slurm(String),
-    #[error("{regressions} regression(s) beyond {threshold_pct} % (see {})", page.display())]
+    #[error("{regressions} regression(s) beyond {threshold_pct} % or in a claim's verdict (see {})", page.display())]
     Regression {
         regressions: usize,
         threshold_pct: f64,

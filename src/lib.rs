@@ -13,6 +13,7 @@ pub mod baselines;
 pub mod cli;
 pub mod data;
 pub mod eval;
+pub mod fsio;
 pub mod model;
 pub mod plan;
 pub mod report;

@@ -211,7 +211,9 @@ fn pair_records(plan: &Plan, ctin: impl Fn(usize, f64) -> f64) -> Vec<RunRecord>
 
 fn judged(plan: &Plan, records: &[RunRecord]) -> Vec<ClaimResult> {
     let table = results_table(records, &plan.axis_keys).unwrap();
-    claims::judge(&claims::all_claims(&plan.claims), records, &table).unwrap()
+    claims::judge(&claims::all_claims(&plan.claims), records, &table)
+        .unwrap()
+        .results
 }
 
 fn find<'a>(results: &'a [ClaimResult], words: &str) -> &'a ClaimResult {
@@ -258,7 +260,8 @@ fn planted_effects_are_reproduced_refuted_or_inconclusive_with_a_sample_size_hin
     assert_eq!(c.verdict, Verdict::Inconclusive, "{c:#?}");
     assert!(c.low_pct < 0.0 && c.high_pct > 0.0, "{c:#?}");
     assert!(
-        c.hint.contains("paired test sequences") && c.hint.contains("past zero"),
+        c.hint.contains("paired test sequences")
+            && (c.hint.contains("would reproduce it") || c.hint.contains("would refute it")),
         "{}",
         c.hint
     );

@@ -61,6 +61,8 @@ pub enum Scope {
     Every,
     /// One dataset, by its report name or the name of its manifest (the label's first word).
     Only(String),
+    /// One of the paper's datasets, recognised as [`paper_dataset`] recognises it.
+    Papers(&'static str),
     /// Every dataset that is not one of the paper's (where the paper's own direction applies).
     NotThePapers,
 }
@@ -72,6 +74,7 @@ impl Scope {
             Scope::Only(name) => {
                 dataset == name || dataset.split_whitespace().next() == Some(name.as_str())
             }
+            Scope::Papers(name) => paper_dataset(dataset) == Some(name),
             Scope::NotThePapers => paper_dataset(dataset).is_none(),
         }
     }
@@ -164,7 +167,7 @@ pub fn paper_claims() -> Vec<Claim> {
                 };
                 claims.push(Claim {
                     group: Some(row.group.to_string()),
-                    scope: Scope::Only(row.dataset.to_string()),
+                    scope: Scope::Papers(row.dataset),
                     ..claim(Origin::Table2, model(better), vec![model(than)], metric)
                 });
             }
@@ -345,6 +348,9 @@ pub struct ClaimResult {
     pub p_holm: f64,
     /// Share of paired sequences the claimed winner wins (ties half).
     pub prob_improvement: f64,
+    /// The signed-rank statistic leans the claimed way (W⁺ above its null mean): a two-sided
+    /// p-value alone could reject for the other direction.
+    pub test_favours_claim: bool,
     pub verdict: Verdict,
     /// For an inconclusive verdict: what would settle it.
     pub hint: String,
@@ -417,24 +423,31 @@ fn pairs<'a>(
     facts: &BTreeMap<&String, &MethodFacts>,
     keys: &BTreeSet<&str>,
 ) -> Vec<(&'a String, &'a String)> {
-    let settings = |method: &String| -> BTreeMap<&String, &String> {
-        facts[method]
-            .axes
-            .iter()
+    // Alike: equal on every setting both have that the claim does not vary (a null model has
+    // only the dataset's and evaluation's settings, so it is compared on those).
+    let alike = |b: &String, t: &String| {
+        let (b, t) = (&facts[b].axes, &facts[t].axes);
+        b.iter()
             .filter(|(k, _)| !keys.contains(k.as_str()))
-            .collect()
+            .all(|(k, v)| t.get(k).is_none_or(|w| w == v))
     };
     let all: Vec<(&String, &String)> = better
         .iter()
         .flat_map(|b| than.iter().map(move |t| (*b, *t)))
         .filter(|(b, t)| b != t)
         .collect();
-    let alike: Vec<(&String, &String)> = all
-        .iter()
-        .copied()
-        .filter(|(b, t)| settings(b) == settings(t))
-        .collect();
+    let alike: Vec<(&String, &String)> = all.iter().copied().filter(|(b, t)| alike(b, t)).collect();
     if alike.is_empty() { all } else { alike }
+}
+
+/// The claims judged on one results directory.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Judged {
+    /// Every instance, with its verdict.
+    pub results: Vec<ClaimResult>,
+    /// The grid's claims that no pair of methods of the results satisfies, in words: a
+    /// selector that picks nothing is reported, not silently dropped.
+    pub unmatched: Vec<String>,
 }
 
 /// Every instance of `claims` the results hold, with verdicts (Holm over all of them), in the
@@ -443,7 +456,19 @@ pub fn judge(
     claims: &[Claim],
     records: &[RunRecord],
     table: &polars::prelude::DataFrame,
-) -> polars::prelude::PolarsResult<Vec<ClaimResult>> {
+) -> polars::prelude::PolarsResult<Judged> {
+    let mut judged = instances(claims, records, table)?;
+    let family = judged.results.len();
+    correct(&mut judged.results, family);
+    Ok(judged)
+}
+
+/// The instances of `claims` with their statistics, before the family's correction.
+pub fn instances(
+    claims: &[Claim],
+    records: &[RunRecord],
+    table: &polars::prelude::DataFrame,
+) -> polars::prelude::PolarsResult<Judged> {
     let errors = stats::errors_by_method(table)?;
     let facts = method_facts(records);
     // (dataset, group) → its methods.
@@ -451,7 +476,7 @@ pub fn judge(
     for (dataset, group, method) in errors.keys() {
         cells.entry((dataset, group)).or_default().push(method);
     }
-    let mut results = Vec::new();
+    let mut judged = Judged::default();
     let mut seen: BTreeSet<String> = BTreeSet::new();
     for claim in claims {
         for than_selector in &claim.than {
@@ -479,6 +504,7 @@ pub fn judge(
                 selector_words(than_selector),
                 METRICS[claim.metric].1
             );
+            let mut matched = false;
             for ((dataset, group), methods) in &cells {
                 if !claim.scope.admits(dataset) || claim.group.as_ref().is_some_and(|g| g != *group)
                 {
@@ -500,30 +526,77 @@ pub fn judge(
                 };
                 let (better, than) = (picked(&claim.better), picked(than_selector));
                 for (b, t) in pairs(&better, &than, &here, &keys) {
+                    matched = true;
+                    // A claim the paper and the grid both make is judged once.
+                    if !seen.insert(instance_key(&words, dataset, group, b, t)) {
+                        continue;
+                    }
                     let key = |m: &String| ((*dataset).clone(), (*group).clone(), m.clone());
-                    let result = instance(
+                    judged.results.push(instance(
                         claim,
                         &words,
                         dataset,
                         group,
                         (b, &errors[&key(b)], here[b]),
                         (t, &errors[&key(t)], here[t]),
-                    );
-                    // A claim the paper and the grid both make is judged once.
-                    if seen.insert(result.key()) {
-                        results.push(result);
-                    }
+                    ));
                 }
+            }
+            if claim.origin == Origin::Grid && !matched {
+                judged.unmatched.push(format!(
+                    "{words}{}{}: no dataset × group of these results has a method of each side",
+                    claim
+                        .group
+                        .as_ref()
+                        .map_or(String::new(), |g| format!(", {g}")),
+                    match &claim.scope {
+                        Scope::Only(name) => format!(", on {name}"),
+                        _ => String::new(),
+                    }
+                ));
             }
         }
     }
-    let adjusted = holm(&results.iter().map(|r| r.p_value).collect::<Vec<_>>());
-    let family = results.len();
+    Ok(judged)
+}
+
+/// Holm's correction over a family of `family` tests (at least the instances given: `compare`
+/// corrects both directories over the union of their instances, so an unchanged claim keeps
+/// its verdict when the other side has more), then each instance's verdict.
+pub fn correct(results: &mut [ClaimResult], family: usize) {
+    let family = family.max(results.len());
+    let mut p_values: Vec<f64> = results.iter().map(|r| r.p_value).collect();
+    // Tests the other side has and this one lacks count as untested (p = 1).
+    p_values.resize(family, 1.0);
+    let adjusted = holm(&p_values);
     for (result, p_holm) in results.iter_mut().zip(adjusted) {
         result.p_holm = p_holm;
         (result.verdict, result.hint) = verdict(result, family);
     }
-    Ok(results)
+}
+
+/// What identifies an instance (see [`ClaimResult::key`]).
+fn instance_key(words: &str, dataset: &str, group: &str, better: &str, than: &str) -> String {
+    format!("{words} | {dataset} {group} | {better} vs {than}")
+}
+
+/// The label that seeds an instance's bootstrap; the floor marks of `floor` use the same one,
+/// so a † and a claim against `still` rest on the same draws and cannot disagree.
+pub fn bootstrap_label(dataset: &str, group: &str, better: &str, than: &str, m: usize) -> String {
+    format!("claim|{dataset}|{group}|{better}|{than}|{m}")
+}
+
+/// The improvement of `paired.other` over `paired.reference` ((reference − other) / reference,
+/// in %) and its 95 % bootstrap interval, drawn with the generator of `label`; `None` where
+/// nothing can be resampled.
+pub fn effect_interval(paired: &Paired, label: &str) -> Option<(f64, f64, f64)> {
+    if !paired.resamplable() {
+        return None;
+    }
+    let ((reference, other), draws) = paired.bootstrap(&mut stats::labelled_rng(label));
+    let mut effects: Vec<f64> = draws.iter().map(|(r, o)| improvement_pct(*r, *o)).collect();
+    let (low, high) = stats::interval_95(&mut effects);
+    Some((improvement_pct(reference, other), low, high))
 }
 
 /// One instance's statistics (the verdict waits for the family's correction).
@@ -541,7 +614,12 @@ fn instance(
     let seed_means = paired.seed_means();
     let differences: Vec<f64> = seed_means.iter().map(|(t, b)| t - b).collect();
     let test = signed_rank(&differences);
-    let wins: f64 = differences
+    let finite: Vec<f64> = differences
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite())
+        .collect();
+    let wins: f64 = finite
         .iter()
         .map(|d| match d.partial_cmp(&0.0) {
             Some(std::cmp::Ordering::Greater) => 1.0,
@@ -549,17 +627,13 @@ fn instance(
             _ => 0.0,
         })
         .sum();
-    let relative = |than_mean: f64, better_mean: f64| improvement_pct(than_mean, better_mean);
-    let (effect_pct, low_pct, high_pct) = if paired.resamplable() {
-        let label = format!("claim|{dataset}|{group}|{}|{}|{m}", better.0, than.0);
-        let ((t, b), draws) = paired.bootstrap(&mut stats::labelled_rng(&label));
-        let mut effects: Vec<f64> = draws.iter().map(|(t, b)| relative(*t, *b)).collect();
-        let (low, high) = stats::interval_95(&mut effects);
-        (relative(t, b), low, high)
-    } else if let [(t, b)] = seed_means.as_slice() {
-        (relative(*t, *b), f64::NAN, f64::NAN)
-    } else {
-        (f64::NAN, f64::NAN, f64::NAN)
+    let label = bootstrap_label(dataset, group, better.0, than.0, m);
+    let (effect_pct, low_pct, high_pct) = match effect_interval(&paired, &label) {
+        Some(effect) => effect,
+        None => match seed_means.as_slice() {
+            [(t, b)] => (improvement_pct(*t, *b), f64::NAN, f64::NAN),
+            _ => (f64::NAN, f64::NAN, f64::NAN),
+        },
     };
     let mut runs: Vec<String> = better.2.runs.iter().chain(&than.2.runs).cloned().collect();
     runs.sort();
@@ -591,11 +665,12 @@ fn instance(
         high_pct,
         p_value: test.p_value,
         p_holm: f64::NAN,
-        prob_improvement: if differences.is_empty() {
+        prob_improvement: if finite.is_empty() {
             f64::NAN
         } else {
-            wins / differences.len() as f64
+            wins / finite.len() as f64
         },
+        test_favours_claim: test.w_plus > (test.n * (test.n + 1)) as f64 / 4.0,
         verdict: Verdict::Inconclusive,
         hint: String::new(),
         runs,
@@ -608,48 +683,66 @@ fn instance(
 /// about n·(h/e)² sequences would bring its edge to zero; and the signed-rank test cannot reach
 /// p < α/m with fewer than the n where 2/2ⁿ < α/m, whatever the effect.
 fn verdict(r: &ClaimResult, family: usize) -> (Verdict, String) {
-    if r.low_pct > 0.0 && r.p_holm < ALPHA {
+    if r.low_pct > 0.0 && r.p_holm < ALPHA && r.test_favours_claim {
         return (Verdict::Reproduced, String::new());
     }
+    // The issue's rule, and the paper's practice: the interval alone refutes (uncorrected; the
+    // report's note says so).
     if r.high_pct < 0.0 {
         return (Verdict::Refuted, String::new());
+    }
+    // The fewest paired sequences with which the corrected two-sided test can reject at all.
+    let mut test_needs = 1;
+    while 2.0 * 0.5f64.powi(test_needs as i32) * family as f64 >= ALPHA {
+        test_needs += 1;
     }
     let seeds = if r.single_seed_learned {
         "; ≥ 2 seeds per learned method would also measure the seed noise"
     } else {
         ""
     };
-    let hint = if !r.low_pct.is_finite() {
+    let hint = if r.sequences == 0 {
+        "the two methods share no test sequence".to_string()
+    } else if !r.low_pct.is_finite() {
         format!(
-            "{} test sequence(s) and one seed on a side: nothing to resample; more test sequences would settle it{seeds}",
-            r.sequences
+            "one test sequence and one seed on a side: nothing to resample; at least {test_needs} \
+             paired test sequences would let the corrected test decide{seeds}"
         )
     } else if !r.effect_pct.is_finite() || r.effect_pct == 0.0 {
         "no effect observed: more runs would not make one appear".to_string()
     } else if r.low_pct > 0.0 {
-        let mut n = 1;
-        while 2.0 * 0.5f64.powi(n as i32) * family as f64 >= ALPHA {
-            n += 1;
-        }
-        if r.sequences < n {
+        if r.sequences < test_needs {
             format!(
-                "the interval excludes zero, but the signed-rank test cannot reject over {family} claims with fewer than {n} paired test sequences (here {})",
+                "the interval excludes zero, but the signed-rank test cannot reject over {family} \
+                 claims with fewer than {test_needs} paired test sequences (here {})",
                 r.sequences
             )
         } else {
             format!(
-                "the interval excludes zero, the corrected test does not (p = {:.3}): more test sequences than {} would settle it",
+                "the interval excludes zero, the corrected test does not (p = {:.3}): more test \
+                 sequences than {} would settle it",
                 r.p_holm, r.sequences
             )
         }
+    } else if r.sequences < 2 {
+        // One sequence: the interval is the seeds' noise alone; only more sequences tell.
+        format!(
+            "one test sequence: the interval is the seeds' noise alone; at least {test_needs} \
+             paired test sequences would let the corrected test decide"
+        )
     } else {
         let half = (r.high_pct - r.low_pct) / 2.0;
-        let needed = (r.sequences as f64 * (half / r.effect_pct).powi(2)).ceil() as usize;
+        let interval_needs = (r.sequences as f64 * (half / r.effect_pct).powi(2)).ceil() as usize;
+        let needed = interval_needs.max(r.sequences + 1);
+        let (goal, needed) = if r.effect_pct > 0.0 {
+            ("reproduce it", needed.max(test_needs))
+        } else {
+            ("refute it", needed)
+        };
         format!(
-            "at the observed effect ({:+.1} %), about {} paired test sequences (here {}) would bring the interval past zero{seeds}",
-            r.effect_pct,
-            needed.max(r.sequences + 1),
-            r.sequences
+            "at the observed effect ({:+.1} %), about {needed} paired test sequences (here {}) \
+             would {goal}{seeds}",
+            r.effect_pct, r.sequences
         )
     };
     (Verdict::Inconclusive, hint)

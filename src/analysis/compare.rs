@@ -205,10 +205,19 @@ pub fn compare(
         super::results_table(base, axis_keys)?,
         super::results_table(new, axis_keys)?,
     );
-    let claims = claim_deltas(
-        claims::judge(claims, base, &base_table)?,
-        claims::judge(claims, new, &new_table)?,
-    );
+    // Both sides are corrected over the union of their instances, so that a claim judged on the
+    // same evidence keeps its verdict when the other side has more claims.
+    let mut base_claims = claims::instances(claims, base, &base_table)?.results;
+    let mut new_claims = claims::instances(claims, new, &new_table)?.results;
+    let family = base_claims
+        .iter()
+        .chain(&new_claims)
+        .map(ClaimResult::key)
+        .collect::<BTreeSet<_>>()
+        .len();
+    claims::correct(&mut base_claims, family);
+    claims::correct(&mut new_claims, family);
+    let claims = claim_deltas(base_claims, new_claims);
     let base_errors = stats::errors_by_method(&base_table)?;
     let new_errors = stats::errors_by_method(&new_table)?;
     let mut methods = Vec::new();

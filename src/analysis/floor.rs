@@ -4,6 +4,7 @@
 //! metric does not discriminate on that dataset at all (in a 3 × 3 m room ATE is small for
 //! anything that stays near the start), and the report says which metrics do.
 
+use super::claims;
 use super::stats::{self, SeedSequenceErrors};
 use super::{METRICS, SummaryRow};
 use crate::spec::ModelKind;
@@ -44,53 +45,74 @@ pub fn floor_checks(
     let model_of = |row: &SummaryRow| serde_yaml::from_str::<ModelKind>(&row.model).ok();
     let mut checks = Vec::new();
     for ((dataset, group), rows) in cells {
-        let Some(still) = rows.iter().find(|r| model_of(r) == Some(ModelKind::Still)) else {
-            continue;
-        };
+        let stills: Vec<&&SummaryRow> = rows
+            .iter()
+            .filter(|r| model_of(r) == Some(ModelKind::Still))
+            .collect();
         let learned: Vec<&&SummaryRow> = rows
             .iter()
             .filter(|r| model_of(r).is_some_and(ModelKind::is_learned))
             .collect();
+        let Some(first_still) = stills.first() else {
+            continue;
+        };
         if learned.is_empty() {
             continue;
         }
+        // A learned method's `still` is the one with the same evaluation settings: its label's
+        // settings (after the name) are all among the method's.
+        let still_of = |method: &str| -> &str {
+            let settings: BTreeSet<&str> = method.split(' ').collect();
+            stills
+                .iter()
+                .find(|s| s.method.split(' ').skip(1).all(|t| settings.contains(t)))
+                .unwrap_or(first_still)
+                .method
+                .as_str()
+        };
         let key = |method: &str| (dataset.to_string(), group.to_string(), method.to_string());
-        let reference = &errors[&key(&still.method)];
-        // None where nothing can be resampled.
+        // Whether `method` beats its `still` on metric m beyond the noise, on the very draws the
+        // claim "method better than Still" is judged on; None where nothing can be resampled.
         let clears = |method: &str, m: usize| {
-            let label = format!("floor|{dataset}|{group}|{method}");
-            stats::difference(reference, &errors[&key(method)], m, &label).map(|d| d.high < 0.0)
+            let still = still_of(method);
+            let paired = stats::Paired::of(&errors[&key(still)], &errors[&key(method)], m);
+            let label = claims::bootstrap_label(dataset, group, method, still, m);
+            claims::effect_interval(&paired, &label).map(|(_, low, _)| low > 0.0)
         };
         let mut check = FloorCheck {
             dataset: dataset.to_string(),
             group: group.to_string(),
-            still: still.method.clone(),
+            still: first_still.method.clone(),
             not_below: BTreeSet::new(),
             undiscriminating: Vec::new(),
             discriminating: Vec::new(),
             untestable: learned.iter().all(|r| clears(&r.method, 0).is_none()),
-            sequences: stats::Paired::of(reference, &errors[&key(&learned[0].method)], 0)
-                .sequences
-                .len(),
+            sequences: stats::Paired::of(
+                &errors[&key(still_of(&learned[0].method))],
+                &errors[&key(&learned[0].method)],
+                0,
+            )
+            .sequences
+            .len(),
         };
         if check.untestable {
             checks.push(check);
             continue;
         }
         for m in 0..METRICS.len() {
+            let mut best: Option<(&str, f64, Option<bool>)> = None;
             for row in &learned {
-                if clears(&row.method, m) == Some(false) {
+                let clear = clears(&row.method, m);
+                if clear == Some(false) {
                     check.not_below.insert((row.method.clone(), m));
                 }
+                if best.is_none_or(|(_, mean, _)| row.metrics[m].0 < mean) {
+                    best = Some((&row.method, row.metrics[m].0, clear));
+                }
             }
-            let best = learned
-                .iter()
-                .min_by(|a, b| a.metrics[m].0.total_cmp(&b.metrics[m].0))
-                .expect("learned is not empty");
-            if clears(&best.method, m) != Some(true) {
-                check.undiscriminating.push(m);
-            } else {
-                check.discriminating.push(m);
+            match best {
+                Some((_, _, Some(true))) => check.discriminating.push(m),
+                _ => check.undiscriminating.push(m),
             }
         }
         checks.push(check);

@@ -1,11 +1,13 @@
 //! The significance test of the claims: Wilcoxon's signed-rank test on paired differences, and
 //! Holm's step-down correction over a family of tests.
 //!
-//! Conventions follow scipy's `wilcoxon` defaults, so its figures can be checked against ours:
+//! Conventions follow scipy's `wilcoxon` with `method="exact"` (no ties, up to [`EXACT_MAX_N`]
+//! differences) or `method="approx"` (otherwise), so its figures can be checked against ours:
 //! zero differences are dropped (`zero_method="wilcox"`), tied magnitudes get their mean rank,
-//! the p-value is two-sided, exact (the null distribution of W⁺ counted over every sign
-//! pattern) up to [`EXACT_MAX_N`] differences without ties, and otherwise from the normal
-//! approximation with the tie correction and no continuity correction.
+//! the p-value is two-sided, exact where the null distribution of W⁺ can be counted over every
+//! sign pattern, else from the normal approximation with the tie correction and no continuity
+//! correction. (scipy's default `method="auto"` runs a permutation test for small samples with
+//! ties or zeros instead; the normal approximation is the textbook rule there.)
 
 /// The most non-zero differences whose null distribution is counted exactly (scipy's limit).
 pub const EXACT_MAX_N: usize = 50;

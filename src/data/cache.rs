@@ -168,8 +168,8 @@ pub fn write(file: &Path, dataset: &LoadedDataset) -> std::io::Result<()> {
         }
         put(&mut s.position.iter().flat_map(|v| [v.x, v.y, v.z]));
     }
-    let sealed = crate::store::sealed::seal(MAGIC, &header, &bytes);
-    crate::store::atomic::write_atomic(file, &sealed)
+    let sealed = crate::fsio::sealed::seal(MAGIC, &header, &bytes);
+    crate::fsio::atomic::write_atomic(file, &sealed)
         .map_err(|e| std::io::Error::other(e.to_string()))
 }
 
@@ -180,7 +180,7 @@ fn quaternion_parts(q: &UnitQuaternion<f64>) -> [f64; 4] {
 /// Reads a cache file; any mismatch (magic, hash, lengths) is an error, never a partial dataset.
 pub fn read(file: &Path) -> Result<LoadedDataset, String> {
     let bytes = std::fs::read(file).map_err(|e| e.to_string())?;
-    let (header, payload) = crate::store::sealed::open(&bytes, MAGIC)?;
+    let (header, payload) = crate::fsio::sealed::open(&bytes, MAGIC)?;
     let header: Header = serde_json::from_slice(header).map_err(|e| e.to_string())?;
     let mut values = payload
         .chunks_exact(8)

@@ -213,11 +213,11 @@ pub fn write(file: &Path, sequence: &Sequence, tilt: UnitQuaternion<f64>) -> Res
     }
     let mut frame = DataFrame::new_infer_height(columns).map_err(|e| e.to_string())?;
     if let Some(parent) = file.parent() {
-        crate::store::modes::create_dir_all(parent).map_err(|e| e.to_string())?;
+        crate::fsio::modes::create_dir_all(parent).map_err(|e| e.to_string())?;
     }
     let mut bytes = Vec::new();
     IpcWriter::new(&mut bytes)
         .finish(&mut frame)
         .map_err(|e| e.to_string())?;
-    crate::store::atomic::write_atomic(file, &bytes).map_err(|e| e.to_string())
+    crate::fsio::atomic::write_atomic(file, &bytes).map_err(|e| e.to_string())
 }

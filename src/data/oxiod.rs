@@ -211,7 +211,7 @@ pub fn load(
 pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
     use std::fmt::Write as _;
     let syn = folder.join("syn");
-    crate::store::modes::create_dir_all(&syn)?;
+    crate::fsio::modes::create_dir_all(&syn)?;
     let device = sequence
         .orientation_device
         .as_ref()
@@ -237,7 +237,7 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
         );
     }
     let write = |name: &str, text: &str| {
-        crate::store::atomic::write_atomic(&syn.join(name), text.as_bytes())
+        crate::fsio::atomic::write_atomic(&syn.join(name), text.as_bytes())
             .map_err(std::io::Error::other)
     };
     write("imu1.csv", &imu)?;

@@ -174,7 +174,7 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
     use std::fmt::Write as _;
     let path = data_file(folder);
     if let Some(parent) = path.parent() {
-        crate::store::modes::create_dir_all(parent)?;
+        crate::fsio::modes::create_dir_all(parent)?;
     }
     let mut text = String::from(
         ",time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,linacce_x,linacce_y,linacce_z,pos_x,pos_y,pos_z,ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z\n",
@@ -197,5 +197,5 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
             g.x, g.y, g.z, a.x, a.y, a.z, p.x, p.y, p.z, q.w, q.i, q.j, q.k, r.w, r.i, r.j, r.k
         );
     }
-    crate::store::atomic::write_atomic(&path, text.as_bytes()).map_err(std::io::Error::other)
+    crate::fsio::atomic::write_atomic(&path, text.as_bytes()).map_err(std::io::Error::other)
 }

@@ -168,7 +168,7 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
 /// `folder/info.json` with neutral calibration), as `ctin-exp data synth` does.
 pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
     use hdf5_pure::FileBuilder;
-    crate::store::modes::create_dir_all(folder)
+    crate::fsio::modes::create_dir_all(folder)
         .map_err(|e| DataError::new(folder, "folder", format!("failed to create: {e}")))?;
     let n = sequence.len() as u64;
     let flat3 = |v: &[Vector3<f64>]| v.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
@@ -225,7 +225,7 @@ pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
     let bytes = builder
         .finish()
         .map_err(|e| DataError::new(&path, "data.hdf5", format!("failed to encode: {e}")))?;
-    crate::store::atomic::write_atomic(&path, &bytes)
+    crate::fsio::atomic::write_atomic(&path, &bytes)
         .map_err(|e| DataError::new(&path, "data.hdf5", e.to_string()))?;
     let info = serde_json::json!({
         "source": "ctin-exp synthetic pedestrian source",
@@ -238,6 +238,6 @@ pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
     });
     let info_path = folder.join("info.json");
     let text = serde_json::to_vec_pretty(&info).expect("JSON always serialises");
-    crate::store::atomic::write_atomic(&info_path, &text)
+    crate::fsio::atomic::write_atomic(&info_path, &text)
         .map_err(|e| DataError::new(&info_path, "info.json", e.to_string()))
 }

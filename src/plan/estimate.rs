@@ -102,10 +102,10 @@ impl ThroughputStore {
         };
         let bytes = serde_json::to_vec_pretty(&stored).map_err(|e| e.to_string())?;
         if let Some(folder) = file.parent() {
-            crate::store::modes::create_dir_all(folder)
+            crate::fsio::modes::create_dir_all(folder)
                 .map_err(|e| format!("cannot create {}: {e}", folder.display()))?;
         }
-        crate::store::atomic::write_atomic(file, &bytes)
+        crate::fsio::atomic::write_atomic(file, &bytes)
             .map_err(|e| format!("cannot write {}: {e}", file.display()))
     }
 }

@@ -4,8 +4,8 @@ use super::html::committed_records;
 use super::{ReportError, templates};
 use crate::analysis::compare::{self, ClaimDelta, Comparison};
 use crate::analysis::{METRICS, TRAJECTORY_ERRORS};
+use crate::fsio::atomic::write_atomic;
 use crate::store::ResultsDir;
-use crate::store::atomic::write_atomic;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

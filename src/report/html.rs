@@ -12,8 +12,8 @@ use crate::analysis::claims::{self, ClaimResult, Verdict, paper_dataset};
 use crate::analysis::floor::{self, FloorCheck};
 use crate::analysis::improvement::{self, Improvement, MeanImprovement, Pair};
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS, paper, stats};
+use crate::fsio::atomic::write_atomic;
 use crate::plan::Plan;
-use crate::store::atomic::write_atomic;
 use crate::store::{ResultsDir, RunRecord, RunStatus, StoreError};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -35,6 +35,12 @@ pub enum ReportError {
         path: PathBuf,
         source: std::io::Error,
     },
+}
+
+impl From<crate::fsio::FileError> for ReportError {
+    fn from(error: crate::fsio::FileError) -> Self {
+        ReportError::Store(error.into())
+    }
 }
 
 /// Where the report went.
@@ -80,6 +86,8 @@ struct ReportContext {
     /// Verdict → instances, in the order reproduced, inconclusive, refuted.
     claim_counts: Vec<(String, usize)>,
     claims_alpha: f64,
+    /// The grid's claims that no pair of methods of these results satisfies.
+    unmatched_claims: Vec<String>,
     /// Where the best learned method does not beat `still` beyond the noise, and which metrics do.
     floor_warnings: Vec<String>,
 }
@@ -298,7 +306,8 @@ pub fn render_report(
     let means = improvement::mean_improvements(&improvements);
     let comparisons = comparisons(&table, &summary)?;
     let floors = floor::floor_checks(&summary, &stats::errors_by_method(&table)?);
-    let claims = claims::judge(&claims::all_claims(&plan.claims), &records, &table)?;
+    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &table)?;
+    let claims = &judged.results;
     let paper_comparable = PaperComparable::of(&records);
     let figure_sections = figures::figures(store, &records, &table, &summary)?;
     let count = |status| records.iter().filter(|r| r.status == status).count();
@@ -346,6 +355,7 @@ pub fn render_report(
             .collect(),
         claims: claims.iter().map(claim_view).collect(),
         claims_alpha: claims::ALPHA,
+        unmatched_claims: judged.unmatched.clone(),
         floor_warnings: floors.iter().filter_map(floor_warning).collect(),
     };
 
@@ -378,7 +388,7 @@ pub fn render_report(
 
 /// Creates the folder a page and its files go to.
 pub(crate) fn create_dir(out_dir: &Path) -> Result<(), ReportError> {
-    crate::store::modes::create_dir_all(out_dir)
+    crate::fsio::modes::create_dir_all(out_dir)
         .map_err(crate::store::io_error(
             "create the report directory",
             out_dir,

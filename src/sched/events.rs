@@ -103,7 +103,7 @@ pub struct EventLog {
 
 impl EventLog {
     pub fn new(path: &Path) -> Self {
-        let file = crate::store::modes::open_options()
+        let file = crate::fsio::modes::open_options()
             .create(true)
             .append(true)
             .open(path)

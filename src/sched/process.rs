@@ -153,7 +153,7 @@ impl ProcessExecutor {
         let store = context.store;
         let run_dir = store.prepare_run_dir(&run.id).map_err(|e| e.to_string())?;
         let log_path = run_dir.join("attempts.log");
-        let log = crate::store::modes::open_options()
+        let log = crate::fsio::modes::open_options()
             .create(true)
             .append(true)
             .open(&log_path)

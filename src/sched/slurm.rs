@@ -44,6 +44,12 @@ pub enum SlurmError {
     Command { command: String, message: String },
 }
 
+impl From<crate::fsio::FileError> for SlurmError {
+    fn from(error: crate::fsio::FileError) -> Self {
+        SlurmError::Store(error.into())
+    }
+}
+
 /// A POSIX shell word that stands for `text` exactly: single quotes, with each `'` written as
 /// `'\''`. Nothing inside single quotes is interpreted.
 pub fn shell_quote(text: &str) -> String {
@@ -97,7 +103,7 @@ fn submit(
     options: &SlurmOptions,
 ) -> Result<String, SlurmError> {
     let folder = store.root().join("slurm");
-    crate::store::modes::create_dir_all(&folder)
+    crate::fsio::modes::create_dir_all(&folder)
         .map_err(crate::store::io_error("create the Slurm folder", &folder))?;
     let folder = std::path::absolute(&folder).unwrap_or(folder);
     // One list per submission, never rewritten: a requeued task reads the list it was given.
@@ -116,7 +122,7 @@ fn submit(
                 .to_string()
         })
         .collect();
-    crate::store::atomic::write_atomic(&list, format!("{}\n", dirs.join("\n")).as_bytes())?;
+    crate::fsio::atomic::write_atomic(&list, format!("{}\n", dirs.join("\n")).as_bytes())?;
     let extra: Vec<String> = options
         .extra_args
         .iter()
@@ -133,7 +139,7 @@ fn submit(
         extra = extra.join(" "),
     );
     let script_path = folder.join(format!("task-{k}.sh"));
-    crate::store::atomic::write_atomic(&script_path, script.as_bytes())?;
+    crate::fsio::atomic::write_atomic(&script_path, script.as_bytes())?;
     let array = format!("--array=0-{}%{}", runs.len() - 1, options.slots.max(1));
     let output = format!("--output={}/%A_%a.out", folder.display());
     let cpus = format!("--cpus-per-task={threads}");

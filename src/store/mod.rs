@@ -15,10 +15,11 @@
 //! fails if the name exists, so a second attempt that loses a race discards its own result and
 //! no reader ever sees a partial file. The file system is the database: no state lives in memory.
 
-pub mod atomic;
-pub mod modes;
 pub mod record;
-pub mod sealed;
+
+// The file I/O the store is built on lives on the bottom floor (`crate::fsio`); these names
+// keep the store's own paths to it.
+pub use crate::fsio::{atomic, modes, sealed};
 
 pub use record::{
     NullModelResult, RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S,
@@ -46,6 +47,22 @@ pub enum StoreError {
     Corrupt { path: PathBuf, message: String },
     #[error("refusing to write under {}: {message}", path.display())]
     Unsafe { path: PathBuf, message: String },
+}
+
+impl From<crate::fsio::FileError> for StoreError {
+    fn from(error: crate::fsio::FileError) -> Self {
+        match error {
+            crate::fsio::FileError::Io {
+                action,
+                path,
+                source,
+            } => StoreError::Io {
+                action,
+                path,
+                source,
+            },
+        }
+    }
 }
 
 pub(crate) fn io_error<'a>(
@@ -162,7 +179,7 @@ impl ResultsDir {
     pub fn write_plan(&self, plan: &Plan) -> Result<(), StoreError> {
         let path = self.plan_path();
         let json = serde_json::to_vec_pretty(plan).expect("a plan always serialises");
-        write_atomic(&path, &json)
+        write_atomic(&path, &json).map_err(StoreError::from)
     }
 
     pub fn read_plan(&self) -> Result<Plan, StoreError> {
@@ -258,7 +275,7 @@ impl ResultsDir {
     pub fn commit_result(&self, record: &RunRecord) -> Result<bool, StoreError> {
         let path = self.result_path(&record.run_id);
         let json = serde_json::to_vec_pretty(record).expect("a record always serialises");
-        write_new_atomic(&path, &json)
+        write_new_atomic(&path, &json).map_err(StoreError::from)
     }
 
     /// The state of a run from its files.
@@ -337,7 +354,7 @@ impl ResultsDir {
             .take(epochs)
             .map(|(line, _)| format!("{line}\n"))
             .collect();
-        atomic::write_atomic(&path, kept.as_bytes())
+        atomic::write_atomic(&path, kept.as_bytes()).map_err(StoreError::from)
     }
 
     /// Proof of life of a run's current attempt: its process id and host, rewritten every few
@@ -354,6 +371,7 @@ impl ResultsDir {
             host.trim()
         );
         atomic::write_atomic_unsynced(&self.heartbeat_path(id), text.as_bytes())
+            .map_err(StoreError::from)
     }
 
     /// Seconds since the heartbeat of a run was last written, if it has one.
@@ -410,7 +428,7 @@ impl ResultsDir {
             fs::rename(&link, &previous)
                 .map_err(io_error("keep the previous checkpoint", &previous))?;
         }
-        atomic::write_atomic(&latest, bytes)
+        atomic::write_atomic(&latest, bytes).map_err(StoreError::from)
     }
 
     /// Removes a run's checkpoints once its result is committed (they are of no further use,
@@ -432,7 +450,7 @@ impl ResultsDir {
     /// Writes a run's evaluated trajectories (atomically; before its result is committed).
     pub fn write_trajectories(&self, id: &RunId, file: &TrajectoryFile) -> Result<(), StoreError> {
         let bytes = serde_json::to_vec(file).expect("trajectories always serialise");
-        write_atomic(&self.trajectories_path(id), &bytes)
+        write_atomic(&self.trajectories_path(id), &bytes).map_err(StoreError::from)
     }
 
     /// A run's trajectories, or `None` if it has none (mock, failed or older runs).
@@ -446,6 +464,7 @@ impl ResultsDir {
             &path,
             &serde_json::to_vec_pretty(spec).expect("a spec always serialises"),
         )
+        .map_err(StoreError::from)
     }
 }
 

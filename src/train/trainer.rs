@@ -13,12 +13,12 @@ use crate::data::split::{SplitRule, split_by_lists, split_by_oxiod_lists, split_
 use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::data::{DatasetSplits, Sequence};
+use crate::fsio::atomic::write_atomic;
 use crate::model::{Network, Noise, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::{Outcome, failed_record};
 use crate::sched::{Executor, RunContext, RunEvent};
 use crate::spec::RunSpec;
-use crate::store::atomic::write_atomic;
 use crate::store::{RunRecord, RunStatus, SequenceTrajectory, TrajectoryFile};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;

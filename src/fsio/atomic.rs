@@ -1,6 +1,6 @@
 //! Atomic file writes: readers see the old file or the complete new one, never a partial one.
 
-use super::{StoreError, io_error};
+use super::{FileError, io_error};
 use std::fs::{self, File};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -21,11 +21,11 @@ fn temp_path(path: &Path) -> PathBuf {
 }
 
 /// Writes (and, if `durable`, fsyncs) a temporary file beside `path`; returns its path.
-fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, StoreError> {
+fn write_temp(path: &Path, bytes: &[u8]) -> Result<PathBuf, FileError> {
     write_temp_with(path, bytes, true)
 }
 
-fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, StoreError> {
+fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, FileError> {
     if let Some(parent) = path.parent() {
         super::modes::create_dir_all(parent).map_err(io_error("create the directory", parent))?;
     }
@@ -43,7 +43,7 @@ fn write_temp_with(path: &Path, bytes: &[u8], durable: bool) -> Result<PathBuf, 
     })();
     if let Err(e) = result {
         let _ = fs::remove_file(&temp);
-        return Err(StoreError::Io {
+        return Err(FileError::Io {
             action: "write",
             path: path.to_path_buf(),
             source: e,
@@ -63,11 +63,11 @@ fn sync_parent(path: &Path) {
 }
 
 /// Replaces `path` atomically (temp file, fsync, rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     let temp = write_temp(path, bytes)?;
     if let Err(e) = fs::rename(&temp, path) {
         let _ = fs::remove_file(&temp);
-        return Err(StoreError::Io {
+        return Err(FileError::Io {
             action: "rename into place",
             path: path.to_path_buf(),
             source: e,
@@ -81,11 +81,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
 /// power cut the old one may be back. For files that are rewritten often and lose nothing if
 /// stale (heartbeats, the informational copy of a run's spec); results and checkpoints use
 /// [`write_atomic`].
-pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
+pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     let temp = write_temp_with(path, bytes, false)?;
     fs::rename(&temp, path).map_err(|e| {
         let _ = fs::remove_file(&temp);
-        StoreError::Io {
+        FileError::Io {
             action: "rename into place",
             path: path.to_path_buf(),
             source: e,
@@ -95,7 +95,7 @@ pub fn write_atomic_unsynced(path: &Path, bytes: &[u8]) -> Result<(), StoreError
 
 /// Creates `path` atomically if it does not exist (temp file, fsync, hard link). Returns false,
 /// writing nothing, if it already exists.
-pub fn write_new_atomic(path: &Path, bytes: &[u8]) -> Result<bool, StoreError> {
+pub fn write_new_atomic(path: &Path, bytes: &[u8]) -> Result<bool, FileError> {
     if path.exists() {
         return Ok(false);
     }
@@ -108,7 +108,7 @@ pub fn write_new_atomic(path: &Path, bytes: &[u8]) -> Result<bool, StoreError> {
             Ok(true)
         }
         Err(e) if e.kind() == io::ErrorKind::AlreadyExists => Ok(false),
-        Err(e) => Err(StoreError::Io {
+        Err(e) => Err(FileError::Io {
             action: "commit",
             path: path.to_path_buf(),
             source: e,
