@@ -770,11 +770,12 @@ fn plan_grid(
     let threads = plan.threads_per_run();
     let cores = plan.sweep_cores(jobs);
     let estimated = estimate.map(|cache| {
-        let mut throughputs = plan::estimate::ThroughputStore::open(
+        let mut throughputs = crate::estimate::ThroughputStore::open(
             cache.folder().map(|folder| folder.join("throughput.json")),
         );
         let datasets = DatasetCache::new(cache.folder());
-        let estimated = plan::estimate::estimate(&plan, &to_do, cores, &mut throughputs, &datasets);
+        let estimated =
+            crate::estimate::estimate(&plan, &to_do, cores, &mut throughputs, &datasets);
         (estimated, throughputs)
     });
 
@@ -804,13 +805,13 @@ fn plan_grid(
             run.id.to_string()
         };
         let time = match estimated.as_ref().map(|(e, _)| &e.runs[index]) {
-            Some(plan::estimate::RunEstimate::Seconds(s)) => {
-                format!("~{}", plan::estimate::human_duration(*s))
+            Some(crate::estimate::RunEstimate::Seconds(s)) => {
+                format!("~{}", crate::estimate::human_duration(*s))
             }
-            Some(plan::estimate::RunEstimate::Assumed { seconds, .. }) => {
-                format!("~{}*", plan::estimate::human_duration(*seconds))
+            Some(crate::estimate::RunEstimate::Assumed { seconds, .. }) => {
+                format!("~{}*", crate::estimate::human_duration(*seconds))
             }
-            Some(plan::estimate::RunEstimate::Baseline) => "seconds".to_string(),
+            Some(crate::estimate::RunEstimate::Baseline) => "seconds".to_string(),
             _ => String::new(),
         };
         writeln!(out, "  {id}  {state_text:<18} {time:>12}  {}", run.label)?;
@@ -849,11 +850,11 @@ fn plan_grid(
 /// The estimate's summary lines under the plan's list.
 fn write_estimate(
     out: &mut impl Write,
-    estimated: &plan::estimate::PlanEstimate,
-    throughputs: &plan::estimate::ThroughputStore,
+    estimated: &crate::estimate::PlanEstimate,
+    throughputs: &crate::estimate::ThroughputStore,
     threads: usize,
 ) -> Result<(), AppError> {
-    use plan::estimate::{RunEstimate, human_duration};
+    use crate::estimate::{RunEstimate, human_duration};
     let count = |kind: fn(&RunEstimate) -> bool| estimated.runs.iter().filter(|r| kind(r)).count();
     let networks = count(|r| r.seconds().is_some());
     let baselines = count(|r| matches!(r, RunEstimate::Baseline));
@@ -921,7 +922,7 @@ fn write_estimate(
         let nodes: Vec<String> = [1, 4, 16, 64]
             .iter()
             .map(|&n| {
-                let wall = plan::estimate::wall_time(&seconds, n * per_node);
+                let wall = crate::estimate::wall_time(&seconds, n * per_node);
                 format!("{n} node(s): {}", human_duration(wall))
             })
             .collect();

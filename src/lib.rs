@@ -1,10 +1,44 @@
 //! ctin-exp: experiment orchestration for ablation studies of neural inertial-navigation models.
 //!
-//! The pipeline, one module per stage:
-//! `spec` (grid YAML → typed run specs) → `plan` (expansion, RunIds) → `sched` (executors, the
-//! local scheduler) → `train` / `model` / `data` / `eval` (one run) → `store` (results on disk,
-//! the commit protocol) → `analysis` (polars tables) → `report` (HTML, SVG figures).
-//! `app` ties them together for the command line; `allocator` tunes the C allocator for training.
+//! The crate is built in floors, bottom first; a module imports only modules of floors below
+//! its own (never a peer's, never one above), so the import graph has no cycle and each floor
+//! can be read knowing only the ones under it. [`FLOORS`] is the list; `tests/floors.rs` reads
+//! every `crate::` path in `src/` and fails on an upward import or a module without a floor.
+//!
+//! 0. `fsio` (atomic writes, file modes, sealed files), `allocator` (the C allocator's tuning)
+//! 1. `spec`: the grid language → typed run configs, the metric conventions, claims as written
+//! 2. `data` (sequences, sources, splits, windows, the cache), `eval` (trajectories, metrics)
+//! 3. `model`: the networks (burn), their fused kernels, the checks that need their widths
+//! 4. `plan`: expansion into runs and RunIds (it fingerprints datasets and checks the models'
+//!    knobs, so it sits above both)
+//! 5. `store`: the results directory and the commit protocol (a record names its planned run)
+//! 6. `baselines`: SINS, PDR, RIDI and the null models (they produce the store's results)
+//! 7. `sched`: executors and the local and Slurm schedulers
+//! 8. `train`: one run's training and evaluation (the in-process executor)
+//! 9. `analysis`: polars tables, the paper's numbers, statistics, claims, compare
+//! 10. `estimate` (the plan's wall-time estimate, measured by training), `report` (pages, figures)
+//! 11. `cli`: the command line's shape (clap)
+//! 12. `app`: what each command does
+//!
+//! `main.rs` sits above all. The order departs from "spec → plan → data/model/…" where the code
+//! says otherwise: expansion needs the data's fingerprints and the models' resolved widths.
+
+/// The floors of the crate, bottom first (see the crate's documentation).
+pub const FLOORS: &[&[&str]] = &[
+    &["fsio", "allocator"],
+    &["spec"],
+    &["data", "eval"],
+    &["model"],
+    &["plan"],
+    &["store"],
+    &["baselines"],
+    &["sched"],
+    &["train"],
+    &["analysis"],
+    &["estimate", "report"],
+    &["cli"],
+    &["app"],
+];
 
 pub mod allocator;
 pub mod analysis;
@@ -12,6 +46,7 @@ pub mod app;
 pub mod baselines;
 pub mod cli;
 pub mod data;
+pub mod estimate;
 pub mod eval;
 pub mod fsio;
 pub mod model;

@@ -607,3 +607,21 @@ fn a_claim_pairs_like_with_like_on_the_settings_it_does_not_vary() {
         "CTIN with IVL meets CTIN with MSE, not R-TCN with MSE"
     );
 }
+
+#[test]
+fn a_grid_claim_that_applies_nowhere_is_listed_not_dropped() {
+    let plan = planned(&PAIR_GRID.replace(
+        "claims:\n",
+        "claims:\n  - { better: \"model.name=ctin\", than: \"model.name=sins\", metric: ate }\n",
+    ));
+    let records = pair_records(&plan, |_, b| 0.7 * b);
+    let table = results_table(&records, &plan.axis_keys).unwrap();
+    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &table).unwrap();
+    assert_eq!(judged.unmatched.len(), 1, "{:#?}", judged.unmatched);
+    assert!(
+        judged.unmatched[0].starts_with("CTIN better than SINS on ATE (m)"),
+        "{:#?}",
+        judged.unmatched
+    );
+    assert!(judged.results.iter().all(|c| !c.words.contains("SINS")));
+}

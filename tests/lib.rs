@@ -8,6 +8,7 @@ mod common;
 mod corpus;
 mod data;
 mod faults;
+mod floors;
 mod fuzz;
 mod grammar;
 mod guide;

@@ -220,7 +220,7 @@ fn every_grid_in_experiments_plans() {
 
 #[test]
 fn durations_round_to_the_unit_shown() {
-    use ctin_exp::plan::estimate::human_duration;
+    use ctin_exp::estimate::human_duration;
     assert_eq!(human_duration(0.4), "0 s");
     assert_eq!(human_duration(59.4), "59 s");
     assert_eq!(human_duration(59.6), "1 min");

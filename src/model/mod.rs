@@ -19,6 +19,7 @@
 pub mod attention;
 pub mod batch_norm;
 pub mod batched_conv;
+pub mod checks;
 pub mod ctin;
 pub mod dropout;
 pub mod flex_buffers;
@@ -145,17 +146,17 @@ impl Network {
 
     /// [`Network::forward`], with the uncertainty head's log σ `[B, 2, T]` and the learned loss
     /// weights where the network has them (CTIN).
-    pub fn predict(&self, input: Tensor<3>, noise: &mut Noise) -> crate::train::losses::Prediction {
+    pub fn predict(&self, input: Tensor<3>, noise: &mut Noise) -> Prediction {
         match self {
             Network::Ctin(net) => {
                 let (velocity, log_sigma) = net.forward_with_uncertainty(input, noise);
-                crate::train::losses::Prediction {
+                Prediction {
                     velocity,
                     log_sigma: Some(log_sigma),
                     log_variances: Some(net.loss_log_variances()),
                 }
             }
-            other => crate::train::losses::Prediction {
+            other => Prediction {
                 velocity: other.forward(input, noise),
                 log_sigma: None,
                 log_variances: None,
@@ -201,6 +202,14 @@ pub(crate) fn same_conv(
         .with_groups(groups)
         .with_padding(PaddingConfig1d::Explicit(kernel / 2, kernel / 2))
         .init(device)
+}
+
+/// What a network gave for a batch: velocities, and where it has the heads, log σ and the
+/// learned loss weights.
+pub struct Prediction {
+    pub velocity: Tensor<3>,
+    pub log_sigma: Option<Tensor<3>>,
+    pub log_variances: Option<Tensor<1>>,
 }
 
 /// Plan-time checks of the architecture knobs (`model.*`) of a network spec, on the widths they

@@ -7,8 +7,6 @@
 //!   `0.0005`, or moving a value from `base` into an axis of one value changes no RunId;
 //! - RunIds within a plan are unique (two points that resolve to the same spec are refused).
 
-pub mod estimate;
-
 use crate::spec::{Grid, RunSpec, SpecError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -128,12 +126,16 @@ impl Plan {
     pub fn sweep_cores(&self, jobs: Option<usize>) -> usize {
         match jobs {
             Some(jobs) => jobs * self.threads_per_run(),
-            None => self
-                .policy
-                .cores
-                .unwrap_or_else(crate::sched::machine_cores),
+            None => self.policy.cores.unwrap_or_else(machine_cores),
         }
     }
+}
+
+/// The cores this process may use.
+pub fn machine_cores() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// The most runs one grid may expand to: ten times the largest sweep the benchmark suite plans
@@ -189,6 +191,9 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
                    spec: crate::spec::RunSpec,
                    error_at: &dyn Fn(crate::spec::KeyPath, String) -> SpecError|
      -> Result<(), SpecError> {
+        // What needs the networks' resolved widths is checked here, above the spec layer.
+        crate::model::checks::check_spec(&spec)
+            .map_err(|e| error_at(crate::spec::KeyPath::keys(e.path.split('.')), e.message))?;
         let data_fingerprint = match &spec.dataset.root {
             None => None,
             Some(root) => {
@@ -332,13 +337,5 @@ fn advance(choice: &mut [usize], sizes: &[usize]) -> bool {
     false
 }
 
-/// An axis value as short text for labels: scalars as written, mappings as flow YAML.
-pub fn value_text(value: &serde_yaml::Value) -> String {
-    match value {
-        serde_yaml::Value::String(s) => s.clone(),
-        serde_yaml::Value::Number(n) => n.to_string(),
-        serde_yaml::Value::Bool(b) => b.to_string(),
-        serde_yaml::Value::Null => "null".into(),
-        other => serde_json::to_string(other).unwrap_or_else(|_| format!("{other:?}")),
-    }
-}
+// Axis values as label text are the spec layer's (its errors print them too).
+pub use crate::spec::value_text;

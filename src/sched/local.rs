@@ -39,12 +39,8 @@ impl Default for SweepOptions {
     }
 }
 
-/// The cores this process may use.
-pub fn machine_cores() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-}
+// How many cores a sweep may use is part of planning it (`plan` sizes the slots).
+pub use crate::plan::machine_cores;
 
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SweepSummary {

@@ -465,7 +465,7 @@ impl Grid {
                         path,
                         format!(
                             "{} is not one of the values of axis `{key}`, so this rule would never match it",
-                            crate::plan::value_text(stray)
+                            super::value_text(stray)
                         ),
                     ));
                 }
@@ -909,7 +909,7 @@ impl Grid {
                         format!(
                             "`{}={}`: {message}",
                             axis.key,
-                            crate::plan::value_text(&axis.values[index])
+                            super::value_text(&axis.values[index])
                         ),
                     );
                 };

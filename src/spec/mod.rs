@@ -5,6 +5,7 @@ pub mod claims;
 pub mod grid;
 pub mod locate;
 pub mod manifest;
+pub mod metrics;
 pub mod policy;
 pub mod run;
 pub mod yaml_limits;
@@ -66,3 +67,14 @@ impl fmt::Display for SpecError {
 }
 
 impl std::error::Error for SpecError {}
+
+/// An axis value as short text for labels: scalars as written, mappings as flow YAML.
+pub fn value_text(value: &serde_yaml::Value) -> String {
+    match value {
+        serde_yaml::Value::String(s) => s.clone(),
+        serde_yaml::Value::Number(n) => n.to_string(),
+        serde_yaml::Value::Bool(b) => b.to_string(),
+        serde_yaml::Value::Null => "null".into(),
+        other => serde_json::to_string(other).unwrap_or_else(|_| format!("{other:?}")),
+    }
+}

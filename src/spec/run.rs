@@ -6,7 +6,7 @@
 //! cannot express live in [`RunSpec::validate`]. Field order here is the order of the canonical
 //! JSON that the RunId hashes, but the hash sorts keys, so reordering fields changes no RunId.
 
-use crate::eval::{MetricConvention, MetricsSpec};
+use super::metrics::{MetricConvention, MetricsSpec};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -643,40 +643,6 @@ impl RunSpec {
                     self.model.name.name()
                 ),
             );
-        }
-        if self.model.name.is_network()
-            && let Err((path, message)) =
-                crate::model::check_knobs(&self.model, self.preprocess.window)
-        {
-            return fail(&path, message);
-        }
-        // After the knob checks: the receptive field is computed from the widths.
-        if self.loss == LossKind::GlobalPos {
-            let history = crate::train::losses::global_pos_history(self);
-            if self.train.global_pos == GlobalPosMode::Part && self.model.name != ModelKind::RTcn {
-                return fail(
-                    "train.global_pos",
-                    format!(
-                        "`part` compares displacements over a receptive field, which only r_tcn \
-                         has: expected `full` or `auto` with {}",
-                        self.model.name.name()
-                    ),
-                );
-            }
-            if let Some(h) = history
-                && h + 2 > self.preprocess.window
-            {
-                return fail(
-                    "train.global_pos",
-                    format!(
-                        "`part` over R-TCN's receptive field of {h} samples leaves nothing to \
-                         compare in a window of {}: expected a window of at least {} samples, a \
-                         shallower R-TCN, or `full`",
-                        self.preprocess.window,
-                        h + 2
-                    ),
-                );
-            }
         }
         if d.official_split && d.format != DatasetFormat::Oxiod {
             return fail(

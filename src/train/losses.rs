@@ -29,7 +29,7 @@
 //! which no learned weight can lower.
 
 use crate::model::ctin::MIN_LOG_SIGMA;
-use crate::spec::{GlobalPosMode, LossKind, ModelKind, RunSpec, SelectOn};
+use crate::spec::{LossKind, RunSpec, SelectOn};
 use burn::tensor::Tensor;
 
 /// Lower bound of the learned log-variances s = log δ² of `ivl_cnl` as the objective reads them
@@ -113,31 +113,10 @@ pub fn global_pos(prediction: Tensor<3>, target: Tensor<3>, history: Option<usiz
     compared.powf_scalar(2.0).mean()
 }
 
-/// The `global_pos` mode a run uses, resolved: `Some(h)` compares displacements over h samples.
-/// `auto` is RoNIN's pairing, `part` over the receptive field for R-TCN and `full` otherwise,
-/// except where R-TCN's receptive field leaves nothing to compare in the window (RoNIN trains
-/// on 400-sample windows; at the paper's 200, a six-block TCN's 253 samples do not fit): `full`.
-pub fn global_pos_history(spec: &RunSpec) -> Option<usize> {
-    let receptive = || crate::model::tcn::TcnConfig::from_spec(&spec.model).receptive_field();
-    match (spec.train.global_pos, spec.model.name) {
-        (GlobalPosMode::Full, _) => None,
-        (GlobalPosMode::Part, ModelKind::RTcn) => Some(receptive()),
-        (GlobalPosMode::Auto, ModelKind::RTcn) => {
-            Some(receptive()).filter(|h| h + 2 <= spec.preprocess.window)
-        }
-        (GlobalPosMode::Auto, _) => None,
-        // Refused at plan time (`RunSpec::validate`): only R-TCN has a receptive field.
-        (GlobalPosMode::Part, _) => None,
-    }
-}
-
-/// What a network gave for a batch: velocities, and where it has the heads, log σ and the
-/// learned loss weights.
-pub struct Prediction {
-    pub velocity: Tensor<3>,
-    pub log_sigma: Option<Tensor<3>>,
-    pub log_variances: Option<Tensor<1>>,
-}
+// Resolved by the model that has (or lacks) the receptive field; the objective reads it here.
+pub use crate::model::checks::global_pos_history;
+// What a network gives for a batch is the network's type (`model`); the losses read it.
+pub use crate::model::Prediction;
 
 /// The objective a run trains with: the loss, and what it needs resolved from the spec.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -136,7 +136,7 @@ fn machine_id() -> String {
         .unwrap_or_default();
     format!(
         "{cpu}; {} cores; ctin-exp {} ({build})",
-        crate::sched::machine_cores(),
+        crate::plan::machine_cores(),
         crate::CODE_VERSION
     )
 }

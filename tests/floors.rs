@@ -1,0 +1,140 @@
+//! The crate's floors hold: no module of `src/` imports a module of its own floor or of one
+//! above (`ctin_exp::FLOORS`), so the import graph has no cycle; and a planted upward import is
+//! caught.
+
+use ctin_exp::FLOORS;
+use std::path::{Path, PathBuf};
+
+/// The floor of a top-level module, if it has one.
+fn floor_of(module: &str) -> Option<usize> {
+    FLOORS.iter().position(|floor| floor.contains(&module))
+}
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            rust_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+/// Every import of `src` that goes to its own floor or upward, and every module without a
+/// floor, as `file:line: what`. Comments are not imports.
+fn violations(src: &Path) -> Vec<String> {
+    let path_use = regex::Regex::new(r"crate::([A-Za-z_][A-Za-z0-9_]*)").unwrap();
+    let mut files = Vec::new();
+    rust_files(src, &mut files);
+    files.sort();
+    let mut found = Vec::new();
+    for file in files {
+        let relative = file.strip_prefix(src).unwrap();
+        let first = relative
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_string_lossy();
+        let module = first.trim_end_matches(".rs").to_string();
+        if module == "lib" || module == "main" {
+            continue;
+        }
+        let Some(own) = floor_of(&module) else {
+            found.push(format!(
+                "{}: module `{module}` has no floor in FLOORS",
+                file.display()
+            ));
+            continue;
+        };
+        let text = std::fs::read_to_string(&file).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or("");
+            for capture in path_use.captures_iter(code) {
+                let target = &capture[1];
+                if target == module {
+                    continue;
+                }
+                match floor_of(target) {
+                    Some(floor) if floor >= own => found.push(format!(
+                        "{}:{}: `{module}` (floor {own}) imports `{target}` (floor {floor})",
+                        file.display(),
+                        n + 1
+                    )),
+                    _ => {}
+                }
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn no_module_imports_its_own_floor_or_one_above() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let found = violations(&src);
+    assert!(
+        found.is_empty(),
+        "imports against the floors:\n{}",
+        found.join("\n")
+    );
+}
+
+#[test]
+fn every_module_of_lib_rs_has_a_floor_and_every_floor_a_module() {
+    let lib =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs")).unwrap();
+    let declared: Vec<&str> = lib
+        .lines()
+        .filter_map(|l| l.strip_prefix("pub mod ")?.strip_suffix(';'))
+        .collect();
+    for module in &declared {
+        assert!(
+            floor_of(module).is_some(),
+            "`{module}` has no floor in FLOORS"
+        );
+    }
+    for module in FLOORS.iter().flat_map(|f| f.iter()) {
+        assert!(
+            declared.contains(module),
+            "FLOORS names `{module}`, which lib.rs lacks"
+        );
+    }
+}
+
+#[test]
+fn a_planted_upward_import_and_a_peer_import_are_caught() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    let write = |path: &str, text: &str| {
+        let path = src.join(path);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, text).unwrap();
+    };
+    write(
+        "spec/mod.rs",
+        "use crate::fsio::atomic;\n// crate::report in a comment is fine\n",
+    );
+    write("spec/grid.rs", "fn f() { crate::report::render(); }\n");
+    write("data/mod.rs", "use crate::eval::metrics;\n");
+    write(
+        "report/mod.rs",
+        "use crate::spec::Grid;\nuse crate::analysis::METRICS;\n",
+    );
+    write("newthing.rs", "use crate::spec::Grid;\n");
+    let found = violations(src);
+    assert_eq!(found.len(), 3, "{found:#?}");
+    assert!(
+        found[0].contains("data/mod.rs:1: `data`") && found[0].contains("`eval`"),
+        "a peer: {found:#?}"
+    );
+    assert!(
+        found[1].contains("newthing.rs: module `newthing` has no floor"),
+        "{found:#?}"
+    );
+    assert!(
+        found[2].contains("spec/grid.rs:1: `spec` (floor 1) imports `report`"),
+        "{found:#?}"
+    );
+}
