@@ -143,12 +143,15 @@ fn evaluated(record: &RunRecord) -> bool {
 
 fn run_means(record: &RunRecord) -> Vec<f64> {
     let n = record.sequences.len() as f64;
-    let values = |s: &crate::store::SequenceResult| {
-        let m = &s.metrics;
-        [m.ate, m.t_rte, m.d_rte, m.pde * 100.0, m.velocity_mse]
-    };
     (0..METRICS.len())
-        .map(|k| record.sequences.iter().map(|s| values(s)[k]).sum::<f64>() / n)
+        .map(|k| {
+            record
+                .sequences
+                .iter()
+                .map(|s| super::metric_values(&s.metrics)[k])
+                .sum::<f64>()
+                / n
+        })
         .collect()
 }
 

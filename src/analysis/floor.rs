@@ -35,13 +35,7 @@ pub fn floor_checks(
     summary: &[SummaryRow],
     errors: &BTreeMap<(String, String, String), SeedSequenceErrors>,
 ) -> Vec<FloorCheck> {
-    let mut cells: BTreeMap<(&str, &str), Vec<&SummaryRow>> = BTreeMap::new();
-    for row in summary {
-        cells
-            .entry((row.dataset.as_str(), row.group.as_str()))
-            .or_default()
-            .push(row);
-    }
+    let cells = super::by_cell(summary);
     let model_of = |row: &SummaryRow| serde_yaml::from_str::<ModelKind>(&row.model).ok();
     let mut checks = Vec::new();
     for ((dataset, group), rows) in cells {

@@ -24,6 +24,12 @@ pub const METRICS: [(&str, &str); 5] = [
     ("velocity_mse", "vel. MSE"),
 ];
 
+/// A test sequence's value of every entry of [`METRICS`], in its order (PDE in %): the one
+/// place that pairs a metric column with its field.
+pub fn metric_values(m: &crate::eval::SequenceMetrics) -> [f64; METRICS.len()] {
+    [m.ate, m.t_rte, m.d_rte, m.pde * 100.0, m.velocity_mse]
+}
+
 /// A text column of `frame`, by name.
 pub(crate) fn text_column(frame: &DataFrame, name: &str) -> PolarsResult<StringChunked> {
     Ok(frame.column(name)?.str()?.clone())
@@ -180,11 +186,15 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
             "convention".into(),
             text(&|row| row.record.spec.eval.convention.name().to_string()),
         ),
-        Column::new("ate".into(), number(&|s| s.metrics.ate)),
-        Column::new("t_rte".into(), number(&|s| s.metrics.t_rte)),
-        Column::new("d_rte".into(), number(&|s| s.metrics.d_rte)),
-        Column::new("pde".into(), number(&|s| s.metrics.pde * 100.0)),
-        Column::new("velocity_mse".into(), number(&|s| s.metrics.velocity_mse)),
+    ];
+    // Every metric, in METRICS' order, from the one function that reads them.
+    for (m, (column, _)) in METRICS.iter().enumerate() {
+        columns.push(Column::new(
+            (*column).into(),
+            number(&|s| metric_values(&s.metrics)[m]),
+        ));
+    }
+    columns.extend([
         Column::new("path_length_m".into(), number(&|s| s.metrics.path_length_m)),
         Column::new("duration_s".into(), number(&|s| s.metrics.duration_s)),
         Column::new(
@@ -211,7 +221,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
                 .map(|row| row.record.flops_per_window.filter(|_| learned(row)))
                 .collect::<Vec<Option<u64>>>(),
         ),
-    ];
+    ]);
     for key in axis_keys {
         // A null model has none of its learned run's settings but the dataset's and eval's.
         let values = text(&|row| {
@@ -245,6 +255,20 @@ pub struct SummaryRow {
     /// Test sequences of one seed (the most any seed has: every seed of a method is tested on
     /// the same split).
     pub sequences: usize,
+}
+
+/// The summary's rows by (dataset, test group), each cell's rows in summary order.
+pub fn by_cell(
+    summary: &[SummaryRow],
+) -> std::collections::BTreeMap<(&str, &str), Vec<&SummaryRow>> {
+    let mut cells: std::collections::BTreeMap<(&str, &str), Vec<&SummaryRow>> = Default::default();
+    for row in summary {
+        cells
+            .entry((row.dataset.as_str(), row.group.as_str()))
+            .or_default()
+            .push(row);
+    }
+    cells
 }
 
 /// Mean over sequences per seed, then mean ± sample std over seeds, by dataset, test group and

@@ -739,13 +739,7 @@ fn comparisons(
     summary: &[SummaryRow],
 ) -> Result<Vec<ComparisonView>, ReportError> {
     let errors = stats::errors_by_method(table)?;
-    let mut cells: BTreeMap<(&str, &str), Vec<&SummaryRow>> = BTreeMap::new();
-    for row in summary {
-        cells
-            .entry((row.dataset.as_str(), row.group.as_str()))
-            .or_default()
-            .push(row);
-    }
+    let cells = analysis::by_cell(summary);
     let mut views = Vec::new();
     for ((dataset, group), mut rows) in cells {
         if rows.len() < 2 {
