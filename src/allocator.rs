@@ -19,7 +19,7 @@
 /// thread is started: the arena limit only binds threads that have not allocated yet. Returns
 /// whether glibc reported every setting accepted (false on other C libraries, where it does
 /// nothing). glibc reports success even for a parameter it does not know, so the true answer is
-/// the behaviour: `train::freed_memory_is_reused_without_page_faults` counts the page faults.
+/// the behaviour: `kernels::freed_memory_is_reused_without_page_faults` counts the page faults.
 pub fn keep_freed_memory() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

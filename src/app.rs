@@ -427,13 +427,19 @@ fn warn_unused_roots(grid: &Grid, plan: &Plan) {
     }
 }
 
-/// The executor a policy names; the process executor passes the cache options on to its runs.
-fn executor_for(
-    policy: &crate::spec::Policy,
-    cache: &CacheOptions,
-) -> Result<Box<dyn Executor>, AppError> {
+/// How a sweep's runs are carried out. The local scheduler hands runs one by one to an
+/// [`Executor`]; Slurm is not one: its driver submits the whole plan as one job array, which
+/// the cluster schedules, and then watches the shared results folder for the commits (so it
+/// needs the plan and the store, not one run at a time).
+enum Driver {
+    Local(Box<dyn Executor>),
+    Slurm,
+}
+
+/// The driver a policy names; the process executor passes the cache options on to its runs.
+fn driver_for(policy: &crate::spec::Policy, cache: &CacheOptions) -> Result<Driver, AppError> {
     use crate::spec::ExecutorKind;
-    Ok(match policy.executor {
+    Ok(Driver::Local(match policy.executor {
         ExecutorKind::InProcess => Box::new(TrainExecutor::new(DatasetCache::new(cache.folder()))),
         ExecutorKind::Mock => Box::new(MockExecutor::default()),
         ExecutorKind::Process => {
@@ -443,8 +449,8 @@ fn executor_for(
             executor.retries = policy.retries;
             Box::new(executor)
         }
-        ExecutorKind::Slurm => unreachable!("the Slurm executor drives the sweep itself"),
-    })
+        ExecutorKind::Slurm => return Ok(Driver::Slurm),
+    }))
 }
 
 fn run_grid(
@@ -506,27 +512,30 @@ fn run_grid(
         Box::new(ConsoleReporter::new(verbose)),
         Box::new(EventLog::new(&store.root().join("events.jsonl"))),
     ]);
-    let summary = if plan.policy.executor == crate::spec::ExecutorKind::Slurm {
-        let threads = plan.threads_per_run();
-        let slurm_options = crate::sched::slurm::SlurmOptions {
-            program: std::env::current_exe()
-                .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?,
-            extra_args: cache.as_args(),
-            slots: (cores / threads).max(1),
-            sbatch_args: plan.policy.sbatch_args.clone(),
-            detach: overrides.detach,
-            stop: options.stop.clone(),
-        };
-        crate::sched::slurm::run_sweep(&plan, &store, &slurm_options, &mut reporter)
-            .map_err(|e| AppError::Slurm(e.to_string()))?
-    } else {
-        if overrides.detach {
-            return Err(AppError::Usage(
-                "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
-            ));
+    let summary = match driver_for(&plan.policy, cache)? {
+        Driver::Slurm => {
+            let threads = plan.threads_per_run();
+            let slurm_options = crate::sched::slurm::SlurmOptions {
+                program: std::env::current_exe().map_err(|e| {
+                    AppError::Write(format!("cannot find the ctin-exp binary: {e}"))
+                })?,
+                extra_args: cache.as_args(),
+                slots: (cores / threads).max(1),
+                sbatch_args: plan.policy.sbatch_args.clone(),
+                detach: overrides.detach,
+                stop: options.stop.clone(),
+            };
+            crate::sched::slurm::run_sweep(&plan, &store, &slurm_options, &mut reporter)
+                .map_err(|e| AppError::Slurm(e.to_string()))?
         }
-        let executor = executor_for(&plan.policy, cache)?;
-        run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?
+        Driver::Local(executor) => {
+            if overrides.detach {
+                return Err(AppError::Usage(
+                    "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
+                ));
+            }
+            run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?
+        }
     };
     if overrides.detach {
         return Ok(());

@@ -17,19 +17,17 @@
 //! Training processes also set the C allocator up with `crate::allocator` (kept freed memory).
 
 pub mod attention;
-pub mod batch_norm;
-pub mod batched_conv;
 pub mod checks;
 pub mod ctin;
+// The fused operations the architectures are built from, apart from the architectures; their
+// old paths (`model::batched_conv`, …) stay valid.
+pub mod kernels;
+pub use kernels::{batch_norm, batched_conv, flex_buffers, fused_attention, recurrent, vector};
 pub mod dropout;
-pub mod flex_buffers;
 pub mod flops;
-pub mod fused_attention;
 pub mod lstm;
-pub mod recurrent;
 pub mod resnet1d;
 pub mod tcn;
-pub mod vector;
 pub mod weight_norm;
 
 pub use dropout::Noise;

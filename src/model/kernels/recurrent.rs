@@ -6,10 +6,10 @@
 //! which under autodiff copies the whole `[B, T, H]` output at every step, forwards and
 //! backwards: quadratic in the window. Here each step is one `[B, d_in + H] × [d_in + H, 4H]`
 //! product for all four gates, the three sigmoid gates are one activation, the steps' inputs
-//! are sliced in blocks (see [`super::lstm`]), and the hidden states are stacked once at the end.
+//! are sliced in blocks (see [`crate::model::lstm`]), and the hidden states are stacked once at the end.
 //! Same arithmetic (sigmoid gates, tanh candidate and output, no clipping, no coupled gates),
 //! summed in another order: results agree with burn's to float rounding (tested in
-//! `tests/train.rs`).
+//! `tests/kernels.rs`).
 
 use burn::nn::activation::Activation;
 use burn::nn::{BiLstm, Lstm};

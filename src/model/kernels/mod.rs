@@ -1,0 +1,12 @@
+//! The fused operations the networks are built from, each one autodiff operation with its own
+//! backward pass over burn's CPU buffers: batch norm with its residual and ReLU, the batched 1-D
+//! convolution, scaled dot-product attention, the LSTM forward pass, and the element-wise
+//! vector kernels they share (AVX2 + FMA where the CPU has them). The architectures that use
+//! them are one level up, one file each.
+
+pub mod batch_norm;
+pub mod batched_conv;
+pub mod flex_buffers;
+pub mod fused_attention;
+pub mod recurrent;
+pub mod vector;

@@ -1,0 +1,562 @@
+//! The fused operations (`model::kernels`) against burn's own layers, forward and backward; the
+//! allocator's reuse of freed memory; the fast exponential.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use ctin_exp::model::Noise;
+use ctin_exp::spec::SizePreset;
+
+/// A tensor of a fixed, unstructured sequence in [-1.5, 1.5), different for each seed.
+fn unstructured_tensor(shape: [usize; 3], seed: u64, device: &Device) -> Tensor<3> {
+    let n: usize = shape.iter().product();
+    let values: Vec<f32> = (0..n)
+        .map(|i| {
+            let x = ((i as u64 + 1) * 2_654_435_761 + seed * 40_503) % 10_007;
+            x as f32 / 10_007.0 * 3.0 - 1.5
+        })
+        .collect();
+    Tensor::<3>::from_data(TensorData::new(values, shape), device)
+}
+
+fn flat(t: Tensor<3>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+/// Every element within `tolerance`, relative to 1 + |theirs|.
+fn assert_close_relative(what: &str, ours: &[f32], theirs: &[f32], tolerance: f32) {
+    assert_eq!(ours.len(), theirs.len(), "{what}");
+    let worst = ours
+        .iter()
+        .zip(theirs)
+        .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+        .fold(0.0f32, f32::max);
+    assert!(worst < tolerance, "{what}: differs by {worst}");
+}
+
+/// The faster LSTM forward (`model::recurrent`) against burn's own, on the same module: outputs,
+/// the input's gradient and every weight's and bias's gradient agree to float rounding; forwards
+/// and backwards in time, with and without biases, for windows shorter than a slicing block and
+/// as long as the paper's, and for the BiLSTM CTIN uses.
+#[test]
+fn the_fast_lstm_matches_burns_forward_and_gradients() {
+    use burn::nn::{BiLstm, BiLstmConfig, Linear, Lstm, LstmConfig};
+    use ctin_exp::model::recurrent;
+    let device = Device::flex().autodiff();
+    let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-5);
+    // Every parameter's gradient, flattened, in a fixed order.
+    let linear_grads = |linear: &Linear, gradients: &burn::tensor::Gradients| -> Vec<f32> {
+        let mut out = linear
+            .weight
+            .val()
+            .grad(gradients)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
+        if let Some(bias) = &linear.bias {
+            out.extend(
+                bias.val()
+                    .grad(gradients)
+                    .unwrap()
+                    .into_data()
+                    .try_into_vec::<f32>()
+                    .unwrap(),
+            );
+        }
+        out
+    };
+    let lstm_grads = |lstm: &Lstm, gradients: &burn::tensor::Gradients| -> Vec<f32> {
+        let gates = [
+            &lstm.input_gate,
+            lstm.forget_gate.as_ref().unwrap(),
+            &lstm.output_gate,
+            &lstm.cell_gate,
+        ];
+        gates
+            .iter()
+            .flat_map(|g| {
+                let mut v = linear_grads(&g.input_transform, gradients);
+                v.extend(linear_grads(&g.hidden_transform, gradients));
+                v
+            })
+            .collect()
+    };
+    for (d_in, h, t, reverse, bias) in [
+        (6, 16, 40, false, true),
+        (12, 8, 40, true, true),
+        (5, 4, 3, false, false),
+        (6, 8, 200, true, true),
+    ] {
+        let lstm = LstmConfig::new(d_in, h, bias)
+            .with_reverse(reverse)
+            .init(&device);
+        let weights = tensor([3, t, h], 7);
+        let run = |fast: bool| {
+            let x = tensor([3, t, d_in], 1).require_grad();
+            let out = if fast {
+                recurrent::lstm_forward(&lstm, x.clone())
+            } else {
+                lstm.forward(x.clone(), None).0
+            };
+            let gradients = (out.clone() * weights.clone()).sum().backward();
+            let dx = flat(x.grad(&gradients).unwrap());
+            (flat(out), dx, lstm_grads(&lstm, &gradients))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!("d_in {d_in}, H {h}, T {t}, reverse {reverse}, bias {bias}");
+        assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        assert_close(&format!("{case}: input gradient"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: parameter gradients"), &ours.2, &theirs.2);
+    }
+    let bilstm = BiLstmConfig::new(8, 4, true).init(&device);
+    let weights = tensor([2, 30, 8], 9);
+    let run = |fast: bool, bilstm: &BiLstm| {
+        let x = tensor([2, 30, 8], 3).require_grad();
+        let out = if fast {
+            recurrent::bilstm_forward(bilstm, x.clone())
+        } else {
+            bilstm.forward(x.clone(), None).0
+        };
+        let gradients = (out.clone() * weights.clone()).sum().backward();
+        let mut params = lstm_grads(&bilstm.forward, &gradients);
+        params.extend(lstm_grads(&bilstm.reverse, &gradients));
+        (flat(out), flat(x.grad(&gradients).unwrap()), params)
+    };
+    let (ours, theirs) = (run(true, &bilstm), run(false, &bilstm));
+    assert_close("BiLSTM output", &ours.0, &theirs.0);
+    assert_close("BiLSTM input gradient", &ours.1, &theirs.1);
+    assert_close("BiLSTM parameter gradients", &ours.2, &theirs.2);
+}
+
+/// The batched convolution (`model::batched_conv`) against burn's own, on the same module:
+/// outputs, the input's gradient and the weight's and bias's gradients agree to float rounding,
+/// for every kernel, stride, padding and dilation the networks use and some they do not.
+#[test]
+fn the_batched_convolution_matches_burns_forward_and_gradients() {
+    use burn::nn::PaddingConfig1d;
+    use burn::nn::conv::Conv1dConfig;
+    use ctin_exp::model::batched_conv;
+    let device = Device::flex().autodiff();
+    let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
+    // (in, out, kernel, stride, padding, dilation, bias, length): R-ResNet's input convolution,
+    // its k3 / stride 2 / 1×1 downsample shapes down to 7 samples, R-TCN's causal dilated one
+    // (left padding only), CTIN's same-padded ones, and odd lengths where a stride drops a sample.
+    for (cin, cout, kernel, stride, padding, dilation, bias, length) in [
+        (6, 8, 7, 2, (3, 3), 1, false, 200),
+        (8, 8, 3, 1, (1, 1), 1, false, 50),
+        (8, 16, 3, 2, (1, 1), 1, false, 13),
+        (8, 16, 1, 2, (0, 0), 1, false, 13),
+        (16, 12, 1, 1, (0, 0), 1, true, 7),
+        (6, 10, 3, 1, (8, 0), 4, true, 40),
+        (5, 7, 5, 3, (2, 1), 2, true, 31),
+    ] {
+        let conv = Conv1dConfig::new(cin, cout, kernel)
+            .with_stride(stride)
+            .with_dilation(dilation)
+            .with_padding(PaddingConfig1d::Explicit(padding.0, padding.1))
+            .with_bias(bias)
+            .init(&device);
+        let run = |batched: bool| {
+            let x = tensor([3, cin, length], 1).require_grad();
+            let out = if batched {
+                batched_conv::conv1d(&conv, x.clone())
+            } else {
+                conv.forward(x.clone())
+            };
+            let weights = tensor(out.dims(), 7);
+            let gradients = (out.clone() * weights).sum().backward();
+            let mut parameters = flat(conv.weight.val().grad(&gradients).unwrap());
+            if let Some(bias) = &conv.bias {
+                let grad = bias.val().grad(&gradients).unwrap();
+                parameters.extend(grad.into_data().try_into_vec::<f32>().unwrap());
+            }
+            (
+                out.dims(),
+                flat(out),
+                flat(x.grad(&gradients).unwrap()),
+                parameters,
+            )
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!(
+            "{cin}→{cout}, k {kernel}, stride {stride}, padding {padding:?}, dilation {dilation}, length {length}"
+        );
+        assert_eq!(ours.0, theirs.0, "{case}: shape");
+        assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: input gradient"), &ours.2, &theirs.2);
+        assert_close(&format!("{case}: parameter gradients"), &ours.3, &theirs.3);
+    }
+}
+
+/// The fused batch norm (`model::batch_norm`) against burn's `BatchNorm` followed by burn's add
+/// and ReLU, on rows spanning several parallel blocks: outputs, the gradients of the input, the
+/// shortcut, γ and β, and the running statistics after two training steps agree to float
+/// rounding; in evaluation (no autodiff) the running statistics normalise.
+#[test]
+fn the_fused_batch_norm_matches_burns_batch_norm_add_and_relu() {
+    use burn::module::Module;
+    use burn::nn::BatchNormConfig;
+    use ctin_exp::model::batch_norm::{batch_norm_rows, batch_norm_rows_reference};
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
+    let device = Device::flex().autodiff();
+    let rows_of = |rows: usize, channels: usize, seed: u64, device: &Device| {
+        unstructured_tensor([1, rows, channels], seed, device).reshape([rows, channels])
+    };
+    let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+    // (rows, channels, shortcut, relu): one block, a block and a bit, R-ResNet's shapes.
+    for (rows, channels, with_shortcut, relu) in [
+        (5, 3, false, false),
+        (300, 8, true, true),
+        (700, 32, false, true),
+        (448, 64, true, false),
+    ] {
+        let case = format!("{rows} × {channels}, shortcut {with_shortcut}, relu {relu}");
+        // Two modules alike (clones would share their running statistics), γ and β away from 1
+        // and 0 so that their use is tested.
+        let make = || {
+            let mut bn = BatchNormConfig::new(channels).init(&device);
+            bn.gamma = bn.gamma.map(|_| {
+                (rows_of(1, channels, 11, &device).reshape([channels]) + 1.0).require_grad()
+            });
+            bn.beta = bn.beta.map(|_| {
+                rows_of(1, channels, 13, &device)
+                    .reshape([channels])
+                    .require_grad()
+            });
+            bn
+        };
+        let run = |fused: bool, bn: &burn::nn::BatchNorm| {
+            let mut outputs = Vec::new();
+            let mut gradients = Vec::new();
+            // Two steps, so the running statistics blend twice; an offset mean tests centring.
+            for step in 0..2 {
+                let x = (rows_of(rows, channels, 3 + step, &device) * 4.0 + 20.0).require_grad();
+                let shortcut = rows_of(rows, channels, 5 + step, &device).require_grad();
+                let shortcut_in = with_shortcut.then(|| shortcut.clone());
+                let y = if fused {
+                    batch_norm_rows(bn, x.clone(), shortcut_in, relu)
+                } else {
+                    batch_norm_rows_reference(bn, x.clone(), shortcut_in, relu)
+                };
+                let weights = rows_of(rows, channels, 7 + step, &device);
+                let grads = (y.clone() * weights).sum().backward();
+                outputs.extend(values(y));
+                gradients.extend(values(x.grad(&grads).unwrap()));
+                if with_shortcut {
+                    gradients.extend(values(
+                        shortcut.grad(&grads).unwrap().reshape([1, rows * channels]),
+                    ));
+                }
+                for parameter in [&bn.gamma, &bn.beta] {
+                    let grad = parameter.val().grad(&grads).unwrap();
+                    gradients.extend(grad.into_data().try_into_vec::<f32>().unwrap());
+                }
+            }
+            let mut running = bn
+                .running_mean
+                .value_sync()
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap();
+            running.extend(
+                bn.running_var
+                    .value_sync()
+                    .into_data()
+                    .try_into_vec::<f32>()
+                    .unwrap(),
+            );
+            (outputs, gradients, running)
+        };
+        let bn = make();
+        let (ours, theirs) = (run(true, &bn), run(false, &make()));
+        assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        assert_close(&format!("{case}: gradients"), &ours.1, &theirs.1);
+        assert_close(&format!("{case}: running statistics"), &ours.2, &theirs.2);
+
+        // Evaluation: the same module's running statistics, on a device without autodiff.
+        let plain = Device::flex();
+        let bn = bn.valid();
+        let x = rows_of(rows, channels, 17, &plain) * 4.0 + 20.0;
+        let shortcut = with_shortcut.then(|| rows_of(rows, channels, 19, &plain));
+        let ours = values(batch_norm_rows(&bn, x.clone(), shortcut.clone(), relu));
+        let theirs = values(batch_norm_rows_reference(&bn, x, shortcut, relu));
+        assert_close(&format!("{case}: evaluation"), &ours, &theirs);
+    }
+    // A NaN in the input reaches the output (burn's ReLU keeps it; `f32::max` would not), so
+    // that a run fed bad data is seen to diverge.
+    let mut poisoned = vec![0.5f32; 40 * 4];
+    poisoned[3 * 4 + 1] = f32::NAN;
+    let x = Tensor::<2>::from_data(TensorData::new(poisoned, [40, 4]), &device);
+    let nan_mask = |fused: bool| {
+        let bn = BatchNormConfig::new(4).init(&device);
+        let y = if fused {
+            batch_norm_rows(&bn, x.clone(), None, true)
+        } else {
+            batch_norm_rows_reference(&bn, x.clone(), None, true)
+        };
+        values(y).iter().map(|v| v.is_nan()).collect::<Vec<_>>()
+    };
+    let (ours, theirs) = (nan_mask(true), nan_mask(false));
+    assert!(ours.iter().any(|&nan| nan), "the NaN was lost");
+    assert_eq!(ours, theirs, "NaN positions");
+}
+
+/// R-ResNet as it runs (channels-last, the batched convolution, the fused batch norm) against
+/// `forward_reference`, burn's own layers channels first as RoNIN's code reads, on copies of one
+/// module: outputs and the input's gradient in training (which passes back through every
+/// layer), then the evaluation outputs, which read the running statistics both updated; for
+/// R-ResNet and R-ResNet-Atts.
+#[test]
+fn r_resnet_channels_last_matches_burns_layers_channels_first() {
+    use burn::module::Module;
+    use ctin_exp::model::resnet1d::ResNet1dConfig;
+    let device = Device::flex().autodiff();
+    let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+    for attention in [false, true] {
+        let config = ResNet1dConfig {
+            attention,
+            ..ResNet1dConfig::preset(SizePreset::Tiny, 64, Some(0.0))
+        };
+        // Seeded: how far rounding is magnified through ten layers depends on the weights, so a
+        // draw from the shared generator (which other tests advance) made the test flaky.
+        let base = ctin_exp::model::init_seeded(1, || config.init(&device));
+        let run = |fast: bool| {
+            // A copy of its own (clones would share their running statistics).
+            let network = config.init(&device).load_record(base.clone().into_record());
+            let forward = |x: Tensor<3>, network: &ctin_exp::model::resnet1d::ResNet1d| {
+                if fast {
+                    network.forward(x, &mut Noise::Eval)
+                } else {
+                    network.forward_reference(x, &mut Noise::Eval)
+                }
+            };
+            let x = unstructured_tensor([16, 6, 64], 3, &device).require_grad();
+            let y = forward(x.clone(), &network);
+            let weights = unstructured_tensor([1, 16, 2], 7, &device).reshape([16, 2]);
+            let grads = (y.clone() * weights).sum().backward();
+            let gradient = flat(x.grad(&grads).unwrap());
+            let evaluation = network.valid();
+            let x = unstructured_tensor([5, 6, 64], 9, &Device::flex());
+            (values(y), gradient, values(forward(x, &evaluation)))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!("attention {attention}");
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-4);
+        // Batch norm's backward pass subtracts per-channel means, which magnifies rounding over
+        // ten layers: R-ResNet-Atts' input gradients differ by 1.6e-4 at this batch (8e-4 at a
+        // batch of 5); a wrong formula differs by far more (see the fused batch norm's test).
+        assert_close_relative(&format!("{case}: input gradient"), &ours.1, &theirs.1, 1e-3);
+        assert_close_relative(&format!("{case}: evaluation"), &ours.2, &theirs.2, 1e-4);
+    }
+}
+
+/// The fused attention (`model::fused_attention`) against burn's own `MultiHeadAttention` on the
+/// same module: outputs, the inputs' gradients and every projection's weight and bias gradients
+/// agree to float rounding, for the decoder's causal self-attention and its cross-attention
+/// (fewer or more keys than queries), down to one sample; and without autodiff (evaluation).
+#[test]
+fn the_fused_attention_matches_burns_attention_and_gradients() {
+    use burn::nn::attention::{MhaInput, MultiHeadAttentionConfig, generate_autoregressive_mask};
+    use ctin_exp::model::fused_attention::{self, multi_head_attention};
+    for device in [Device::flex().autodiff(), Device::flex()] {
+        let tracked = device.is_autodiff();
+        let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
+        let assert_close = |what: &str, ours: &[f32], theirs: &[f32]| {
+            assert_close_relative(what, ours, theirs, 1e-4)
+        };
+        // (batch, heads, d_model, queries, keys, causal)
+        for (batch, heads, width, queries, keys, causal) in [
+            (2, 2, 8, 7, 7, true),
+            (3, 4, 16, 5, 9, false),
+            (2, 2, 8, 9, 4, false),
+            (2, 1, 4, 1, 1, true),
+            (2, 8, 64, 40, 40, true),
+        ] {
+            let mha = MultiHeadAttentionConfig::new(width, heads)
+                .with_dropout(0.0)
+                .init(&device);
+            let run = |fused: bool| {
+                let mut query = tensor([batch, queries, width], 3);
+                let mut context = if causal {
+                    query.clone()
+                } else {
+                    tensor([batch, keys, width], 5)
+                };
+                if tracked {
+                    query = query.require_grad();
+                    if !causal {
+                        context = context.require_grad();
+                    }
+                }
+                let out = if fused {
+                    multi_head_attention(&mha, query.clone(), context.clone(), causal)
+                } else {
+                    let input = MhaInput::new(query.clone(), context.clone(), context.clone());
+                    let input = if causal {
+                        input.mask_attn(generate_autoregressive_mask(batch, queries, &device))
+                    } else {
+                        input
+                    };
+                    mha.forward(input).context
+                };
+                if !tracked {
+                    return (out.dims(), flat(out), Vec::new());
+                }
+                let gradients = (out.clone() * tensor(out.dims(), 7)).sum().backward();
+                let mut grads = flat(query.grad(&gradients).unwrap());
+                if !causal {
+                    grads.extend(flat(context.grad(&gradients).unwrap()));
+                }
+                for linear in [&mha.query, &mha.key, &mha.value, &mha.output] {
+                    let weight = linear.weight.val().grad(&gradients).unwrap();
+                    grads.extend(weight.into_data().try_into_vec::<f32>().unwrap());
+                    let bias = linear
+                        .bias
+                        .as_ref()
+                        .unwrap()
+                        .val()
+                        .grad(&gradients)
+                        .unwrap();
+                    grads.extend(bias.into_data().try_into_vec::<f32>().unwrap());
+                }
+                (out.dims(), flat(out), grads)
+            };
+            let (ours, theirs) = (run(true), run(false));
+            let case = format!(
+                "autodiff {tracked}, batch {batch}, {heads} heads, width {width}, {queries} queries, {keys} keys, causal {causal}"
+            );
+            assert_eq!(ours.0, theirs.0, "{case}: shape");
+            assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
+            assert_eq!(ours.2.len(), theirs.2.len(), "{case}: gradients");
+            assert_close(&format!("{case}: gradients"), &ours.2, &theirs.2);
+
+            // The fallback in burn's operations (other backends and dtypes) agrees as well.
+            let width_per_head = width / heads;
+            let split = |length: usize, seed: u64| {
+                let t = tensor([batch * heads, length, width_per_head], seed).reshape([
+                    batch,
+                    heads,
+                    length,
+                    width_per_head,
+                ]);
+                if tracked { t.require_grad() } else { t }
+            };
+            let (q, k, v) = (split(queries, 11), split(keys, 12), split(keys, 13));
+            let output = |fused: bool| {
+                let out = if fused {
+                    fused_attention::attention(q.clone(), k.clone(), v.clone(), causal)
+                } else {
+                    fused_attention::attention_reference(q.clone(), k.clone(), v.clone(), causal)
+                };
+                let values = out.clone().into_data().try_into_vec::<f32>().unwrap();
+                if !tracked {
+                    return (values, Vec::new());
+                }
+                let gradients = out.sum().backward();
+                let mut grads = Vec::new();
+                for input in [&q, &k, &v] {
+                    let grad = input.grad(&gradients).unwrap().into_data();
+                    grads.extend(grad.try_into_vec::<f32>().unwrap());
+                }
+                (values, grads)
+            };
+            let (fused, reference) = (output(true), output(false));
+            assert_close(&format!("{case}: reference output"), &fused.0, &reference.0);
+            assert_close(
+                &format!("{case}: reference gradients"),
+                &fused.1,
+                &reference.1,
+            );
+        }
+    }
+}
+
+/// Under the allocator settings `ctin-exp` makes at start-up, a large buffer freed and allocated
+/// again reuses the same pages: a thread allocating 48 MiB three times over takes (almost) no page
+/// faults after its first round. With glibc's defaults each round is a fresh mapping (above its
+/// 32 MiB largest mmap threshold), 12,288 faults of 4 KiB pages, as training steps were.
+///
+/// It runs in a fresh process of this test binary, as `ctin-exp` applies the settings: before
+/// other threads have heaps of their own. In this process, with tests running beside it, the new
+/// thread could be handed another thread's heap, which is capped at 64 MiB.
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn freed_memory_is_reused_without_page_faults() {
+    const PROBE: &str = "CTIN_EXP_ALLOCATOR_PROBE";
+    const NAME: &str = "kernels::freed_memory_is_reused_without_page_faults";
+    if std::env::var_os(PROBE).is_none() {
+        let output = std::process::Command::new(std::env::current_exe().expect("the test binary"))
+            .args(["--exact", NAME, "--test-threads", "1", "--nocapture"])
+            .env(PROBE, "1")
+            .output()
+            .expect("run the test binary");
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success() && stdout.contains("1 passed"),
+            "the probe process did not pass its one test:\n{stdout}{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        return;
+    }
+    assert!(ctin_exp::allocator::keep_freed_memory());
+    let faults = std::thread::spawn(|| {
+        const SIZE: usize = 48 << 20;
+        let touch = |value: u8| {
+            let buffer = vec![value; SIZE];
+            assert!(buffer.iter().step_by(4096).all(|&b| b == value));
+        };
+        touch(1); // the heap grows once
+        let before = thread_minor_faults();
+        for value in 2..5 {
+            touch(value);
+        }
+        thread_minor_faults() - before
+    })
+    .join()
+    .expect("the allocating thread");
+    assert!(
+        faults < 1000,
+        "{faults} page faults in three rounds of 48 MiB (12,288 per round if none is reused)"
+    );
+}
+
+/// Minor page faults of the calling thread so far (`/proc/thread-self/stat`, field 10).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn thread_minor_faults() -> u64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    // The command name (field 2) is in parentheses and may hold spaces: count after it.
+    let after_name = &stat[stat
+        .rfind(')')
+        .expect("stat has the command in parentheses")
+        + 2..];
+    after_name
+        .split(' ')
+        .nth(7) // fields 3, 4, … 10
+        .and_then(|field| field.parse().ok())
+        .expect("minflt in /proc/thread-self/stat")
+}
+
+/// The attention softmax's exponential, against f64's over its whole domain (x ≤ 0): within 2
+/// units in the last place wherever e^x is a normal f32, and tiny (never NaN) below.
+#[test]
+fn the_fast_exponential_is_within_two_ulp() {
+    use ctin_exp::model::vector::exp_non_positive;
+    let mut worst = 0.0f64;
+    for i in 0..=2_000_000u32 {
+        let x = -87.0f32 * i as f32 / 2_000_000.0;
+        let ours = exp_non_positive(x) as f64;
+        let exact = (x as f64).exp();
+        let ulp = f32::EPSILON as f64 * exact;
+        worst = worst.max((ours - exact).abs() / ulp);
+    }
+    assert!(worst <= 2.0, "worst error {worst} ulp");
+    for x in [-87.5f32, -100.0, -1e30, f32::NEG_INFINITY] {
+        let y = exp_non_positive(x);
+        assert!((0.0..2e-38).contains(&y), "e^{x} → {y}");
+    }
+    assert_eq!(exp_non_positive(0.0), 1.0);
+}
