@@ -4,10 +4,18 @@
 //! RESULTS/
 //!   plan.json             the plan of the last `run`/`plan --write`, written before anything runs
 //!   sweep.lock            held (flock) by the live `ctin-exp run`; a second one refuses
+//!   events.jsonl          the sweep's progress events, appended by the driver (sched::events)
+//!   slurm/                the Slurm executor's run lists, task scripts and task logs
 //!   runs/<RunId>/
 //!     spec.json           the resolved run spec (scratch: rewritten by every attempt)
 //!     attempt.lock        held by the live attempt at this run
+//!     attempts.log        the process executor's log of each attempt (scratch)
+//!     heartbeat           the live attempt's pid and host, touched while it trains
 //!     history.jsonl       one line per epoch (scratch)
+//!     checkpoint.bin      the last checkpoint, and checkpoint.prev.bin the one before it
+//!     trajectories.json   the evaluated test trajectories, written before the result
+//!     model.bpk           the best epoch's weights (networks)
+//!     superseded/         results retired by `run --rerun-failed`, `--force` or `--rerun-stale`
 //!     result.json         the commit marker: written once, never overwritten
 //! ```
 //!
