@@ -36,7 +36,7 @@ fn paper_summary() -> Vec<SummaryRow> {
 fn improvement_arithmetic_reproduces_the_papers_ate_rows_and_mean_rows() {
     // Recomputed from the rounded errors of Table 2, every ATE improvement agrees with the
     // printed one within rounding (the paper computed from unrounded errors).
-    let computed = improvements(&paper_summary());
+    let computed = improvements(&paper_summary(), &Default::default());
     let mut checked = 0;
     for row in paper::TABLE_2.iter().filter(|r| r.metric == 0) {
         for (k, baseline) in paper::RONIN_VARIANTS.iter().enumerate() {

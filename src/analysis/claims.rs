@@ -19,6 +19,7 @@
 
 use super::hypothesis::{holm, signed_rank};
 use super::improvement::improvement_pct;
+use super::method::MethodKey;
 use super::stats::{self, Paired, SeedSequenceErrors};
 use super::{METRICS, paper};
 use crate::spec::{ClaimSpec, ModelKind, RunSpec, Selector};
@@ -232,7 +233,7 @@ pub fn paper_claims() -> Vec<Claim> {
 struct MethodFacts {
     /// The resolved config its runs share, as JSON (selectors match on it).
     config: serde_json::Value,
-    /// Its axis values besides the dataset's (like is paired with like on these).
+    /// Its settings and model name (like is paired with like on these).
     axes: BTreeMap<String, String>,
     model: ModelKind,
     runs: BTreeSet<String>,
@@ -247,19 +248,20 @@ fn method_facts(records: &[RunRecord]) -> BTreeMap<(String, String), MethodFacts
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut));
     let config_of = |spec: &RunSpec| serde_json::to_value(spec).expect("a RunSpec serialises");
+    // Pairing compares the model too (`model.name`), unless the claim varies it.
+    let axes_of = |key: &MethodKey| {
+        let mut axes = key.settings.clone();
+        axes.insert("model.name".into(), key.model.name().into());
+        axes
+    };
     for record in evaluated.clone() {
-        let key = (super::dataset_label(record), super::method_label(record));
+        let method = MethodKey::of(record);
         facts
-            .entry(key)
+            .entry((super::dataset_label(record), method.label()))
             .or_insert_with(|| MethodFacts {
                 config: config_of(&record.spec),
-                axes: record
-                    .axes
-                    .iter()
-                    .filter(|(k, _)| !k.starts_with("dataset."))
-                    .map(|(k, v)| (k.clone(), v.clone()))
-                    .collect(),
-                model: record.spec.model.name,
+                axes: axes_of(&method),
+                model: method.model,
                 runs: BTreeSet::new(),
             })
             .runs
@@ -267,32 +269,22 @@ fn method_facts(records: &[RunRecord]) -> BTreeMap<(String, String), MethodFacts
     }
     for record in evaluated {
         for beside in &record.null_models {
-            let null_model = beside.model;
-            let key = (
-                super::dataset_label(record),
-                super::null_method_label(record, null_model),
-            );
+            let method = MethodKey::null(record, beside.model);
+            let key = (super::dataset_label(record), method.label());
             if facts.contains_key(&key) {
                 continue;
             }
             // A null model has the dataset's and evaluation's settings, none of training's.
             let mut config = config_of(&record.spec);
-            config["model"] = serde_json::json!({ "name": null_model.name() });
+            config["model"] = serde_json::json!({ "name": method.model.name() });
             config["loss"] = serde_json::Value::Null;
             config["train"] = serde_json::Value::Null;
-            let mut axes: BTreeMap<String, String> = record
-                .axes
-                .iter()
-                .filter(|(k, _)| k.starts_with("eval."))
-                .map(|(k, v)| (k.clone(), v.clone()))
-                .collect();
-            axes.insert("model.name".into(), null_model.name().into());
             facts.insert(
                 key,
                 MethodFacts {
                     config,
-                    axes,
-                    model: null_model,
+                    axes: axes_of(&method),
+                    model: method.model,
                     runs: BTreeSet::from([record.run_id.0.clone()]),
                 },
             );

@@ -1,6 +1,7 @@
 //! CTIN's improvement over the RoNIN variants (the right-hand block of the paper's Table 2) and
 //! its mean over datasets (the paper's headline figures), computed from unrounded means.
 
+use super::method::MethodKey;
 use super::{SummaryRow, TRAJECTORY_ERRORS};
 use std::collections::BTreeMap;
 
@@ -45,16 +46,13 @@ pub struct Improvement {
     pub pct: [f64; TRAJECTORY_ERRORS],
 }
 
-/// The axis values of a method besides its model (`loss=ivl` of `CTIN loss=ivl`): display
-/// names have no spaces.
-fn settings(method: &str) -> &str {
-    method.split_once(' ').map_or("", |(_, rest)| rest)
-}
-
 /// CTIN method × RoNIN method pairs that share a dataset and test group: like with like (the
 /// same other axis values, e.g. both `loss=mse`) where the sweep has such pairs, else every pair
-/// (as the paper, which compares CTIN trained with its own loss against RoNIN's).
-pub fn improvements(rows: &[SummaryRow]) -> Vec<Improvement> {
+/// (as the paper, which compares CTIN trained with its own loss against RoNIN's). `keys` gives
+/// each method's settings ([`super::method::method_keys`]); a method it lacks has none.
+pub fn improvements(rows: &[SummaryRow], keys: &BTreeMap<String, MethodKey>) -> Vec<Improvement> {
+    let none = BTreeMap::new();
+    let settings = |method: &str| keys.get(method).map_or(&none, |k| &k.settings);
     let candidates = |ours: &SummaryRow, baseline: &SummaryRow| {
         RONIN_MODELS.contains(&baseline.model.as_str())
             && baseline.dataset == ours.dataset

@@ -8,6 +8,7 @@ pub mod fidelity;
 pub mod floor;
 pub mod hypothesis;
 pub mod improvement;
+pub mod method;
 pub mod paper;
 pub mod stats;
 
@@ -38,16 +39,10 @@ pub(crate) fn text_column(frame: &DataFrame, name: &str) -> PolarsResult<StringC
 /// ATE, T-RTE and D-RTE: the first entries of [`METRICS`].
 pub const TRAJECTORY_ERRORS: usize = 3;
 
-/// What a run's row is called in the tables: the model's display name, then every axis value
-/// that is not about the dataset (`CTIN loss=ivl`). Runs that differ only by seed share it.
+/// What a run's row is called in the tables: its [`method::MethodKey`]'s label (`CTIN loss=ivl`).
+/// Runs that differ only by seed share it.
 pub fn method_label(record: &RunRecord) -> String {
-    let mut parts = vec![record.spec.model.name.display_name().to_string()];
-    for (key, value) in &record.axes {
-        if key != "model.name" && !key.starts_with("dataset.") {
-            parts.push(format!("{key}={value}"));
-        }
-    }
-    parts.join(" ")
+    method::MethodKey::of(record).label()
 }
 
 /// The dataset a run was tested on: the manifest's (or format's) name, then any `dataset.*`
@@ -65,17 +60,9 @@ pub fn dataset_label(record: &RunRecord) -> String {
     parts.join(" ")
 }
 
-/// The method label of a null model run beside a learned run: its display name, then the
-/// learned run's `eval.*` axis values (the only settings besides the dataset that change what a
-/// null model scores).
+/// The method label of a null model run beside a learned run ([`method::MethodKey::null`]).
 pub fn null_method_label(record: &RunRecord, model: crate::spec::ModelKind) -> String {
-    let mut parts = vec![model.display_name().to_string()];
-    for (key, value) in &record.axes {
-        if key.starts_with("eval.") {
-            parts.push(format!("{key}={value}"));
-        }
-    }
-    parts.join(" ")
+    method::MethodKey::null(record, model).label()
 }
 
 /// One row of the results table: a sequence of a run, or of a null model beside it.

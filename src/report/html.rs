@@ -302,7 +302,8 @@ pub fn render_report(
 
     let mut table = analysis::results_table(&records, &plan.axis_keys)?;
     let summary = analysis::summarize(&table)?;
-    let improvements = improvement::improvements(&summary);
+    let improvements =
+        improvement::improvements(&summary, &analysis::method::method_keys(&records));
     let means = improvement::mean_improvements(&improvements);
     let comparisons = comparisons(&table, &summary)?;
     let floors = floor::floor_checks(&summary, &stats::errors_by_method(&table)?);
