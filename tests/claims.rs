@@ -5,6 +5,7 @@
 use crate::common::{TINY_GRID, ctin_exp, stderr, stdout, write};
 use ctin_exp::analysis::claims::{self, ClaimResult, Verdict};
 use ctin_exp::analysis::hypothesis::{exact_cdf, holm, signed_rank};
+use ctin_exp::analysis::method::method_keys;
 use ctin_exp::analysis::stats::{self, Paired, SeedSequenceErrors};
 use ctin_exp::analysis::{METRICS, floor, results_table, summarize};
 use ctin_exp::data::TestGroup;
@@ -211,9 +212,8 @@ fn pair_records(plan: &Plan, ctin: impl Fn(usize, f64) -> f64) -> Vec<RunRecord>
 
 fn judged(plan: &Plan, records: &[RunRecord]) -> Vec<ClaimResult> {
     let table = results_table(records, &plan.axis_keys).unwrap();
-    claims::judge(&claims::all_claims(&plan.claims), records, &table)
-        .unwrap()
-        .results
+    let errors = stats::errors_by_method(&table).unwrap();
+    claims::judge(&claims::all_claims(&plan.claims), records, &errors).results
 }
 
 fn find<'a>(results: &'a [ClaimResult], words: &str) -> &'a ClaimResult {
@@ -348,7 +348,11 @@ fn a_learned_model_within_the_noise_of_still_is_marked_and_the_metric_named() {
         "a null model is taken from one record, not once per run"
     );
 
-    let checks = floor::floor_checks(&summary, &stats::errors_by_method(&table).unwrap());
+    let checks = floor::floor_checks(
+        &summary,
+        &stats::errors_by_method(&table).unwrap(),
+        &method_keys(&records),
+    );
     assert_eq!(checks.len(), 1);
     let check = &checks[0];
     assert!(
@@ -381,7 +385,11 @@ fn a_learned_model_within_the_noise_of_still_is_marked_and_the_metric_named() {
         .collect();
     let table = results_table(&none, &plan.axis_keys).unwrap();
     let summary = summarize(&table).unwrap();
-    let checks = floor::floor_checks(&summary, &stats::errors_by_method(&table).unwrap());
+    let checks = floor::floor_checks(
+        &summary,
+        &stats::errors_by_method(&table).unwrap(),
+        &method_keys(&none),
+    );
     assert_eq!(
         checks[0].undiscriminating.len(),
         METRICS.len(),
@@ -616,7 +624,8 @@ fn a_grid_claim_that_applies_nowhere_is_listed_not_dropped() {
     ));
     let records = pair_records(&plan, |_, b| 0.7 * b);
     let table = results_table(&records, &plan.axis_keys).unwrap();
-    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &table).unwrap();
+    let errors = stats::errors_by_method(&table).unwrap();
+    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &errors);
     assert_eq!(judged.unmatched.len(), 1, "{:#?}", judged.unmatched);
     assert!(
         judged.unmatched[0].starts_with("CTIN better than SINS on ATE (m)"),

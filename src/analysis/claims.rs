@@ -19,11 +19,10 @@
 
 use super::hypothesis::{holm, signed_rank};
 use super::improvement::improvement_pct;
-use super::method::MethodKey;
-use super::stats::{self, Paired, SeedSequenceErrors};
+use super::stats::{self, MethodErrors, Paired, SeedSequenceErrors};
 use super::{METRICS, paper};
-use crate::spec::{ClaimSpec, ModelKind, RunSpec, Selector};
-use crate::store::{RunRecord, RunStatus};
+use crate::spec::{ClaimSpec, ModelKind, Selector};
+use crate::store::RunRecord;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// The family-wise error rate of the corrected test.
@@ -239,56 +238,35 @@ struct MethodFacts {
     runs: BTreeSet<String>,
 }
 
-/// The facts of every method of the results table, by (dataset, method), taken from the
-/// records the way `results_table` takes its rows (a null model from the first record that
-/// carries it).
+/// The facts of every method of the results table, by (dataset, method), read off the table's
+/// own rows (so a null model comes from the same record as its rows).
 fn method_facts(records: &[RunRecord]) -> BTreeMap<(String, String), MethodFacts> {
     let mut facts: BTreeMap<(String, String), MethodFacts> = BTreeMap::new();
-    let evaluated = records
-        .iter()
-        .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut));
-    let config_of = |spec: &RunSpec| serde_json::to_value(spec).expect("a RunSpec serialises");
-    // Pairing compares the model too (`model.name`), unless the claim varies it.
-    let axes_of = |key: &MethodKey| {
-        let mut axes = key.settings.clone();
-        axes.insert("model.name".into(), key.model.name().into());
-        axes
-    };
-    for record in evaluated.clone() {
-        let method = MethodKey::of(record);
+    for row in super::table_rows(records) {
         facts
-            .entry((super::dataset_label(record), method.label()))
-            .or_insert_with(|| MethodFacts {
-                config: config_of(&record.spec),
-                axes: axes_of(&method),
-                model: method.model,
-                runs: BTreeSet::new(),
-            })
-            .runs
-            .insert(record.run_id.0.clone());
-    }
-    for record in evaluated {
-        for beside in &record.null_models {
-            let method = MethodKey::null(record, beside.model);
-            let key = (super::dataset_label(record), method.label());
-            if facts.contains_key(&key) {
-                continue;
-            }
-            // A null model has the dataset's and evaluation's settings, none of training's.
-            let mut config = config_of(&record.spec);
-            config["model"] = serde_json::json!({ "name": method.model.name() });
-            config["loss"] = serde_json::Value::Null;
-            config["train"] = serde_json::Value::Null;
-            facts.insert(
-                key,
+            .entry((row.dataset.clone(), row.method.clone()))
+            .or_insert_with(|| {
+                let mut config =
+                    serde_json::to_value(&row.record.spec).expect("a RunSpec serialises");
+                if row.null.is_some() {
+                    // A null model has the dataset's and evaluation's settings, none of
+                    // training's.
+                    config["model"] = serde_json::json!({ "name": row.key.model.name() });
+                    config["loss"] = serde_json::Value::Null;
+                    config["train"] = serde_json::Value::Null;
+                }
+                // Pairing compares the model too (`model.name`), unless the claim varies it.
+                let mut axes = row.key.settings.clone();
+                axes.insert("model.name".into(), row.key.model.name().into());
                 MethodFacts {
                     config,
-                    axes: axes_of(&method),
-                    model: method.model,
-                    runs: BTreeSet::from([record.run_id.0.clone()]),
-                },
-            );
-        }
+                    axes,
+                    model: row.key.model,
+                    runs: BTreeSet::new(),
+                }
+            })
+            .runs
+            .insert(row.record.run_id.0.clone());
     }
     facts
 }
@@ -351,6 +329,19 @@ pub struct ClaimResult {
 }
 
 impl ClaimResult {
+    /// The effect as the tables print it: `+32.4 % [+12.1, +50.3]`, the effect alone where
+    /// nothing could be resampled, `–` where there is none.
+    pub fn effect_text(&self) -> String {
+        match (self.effect_pct.is_finite(), self.low_pct.is_finite()) {
+            (true, true) => format!(
+                "{:+.1} % [{:+.1}, {:+.1}]",
+                self.effect_pct, self.low_pct, self.high_pct
+            ),
+            (true, false) => format!("{:+.1} %", self.effect_pct),
+            _ => "–".into(),
+        }
+    }
+
     /// What identifies the instance across two results directories (for `compare`).
     pub fn key(&self) -> String {
         format!(
@@ -444,24 +435,16 @@ pub struct Judged {
 
 /// Every instance of `claims` the results hold, with verdicts (Holm over all of them), in the
 /// order of the claims, then dataset, group and methods.
-pub fn judge(
-    claims: &[Claim],
-    records: &[RunRecord],
-    table: &polars::prelude::DataFrame,
-) -> polars::prelude::PolarsResult<Judged> {
-    let mut judged = instances(claims, records, table)?;
+/// `errors` is [`stats::errors_by_method`] of the records' results table.
+pub fn judge(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors) -> Judged {
+    let mut judged = instances(claims, records, errors);
     let family = judged.results.len();
     correct(&mut judged.results, family);
-    Ok(judged)
+    judged
 }
 
 /// The instances of `claims` with their statistics, before the family's correction.
-pub fn instances(
-    claims: &[Claim],
-    records: &[RunRecord],
-    table: &polars::prelude::DataFrame,
-) -> polars::prelude::PolarsResult<Judged> {
-    let errors = stats::errors_by_method(table)?;
+pub fn instances(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors) -> Judged {
     let facts = method_facts(records);
     // (dataset, group) → its methods.
     let mut cells: BTreeMap<(&String, &String), Vec<&String>> = BTreeMap::new();
@@ -549,7 +532,7 @@ pub fn instances(
             }
         }
     }
-    Ok(judged)
+    judged
 }
 
 /// Holm's correction over a family of `family` tests (at least the instances given: `compare`

@@ -204,14 +204,12 @@ pub fn compare(
         runs.push(delta);
     }
 
-    let (base_table, new_table) = (
-        super::results_table(base, axis_keys)?,
-        super::results_table(new, axis_keys)?,
-    );
+    let base_errors = stats::errors_by_method(&super::results_table(base, axis_keys)?)?;
+    let new_errors = stats::errors_by_method(&super::results_table(new, axis_keys)?)?;
     // Both sides are corrected over the union of their instances, so that a claim judged on the
     // same evidence keeps its verdict when the other side has more claims.
-    let mut base_claims = claims::instances(claims, base, &base_table)?.results;
-    let mut new_claims = claims::instances(claims, new, &new_table)?.results;
+    let mut base_claims = claims::instances(claims, base, &base_errors).results;
+    let mut new_claims = claims::instances(claims, new, &new_errors).results;
     let family = base_claims
         .iter()
         .chain(&new_claims)
@@ -221,8 +219,6 @@ pub fn compare(
     claims::correct(&mut base_claims, family);
     claims::correct(&mut new_claims, family);
     let claims = claim_deltas(base_claims, new_claims);
-    let base_errors = stats::errors_by_method(&base_table)?;
-    let new_errors = stats::errors_by_method(&new_table)?;
     let mut methods = Vec::new();
     for (key, reference) in &base_errors {
         let Some(other) = new_errors.get(key) else {

@@ -5,7 +5,8 @@
 //! anything that stays near the start), and the report says which metrics do.
 
 use super::claims;
-use super::stats::{self, SeedSequenceErrors};
+use super::method::MethodKey;
+use super::stats::{self, MethodErrors};
 use super::{METRICS, SummaryRow};
 use crate::spec::ModelKind;
 use std::collections::{BTreeMap, BTreeSet};
@@ -31,48 +32,64 @@ pub struct FloorCheck {
 }
 
 /// Checks every dataset × group of `summary` that has a `still` method and learned ones.
+/// `keys` gives each method label's [`MethodKey`] (`method::method_keys`).
 pub fn floor_checks(
     summary: &[SummaryRow],
-    errors: &BTreeMap<(String, String, String), SeedSequenceErrors>,
+    errors: &MethodErrors,
+    keys: &BTreeMap<String, MethodKey>,
 ) -> Vec<FloorCheck> {
-    let cells = super::by_cell(summary);
-    let model_of = |row: &SummaryRow| serde_yaml::from_str::<ModelKind>(&row.model).ok();
+    let model_of = |row: &SummaryRow| keys.get(&row.method).map(|k| k.model);
     let mut checks = Vec::new();
-    for ((dataset, group), rows) in cells {
-        let stills: Vec<&&SummaryRow> = rows
+    for ((dataset, group), rows) in super::by_cell(summary) {
+        let stills: Vec<&SummaryRow> = rows
             .iter()
+            .copied()
             .filter(|r| model_of(r) == Some(ModelKind::Still))
             .collect();
-        let learned: Vec<&&SummaryRow> = rows
+        let learned: Vec<&SummaryRow> = rows
             .iter()
+            .copied()
             .filter(|r| model_of(r).is_some_and(ModelKind::is_learned))
             .collect();
-        let Some(first_still) = stills.first() else {
+        let (Some(first_still), false) = (stills.first(), learned.is_empty()) else {
             continue;
         };
-        if learned.is_empty() {
-            continue;
-        }
-        // A learned method's `still` is the one with the same evaluation settings: its label's
-        // settings (after the name) are all among the method's.
+        // A learned method's `still` is the one with its evaluation settings (a null model's
+        // settings are its `eval.*` axis values, all among the learned method's).
         let still_of = |method: &str| -> &str {
-            let settings: BTreeSet<&str> = method.split(' ').collect();
+            let settings = keys.get(method).map(|k| &k.settings);
             stills
                 .iter()
-                .find(|s| s.method.split(' ').skip(1).all(|t| settings.contains(t)))
+                .find(|s| {
+                    keys.get(&s.method).is_some_and(|still| {
+                        still
+                            .settings
+                            .iter()
+                            .all(|(k, v)| settings.and_then(|s| s.get(k)) == Some(v))
+                    })
+                })
                 .unwrap_or(first_still)
                 .method
                 .as_str()
         };
         let key = |method: &str| (dataset.to_string(), group.to_string(), method.to_string());
-        // Whether `method` beats its `still` on metric m beyond the noise, on the very draws the
-        // claim "method better than Still" is judged on; None where nothing can be resampled.
-        let clears = |method: &str, m: usize| {
-            let still = still_of(method);
-            let paired = stats::Paired::of(&errors[&key(still)], &errors[&key(method)], m);
-            let label = claims::bootstrap_label(dataset, group, method, still, m);
-            claims::effect_interval(&paired, &label).map(|(_, low, _)| low > 0.0)
-        };
+        // Per learned method and metric: whether it beats its `still` beyond the noise, on the
+        // very draws the claim "method better than Still" is judged on (None where nothing can
+        // be resampled). Each is drawn once.
+        let clears: Vec<Vec<Option<bool>>> = learned
+            .iter()
+            .map(|row| {
+                let still = still_of(&row.method);
+                (0..METRICS.len())
+                    .map(|m| {
+                        let paired =
+                            stats::Paired::of(&errors[&key(still)], &errors[&key(&row.method)], m);
+                        let label = claims::bootstrap_label(dataset, group, &row.method, still, m);
+                        claims::effect_interval(&paired, &label).map(|(_, low, _)| low > 0.0)
+                    })
+                    .collect()
+            })
+            .collect();
         let mut check = FloorCheck {
             dataset: dataset.to_string(),
             group: group.to_string(),
@@ -80,7 +97,7 @@ pub fn floor_checks(
             not_below: BTreeSet::new(),
             undiscriminating: Vec::new(),
             discriminating: Vec::new(),
-            untestable: learned.iter().all(|r| clears(&r.method, 0).is_none()),
+            untestable: clears.iter().all(|c| c[0].is_none()),
             sequences: stats::Paired::of(
                 &errors[&key(still_of(&learned[0].method))],
                 &errors[&key(&learned[0].method)],
@@ -89,24 +106,21 @@ pub fn floor_checks(
             .sequences
             .len(),
         };
-        if check.untestable {
-            checks.push(check);
-            continue;
-        }
-        for m in 0..METRICS.len() {
-            let mut best: Option<(&str, f64, Option<bool>)> = None;
-            for row in &learned {
-                let clear = clears(&row.method, m);
-                if clear == Some(false) {
-                    check.not_below.insert((row.method.clone(), m));
+        if !check.untestable {
+            for m in 0..METRICS.len() {
+                for (row, clear) in learned.iter().zip(&clears) {
+                    if clear[m] == Some(false) {
+                        check.not_below.insert((row.method.clone(), m));
+                    }
                 }
-                if best.is_none_or(|(_, mean, _)| row.metrics[m].0 < mean) {
-                    best = Some((&row.method, row.metrics[m].0, clear));
+                // The best learned method by mean (the first of equals).
+                let best = (0..learned.len())
+                    .min_by(|&a, &b| learned[a].metrics[m].0.total_cmp(&learned[b].metrics[m].0))
+                    .expect("learned is not empty");
+                match clears[best][m] {
+                    Some(true) => check.discriminating.push(m),
+                    _ => check.undiscriminating.push(m),
                 }
-            }
-            match best {
-                Some((_, _, Some(true))) => check.discriminating.push(m),
-                _ => check.undiscriminating.push(m),
             }
         }
         checks.push(check);

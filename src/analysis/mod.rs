@@ -66,51 +66,57 @@ pub fn null_method_label(record: &RunRecord, model: crate::spec::ModelKind) -> S
 }
 
 /// One row of the results table: a sequence of a run, or of a null model beside it.
-struct TableRow<'a> {
-    record: &'a RunRecord,
-    sequence: &'a crate::store::SequenceResult,
+pub(crate) struct TableRow<'a> {
+    pub record: &'a RunRecord,
+    pub sequence: &'a crate::store::SequenceResult,
     /// The null model whose result this is (`None`: the run's own).
-    null: Option<crate::spec::ModelKind>,
-    dataset: String,
-    method: String,
+    pub null: Option<crate::spec::ModelKind>,
+    pub dataset: String,
+    pub key: method::MethodKey,
+    /// `key`'s label.
+    pub method: String,
 }
 
 /// The rows of [`results_table`]: every evaluated run's sequences, then the null models' where
 /// no run of the grid already is that null model. A null model scores the same beside every
 /// learned run of a dataset (the split is the dataset's), so each (dataset, method) takes them
-/// from the first record that has them.
-fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
+/// from the first record that has them. The claims read their methods from these rows too, so
+/// both see the same ones.
+pub(crate) fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
     let evaluated: Vec<&RunRecord> = records
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
         .collect();
     let mut rows: Vec<TableRow> = Vec::new();
     let mut methods: std::collections::BTreeSet<(String, String)> = Default::default();
-    for record in &evaluated {
-        let (dataset, method) = (dataset_label(record), method_label(record));
-        methods.insert((dataset.clone(), method.clone()));
-        rows.extend(record.sequences.iter().map(|sequence| TableRow {
+    let own = evaluated.iter().map(|record| {
+        (
+            *record,
+            None,
+            method::MethodKey::of(record),
+            &record.sequences,
+        )
+    });
+    let beside = evaluated.iter().flat_map(|record| {
+        record.null_models.iter().map(move |null| {
+            let key = method::MethodKey::null(record, null.model);
+            (*record, Some(null.model), key, &null.sequences)
+        })
+    });
+    for (record, null, key, sequences) in own.collect::<Vec<_>>().into_iter().chain(beside) {
+        let (dataset, method) = (dataset_label(record), key.label());
+        // A run's own rows always count; a null model's only where its method is new.
+        if !methods.insert((dataset.clone(), method.clone())) && null.is_some() {
+            continue;
+        }
+        rows.extend(sequences.iter().map(|sequence| TableRow {
             record,
             sequence,
-            null: None,
+            null,
             dataset: dataset.clone(),
+            key: key.clone(),
             method: method.clone(),
         }));
-    }
-    for record in &evaluated {
-        for null in &record.null_models {
-            let (dataset, method) = (dataset_label(record), null_method_label(record, null.model));
-            if !methods.insert((dataset.clone(), method.clone())) {
-                continue;
-            }
-            rows.extend(null.sequences.iter().map(|sequence| TableRow {
-                record,
-                sequence,
-                null: Some(null.model),
-                dataset: dataset.clone(),
-                method: method.clone(),
-            }));
-        }
     }
     rows
 }
@@ -124,7 +130,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
     let number = |f: &dyn Fn(&crate::store::SequenceResult) -> f64| -> Vec<f64> {
         rows.iter().map(|row| f(row.sequence)).collect()
     };
-    let learned = |row: &TableRow| row.null.is_none();
+    let own = |row: &TableRow| row.null.is_none();
     let mut columns = vec![
         Column::new("run_id".into(), text(&|row| row.record.run_id.0.clone())),
         Column::new("dataset".into(), text(&|row| row.dataset.clone())),
@@ -197,7 +203,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
                 .map(|row| {
                     row.record
                         .trainable_params
-                        .filter(|_| learned(row))
+                        .filter(|_| own(row))
                         .map(|p| p as u64)
                 })
                 .collect::<Vec<Option<u64>>>(),
@@ -205,7 +211,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
         Column::new(
             "flops_per_window".into(),
             rows.iter()
-                .map(|row| row.record.flops_per_window.filter(|_| learned(row)))
+                .map(|row| row.record.flops_per_window.filter(|_| own(row)))
                 .collect::<Vec<Option<u64>>>(),
         ),
     ]);

@@ -15,11 +15,12 @@ pub const RESAMPLES: usize = 1000;
 /// Per method: seed → sequence → every metric of [`METRICS`], in its order.
 pub type SeedSequenceErrors = BTreeMap<u64, BTreeMap<String, [f64; METRICS.len()]>>;
 
+/// Every method's [`SeedSequenceErrors`], by (dataset, group, method).
+pub type MethodErrors = BTreeMap<(String, String, String), SeedSequenceErrors>;
+
 /// The metrics of every run × sequence, by (dataset, group, method).
-pub fn errors_by_method(
-    table: &DataFrame,
-) -> PolarsResult<BTreeMap<(String, String, String), SeedSequenceErrors>> {
-    let mut out: BTreeMap<(String, String, String), SeedSequenceErrors> = BTreeMap::new();
+pub fn errors_by_method(table: &DataFrame) -> PolarsResult<MethodErrors> {
+    let mut out = MethodErrors::new();
     if table.height() == 0 {
         return Ok(out);
     }

@@ -175,6 +175,7 @@ fn track(
     })
 }
 
+/// A tracked sequence's metrics, and its thinned trajectory for the report's figures.
 fn result(
     metrics: &MetricsSpec,
     group: TestGroup,
@@ -182,11 +183,25 @@ fn result(
     positions: &[[f64; 2]],
     inference_s: f64,
 ) -> (SequenceResult, SequenceTrajectory) {
-    let velocity = velocity_of(&sequence.times, positions);
     let truth = sequence.positions_xy();
     let trajectory =
         SequenceTrajectory::thinned(&sequence.name, group, &sequence.times, positions, &truth);
-    let result = SequenceResult {
+    (
+        sequence_result(metrics, group, sequence, positions, inference_s),
+        trajectory,
+    )
+}
+
+/// A tracked sequence's metrics. The velocity the metric compares is the positions' own
+/// forward difference, so the velocity and the trajectory agree.
+fn sequence_result(
+    metrics: &MetricsSpec,
+    group: TestGroup,
+    sequence: &Sequence,
+    positions: &[[f64; 2]],
+    inference_s: f64,
+) -> SequenceResult {
+    SequenceResult {
         sequence: sequence.name.clone(),
         subject: sequence.subject.clone(),
         attachment: sequence.attachment.clone(),
@@ -195,11 +210,10 @@ fn result(
             metrics,
             &sequence.times,
             positions,
-            &truth,
-            &velocity,
+            &sequence.positions_xy(),
+            &velocity_of(&sequence.times, positions),
             &sequence.velocity_xy(),
         ),
         inference_s,
-    };
-    (result, trajectory)
+    }
 }

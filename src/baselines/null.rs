@@ -4,10 +4,10 @@
 //! same test sequences, so a report can say where a metric cannot tell a model that learned the
 //! walk from one that did not (in a small room, ATE of standing still is small).
 
-use super::{result, velocity_of};
+use super::sequence_result;
 use crate::data::{DatasetSplits, Sequence};
 use crate::spec::{ModelKind, RunSpec};
-use crate::store::{NullModelResult, SequenceResult, SequenceTrajectory};
+use crate::store::NullModelResult;
 use std::time::Instant;
 
 /// The mean horizontal ground-truth velocity over every sample of the training split (zero if
@@ -50,40 +50,26 @@ pub fn velocity_of_model(model: ModelKind, splits: &DatasetSplits) -> [f64; 2] {
     }
 }
 
-/// One null model on every test sequence: its results and trajectories.
-pub fn evaluate(
-    spec: &RunSpec,
-    model: ModelKind,
-    splits: &DatasetSplits,
-) -> (Vec<SequenceResult>, Vec<SequenceTrajectory>) {
-    let metrics = spec.eval.metrics();
-    let velocity = velocity_of_model(model, splits);
-    splits
-        .test
-        .iter()
-        .map(|(group, sequence)| {
-            let begun = Instant::now();
-            let positions = track(sequence, velocity);
-            // The metric's velocity is the positions' own forward difference, as for every
-            // baseline: the constant itself here.
-            debug_assert_eq!(
-                velocity_of(&sequence.times, &positions).len(),
-                sequence.len()
-            );
-            let inference_s = begun.elapsed().as_secs_f64();
-            result(&metrics, *group, sequence, &positions, inference_s)
-        })
-        .unzip()
-}
-
 /// Both null models on the run's test sequences, for the record of a learned run (they cost
-/// milliseconds, and need nothing but the splits the run already holds).
+/// milliseconds, and need nothing but the splits the run already holds; no trajectory is kept:
+/// the report draws the runs' own).
 pub fn beside(spec: &RunSpec, splits: &DatasetSplits) -> Vec<NullModelResult> {
+    let metrics = spec.eval.metrics();
     ModelKind::NULL_MODELS
         .iter()
-        .map(|&model| NullModelResult {
-            model,
-            sequences: evaluate(spec, model, splits).0,
+        .map(|&model| {
+            let velocity = velocity_of_model(model, splits);
+            let sequences = splits
+                .test
+                .iter()
+                .map(|(group, sequence)| {
+                    let begun = Instant::now();
+                    let positions = track(sequence, velocity);
+                    let inference_s = begun.elapsed().as_secs_f64();
+                    sequence_result(&metrics, *group, sequence, &positions, inference_s)
+                })
+                .collect();
+            NullModelResult { model, sequences }
         })
         .collect()
 }

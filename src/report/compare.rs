@@ -234,14 +234,8 @@ fn claim_delta_view(delta: &ClaimDelta) -> ClaimDeltaView {
         .as_ref()
         .or(delta.new.as_ref())
         .expect("a delta has a side");
-    let effect = |c: &Option<crate::analysis::claims::ClaimResult>| match c {
-        Some(c) if c.low_pct.is_finite() => format!(
-            "{:+.1} % [{:+.1}, {:+.1}]",
-            c.effect_pct, c.low_pct, c.high_pct
-        ),
-        Some(c) if c.effect_pct.is_finite() => format!("{:+.1} %", c.effect_pct),
-        Some(_) => "–".into(),
-        None => "not judged".into(),
+    let effect = |c: &Option<crate::analysis::claims::ClaimResult>| {
+        c.as_ref().map_or("not judged".into(), |c| c.effect_text())
     };
     let verdict = |v: Option<crate::analysis::claims::Verdict>| {
         v.map_or("not judged".to_string(), |v| v.name().to_string())

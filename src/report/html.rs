@@ -302,12 +302,15 @@ pub fn render_report(
 
     let mut table = analysis::results_table(&records, &plan.axis_keys)?;
     let summary = analysis::summarize(&table)?;
-    let improvements =
-        improvement::improvements(&summary, &analysis::method::method_keys(&records));
+    // Every method's per-sequence errors, once: the comparisons, the floor and the claims all
+    // resample them.
+    let errors = stats::errors_by_method(&table)?;
+    let comparisons = comparisons(&errors, &summary);
+    let keys = analysis::method::method_keys(&records);
+    let improvements = improvement::improvements(&summary, &keys);
     let means = improvement::mean_improvements(&improvements);
-    let comparisons = comparisons(&table, &summary)?;
-    let floors = floor::floor_checks(&summary, &stats::errors_by_method(&table)?);
-    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &table)?;
+    let floors = floor::floor_checks(&summary, &errors, &keys);
+    let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &errors);
     let claims = &judged.results;
     let paper_comparable = PaperComparable::of(&records);
     let figure_sections = figures::figures(store, &records, &table, &summary)?;
@@ -450,16 +453,6 @@ fn claim_view(c: &ClaimResult) -> ClaimView {
             "–".into()
         }
     };
-    let effect = if c.low_pct.is_finite() {
-        format!(
-            "{} [{:+.1}, {:+.1}]",
-            signed(c.effect_pct),
-            c.low_pct,
-            c.high_pct
-        )
-    } else {
-        signed(c.effect_pct)
-    };
     ClaimView {
         origin: c.origin.name().to_string(),
         claim: c.words.clone(),
@@ -467,7 +460,7 @@ fn claim_view(c: &ClaimResult) -> ClaimView {
         group: c.group.clone(),
         methods: format!("{} vs {}", c.better, c.than),
         paper: c.paper_pct.map(signed).unwrap_or_default(),
-        effect,
+        effect: c.effect_text(),
         p_holm: if c.p_holm.is_finite() {
             format!("{:.3}", c.p_holm)
         } else {
@@ -735,11 +728,7 @@ fn difference_cell(difference: Option<stats::Difference>) -> Cell {
 }
 
 /// Each dataset × group's best method (lowest mean ATE) against the next [`MAX_COMPARED`].
-fn comparisons(
-    table: &polars::prelude::DataFrame,
-    summary: &[SummaryRow],
-) -> Result<Vec<ComparisonView>, ReportError> {
-    let errors = stats::errors_by_method(table)?;
+fn comparisons(errors: &stats::MethodErrors, summary: &[SummaryRow]) -> Vec<ComparisonView> {
     let cells = analysis::by_cell(summary);
     let mut views = Vec::new();
     for ((dataset, group), mut rows) in cells {
@@ -777,7 +766,7 @@ fn comparisons(
                 .collect(),
         });
     }
-    Ok(views)
+    views
 }
 
 /// The settings every reader needs to interpret the numbers, with "varies" where runs differ.
@@ -920,6 +909,31 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                     .join("; ")
             }
         }),
+        (
+            "null models".into(),
+            if records.iter().any(|r| !r.null_models.is_empty()) {
+                "`still` (no motion) and `mean_velocity` (the training split's mean velocity, \
+                 integrated) are run beside every learned run, on its test sequences; they are \
+                 rows of our tables, not of the paper's"
+                    .into()
+            } else {
+                "none run beside these results (written before ctin-exp ran them, or no learned \
+                 run)"
+                    .into()
+            },
+        ),
+        (
+            "claims".into(),
+            format!(
+                "the paper's (wherever the sweep has the methods they name; on the paper's \
+                 datasets in Table 2's direction) and the grid's; effect (other − winner) / \
+                 other with a 95 % two-level bootstrap interval ({} draws); two-sided Wilcoxon \
+                 signed-rank test, Holm-corrected over the report's claims at α = {}; refuted by \
+                 the interval alone",
+                stats::RESAMPLES,
+                claims::ALPHA
+            ),
+        ),
         ("code version".into(), {
             let versions: BTreeSet<String> = records.iter().map(RunRecord::code_label).collect();
             format!(

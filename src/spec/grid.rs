@@ -261,14 +261,6 @@ impl Grid {
         if let Err((key, message)) = policy.validate() {
             return Err(at(KeyPath::keys(["policy", key]), message));
         }
-        for (i, claim) in wire.claims.iter().enumerate() {
-            if let Err((path, message)) = super::claims::check(claim, None) {
-                let in_file = KeyPath::keys(["claims"])
-                    .child(Segment::Index(i))
-                    .join(&path);
-                return Err(at(in_file, message));
-            }
-        }
         let own_claims = wire.claims.len();
         let mut claims = parent
             .as_ref()
@@ -562,21 +554,20 @@ impl Grid {
             source,
             manifests: Arc::default(),
         };
-        grid.check_claim_values(own_claims)?;
+        grid.check_claims(own_claims)?;
         Ok(grid)
     }
 
-    /// Checks the values of this file's own claims (the last `own` of [`Grid::claims`]) against
-    /// the grid's first run config: `model.name=ctn` is refused here, not silently matched by
-    /// nothing. (A grid whose first run does not resolve is refused by the plan instead.)
-    fn check_claim_values(&self, own: usize) -> Result<(), SpecError> {
+    /// Checks this file's own claims (the last `own` of [`Grid::claims`]): their keys against
+    /// the config language, their values against the grid's first run config, so that
+    /// `model.name=ctn` is refused here, not silently matched by nothing. (Where that run does
+    /// not resolve, the plan refuses the grid for it; the keys are still checked.)
+    fn check_claims(&self, own: usize) -> Result<(), SpecError> {
         let first = vec![0; self.axes.len()];
-        let Ok(sample) = self.resolve(&first, self.seeds[0]) else {
-            return Ok(());
-        };
+        let sample = self.resolve(&first, self.seeds[0]).ok();
         let inherited = self.claims.len() - own;
         for (i, claim) in self.claims.iter().enumerate().skip(inherited) {
-            if let Err((path, message)) = super::claims::check(claim, Some(&sample)) {
+            if let Err((path, message)) = super::claims::check(claim, sample.as_ref()) {
                 let in_file = KeyPath::keys(["claims"])
                     .child(Segment::Index(i - inherited))
                     .join(&path);
