@@ -505,3 +505,62 @@ fn compare_reports_deltas_and_exits_6_on_a_regression() {
     );
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// The report of the committed TUM-VI fixture results (`tests/fixtures/tumvi-claims`), file by
+/// file, with the report's own code version and fingerprint masked (they change with every
+/// commit; the results' own stay).
+fn fixture_report_files() -> std::collections::BTreeMap<String, Vec<u8>> {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let store = ctin_exp::store::ResultsDir::new(repo.join("tests/fixtures/tumvi-claims"));
+    let out = tempfile::tempdir().unwrap();
+    let options = ctin_exp::report::ReportOptions {
+        without_timings: true,
+        ..Default::default()
+    };
+    ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
+    crate::sweep::report_files(out.path())
+        .into_iter()
+        .map(|(name, bytes)| {
+            let masked = match String::from_utf8(bytes) {
+                Ok(text) => text
+                    .replace(ctin_exp::CODE_VERSION, "<report code version>")
+                    .replace(
+                        &ctin_exp::CODE_FINGERPRINT[..8],
+                        "<report code fingerprint>",
+                    )
+                    .into_bytes(),
+                Err(binary) => binary.into_bytes(),
+            };
+            (name, masked)
+        })
+        .collect()
+}
+
+#[test]
+fn the_fixture_sweeps_report_is_byte_identical_to_its_golden_copy() {
+    // The golden copy was rendered before the renovation of issue 24 moved the code between
+    // modules: a refactoring that changes a byte of a table, a figure or an export fails here.
+    // CTIN_EXP_BLESS=1 rewrites the copy, for a change that means to alter the report.
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tumvi-claims-report");
+    let rendered = fixture_report_files();
+    if std::env::var("CTIN_EXP_BLESS").as_deref() == Ok("1") {
+        let _ = std::fs::remove_dir_all(&golden);
+        std::fs::create_dir_all(&golden).unwrap();
+        for (name, bytes) in &rendered {
+            std::fs::write(golden.join(name), bytes).unwrap();
+        }
+        return;
+    }
+    let expected = crate::sweep::report_files(&golden);
+    let names = |files: &std::collections::BTreeMap<String, Vec<u8>>| -> Vec<String> {
+        files.keys().cloned().collect()
+    };
+    assert_eq!(names(&rendered), names(&expected), "the report's files");
+    for (name, bytes) in &rendered {
+        assert!(
+            bytes == &expected[name],
+            "{name} differs from tests/fixtures/tumvi-claims-report/{name}; \
+             CTIN_EXP_BLESS=1 cargo test report:: rewrites the golden copy"
+        );
+    }
+}
