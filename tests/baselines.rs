@@ -253,7 +253,8 @@ fn splits(spec: &RunSpec) -> DatasetSplits {
 }
 
 fn mean_ate(spec: &RunSpec, splits: &DatasetSplits) -> f64 {
-    let outcome = baselines::run(spec, splits).unwrap();
+    let baseline = baselines::registry::baseline(spec.model.name).expect("a baseline");
+    let outcome = baselines::run(baseline, spec, splits).unwrap();
     outcome.sequences.iter().map(|r| r.metrics.ate).sum::<f64>() / outcome.sequences.len() as f64
 }
 
@@ -330,4 +331,42 @@ fn ridi_learns_speed_in_the_heading_frame_and_keeps_still_devices_still() {
             still.gyro[0].z
         );
     }
+}
+
+#[test]
+fn every_model_is_a_network_of_one_architecture_or_exactly_one_baseline() {
+    use ctin_exp::model::registry::ARCHITECTURES;
+    use ctin_exp::spec::ModelKind;
+    for kind in ModelKind::ALL {
+        let architectures = ARCHITECTURES
+            .iter()
+            .filter(|a| a.kinds.contains(&kind))
+            .count();
+        let runners = baselines::registry::BASELINES
+            .iter()
+            .filter(|b| b.kinds.contains(&kind))
+            .count();
+        if kind.is_network() {
+            assert_eq!((architectures, runners), (1, 0), "{}", kind.name());
+        } else {
+            assert_eq!((architectures, runners), (0, 1), "{}", kind.name());
+        }
+    }
+}
+
+#[test]
+fn every_models_name_is_serdes_spelling_and_every_variant_is_listed() {
+    use ctin_exp::spec::ModelKind;
+    let mut names = std::collections::BTreeSet::new();
+    for kind in ModelKind::ALL {
+        let spelled = serde_json::to_value(kind).unwrap();
+        assert_eq!(spelled.as_str(), Some(kind.name()));
+        let parsed: ModelKind = serde_json::from_value(spelled).unwrap();
+        assert_eq!(parsed, kind);
+        assert!(names.insert(kind.name()), "{} twice", kind.name());
+    }
+    // `ALL` lists every variant: the error message of an unknown name lists serde's variants.
+    let refused = serde_json::from_value::<ModelKind>("no_such_model".into()).unwrap_err();
+    let listed = refused.to_string().matches('`').count() / 2 - 1;
+    assert_eq!(listed, ModelKind::ALL.len(), "{refused}");
 }

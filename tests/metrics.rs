@@ -153,3 +153,36 @@ fn velocity_integrates_to_positions() {
     );
     close(velocity_mse(&[[1.0, 2.0]], &[[0.0, 0.0]]), 2.5);
 }
+
+#[test]
+fn every_metrics_column_is_serdes_spelling_and_its_index_its_place_in_the_table() {
+    use ctin_exp::spec::metrics::Metric;
+    for (position, metric) in Metric::ALL.into_iter().enumerate() {
+        let spelled = serde_json::to_value(metric).unwrap();
+        assert_eq!(spelled.as_str(), Some(metric.column()));
+        assert_eq!(metric.index(), position);
+        assert_eq!(Metric::of_column(metric.column()), Some(metric));
+    }
+    // Every variant is in the table: serde's refusal lists them all.
+    let refused = serde_json::from_value::<Metric>("no_such_metric".into()).unwrap_err();
+    assert_eq!(
+        refused.to_string().matches('`').count() / 2 - 1,
+        Metric::ALL.len(),
+        "{refused}"
+    );
+    // A sequence's values follow the table: PDE is shown in %.
+    let m = ctin_exp::eval::SequenceMetrics {
+        ate: 1.0,
+        t_rte: 2.0,
+        d_rte: 3.0,
+        pde: 0.04,
+        velocity_mse: 5.0,
+        rte_frames: 1,
+        path_length_m: 1.0,
+        duration_s: 1.0,
+    };
+    assert_eq!(
+        Metric::ALL.map(|metric| m.value(metric)),
+        [1.0, 2.0, 3.0, 4.0, 5.0]
+    );
+}

@@ -10,7 +10,7 @@ use std::path::Path;
 fn forward_shape(kind: ModelKind, window: usize) -> [usize; 3] {
     let device = Device::flex();
     let spec = ModelSpec::new(kind, SizePreset::Tiny);
-    let network = Network::init(&spec, window, 0, &device);
+    let network = Network::init(&spec, window, 0, &device).unwrap();
     let input = Tensor::<3>::from_data(
         TensorData::new(vec![0.1f32; 3 * 6 * window], [3, 6, window]),
         &device,
@@ -37,14 +37,14 @@ fn paper_presets_have_the_papers_parameter_counts() {
     let device = Device::flex().autodiff();
     for (kind, expected) in [(ModelKind::RResnet, 4_634_882), (ModelKind::RLstm, 205_832)] {
         let spec = ModelSpec::new(kind, SizePreset::Paper);
-        let network = Network::init(&spec, 200, 0, &device);
+        let network = Network::init(&spec, 200, 0, &device).unwrap();
         assert_eq!(trainable_params(&network), expected, "{}", kind.name());
     }
     // CTIN: the paper states 0.557 M and leaves widths open; the `paper` preset's choices land
     // near it, and CTIN-Conv (no attention) is smaller.
     let count = |kind| {
         let spec = ModelSpec::new(kind, SizePreset::Paper);
-        trainable_params(&Network::init(&spec, 200, 0, &device))
+        trainable_params(&Network::init(&spec, 200, 0, &device).unwrap())
     };
     let (ctin, conv) = (count(ModelKind::Ctin), count(ModelKind::CtinConv));
     eprintln!("CTIN paper preset: {ctin} parameters; CTIN-Conv: {conv}");
@@ -75,8 +75,8 @@ fn initial_weights_depend_on_the_seed_only() {
     .unwrap();
     let spec = grid.resolve(&[], 3).unwrap();
     let device = Device::flex().autodiff();
-    let a = init_network(&spec, &device);
-    let b = init_network(&spec, &device);
+    let a = init_network(&spec, &device).unwrap();
+    let b = init_network(&spec, &device).unwrap();
     let input =
         Tensor::<3>::from_data(TensorData::new(vec![0.3f32; 6 * 200], [1, 6, 200]), &device);
     let ya = a
@@ -163,7 +163,7 @@ fn architecture_knobs_are_grid_keys_and_checked_at_plan_time() {
     };
     let params = |run: &ctin_exp::plan::PlannedRun| {
         let device = Device::flex().autodiff();
-        trainable_params(&init_network(&run.spec, &device))
+        trainable_params(&init_network(&run.spec, &device).unwrap())
     };
     // An axis over a knob is an architecture ablation: each value builds a different network.
     let plan = grid(

@@ -277,7 +277,8 @@ fn global_pos_modes_follow_ronin_and_impossible_ones_are_refused() {
 fn params(kind: ModelKind, edit: impl Fn(&mut ModelSpec)) -> usize {
     let mut spec = ModelSpec::new(kind, SizePreset::Paper);
     edit(&mut spec);
-    let network = ctin_exp::model::Network::init(&spec, 200, 0, &Device::flex().autodiff());
+    let network =
+        ctin_exp::model::Network::init(&spec, 200, 0, &Device::flex().autodiff()).unwrap();
     ctin_exp::train::trainer::trainable_params(&network)
 }
 

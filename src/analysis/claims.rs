@@ -21,6 +21,7 @@ use super::hypothesis::{holm, signed_rank};
 use super::improvement::improvement_pct;
 use super::stats::{self, MethodErrors, Paired, SeedSequenceErrors};
 use super::{METRICS, paper};
+use crate::spec::metrics::Metric;
 use crate::spec::{ClaimSpec, ModelKind, Selector};
 use crate::store::RunRecord;
 use std::collections::{BTreeMap, BTreeSet};
@@ -99,19 +100,11 @@ impl Claim {
             origin: Origin::Grid,
             better: spec.better.clone(),
             than: spec.than.clone(),
-            metric: metric_index(spec.metric.column()),
+            metric: spec.metric.index(),
             group: spec.group.map(|g| g.name().to_string()),
             scope: spec.dataset.clone().map_or(Scope::Every, Scope::Only),
         }
     }
-}
-
-/// The position of a metric column in [`METRICS`].
-pub fn metric_index(column: &str) -> usize {
-    METRICS
-        .iter()
-        .position(|(c, _)| *c == column)
-        .unwrap_or_else(|| panic!("{column} is one of METRICS"))
 }
 
 fn model(kind: ModelKind) -> Selector {
@@ -120,12 +113,12 @@ fn model(kind: ModelKind) -> Selector {
     }
 }
 
-fn claim(origin: Origin, better: Selector, than: Vec<Selector>, metric: &str) -> Claim {
+fn claim(origin: Origin, better: Selector, than: Vec<Selector>, metric: Metric) -> Claim {
     Claim {
         origin,
         better,
         than,
-        metric: metric_index(metric),
+        metric: metric.index(),
         group: None,
         scope: Scope::Every,
     }
@@ -152,7 +145,8 @@ pub fn paper_claims() -> Vec<Claim> {
     let mut claims = Vec::new();
     let networks = [RLstm, RResnet, RTcn, Ctin];
     for variant in [RLstm, RResnet, RTcn] {
-        for (m, metric) in ["ate", "t_rte", "d_rte"].into_iter().enumerate() {
+        for metric in [Metric::Ate, Metric::TRte, Metric::DRte] {
+            let m = metric.index();
             claims.push(Claim {
                 scope: Scope::NotThePapers,
                 ..claim(Origin::Table2, model(Ctin), vec![model(variant)], metric)
@@ -178,10 +172,10 @@ pub fn paper_claims() -> Vec<Claim> {
             Origin::Table2,
             model(network),
             vec![model(Sins), model(Pdr)],
-            "ate",
+            Metric::Ate,
         ));
     }
-    for metric in ["ate", "velocity_mse", "pde"] {
+    for metric in [Metric::Ate, Metric::VelocityMse, Metric::Pde] {
         claims.push(claim(
             Origin::Fig3,
             model(Ctin),
@@ -199,7 +193,7 @@ pub fn paper_claims() -> Vec<Claim> {
         Origin::Fig3,
         model(CtinConv),
         vec![model(RResnet), model(RResnetAtts)],
-        "ate",
+        Metric::Ate,
     ));
     let ctin_with = |loss: &str| Selector {
         conditions: vec![
@@ -207,7 +201,7 @@ pub fn paper_claims() -> Vec<Claim> {
             ("loss".into(), loss.into()),
         ],
     };
-    for metric in ["ate", "d_rte"] {
+    for metric in [Metric::Ate, Metric::DRte] {
         claims.push(claim(
             Origin::Fig4,
             ctin_with("ivl_cnl"),
@@ -221,7 +215,7 @@ pub fn paper_claims() -> Vec<Claim> {
             Origin::Floor,
             model(learned),
             vec![model(Still)],
-            "ate",
+            Metric::Ate,
         ));
     }
     claims
@@ -477,7 +471,7 @@ pub fn instances(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors)
                 "{} better than {} on {}",
                 selector_words(&claim.better),
                 selector_words(than_selector),
-                METRICS[claim.metric].1
+                METRICS[claim.metric].heading()
             );
             let mut matched = false;
             for ((dataset, group), methods) in &cells {

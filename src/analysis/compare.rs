@@ -198,7 +198,7 @@ pub fn compare(
             {
                 delta
                     .regressions
-                    .push(format!("{} {change:+.1} %", METRICS[m].1));
+                    .push(format!("{} {change:+.1} %", METRICS[m].heading()));
             }
         }
         runs.push(delta);
@@ -233,7 +233,7 @@ pub fn compare(
                 if change > threshold_pct {
                     regressions.push(format!(
                         "{} {change:+.1} %{}",
-                        METRICS[m].1,
+                        METRICS[m].heading(),
                         if d.is_clear() {
                             ", larger than the noise"
                         } else {

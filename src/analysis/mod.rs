@@ -12,23 +12,16 @@ pub mod method;
 pub mod paper;
 pub mod stats;
 
+use crate::spec::metrics::Metric;
 use crate::store::{RunRecord, RunStatus};
 use polars::prelude::*;
 
-/// Metric columns, in report order: (column, heading). The first [`TRAJECTORY_ERRORS`] are the
-/// errors of the paper's Tables 2 and 3.
-pub const METRICS: [(&str, &str); 5] = [
-    ("ate", "ATE (m)"),
-    ("t_rte", "T-RTE (m)"),
-    ("d_rte", "D-RTE (m)"),
-    ("pde", "PDE (%)"),
-    ("velocity_mse", "vel. MSE"),
-];
+/// The metrics of the tables, in their column order (the one table is `spec::metrics::Metric`).
+pub const METRICS: [Metric; 5] = Metric::ALL;
 
-/// A test sequence's value of every entry of [`METRICS`], in its order (PDE in %): the one
-/// place that pairs a metric column with its field.
+/// A test sequence's value of every entry of [`METRICS`], in its order (PDE in %).
 pub fn metric_values(m: &crate::eval::SequenceMetrics) -> [f64; METRICS.len()] {
-    [m.ate, m.t_rte, m.d_rte, m.pde * 100.0, m.velocity_mse]
+    METRICS.map(|metric| m.value(metric))
 }
 
 /// A text column of `frame`, by name.
@@ -37,7 +30,7 @@ pub(crate) fn text_column(frame: &DataFrame, name: &str) -> PolarsResult<StringC
 }
 
 /// ATE, T-RTE and D-RTE: the first entries of [`METRICS`].
-pub const TRAJECTORY_ERRORS: usize = 3;
+pub const TRAJECTORY_ERRORS: usize = Metric::TRAJECTORY_ERRORS;
 
 /// What a run's row is called in the tables: its [`method::MethodKey`]'s label (`CTIN loss=ivl`).
 /// Runs that differ only by seed share it.
@@ -181,9 +174,9 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
         ),
     ];
     // Every metric, in METRICS' order, from the one function that reads them.
-    for (m, (column, _)) in METRICS.iter().enumerate() {
+    for (m, metric) in METRICS.iter().enumerate() {
         columns.push(Column::new(
-            (*column).into(),
+            metric.column().into(),
             number(&|s| metric_values(&s.metrics)[m]),
         ));
     }
@@ -278,12 +271,12 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
         .agg(
             METRICS
                 .iter()
-                .map(|(m, _)| col(*m).mean())
+                .map(|m| col(m.column()).mean())
                 .chain([col("model").first(), len().alias("sequences")])
                 .collect::<Vec<_>>(),
         );
     let mut aggregations: Vec<Expr> = Vec::new();
-    for (m, _) in METRICS {
+    for m in METRICS.map(Metric::column) {
         aggregations.push(col(m).mean().alias(format!("{m}_mean")));
         aggregations.push(col(m).std(1).alias(format!("{m}_std")));
     }
@@ -311,7 +304,7 @@ pub fn summarize(table: &DataFrame) -> PolarsResult<Vec<SummaryRow>> {
         .column("sequences_per_seed")?
         .cast(&DataType::UInt64)?;
     let mut columns = Vec::new();
-    for (m, _) in METRICS {
+    for m in METRICS.map(Metric::column) {
         columns.push((
             summary.column(&format!("{m}_mean"))?.f64()?.clone(),
             summary.column(&format!("{m}_std"))?.f64()?.clone(),

@@ -34,7 +34,7 @@ pub fn errors_by_method(table: &DataFrame) -> PolarsResult<MethodErrors> {
     let seed = table.column("seed")?.u64()?.clone();
     let metrics: Vec<Float64Chunked> = METRICS
         .iter()
-        .map(|(m, _)| Ok(table.column(m)?.f64()?.clone()))
+        .map(|m| Ok(table.column(m.column())?.f64()?.clone()))
         .collect::<PolarsResult<_>>()?;
     for i in 0..table.height() {
         let key = (

@@ -5,13 +5,14 @@
 
 pub mod null;
 pub mod pdr;
+pub mod registry;
 pub mod ridi;
 pub mod sins;
 
-use crate::data::windows::{evaluation_starts, select_orientation, stitch_window_predictions};
+use crate::data::windows::select_orientation;
 use crate::data::{DatasetSplits, Sequence, TestGroup};
-use crate::eval::{MetricsSpec, compute_metrics, integrate_velocity};
-use crate::spec::{ModelKind, RunSpec};
+use crate::eval::{MetricsSpec, compute_metrics};
+use crate::spec::RunSpec;
 use crate::store::{SequenceResult, SequenceTrajectory};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::time::Instant;
@@ -69,33 +70,17 @@ pub struct BaselineOutcome {
     pub fit_seconds: f64,
 }
 
-/// Runs the baseline `spec.model.name` on `splits`: fits it on the training split where it
-/// learns (RIDI), then tracks every test sequence.
-pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, String> {
+/// Runs `baseline` (the one `spec.model.name` names, see [`registry::baseline`]) on `splits`:
+/// fits it on the training split, then tracks every test sequence.
+pub fn run(
+    baseline: &registry::Baseline,
+    spec: &RunSpec,
+    splits: &DatasetSplits,
+) -> Result<BaselineOutcome, String> {
     let p = &spec.preprocess;
     let metrics = spec.eval.metrics();
     let started = Instant::now();
-    let ridi = match spec.model.name {
-        ModelKind::Ridi => {
-            let oriented: Vec<ridi::Oriented> = splits
-                .train
-                .iter()
-                .map(|s| {
-                    select_orientation(s, p.orientation_train, p.device_max_error_deg)
-                        .map(|o| ridi::Oriented::new(s, o))
-                })
-                .collect::<Result<_, _>>()?;
-            Some(ridi::Ridi::train(
-                &spec.baseline.ridi,
-                &oriented,
-                p.window,
-                p.train_step,
-                spec.seed,
-            )?)
-        }
-        _ => None,
-    };
-    let null_velocity = null::velocity_of_model(spec.model.name, splits);
+    let tracker = (baseline.fit)(spec, splits)?;
     let fit_seconds = started.elapsed().as_secs_f64();
     let (sequences, trajectories) = splits
         .test
@@ -104,7 +89,7 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
             let orientation =
                 select_orientation(sequence, p.orientation_test, p.device_max_error_deg)?;
             let begun = Instant::now();
-            let positions = track(spec, ridi.as_ref(), null_velocity, sequence, orientation)?;
+            let positions = tracker.track(spec, sequence, orientation)?;
             let inference_s = begun.elapsed().as_secs_f64();
             Ok(result(&metrics, *group, sequence, &positions, inference_s))
         })
@@ -115,63 +100,6 @@ pub fn run(spec: &RunSpec, splits: &DatasetSplits) -> Result<BaselineOutcome, St
         sequences,
         trajectories,
         fit_seconds,
-    })
-}
-
-/// The 2-D trajectory of one test sequence under the run's baseline.
-fn track(
-    spec: &RunSpec,
-    ridi: Option<&ridi::Ridi>,
-    null_velocity: [f64; 2],
-    sequence: &Sequence,
-    orientation: &[UnitQuaternion<f64>],
-) -> Result<Vec<[f64; 2]>, String> {
-    let truth = sequence.positions_xy();
-    Ok(match spec.model.name {
-        ModelKind::Sins => {
-            let dt = sequence.times[1] - sequence.times[0];
-            let start_velocity = (sequence.position[1] - sequence.position[0]) / dt;
-            sins::integrate(
-                &spec.baseline.sins,
-                &sequence.times,
-                &sequence.gyro,
-                &sequence.acc,
-                orientation,
-                sequence.position[0],
-                start_velocity,
-            )
-            .iter()
-            .map(|p| [p.x, p.y])
-            .collect()
-        }
-        ModelKind::Pdr => {
-            pdr::track(
-                &spec.baseline.pdr,
-                &sequence.times,
-                &sequence.acc,
-                orientation,
-                &truth,
-            )
-            .0
-        }
-        ModelKind::Ridi => {
-            let model = ridi.expect("RIDI is fitted before tracking");
-            let window = spec.preprocess.window;
-            let starts = evaluation_starts(sequence.len(), window, spec.preprocess.eval_step);
-            if starts.is_empty() {
-                return Err(format!(
-                    "sequence {} has {} samples, fewer than preprocess.window ({window})",
-                    sequence.name,
-                    sequence.len()
-                ));
-            }
-            let input = ridi::Oriented::new(sequence, orientation);
-            let per_window = model.predict(&input, &starts, window);
-            let velocity = stitch_window_predictions(&sequence.times, &starts, window, &per_window);
-            integrate_velocity(&sequence.times, &velocity, truth[0])
-        }
-        ModelKind::Still | ModelKind::MeanVelocity => null::track(sequence, null_velocity),
-        other => unreachable!("{} is a network, not a baseline", other.name()),
     })
 }
 

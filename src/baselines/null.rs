@@ -4,10 +4,12 @@
 //! same test sequences, so a report can say where a metric cannot tell a model that learned the
 //! walk from one that did not (in a small room, ATE of standing still is small).
 
+use super::registry::{Baseline, Tracker};
 use super::sequence_result;
 use crate::data::{DatasetSplits, Sequence};
 use crate::spec::{ModelKind, RunSpec};
 use crate::store::NullModelResult;
+use nalgebra::UnitQuaternion;
 use std::time::Instant;
 
 /// The mean horizontal ground-truth velocity over every sample of the training split (zero if
@@ -72,4 +74,31 @@ pub fn beside(spec: &RunSpec, splits: &DatasetSplits) -> Vec<NullModelResult> {
             NullModelResult { model, sequences }
         })
         .collect()
+}
+
+/// Both null models (see `baselines::registry`): fitted to the training split's mean velocity
+/// (`still`: zero).
+pub const BASELINE: Baseline = Baseline {
+    kinds: &ModelKind::NULL_MODELS,
+    fit: |spec, splits| {
+        Ok(Box::new(NullModel {
+            velocity: velocity_of_model(spec.model.name, splits),
+        }))
+    },
+};
+
+/// A null model, fitted: the constant velocity it predicts.
+struct NullModel {
+    velocity: [f64; 2],
+}
+
+impl Tracker for NullModel {
+    fn track(
+        &self,
+        _spec: &RunSpec,
+        sequence: &Sequence,
+        _orientation: &[UnitQuaternion<f64>],
+    ) -> Result<Vec<[f64; 2]>, String> {
+        Ok(track(sequence, self.velocity))
+    }
 }

@@ -10,7 +10,10 @@
 //! `align_seconds` (as SINS is given the ground-truth initial velocity).
 
 use super::flattest_axis;
+use super::registry::{Baseline, Tracker};
+use crate::data::Sequence;
 use crate::spec::PdrSpec;
+use crate::spec::{ModelKind, RunSpec};
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 
 /// A second-order Butterworth low-pass filter, run forwards then backwards (zero phase: the
@@ -175,4 +178,31 @@ pub fn track(
         *position = [at.x, at.y];
     }
     (positions, steps)
+}
+
+/// PDR (see `baselines::registry`): nothing to fit.
+pub const BASELINE: Baseline = Baseline {
+    kinds: &[ModelKind::Pdr],
+    fit: |_, _| Ok(Box::new(Pdr)),
+};
+
+struct Pdr;
+
+impl Tracker for Pdr {
+    fn track(
+        &self,
+        spec: &RunSpec,
+        sequence: &Sequence,
+        orientation: &[UnitQuaternion<f64>],
+    ) -> Result<Vec<[f64; 2]>, String> {
+        let truth = sequence.positions_xy();
+        Ok(track(
+            &spec.baseline.pdr,
+            &sequence.times,
+            &sequence.acc,
+            orientation,
+            &truth,
+        )
+        .0)
+    }
 }

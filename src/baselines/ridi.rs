@@ -12,9 +12,14 @@
 //! A prediction is turned back by +ψ_s. One regressor per device attachment where the training
 //! split has them, and a pooled one for the rest.
 
+use super::registry::{Baseline, Tracker};
 use super::{flattest_axis, heading_of};
+use crate::data::DatasetSplits;
 use crate::data::Sequence;
+use crate::data::windows::{evaluation_starts, select_orientation, stitch_window_predictions};
+use crate::eval::integrate_velocity;
 use crate::spec::RidiSpec;
+use crate::spec::{ModelKind, RunSpec};
 use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -248,5 +253,60 @@ impl Ridi {
                 [c * v[0] - s * v[1], s * v[0] + c * v[1]]
             })
             .collect()
+    }
+}
+
+/// RIDI (see `baselines::registry`): fitted to the training split's windows.
+pub const BASELINE: Baseline = Baseline {
+    kinds: &[ModelKind::Ridi],
+    fit: fit_to_splits,
+};
+
+/// RIDI's regression fitted to the training split, each sequence in the orientation
+/// `preprocess.orientation_train` selects.
+fn fit_to_splits(spec: &RunSpec, splits: &DatasetSplits) -> Result<Box<dyn Tracker>, String> {
+    let p = &spec.preprocess;
+    let oriented: Vec<Oriented> = splits
+        .train
+        .iter()
+        .map(|s| {
+            select_orientation(s, p.orientation_train, p.device_max_error_deg)
+                .map(|o| Oriented::new(s, o))
+        })
+        .collect::<Result<_, _>>()?;
+    let model = Ridi::train(
+        &spec.baseline.ridi,
+        &oriented,
+        p.window,
+        p.train_step,
+        spec.seed,
+    )?;
+    Ok(Box::new(model))
+}
+
+impl Tracker for Ridi {
+    fn track(
+        &self,
+        spec: &RunSpec,
+        sequence: &Sequence,
+        orientation: &[UnitQuaternion<f64>],
+    ) -> Result<Vec<[f64; 2]>, String> {
+        let window = spec.preprocess.window;
+        let starts = evaluation_starts(sequence.len(), window, spec.preprocess.eval_step);
+        if starts.is_empty() {
+            return Err(format!(
+                "sequence {} has {} samples, fewer than preprocess.window ({window})",
+                sequence.name,
+                sequence.len()
+            ));
+        }
+        let input = Oriented::new(sequence, orientation);
+        let per_window = self.predict(&input, &starts, window);
+        let velocity = stitch_window_predictions(&sequence.times, &starts, window, &per_window);
+        Ok(integrate_velocity(
+            &sequence.times,
+            &velocity,
+            sequence.positions_xy()[0],
+        ))
     }
 }

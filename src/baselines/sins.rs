@@ -3,6 +3,9 @@
 //! velocity. With real sensor errors it drifts without bound (position error grows roughly with
 //! the cube of time under a constant bias), which is what the paper's Table 2 shows.
 
+use super::registry::{Baseline, Tracker};
+use crate::data::Sequence;
+use crate::spec::{ModelKind, RunSpec};
 use crate::spec::{SinsAttitude, SinsSpec};
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -43,4 +46,36 @@ pub fn integrate(
         };
     }
     positions
+}
+
+/// SINS (see `baselines::registry`): nothing to fit.
+pub const BASELINE: Baseline = Baseline {
+    kinds: &[ModelKind::Sins],
+    fit: |_, _| Ok(Box::new(Sins)),
+};
+
+struct Sins;
+
+impl Tracker for Sins {
+    fn track(
+        &self,
+        spec: &RunSpec,
+        sequence: &Sequence,
+        orientation: &[UnitQuaternion<f64>],
+    ) -> Result<Vec<[f64; 2]>, String> {
+        let dt = sequence.times[1] - sequence.times[0];
+        let start_velocity = (sequence.position[1] - sequence.position[0]) / dt;
+        Ok(integrate(
+            &spec.baseline.sins,
+            &sequence.times,
+            &sequence.gyro,
+            &sequence.acc,
+            orientation,
+            sequence.position[0],
+            start_velocity,
+        )
+        .iter()
+        .map(|p| [p.x, p.y])
+        .collect())
+    }
 }

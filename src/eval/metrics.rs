@@ -7,7 +7,7 @@ use super::trajectory::{cumulative_path_length, distance};
 use serde::{Deserialize, Serialize};
 
 // The conventions are configuration (a grid chooses one), so they live in the spec layer.
-pub use crate::spec::metrics::{MetricConvention, MetricsSpec};
+pub use crate::spec::metrics::{Metric, MetricConvention, MetricsSpec};
 
 /// Metrics of one predicted trajectory against its ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -28,6 +28,19 @@ pub struct SequenceMetrics {
     pub path_length_m: f64,
     /// Sequence duration (s).
     pub duration_s: f64,
+}
+
+impl SequenceMetrics {
+    /// The value of `metric`, in the unit its heading shows (PDE in %).
+    pub fn value(&self, metric: Metric) -> f64 {
+        match metric {
+            Metric::Ate => self.ate,
+            Metric::TRte => self.t_rte,
+            Metric::DRte => self.d_rte,
+            Metric::Pde => self.pde * 100.0,
+            Metric::VelocityMse => self.velocity_mse,
+        }
+    }
 }
 
 /// Computes every metric of one sequence. `times` in seconds; positions and velocities 2-D.

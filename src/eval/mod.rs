@@ -6,5 +6,5 @@
 pub mod metrics;
 pub mod trajectory;
 
-pub use metrics::{MetricConvention, MetricsSpec, SequenceMetrics, compute_metrics};
+pub use metrics::{Metric, MetricConvention, MetricsSpec, SequenceMetrics, compute_metrics};
 pub use trajectory::integrate_velocity;

@@ -3,7 +3,6 @@
 //! its own values say; these run at plan time (`plan::expand`), which blames the grid line that
 //! set the value, as for every other refusal.
 
-use super::check_knobs;
 use crate::spec::{GlobalPosMode, LossKind, ModelKind, RangeError, RunSpec};
 
 /// The `global_pos` mode a run uses, resolved: `Some(h)` compares displacements over h samples.
@@ -32,10 +31,8 @@ pub fn check_spec(spec: &RunSpec) -> Result<(), RangeError> {
             message,
         })
     };
-    if spec.model.name.is_network()
-        && let Err((path, message)) = check_knobs(&spec.model, spec.preprocess.window)
-    {
-        return fail(&path, message);
+    if let Some(architecture) = super::registry::architecture(spec.model.name) {
+        (architecture.check_knobs)(&spec.model, spec.preprocess.window)?;
     }
     // After the knob checks: the receptive field is computed from the widths.
     if spec.loss == LossKind::GlobalPos {

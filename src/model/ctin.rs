@@ -44,14 +44,17 @@
 //! (two more encoder blocks, +79,256, or a feed-forward of 685, +89,268): none is stated, so the
 //! widths stay those of the published third-party estimate (REFERENCE.md §2).
 
+use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batched_conv::conv1d;
 use super::fused_attention::multi_head_attention;
+use super::registry::{Architecture, knob_error, positive};
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
 use crate::spec::{
     CovarianceParam, FeedForwardActivation, LocalWeights, ModelSpec, SizePreset, TemporalInput,
 };
+use crate::spec::{ModelKind, RangeError};
 use burn::module::{Module, Param};
 use burn::nn::attention::{MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::conv::Conv1d;
@@ -425,4 +428,69 @@ impl Ctin {
     pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<3> {
         self.forward_with_uncertainty(x, noise).0
     }
+}
+
+/// CTIN and CTIN-Conv (see `model::registry`).
+pub const ARCHITECTURE: Architecture = Architecture {
+    kinds: &[ModelKind::Ctin, ModelKind::CtinConv],
+    build: |spec, window, device| Network::Ctin(CtinConfig::from_spec(spec, window).init(device)),
+    flops: |spec, window| CtinConfig::from_spec(spec, window).flops(),
+    check_knobs,
+};
+
+/// CTIN's knobs on the widths they resolve to.
+fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), RangeError> {
+    let c = CtinConfig::from_spec(spec, window);
+    for (path, value) in [
+        ("ctin.width", c.width),
+        ("ctin.heads", c.heads),
+        ("ctin.feed_forward", c.feed_forward),
+        ("ctin.bottleneck", c.bottleneck),
+        ("ctin.encoder_blocks", c.encoder_blocks),
+        ("ctin.decoder_layers", c.decoder_layers),
+        ("ctin.kernel", c.kernel),
+        ("ctin.groups", c.groups),
+    ] {
+        positive(path, value)?;
+    }
+    if !c.width.is_multiple_of(c.heads) || !c.bottleneck.is_multiple_of(c.heads) {
+        return Err(knob_error(
+            "ctin.heads",
+            format!(
+                "{} heads must divide the width ({}) and the bottleneck ({})",
+                c.heads, c.width, c.bottleneck
+            ),
+        ));
+    }
+    if !c.width.is_multiple_of(2) {
+        return Err(knob_error(
+            "ctin.width",
+            format!(
+                "{} is odd: the BiLSTM gives half the width to each direction",
+                c.width
+            ),
+        ));
+    }
+    if c.attention && !c.bottleneck.is_multiple_of(c.groups) {
+        return Err(knob_error(
+            "ctin.groups",
+            format!(
+                "{} groups must divide the bottleneck ({})",
+                c.groups, c.bottleneck
+            ),
+        ));
+    }
+    if c.kernel.is_multiple_of(2) {
+        return Err(knob_error(
+            "ctin.kernel",
+            format!("{} is even: expected an odd kernel", c.kernel),
+        ));
+    }
+    if !(0.0..1.0).contains(&c.decoder_dropout) {
+        return Err(knob_error(
+            "ctin.decoder_dropout",
+            format!("{} is not a probability below 1", c.decoder_dropout),
+        ));
+    }
+    Ok(())
 }

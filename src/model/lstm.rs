@@ -6,8 +6,11 @@
 //! gates have a bias on both the input and the hidden transform, like PyTorch's, so the `paper`
 //! preset has PyTorch's parameter count: 205,832.
 
+use super::Network;
+use super::registry::{Architecture, positive};
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
+use crate::spec::{ModelKind, RangeError};
 use crate::spec::{ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig, Lstm, LstmConfig};
@@ -101,4 +104,19 @@ impl RLstm {
         let x = self.linear2.forward(self.linear1.forward(x)); // [B, W, 2]
         x.swap_dims(1, 2) // [B, 2, W]
     }
+}
+
+/// R-LSTM (see `model::registry`).
+pub const ARCHITECTURE: Architecture = Architecture {
+    kinds: &[ModelKind::RLstm],
+    build: |spec, _window, device| Network::Lstm(RLstmConfig::from_spec(spec).init(device)),
+    flops: |spec, window| RLstmConfig::from_spec(spec).flops(window),
+    check_knobs,
+};
+
+/// R-LSTM's knobs.
+fn check_knobs(spec: &ModelSpec, _window: usize) -> Result<(), RangeError> {
+    let c = RLstmConfig::from_spec(spec);
+    positive("r_lstm.hidden", c.hidden)?;
+    positive("r_lstm.layers", c.layers)
 }

@@ -26,6 +26,7 @@ pub use kernels::{batch_norm, batched_conv, flex_buffers, fused_attention, recur
 pub mod dropout;
 pub mod flops;
 pub mod lstm;
+pub mod registry;
 pub mod resnet1d;
 pub mod tcn;
 pub mod weight_norm;
@@ -82,50 +83,21 @@ pub fn init_seeded<M: Module>(seed: u64, build: impl FnOnce() -> M) -> M {
 
 impl Network {
     /// Builds the network a run spec names, for windows of `window` samples, its initial weights
-    /// drawn from `seed` alone.
-    pub fn init(spec: &ModelSpec, window: usize, seed: u64, device: &Device) -> Network {
-        init_seeded(seed, || Self::build(spec, window, device))
-    }
-
-    fn build(spec: &ModelSpec, window: usize, device: &Device) -> Network {
-        match spec.name {
-            ModelKind::RResnet | ModelKind::RResnetAtts => {
-                Network::ResNet(resnet1d::ResNet1dConfig::from_spec(spec, window).init(device))
-            }
-            ModelKind::RTcn => Network::Tcn(tcn::TcnConfig::from_spec(spec).init(device)),
-            ModelKind::RLstm => Network::Lstm(lstm::RLstmConfig::from_spec(spec).init(device)),
-            ModelKind::Ctin | ModelKind::CtinConv => {
-                Network::Ctin(ctin::CtinConfig::from_spec(spec, window).init(device))
-            }
-            ModelKind::Sins
-            | ModelKind::Pdr
-            | ModelKind::Ridi
-            | ModelKind::Still
-            | ModelKind::MeanVelocity => unreachable!(
-                "{} is a non-learned baseline: the trainer runs it without a network",
-                spec.name.name()
-            ),
-        }
+    /// drawn from `seed` alone; a baseline or null model has none.
+    pub fn init(
+        spec: &ModelSpec,
+        window: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Network, NotANetwork> {
+        let architecture = registry::architecture(spec.name).ok_or(NotANetwork(spec.name))?;
+        Ok(architecture.init(spec, window, seed, device))
     }
 
     /// FLOPs of one window's forward pass of the network a spec names (see [`flops`]), from its
     /// configuration alone; `None` for the non-learned baselines.
     pub fn flops(spec: &ModelSpec, window: usize) -> Option<u64> {
-        match spec.name {
-            ModelKind::RResnet | ModelKind::RResnetAtts => {
-                Some(resnet1d::ResNet1dConfig::from_spec(spec, window).flops())
-            }
-            ModelKind::RTcn => Some(tcn::TcnConfig::from_spec(spec).flops(window)),
-            ModelKind::RLstm => Some(lstm::RLstmConfig::from_spec(spec).flops(window)),
-            ModelKind::Ctin | ModelKind::CtinConv => {
-                Some(ctin::CtinConfig::from_spec(spec, window).flops())
-            }
-            ModelKind::Sins
-            | ModelKind::Pdr
-            | ModelKind::Ridi
-            | ModelKind::Still
-            | ModelKind::MeanVelocity => None,
-        }
+        registry::architecture(spec.name).map(|architecture| (architecture.flops)(spec, window))
     }
 
     /// `[B, 6, W]` → `[B, 2, T]`. `noise` draws dropout masks while training; `None` evaluates.
@@ -181,6 +153,8 @@ impl Network {
 
 /// What a model predicts per window, known before building it (for batching).
 pub fn target_kind(kind: ModelKind) -> TargetKind {
+    // RIDI's regression is fitted to windows, one velocity each, batched as a per-window
+    // network's targets.
     if kind.predicts_per_window() || kind == ModelKind::Ridi {
         TargetKind::Window
     } else {
@@ -202,128 +176,26 @@ pub(crate) fn same_conv(
         .init(device)
 }
 
+/// A `model.name` that names a baseline or null model where a network was needed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotANetwork(pub ModelKind);
+
+impl std::fmt::Display for NotANetwork {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} is not a network: it runs as a baseline, without weights",
+            self.0.name()
+        )
+    }
+}
+
+impl std::error::Error for NotANetwork {}
+
 /// What a network gave for a batch: velocities, and where it has the heads, log σ and the
 /// learned loss weights.
 pub struct Prediction {
     pub velocity: Tensor<3>,
     pub log_sigma: Option<Tensor<3>>,
     pub log_variances: Option<Tensor<1>>,
-}
-
-/// Plan-time checks of the architecture knobs (`model.*`) of a network spec, on the widths they
-/// resolve to: what would otherwise fail inside burn at the first forward pass. Returns the key
-/// path and what was expected.
-pub fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), (String, String)> {
-    let fail = |path: &str, message: String| Err((format!("model.{path}"), message));
-    let positive = |path: &str, value: usize| {
-        if value == 0 {
-            fail(path, "expected a positive integer".into())
-        } else {
-            Ok(())
-        }
-    };
-    match spec.name {
-        ModelKind::Ctin | ModelKind::CtinConv => {
-            let c = ctin::CtinConfig::from_spec(spec, window);
-            for (path, value) in [
-                ("ctin.width", c.width),
-                ("ctin.heads", c.heads),
-                ("ctin.feed_forward", c.feed_forward),
-                ("ctin.bottleneck", c.bottleneck),
-                ("ctin.encoder_blocks", c.encoder_blocks),
-                ("ctin.decoder_layers", c.decoder_layers),
-                ("ctin.kernel", c.kernel),
-                ("ctin.groups", c.groups),
-            ] {
-                positive(path, value)?;
-            }
-            if !c.width.is_multiple_of(c.heads) || !c.bottleneck.is_multiple_of(c.heads) {
-                return fail(
-                    "ctin.heads",
-                    format!(
-                        "{} heads must divide the width ({}) and the bottleneck ({})",
-                        c.heads, c.width, c.bottleneck
-                    ),
-                );
-            }
-            if !c.width.is_multiple_of(2) {
-                return fail(
-                    "ctin.width",
-                    format!(
-                        "{} is odd: the BiLSTM gives half the width to each direction",
-                        c.width
-                    ),
-                );
-            }
-            if c.attention && !c.bottleneck.is_multiple_of(c.groups) {
-                return fail(
-                    "ctin.groups",
-                    format!(
-                        "{} groups must divide the bottleneck ({})",
-                        c.groups, c.bottleneck
-                    ),
-                );
-            }
-            if c.kernel.is_multiple_of(2) {
-                return fail(
-                    "ctin.kernel",
-                    format!("{} is even: expected an odd kernel", c.kernel),
-                );
-            }
-            if !(0.0..1.0).contains(&c.decoder_dropout) {
-                return fail(
-                    "ctin.decoder_dropout",
-                    format!("{} is not a probability below 1", c.decoder_dropout),
-                );
-            }
-        }
-        ModelKind::RResnet | ModelKind::RResnetAtts => {
-            let c = resnet1d::ResNet1dConfig::from_spec(spec, window);
-            positive("r_resnet.base_planes", c.base_planes)?;
-            positive("r_resnet.fc_width", c.fc_width)?;
-            positive("r_resnet.heads", c.heads)?;
-            if c.attention && !c.base_planes.is_multiple_of(c.heads.max(c.groups)) {
-                return fail(
-                    "r_resnet.base_planes",
-                    format!(
-                        "R-ResNet-Atts needs planes divisible by its {} heads and {} groups, got {}",
-                        c.heads, c.groups, c.base_planes
-                    ),
-                );
-            }
-        }
-        ModelKind::RTcn => {
-            let c = tcn::TcnConfig::from_spec(spec);
-            if c.channels.is_empty() || c.channels.contains(&0) {
-                return fail(
-                    "r_tcn.channels",
-                    format!(
-                        "{:?}: expected a non-empty list of positive widths",
-                        c.channels
-                    ),
-                );
-            }
-            positive("r_tcn.kernel", c.kernel_size)?;
-            if c.channels.len() > 16 {
-                return fail(
-                    "r_tcn.channels",
-                    format!(
-                        "{} blocks: dilation 2^i overflows past 16",
-                        c.channels.len()
-                    ),
-                );
-            }
-        }
-        ModelKind::RLstm => {
-            let c = lstm::RLstmConfig::from_spec(spec);
-            positive("r_lstm.hidden", c.hidden)?;
-            positive("r_lstm.layers", c.layers)?;
-        }
-        ModelKind::Sins
-        | ModelKind::Pdr
-        | ModelKind::Ridi
-        | ModelKind::Still
-        | ModelKind::MeanVelocity => {}
-    }
-    Ok(())
 }

@@ -9,11 +9,14 @@
 //! second convolution of every basic block becomes CTIN's local self-attention, batch norm + ReLU,
 //! then its global self-attention (the pair CTIN's bottleneck uses), so the block keeps its shape.
 
+use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
+use super::registry::{Architecture, knob_error, positive};
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
+use crate::spec::RangeError;
 use crate::spec::{ModelKind, ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
@@ -364,4 +367,32 @@ impl ResNet1d {
         let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout);
         self.fc3.forward(x)
     }
+}
+
+/// R-ResNet and R-ResNet-Atts (see `model::registry`).
+pub const ARCHITECTURE: Architecture = Architecture {
+    kinds: &[ModelKind::RResnet, ModelKind::RResnetAtts],
+    build: |spec, window, device| {
+        Network::ResNet(ResNet1dConfig::from_spec(spec, window).init(device))
+    },
+    flops: |spec, window| ResNet1dConfig::from_spec(spec, window).flops(),
+    check_knobs,
+};
+
+/// R-ResNet's knobs on the widths they resolve to.
+fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), RangeError> {
+    let c = ResNet1dConfig::from_spec(spec, window);
+    positive("r_resnet.base_planes", c.base_planes)?;
+    positive("r_resnet.fc_width", c.fc_width)?;
+    positive("r_resnet.heads", c.heads)?;
+    if c.attention && !c.base_planes.is_multiple_of(c.heads.max(c.groups)) {
+        return Err(knob_error(
+            "r_resnet.base_planes",
+            format!(
+                "R-ResNet-Atts needs planes divisible by its {} heads and {} groups, got {}",
+                c.heads, c.groups, c.base_planes
+            ),
+        ));
+    }
+    Ok(())
 }

@@ -154,10 +154,10 @@ fn context(
         new_grid: new_plan.grid_file.clone(),
         threshold_pct: format!("{}", comparison.threshold_pct),
         regressions: comparison.regressions(),
-        metric_headings: METRICS.iter().map(|(_, h)| h.to_string()).collect(),
+        metric_headings: METRICS.iter().map(|m| m.heading().to_string()).collect(),
         error_headings: METRICS[..TRAJECTORY_ERRORS]
             .iter()
-            .map(|(_, h)| h.to_string())
+            .map(|m| m.heading().to_string())
             .collect(),
         only_base: comparison
             .runs

@@ -6,6 +6,7 @@
 use super::ReportError;
 use super::plots::{self, Panel};
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS};
+use crate::spec::metrics::Metric;
 use crate::store::{ResultsDir, RunRecord, RunStatus, SequenceTrajectory};
 use polars::prelude::DataFrame;
 use serde::Serialize;
@@ -109,10 +110,12 @@ pub fn figures(
             // Each error's values per method, read from the table once for all three sets.
             let errors: Vec<BTreeMap<String, Vec<f64>>> = METRICS[..TRAJECTORY_ERRORS]
                 .iter()
-                .map(|(column, _)| {
-                    Ok(analysis::metric_by_method(table, dataset, group, column)?
-                        .into_iter()
-                        .collect())
+                .map(|metric| {
+                    Ok(
+                        analysis::metric_by_method(table, dataset, group, metric.column())?
+                            .into_iter()
+                            .collect(),
+                    )
                 })
                 .collect::<Result<_, ReportError>>()?;
             let draw = |what: &str, stem: &str, shown: &[(&SummaryRow, String)]| {
@@ -263,9 +266,9 @@ fn accuracy_figures(
     stem: &str,
 ) -> Result<Vec<Figure>, ReportError> {
     let mut panels = Vec::new();
-    for ((_, heading), values) in METRICS[..TRAJECTORY_ERRORS].iter().zip(errors) {
+    for (metric, values) in METRICS[..TRAJECTORY_ERRORS].iter().zip(errors) {
         panels.push(Panel {
-            label: heading.to_string(),
+            label: metric.heading().to_string(),
             series: shown
                 .iter()
                 .map(|(row, name)| {
@@ -279,21 +282,17 @@ fn accuracy_figures(
     }
     let cdf_title = format!("CDF of the trajectory errors: {what}");
     let cdf = plots::cdf_panels_svg(&cdf_title, &panels).map_err(figure_error(&cdf_title))?;
-    let bar = |metric: &str| -> Panel<(f64, f64)> {
-        let m = METRICS
-            .iter()
-            .position(|(c, _)| *c == metric)
-            .expect("a metric");
+    let bar = |metric: Metric| -> Panel<(f64, f64)> {
         Panel {
-            label: METRICS[m].1.to_string(),
+            label: metric.heading().to_string(),
             series: shown
                 .iter()
-                .map(|(row, name)| (name.clone(), row.metrics[m]))
+                .map(|(row, name)| (name.clone(), row.metrics[metric.index()]))
                 .collect(),
         }
     };
     let bars_title = format!("Velocity MSE and PDE: {what}");
-    let bars = plots::bar_panels_svg(&bars_title, &[bar("velocity_mse"), bar("pde")])
+    let bars = plots::bar_panels_svg(&bars_title, &[bar(Metric::VelocityMse), bar(Metric::Pde)])
         .map_err(figure_error(&bars_title))?;
     Ok(vec![
         Figure {

@@ -328,10 +328,10 @@ pub fn render_report(
         diverged: count(RunStatus::Diverged),
         timed_out: count(RunStatus::TimedOut),
         missing,
-        metric_headings: METRICS.iter().map(|(_, h)| h.to_string()).collect(),
+        metric_headings: METRICS.iter().map(|m| m.heading().to_string()).collect(),
         error_headings: METRICS[..TRAJECTORY_ERRORS]
             .iter()
-            .map(|(_, h)| h.to_string())
+            .map(|m| m.heading().to_string())
             .collect(),
         datasets: dataset_views(&records),
         accuracy: accuracy_views(&summary, &improvements, &paper_comparable, &floors),
@@ -493,7 +493,7 @@ fn floor_warning(f: &FloorCheck) -> Option<String> {
     let names = |metrics: &[usize]| -> String {
         metrics
             .iter()
-            .map(|&m| METRICS[m].1)
+            .map(|&m| METRICS[m].heading())
             .collect::<Vec<_>>()
             .join(", ")
     };

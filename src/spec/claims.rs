@@ -14,31 +14,8 @@
 //! group of every dataset that has both sides.
 
 use super::locate::{KeyPath, Segment};
+use super::metrics::Metric;
 use serde::{Deserialize, Deserializer, Serialize};
-
-/// A metric a claim is judged on; the names are the report's metric columns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ClaimMetric {
-    Ate,
-    TRte,
-    DRte,
-    Pde,
-    VelocityMse,
-}
-
-impl ClaimMetric {
-    /// The results table's column of this metric.
-    pub fn column(self) -> &'static str {
-        match self {
-            ClaimMetric::Ate => "ate",
-            ClaimMetric::TRte => "t_rte",
-            ClaimMetric::DRte => "d_rte",
-            ClaimMetric::Pde => "pde",
-            ClaimMetric::VelocityMse => "velocity_mse",
-        }
-    }
-}
 
 /// A test group a claim is narrowed to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -147,7 +124,7 @@ pub struct ClaimSpec {
     pub better: Selector,
     #[serde(deserialize_with = "one_or_many")]
     pub than: Vec<Selector>,
-    pub metric: ClaimMetric,
+    pub metric: Metric,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub group: Option<ClaimGroup>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -1,6 +1,100 @@
-//! The metrics' conventions and knobs, as a grid chooses them (`eval.*`); `eval` computes them.
+//! The metrics: the one table of what the reports show ([`Metric`] and its [`MetricFacts`]),
+//! and their conventions and knobs as a grid chooses them (`eval.*`); `eval` computes them.
 
 use serde::{Deserialize, Serialize};
+
+/// A metric of the tables, figures and claims; its serde spelling is its results-table column.
+/// Every metric is an error: lower is better, in every table, bold mark and claim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    Ate,
+    TRte,
+    DRte,
+    Pde,
+    VelocityMse,
+}
+
+/// What the reports need to know of a metric, written once per metric in [`Metric::facts`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MetricFacts {
+    /// The results table's column (serde's spelling; a test holds the two equal).
+    pub column: &'static str,
+    /// The tables' heading, with the unit the values are shown in.
+    pub heading: &'static str,
+    /// What one test sequence's value is (`eval::metrics` computes it).
+    pub per_sequence: &'static str,
+}
+
+impl Metric {
+    /// Every metric, in the order of the tables' columns.
+    pub const ALL: [Metric; 5] = [
+        Metric::Ate,
+        Metric::TRte,
+        Metric::DRte,
+        Metric::Pde,
+        Metric::VelocityMse,
+    ];
+
+    /// The trajectory errors (ATE, T-RTE, D-RTE): the first entries of [`Metric::ALL`].
+    pub const TRAJECTORY_ERRORS: usize = 3;
+
+    /// The one table of the metrics' facts.
+    pub const fn facts(self) -> MetricFacts {
+        let (column, heading, per_sequence) = match self {
+            Metric::Ate => (
+                "ate",
+                "ATE (m)",
+                "the position error over the whole sequence, reduced by `eval.convention`",
+            ),
+            Metric::TRte => (
+                "t_rte",
+                "T-RTE (m)",
+                "the position error over windows of `eval.rte_seconds`, start-aligned",
+            ),
+            Metric::DRte => (
+                "d_rte",
+                "D-RTE (m)",
+                "the position error over windows of `eval.drte_metres` of path, start-aligned",
+            ),
+            Metric::Pde => (
+                "pde",
+                "PDE (%)",
+                "the final position error over the ground-truth path length, in %",
+            ),
+            Metric::VelocityMse => (
+                "velocity_mse",
+                "vel. MSE",
+                "the mean squared velocity error over samples and axes, (m/s)²",
+            ),
+        };
+        MetricFacts {
+            column,
+            heading,
+            per_sequence,
+        }
+    }
+
+    /// The results table's column.
+    pub fn column(self) -> &'static str {
+        self.facts().column
+    }
+
+    /// The tables' heading.
+    pub fn heading(self) -> &'static str {
+        self.facts().heading
+    }
+
+    /// The metric's position in [`Metric::ALL`] (the tables' column order).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The metric whose column is `column`.
+    pub fn of_column(column: &str) -> Option<Metric> {
+        Metric::ALL.into_iter().find(|m| m.column() == column)
+    }
+}
 
 /// How a set of 2-D position errors is reduced to one number.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash, PartialOrd, Ord)]

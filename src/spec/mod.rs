@@ -10,7 +10,7 @@ pub mod policy;
 pub mod run;
 pub mod yaml_limits;
 
-pub use claims::{ClaimGroup, ClaimMetric, ClaimSpec, Selector};
+pub use claims::{ClaimGroup, ClaimSpec, Selector};
 pub use grid::{Axis, Grid};
 pub use locate::KeyPath;
 pub use policy::{ExecutorKind, Policy, RunOrder};

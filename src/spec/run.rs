@@ -153,81 +153,119 @@ pub enum ModelKind {
     MeanVelocity,
 }
 
+/// Which kind of thing a model is: what runs it and what the null models are judged against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelFamily {
+    /// A neural network trained by gradient descent (`model::registry` builds it).
+    Network,
+    /// A baseline fitted to the training split without gradients (RIDI).
+    FittedBaseline,
+    /// A baseline that neither learns nor fits (SINS, PDR).
+    Baseline,
+    /// A null model (`still`, `mean_velocity`), run beside every learned model.
+    Null,
+}
+
+/// What the crate needs to know of a model before building it, written once per model in
+/// [`ModelKind::facts`]. Building, FLOPs and knob checks of the networks are in
+/// `model::registry`; running the baselines in `baselines::registry`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ModelFacts {
+    /// The grid's spelling (serde's; a test holds the two equal).
+    pub name: &'static str,
+    /// The name the paper's tables use.
+    pub display_name: &'static str,
+    pub family: ModelFamily,
+    /// A network that predicts one velocity per window rather than per sample (the losses and
+    /// selection rules that integrate per-sample velocities refuse it). False for the
+    /// baselines, which track whole sequences.
+    pub per_window: bool,
+    /// An uncertainty head (what the likelihood losses need).
+    pub uncertainty: bool,
+}
+
 impl ModelKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ModelKind::RResnet => "r_resnet",
-            ModelKind::RResnetAtts => "r_resnet_atts",
-            ModelKind::RTcn => "r_tcn",
-            ModelKind::RLstm => "r_lstm",
-            ModelKind::Ctin => "ctin",
-            ModelKind::CtinConv => "ctin_conv",
-            ModelKind::Sins => "sins",
-            ModelKind::Pdr => "pdr",
-            ModelKind::Ridi => "ridi",
-            ModelKind::Still => "still",
-            ModelKind::MeanVelocity => "mean_velocity",
+    /// Every model, in the order of the enum.
+    pub const ALL: [ModelKind; 11] = [
+        ModelKind::RResnet,
+        ModelKind::RResnetAtts,
+        ModelKind::RTcn,
+        ModelKind::RLstm,
+        ModelKind::Ctin,
+        ModelKind::CtinConv,
+        ModelKind::Sins,
+        ModelKind::Pdr,
+        ModelKind::Ridi,
+        ModelKind::Still,
+        ModelKind::MeanVelocity,
+    ];
+
+    /// The null models, run beside every learned model (see `baselines::null`).
+    pub const NULL_MODELS: [ModelKind; 2] = [ModelKind::Still, ModelKind::MeanVelocity];
+
+    /// The one table of the models' facts.
+    pub const fn facts(self) -> ModelFacts {
+        use ModelFamily::*;
+        let (name, display_name, family, per_window, uncertainty) = match self {
+            ModelKind::RResnet => ("r_resnet", "R-ResNet", Network, true, false),
+            ModelKind::RResnetAtts => ("r_resnet_atts", "R-ResNet-Atts", Network, true, false),
+            ModelKind::RTcn => ("r_tcn", "R-TCN", Network, false, false),
+            ModelKind::RLstm => ("r_lstm", "R-LSTM", Network, false, false),
+            ModelKind::Ctin => ("ctin", "CTIN", Network, false, true),
+            ModelKind::CtinConv => ("ctin_conv", "CTIN-Conv", Network, false, true),
+            ModelKind::Sins => ("sins", "SINS", Baseline, false, false),
+            ModelKind::Pdr => ("pdr", "PDR", Baseline, false, false),
+            ModelKind::Ridi => ("ridi", "RIDI", FittedBaseline, false, false),
+            ModelKind::Still => ("still", "Still", Null, false, false),
+            ModelKind::MeanVelocity => ("mean_velocity", "Mean velocity", Null, false, false),
+        };
+        ModelFacts {
+            name,
+            display_name,
+            family,
+            per_window,
+            uncertainty,
         }
+    }
+
+    /// The grid's spelling.
+    pub fn name(self) -> &'static str {
+        self.facts().name
     }
 
     /// The name the paper's tables use.
     pub fn display_name(self) -> &'static str {
-        match self {
-            ModelKind::RResnet => "R-ResNet",
-            ModelKind::RResnetAtts => "R-ResNet-Atts",
-            ModelKind::RTcn => "R-TCN",
-            ModelKind::RLstm => "R-LSTM",
-            ModelKind::Ctin => "CTIN",
-            ModelKind::CtinConv => "CTIN-Conv",
-            ModelKind::Sins => "SINS",
-            ModelKind::Pdr => "PDR",
-            ModelKind::Ridi => "RIDI",
-            ModelKind::Still => "Still",
-            ModelKind::MeanVelocity => "Mean velocity",
-        }
+        self.facts().display_name
     }
 
     /// True for the neural networks trained by gradient descent; false for the baselines of
     /// `baseline.*`, which have no weights, loss or epochs.
     pub fn is_network(self) -> bool {
-        // Exhaustive, so that a new model has to be placed on one side or the other.
-        match self {
-            ModelKind::RResnet
-            | ModelKind::RResnetAtts
-            | ModelKind::RTcn
-            | ModelKind::RLstm
-            | ModelKind::Ctin
-            | ModelKind::CtinConv => true,
-            ModelKind::Sins
-            | ModelKind::Pdr
-            | ModelKind::Ridi
-            | ModelKind::Still
-            | ModelKind::MeanVelocity => false,
-        }
+        self.facts().family == ModelFamily::Network
     }
-
-    /// The null models, run beside every learned model (see `baselines::null`).
-    pub const NULL_MODELS: [ModelKind; 2] = [ModelKind::Still, ModelKind::MeanVelocity];
 
     /// True for the models that learn from the training split (the networks and RIDI): the
     /// ones the null models are run beside and must be beaten by.
     pub fn is_learned(self) -> bool {
-        self.is_network() || self == ModelKind::Ridi
+        matches!(
+            self.facts().family,
+            ModelFamily::Network | ModelFamily::FittedBaseline
+        )
     }
 
     /// True for `still` and `mean_velocity`.
     pub fn is_null(self) -> bool {
-        Self::NULL_MODELS.contains(&self)
+        self.facts().family == ModelFamily::Null
     }
 
     /// True for the models with an uncertainty head (the ones the likelihood losses need).
     pub fn has_uncertainty(self) -> bool {
-        matches!(self, ModelKind::Ctin | ModelKind::CtinConv)
+        self.facts().uncertainty
     }
 
     /// True for the networks that predict one velocity per window rather than per sample.
     pub fn predicts_per_window(self) -> bool {
-        matches!(self, ModelKind::RResnet | ModelKind::RResnetAtts)
+        self.facts().per_window
     }
 }
 

@@ -5,8 +5,9 @@
 
 use super::evaluate::INFERENCE_BATCH;
 use super::losses::Objective;
-use super::trainer::{adam, batch_tensors, init_network};
+use super::trainer::{adam, batch_tensors};
 use crate::data::windows::{Batch, CHANNELS, TargetKind};
+use crate::model::registry::Architecture;
 use crate::model::{Noise, target_kind};
 use crate::spec::RunSpec;
 use burn::module::Module;
@@ -76,9 +77,9 @@ pub fn measure(spec: &RunSpec) -> Result<Option<Throughput>, String> {
 
 /// Measures a network run's throughput, training then inference, each timed as `timing` says.
 pub fn measure_with(spec: &RunSpec, timing: Timing) -> Result<Option<Throughput>, String> {
-    if !spec.model.name.is_network() {
+    let Some(architecture) = crate::model::registry::architecture(spec.model.name) else {
         return Ok(None);
-    }
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(spec.threads.max(1))
         .build()
@@ -88,10 +89,12 @@ pub fn measure_with(spec: &RunSpec, timing: Timing) -> Result<Option<Throughput>
                 spec.threads
             )
         })?;
-    Ok(Some(pool.install(|| measure_here(spec, timing))))
+    Ok(Some(
+        pool.install(|| measure_here(spec, architecture, timing)),
+    ))
 }
 
-fn measure_here(spec: &RunSpec, timing: Timing) -> Throughput {
+fn measure_here(spec: &RunSpec, architecture: &Architecture, timing: Timing) -> Throughput {
     let plain = Device::flex();
     let device = plain.clone().autodiff();
     let kind = target_kind(spec.model.name);
@@ -100,7 +103,7 @@ fn measure_here(spec: &RunSpec, timing: Timing) -> Throughput {
     let mut rng = StdRng::seed_from_u64(0);
 
     let objective = Objective::for_run(spec);
-    let mut network = init_network(spec, &device);
+    let mut network = architecture.init(&spec.model, window, spec.seed, &device);
     let mut optimizer = adam(spec);
     let mut train_step = |rng: &mut StdRng| {
         let (input, target) =

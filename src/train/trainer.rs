@@ -14,7 +14,7 @@ use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::data::{DatasetSplits, Sequence};
 use crate::fsio::atomic::write_atomic;
-use crate::model::{Network, Noise, target_kind};
+use crate::model::{Network, Noise, NotANetwork, target_kind};
 use crate::plan::PlannedRun;
 use crate::sched::executor::{Outcome, failed_record};
 use crate::sched::{Executor, RunContext, RunEvent};
@@ -77,8 +77,8 @@ pub fn trainable_params(network: &Network) -> usize {
     count.0
 }
 
-/// Builds the network for a spec with deterministic initial weights.
-pub fn init_network(spec: &RunSpec, device: &Device) -> Network {
+/// Builds the network for a spec with deterministic initial weights; a baseline has none.
+pub fn init_network(spec: &RunSpec, device: &Device) -> Result<Network, NotANetwork> {
     Network::init(&spec.model, spec.preprocess.window, spec.seed, device)
 }
 
@@ -443,10 +443,16 @@ fn train_and_evaluate(
     started: Instant,
 ) -> Result<Outcome, String> {
     let spec = &run.spec;
-    if !spec.model.name.is_network() {
+    let Some(architecture) = crate::model::registry::architecture(spec.model.name) else {
         let splits = split_data(spec, cache)?;
         let summary = DatasetSummary::of_splits(spec, &splits);
-        let outcome = crate::baselines::run(spec, &splits)?;
+        let baseline = crate::baselines::registry::baseline(spec.model.name).ok_or_else(|| {
+            format!(
+                "{} is in neither model::registry nor baselines::registry",
+                spec.model.name.name()
+            )
+        })?;
+        let outcome = crate::baselines::run(baseline, spec, &splits)?;
         write_trajectories(run, context, outcome.trajectories)?;
         let null_models = if spec.model.name.is_learned() {
             crate::baselines::null::beside(spec, &splits)
@@ -460,7 +466,7 @@ fn train_and_evaluate(
             dataset: Some(summary),
             ..RunRecord::for_run(run, "local", RunStatus::Completed)
         }));
-    }
+    };
     let splits = split_data(spec, cache)?;
     let null_models = crate::baselines::null::beside(spec, &splits);
     let data = prepare_splits(spec, splits)?;
@@ -477,7 +483,7 @@ fn train_and_evaluate(
         ));
     }
 
-    let network = init_network(spec, &device);
+    let network = architecture.init(&spec.model, window, spec.seed, &device);
     let params = trainable_params(&network);
     let fresh = Training {
         network,

@@ -332,7 +332,8 @@ fn tiny_checkpoint() -> (ctin_exp::model::Network, ctin_exp::plan::RunId, Vec<u8
     let grid = Grid::parse(Path::new("t.yaml"), crate::common::TINY_GRID.into()).unwrap();
     let plan = ctin_exp::plan::expand(&grid).unwrap();
     let run = &plan.runs[0];
-    let network = ctin_exp::train::trainer::init_network(&run.spec, &burn::tensor::Device::flex());
+    let network =
+        ctin_exp::train::trainer::init_network(&run.spec, &burn::tensor::Device::flex()).unwrap();
     let weights = ctin_exp::train::trainer::network_bytes(&network).unwrap();
     let checkpoint = Checkpoint {
         progress: Progress {

@@ -164,7 +164,7 @@ pub fn checkpoint_contents(data: &[u8]) -> Verdict {
         let grid = Grid::parse(Path::new("f.yaml"), text.into()).unwrap();
         let run = ctin_exp::plan::expand(&grid).unwrap().runs.remove(0);
         (
-            init_network(&run.spec, &burn::tensor::Device::flex()),
+            init_network(&run.spec, &burn::tensor::Device::flex()).unwrap(),
             run.id,
         )
     });
