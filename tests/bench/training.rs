@@ -77,7 +77,7 @@ pub fn child(model: &str, preset: &str, threads: usize) -> ! {
         .expect("a network");
     // Parameters count as trainable on an autodiff device only.
     let device = burn::tensor::Device::flex().autodiff();
-    let network = ctin_exp::train::trainer::init_network(&spec, &device);
+    let network = ctin_exp::train::trainer::init_network(&spec, &device).expect("a network");
     let measurement = Measurement {
         model: model.into(),
         preset: preset.into(),
