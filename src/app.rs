@@ -222,7 +222,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     let Some((format, recordings)) = source::detect(path) else {
         let expected: Vec<String> = source::FILE_FORMATS
             .iter()
-            .map(|&f| format!("{} ({})", f.name(), source::expected_layout(f)))
+            .map(|f| format!("{} ({})", f.format().name(), f.layout()))
             .collect();
         return Err(AppError::Data(format!(
             "{}: no recording found; expected one of: {}",
@@ -242,7 +242,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
         out,
         "{}: format {}, {} recording(s)",
         path.display(),
-        format.name(),
+        format.format().name(),
         recordings.len()
     )?;
     writeln!(
@@ -255,7 +255,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     for recording in &recordings {
         let name = &recording.name;
         let subject = source::subject_of(&pattern, name).unwrap_or_else(|| name.clone());
-        match source::load_recording(recording, format, &subject, rules) {
+        match format.load(recording, &subject, rules) {
             Ok(sequences) => {
                 for s in sequences {
                     let path_m: f64 = s

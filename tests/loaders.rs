@@ -699,3 +699,35 @@ fn ridi_placements_come_from_its_lists_where_present() {
     .unwrap();
     assert_eq!(attachments(), named("bag", "body"));
 }
+
+#[test]
+fn every_file_format_of_the_enum_has_exactly_one_layout_and_synthetic_none() {
+    use ctin_exp::data::formats::{FILE_FORMATS, Source, source};
+    use ctin_exp::spec::DatasetFormat;
+    for format in [
+        DatasetFormat::Synthetic,
+        DatasetFormat::Ronin,
+        DatasetFormat::Ridi,
+        DatasetFormat::Asl,
+        DatasetFormat::Oxiod,
+        DatasetFormat::Idol,
+    ] {
+        let layouts = FILE_FORMATS.iter().filter(|f| f.format() == format).count();
+        let spelled = serde_json::to_value(format).unwrap();
+        assert_eq!(spelled.as_str(), Some(format.name()));
+        match source(format) {
+            Source::Synthetic => assert_eq!((format, layouts), (DatasetFormat::Synthetic, 0)),
+            Source::Files(layout) => {
+                assert_eq!((layout.format(), layouts), (format, 1));
+                assert!(regex::Regex::new(layout.default_subject_pattern()).is_ok());
+            }
+        }
+    }
+    // The list above is every variant: serde's refusal names them all.
+    let refused = serde_json::from_value::<DatasetFormat>("no_such_format".into()).unwrap_err();
+    assert_eq!(
+        refused.to_string().matches('`').count() / 2 - 1,
+        6,
+        "{refused}"
+    );
+}

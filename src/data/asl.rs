@@ -8,9 +8,11 @@
 //! are dropped. The layout has no device orientation estimate.
 
 use super::Sequence;
+use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
+use crate::spec::DatasetFormat;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
@@ -205,4 +207,48 @@ pub fn load(
         ));
     }
     Ok(sequences)
+}
+
+/// The ASL layout (see `data::formats`).
+pub const FORMAT: Asl = Asl;
+
+/// ASL (TUM-VI, EuRoC): one folder per recording with `mav0/imu0/data.csv` and
+/// `mav0/mocap0/data.csv` or `mav0/state_groundtruth_estimate0/data.csv`.
+pub struct Asl;
+
+impl FileFormat for Asl {
+    fn format(&self) -> DatasetFormat {
+        DatasetFormat::Asl
+    }
+
+    fn layout(&self) -> &'static str {
+        "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv"
+    }
+
+    fn ground_truth(&self) -> &'static str {
+        "mav0 motion capture / state estimate"
+    }
+
+    /// ASL folders are named `dataset-<subject>_...`.
+    fn default_subject_pattern(&self) -> &'static str {
+        "^(?:dataset-)?([^_]+)"
+    }
+
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        let folders = sequence_folders(root, is_recording)?;
+        Ok(folders.iter().map(|f| named_after_file(f)).collect())
+    }
+
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        is_recording(path).then(|| named_after_file(path))
+    }
+
+    fn load(
+        &self,
+        recording: &Recording,
+        subject: &str,
+        rules: SegmentRules,
+    ) -> Result<Vec<Sequence>, DataError> {
+        load(&recording.path, &recording.name, subject, rules)
+    }
 }

@@ -18,7 +18,7 @@
 use super::Sequence;
 use super::source::{self, LoadedDataset};
 use super::validate::DataError;
-use crate::spec::{DatasetFormat, DatasetSpec};
+use crate::spec::DatasetSpec;
 use nalgebra::{UnitQuaternion, Vector3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -96,9 +96,9 @@ impl DatasetCache {
 
 /// The cache key of a dataset spec (see the module docs). Reads the files' fingerprint.
 pub fn key(spec: &DatasetSpec) -> Result<String, DataError> {
-    let fingerprint = match (&spec.root, spec.format) {
-        (Some(root), format) if format != DatasetFormat::Synthetic => {
-            source::fingerprint(Path::new(root), format)?
+    let fingerprint = match (&spec.root, source::source(spec.format)) {
+        (Some(root), source::Source::Files(_)) => {
+            source::fingerprint(Path::new(root), spec.format)?
         }
         _ => String::new(),
     };

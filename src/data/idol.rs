@@ -9,10 +9,13 @@
 //! specific force points one consistent way (it does not if the quaternion order is wrong).
 
 use super::Sequence;
+use super::asl::SegmentRules;
+use super::formats::{FileFormat, Recording};
 use super::oxiod::STANDARD_GRAVITY;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
+use crate::spec::DatasetFormat;
 use nalgebra::{UnitQuaternion, Vector3};
 use polars::prelude::*;
 use std::path::{Path, PathBuf};
@@ -220,4 +223,61 @@ pub fn write(file: &Path, sequence: &Sequence, tilt: UnitQuaternion<f64>) -> Res
         .finish(&mut frame)
         .map_err(|e| e.to_string())?;
     crate::fsio::atomic::write_atomic(file, &bytes).map_err(|e| e.to_string())
+}
+
+/// The IDOL layout (see `data::formats`).
+pub const FORMAT: Idol = Idol;
+
+/// IDOL: one Feather (Arrow IPC) file per sequence.
+pub struct Idol;
+
+impl FileFormat for Idol {
+    fn format(&self) -> DatasetFormat {
+        DatasetFormat::Idol
+    }
+
+    fn layout(&self) -> &'static str {
+        "*.feather files (building<N>/<subset>/...)"
+    }
+
+    fn ground_truth(&self) -> &'static str {
+        "processedPos (LiDAR SLAM)"
+    }
+
+    /// IDOL sequences are named `<building>-<subset>-<file>` (the building).
+    fn default_subject_pattern(&self) -> &'static str {
+        "^([^-]+)"
+    }
+
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        Ok(recordings(root)
+            .into_iter()
+            .map(|path| Recording {
+                name: sequence_name(root, &path),
+                attachment: None,
+                path,
+            })
+            .collect())
+    }
+
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        (path.is_file() && path.extension().is_some_and(|e| e == "feather")).then(|| Recording {
+            name: sequence_name(path, path),
+            attachment: None,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn load(
+        &self,
+        recording: &Recording,
+        subject: &str,
+        _rules: SegmentRules,
+    ) -> Result<Vec<Sequence>, DataError> {
+        load(&recording.path, &recording.name, subject).map(|s| vec![s])
+    }
+
+    fn files(&self, recording: &Recording) -> Vec<PathBuf> {
+        vec![recording.path.clone()]
+    }
 }

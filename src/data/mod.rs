@@ -6,6 +6,7 @@ pub mod asl;
 pub mod cache;
 pub mod decoder_panic;
 pub mod files;
+pub mod formats;
 pub mod idol;
 pub mod oxiod;
 pub mod ridi;

@@ -12,10 +12,13 @@
 //! first sample like every device estimate.
 
 use super::Sequence;
+use super::asl::SegmentRules;
+use super::formats::{FileFormat, Recording, named_after_file};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
+use crate::spec::DatasetFormat;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
@@ -242,4 +245,80 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
     };
     write("imu1.csv", &imu)?;
     write("vi1.csv", &vi)
+}
+
+/// The OxIOD layout (see `data::formats`).
+pub const FORMAT: Oxiod = Oxiod;
+
+/// OxIOD: `<group>/<dataN>/syn/imuK.csv` + `viK.csv`, one sequence per K.
+pub struct Oxiod;
+
+impl FileFormat for Oxiod {
+    fn format(&self) -> DatasetFormat {
+        DatasetFormat::Oxiod
+    }
+
+    fn layout(&self) -> &'static str {
+        "<group>/<dataN>/syn/imuK.csv with viK.csv beside it"
+    }
+
+    fn ground_truth(&self) -> &'static str {
+        "vi*.csv (Vicon)"
+    }
+
+    /// OxIOD sequences are named `<group>-<dataN>_imuK` (the group, or `userN` under `multi
+    /// users`).
+    fn default_subject_pattern(&self) -> &'static str {
+        "^(?:multi users-)?([^-_]+)"
+    }
+
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        Ok(recordings(root)
+            .into_iter()
+            .map(|path| Recording {
+                name: sequence_name(root, &path),
+                // The top folder says how the device was carried, where the recording is
+                // nested under one (`handheld/data1/syn/imu1.csv`).
+                attachment: path
+                    .strip_prefix(root)
+                    .ok()
+                    .and_then(|p| p.components().next())
+                    .filter(|_| path.parent().and_then(Path::parent) != Some(root))
+                    .map(|c| c.as_os_str().to_string_lossy().into_owned()),
+                path,
+            })
+            .collect())
+    }
+
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        (path.is_file() && vicon_file(path).is_some_and(|vi| vi.is_file())).then(|| Recording {
+            name: named_after_file(path).name.replace(".csv", ""),
+            ..named_after_file(path)
+        })
+    }
+
+    fn load(
+        &self,
+        recording: &Recording,
+        subject: &str,
+        _rules: SegmentRules,
+    ) -> Result<Vec<Sequence>, DataError> {
+        let attachment = recording.attachment.as_deref().unwrap_or("unknown");
+        load(&recording.path, &recording.name, subject, attachment).map(|s| vec![s])
+    }
+
+    fn files(&self, recording: &Recording) -> Vec<PathBuf> {
+        vec![
+            recording.path.clone(),
+            vicon_file(&recording.path).unwrap_or_default(),
+        ]
+    }
+
+    /// OxIOD's own split lists are part of the dataset (`dataset.official_split` reads them).
+    fn dataset_files(&self, root: &Path) -> Vec<PathBuf> {
+        super::split::oxiod_list_files(root)
+            .into_iter()
+            .map(|(.., path)| path)
+            .collect()
+    }
 }

@@ -4,10 +4,13 @@
 //! Columns are found by name, so extra columns (`linacce_*`, `grav_*`, `magnet_*`) are ignored.
 
 use super::Sequence;
+use super::asl::SegmentRules;
+use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
+use crate::spec::DatasetFormat;
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
 
@@ -198,4 +201,68 @@ pub fn write(folder: &Path, sequence: &Sequence) -> std::io::Result<()> {
         );
     }
     crate::fsio::atomic::write_atomic(&path, text.as_bytes()).map_err(std::io::Error::other)
+}
+
+/// The RIDI layout (see `data::formats`).
+pub const FORMAT: RidiLayout = RidiLayout;
+
+/// RIDI: one folder per sequence with `processed/data.csv`.
+pub struct RidiLayout;
+
+impl FileFormat for RidiLayout {
+    fn format(&self) -> DatasetFormat {
+        DatasetFormat::Ridi
+    }
+
+    fn layout(&self) -> &'static str {
+        "sub-folders with processed/data.csv"
+    }
+
+    fn ground_truth(&self) -> &'static str {
+        "pos_x..z in processed/data.csv (Tango)"
+    }
+
+    /// RIDI names sequences `<subject>_<placement><n>`.
+    fn default_subject_pattern(&self) -> &'static str {
+        "^([^_]+)_"
+    }
+
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        let folders = sequence_folders(root, |folder| data_file(folder).is_file())?;
+        // RIDI's lists name each sequence's placement (`huayi_lopata1,body`), which its name
+        // does not always spell.
+        let placements = listed_placements(root);
+        Ok(folders
+            .iter()
+            .map(|folder| {
+                let recording = named_after_file(folder);
+                Recording {
+                    attachment: placements.get(&recording.name).cloned(),
+                    ..recording
+                }
+            })
+            .collect())
+    }
+
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        data_file(path).is_file().then(|| named_after_file(path))
+    }
+
+    fn load(
+        &self,
+        recording: &Recording,
+        subject: &str,
+        _rules: SegmentRules,
+    ) -> Result<Vec<Sequence>, DataError> {
+        let mut sequence = load(&recording.path, &recording.name, subject)?;
+        if let Some(placement) = &recording.attachment {
+            sequence.attachment = placement.clone();
+        }
+        Ok(vec![sequence])
+    }
+
+    /// RIDI's lists give the placements.
+    fn dataset_files(&self, root: &Path) -> Vec<PathBuf> {
+        list_files(root)
+    }
 }

@@ -7,10 +7,13 @@
 //! (its heading starts at an arbitrary zero). Quaternions are stored w, x, y, z.
 
 use super::Sequence;
+use super::asl::SegmentRules;
+use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
+use crate::spec::DatasetFormat;
 use nalgebra::Vector3;
 use serde::Deserialize;
 use std::path::Path;
@@ -240,4 +243,49 @@ pub fn write(folder: &Path, sequence: &Sequence) -> Result<(), DataError> {
     let text = serde_json::to_vec_pretty(&info).expect("JSON always serialises");
     crate::fsio::atomic::write_atomic(&info_path, &text)
         .map_err(|e| DataError::new(&info_path, "info.json", e.to_string()))
+}
+
+/// The RoNIN layout (see `data::formats`).
+pub const FORMAT: Ronin = Ronin;
+
+/// RoNIN: one folder per sequence with `data.hdf5` and `info.json`.
+pub struct Ronin;
+
+impl FileFormat for Ronin {
+    fn format(&self) -> DatasetFormat {
+        DatasetFormat::Ronin
+    }
+
+    fn layout(&self) -> &'static str {
+        "sub-folders with data.hdf5 and info.json"
+    }
+
+    fn ground_truth(&self) -> &'static str {
+        "pose/tango_pos in data.hdf5 (Tango / AR device)"
+    }
+
+    /// RoNIN names sequences `<subject>_<n>`.
+    fn default_subject_pattern(&self) -> &'static str {
+        "^(.+)_[^_]+$"
+    }
+
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        let folders = sequence_folders(root, |folder| folder.join("data.hdf5").is_file())?;
+        Ok(folders.iter().map(|f| named_after_file(f)).collect())
+    }
+
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        path.join("data.hdf5")
+            .is_file()
+            .then(|| named_after_file(path))
+    }
+
+    fn load(
+        &self,
+        recording: &Recording,
+        subject: &str,
+        _rules: SegmentRules,
+    ) -> Result<Vec<Sequence>, DataError> {
+        load(&recording.path, &recording.name, subject).map(|s| vec![s])
+    }
 }

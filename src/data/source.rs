@@ -2,8 +2,9 @@
 //! recordings in a published layout. Also the dataset fingerprint that RunIds include, so that
 //! changed files are never mistaken for the ones a result was computed from.
 
+pub use super::formats::{FILE_FORMATS, FileFormat, Recording, Source, source};
 use super::validate::DataError;
-use super::{Sequence, asl, idol, oxiod, ridi, ronin, synthetic};
+use super::{Sequence, asl, synthetic};
 use crate::spec::{DatasetFormat, DatasetSpec};
 use std::path::{Path, PathBuf};
 
@@ -14,57 +15,10 @@ pub struct LoadedDataset {
     pub seen_subjects: Vec<String>,
 }
 
-/// One recording on disk: a sequence folder (RoNIN, RIDI, ASL), an `imuK.csv` (OxIOD) or a
-/// Feather file (IDOL). An ASL recording may give several sequences (split at gaps).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Recording {
-    pub path: PathBuf,
-    /// The name the subject pattern is matched against and the sequences are named after.
-    pub name: String,
-    /// How the device was carried, where the layout says (OxIOD's top folder).
-    pub attachment: Option<String>,
-}
-
-/// Formats that store recordings on disk, in the order `data inspect` tries them.
-pub const FILE_FORMATS: [DatasetFormat; 5] = [
-    DatasetFormat::Ronin,
-    DatasetFormat::Ridi,
-    DatasetFormat::Asl,
-    DatasetFormat::Oxiod,
-    DatasetFormat::Idol,
-];
-
-/// What a dataset root of `format` must contain (for "not found" messages).
-pub fn expected_layout(format: DatasetFormat) -> &'static str {
-    match format {
-        DatasetFormat::Ronin => "sub-folders with data.hdf5 and info.json",
-        DatasetFormat::Ridi => "sub-folders with processed/data.csv",
-        DatasetFormat::Asl => "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv",
-        DatasetFormat::Oxiod => "<group>/<dataN>/syn/imuK.csv with viK.csv beside it",
-        DatasetFormat::Idol => "*.feather files (building<N>/<subset>/...)",
-        DatasetFormat::Synthetic => "nothing (generated)",
-    }
-}
-
-/// True if `folder` itself is one recording of a folder-per-sequence format.
-fn is_sequence_folder(folder: &Path, format: DatasetFormat) -> bool {
-    match format {
-        DatasetFormat::Ronin => folder.join("data.hdf5").is_file(),
-        DatasetFormat::Ridi => ridi::data_file(folder).is_file(),
-        DatasetFormat::Asl => asl::is_recording(folder),
-        DatasetFormat::Oxiod | DatasetFormat::Idol | DatasetFormat::Synthetic => false,
-    }
-}
-
-fn file_name(path: &Path) -> String {
-    path.file_name()
-        .and_then(|n| n.to_str())
-        .unwrap_or_default()
-        .to_string()
-}
-
-/// The recordings under `root`, sorted by path.
+/// The recordings under `root` in `format`'s layout, sorted by path: an error naming the root
+/// where there are none (or it is missing, or not a folder).
 pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, DataError> {
+    let file_format = file_format(root, format)?;
     if !root.exists() {
         return Err(DataError::new(
             root,
@@ -72,56 +26,7 @@ pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, Da
             "does not exist; expected the dataset's root folder",
         ));
     }
-    let recordings: Vec<Recording> = match format {
-        DatasetFormat::Oxiod => oxiod::recordings(root)
-            .into_iter()
-            .map(|path| Recording {
-                name: oxiod::sequence_name(root, &path),
-                attachment: path
-                    .strip_prefix(root)
-                    .ok()
-                    .and_then(|p| p.components().next())
-                    .filter(|_| path.parent().and_then(Path::parent) != Some(root))
-                    .map(|c| c.as_os_str().to_string_lossy().into_owned()),
-                path,
-            })
-            .collect(),
-        DatasetFormat::Idol => idol::recordings(root)
-            .into_iter()
-            .map(|path| Recording {
-                name: idol::sequence_name(root, &path),
-                attachment: None,
-                path,
-            })
-            .collect(),
-        _ => {
-            let entries = std::fs::read_dir(root).map_err(|e| {
-                DataError::new(root, "dataset.root", format!("failed to list: {e}"))
-            })?;
-            let mut folders: Vec<PathBuf> = entries
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| is_sequence_folder(p, format))
-                .collect();
-            folders.sort();
-            // RIDI's lists name each sequence's placement (`huayi_lopata1,body`), which its
-            // name does not always spell.
-            let placements = match format {
-                DatasetFormat::Ridi => ridi::listed_placements(root),
-                _ => Default::default(),
-            };
-            folders
-                .into_iter()
-                .map(|path| {
-                    let name = file_name(&path);
-                    Recording {
-                        attachment: placements.get(&name).cloned(),
-                        name,
-                        path,
-                    }
-                })
-                .collect()
-        }
-    };
+    let recordings = file_format.recordings(root)?;
     if recordings.is_empty() {
         if !root.is_dir() {
             return Err(DataError::new(
@@ -133,43 +38,40 @@ pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, Da
         return Err(DataError::new(
             root,
             "dataset.root",
-            format!("no sequence found; expected {}", expected_layout(format)),
+            format!("no sequence found; expected {}", file_format.layout()),
         ));
     }
     Ok(recordings)
 }
 
+/// The layout of `format`, whose files are under `root`: an error naming the root for the
+/// synthetic source, which reads none.
+fn file_format(root: &Path, format: DatasetFormat) -> Result<&'static dyn FileFormat, DataError> {
+    match source(format) {
+        Source::Files(file_format) => Ok(file_format),
+        Source::Synthetic => Err(DataError::new(
+            root,
+            "dataset.root",
+            "the synthetic source is generated and reads no files: expected no root",
+        )),
+    }
+}
+
 /// The format and recordings of `path`: one recording (a sequence folder, an OxIOD `imuK.csv`,
 /// an IDOL Feather file) or a dataset root. `None` if no format recognises it.
-pub fn detect(path: &Path) -> Option<(DatasetFormat, Vec<Recording>)> {
-    let single = |format: DatasetFormat, name: String| {
-        Some((
-            format,
-            vec![Recording {
-                path: path.to_path_buf(),
-                name,
-                attachment: None,
-            }],
-        ))
-    };
-    if let Some(format) = FILE_FORMATS
+pub fn detect(path: &Path) -> Option<(&'static dyn FileFormat, Vec<Recording>)> {
+    if let Some((format, recording)) = FILE_FORMATS
         .into_iter()
-        .find(|&f| is_sequence_folder(path, f))
+        .find_map(|f| f.single_recording(path).map(|r| (f, r)))
     {
-        return single(format, file_name(path));
+        return Some((format, vec![recording]));
     }
     if path.is_file() {
-        if oxiod::vicon_file(path).is_some_and(|vi| vi.is_file()) {
-            return single(DatasetFormat::Oxiod, file_name(path).replace(".csv", ""));
-        }
-        if path.extension().is_some_and(|e| e == "feather") {
-            return single(DatasetFormat::Idol, idol::sequence_name(path, path));
-        }
         return None;
     }
     FILE_FORMATS
         .into_iter()
-        .find_map(|f| discover(path, f).ok().map(|found| (f, found)))
+        .find_map(|f| discover(path, f.format()).ok().map(|found| (f, found)))
 }
 
 /// The subject of a recording from its name, or `None` if the pattern does not match.
@@ -180,47 +82,9 @@ pub fn subject_of(pattern: &regex::Regex, name: &str) -> Option<String> {
         .map(|m| m.as_str().to_string())
 }
 
-/// Decodes and validates one recording.
-pub fn load_recording(
-    recording: &Recording,
-    format: DatasetFormat,
-    subject: &str,
-    rules: asl::SegmentRules,
-) -> Result<Vec<Sequence>, DataError> {
-    let (path, name) = (&recording.path, recording.name.as_str());
-    match format {
-        DatasetFormat::Ronin => ronin::load(path, name, subject).map(|s| vec![s]),
-        DatasetFormat::Ridi => ridi::load(path, name, subject).map(|mut s| {
-            if let Some(placement) = &recording.attachment {
-                s.attachment = placement.clone();
-            }
-            vec![s]
-        }),
-        DatasetFormat::Asl => asl::load(path, name, subject, rules),
-        DatasetFormat::Oxiod => {
-            let attachment = recording.attachment.as_deref().unwrap_or("unknown");
-            oxiod::load(path, name, subject, attachment).map(|s| vec![s])
-        }
-        DatasetFormat::Idol => idol::load(path, name, subject).map(|s| vec![s]),
-        DatasetFormat::Synthetic => unreachable!("the synthetic source has no recordings"),
-    }
-}
-
-/// The files a recording is read from (for the fingerprint).
-fn files_of(recording: &Recording, format: DatasetFormat) -> Vec<PathBuf> {
-    match format {
-        DatasetFormat::Oxiod => vec![
-            recording.path.clone(),
-            oxiod::vicon_file(&recording.path).unwrap_or_default(),
-        ],
-        DatasetFormat::Idol => vec![recording.path.clone()],
-        _ => super::files::files_under(&recording.path),
-    }
-}
-
 /// Loads every sequence of the dataset a spec names, validated.
 pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
-    if spec.format == DatasetFormat::Synthetic {
+    let Source::Files(format) = source(spec.format) else {
         let seen_subjects = synthetic::subjects(spec)
             .into_iter()
             .take(spec.seen_subjects)
@@ -230,7 +94,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
             sequences: synthetic::generate(spec),
             seen_subjects,
         });
-    }
+    };
     let root = PathBuf::from(
         spec.root
             .as_deref()
@@ -239,7 +103,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
     let pattern = spec
         .subject_pattern
         .as_deref()
-        .unwrap_or(spec.format.default_subject_pattern());
+        .unwrap_or(format.default_subject_pattern());
     let pattern = regex::Regex::new(pattern).expect("validated at plan time");
     let rules = asl::SegmentRules {
         max_gap_s: spec.max_gap_s,
@@ -258,7 +122,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
                 ),
             ));
         };
-        sequences.extend(load_recording(&recording, spec.format, &subject, rules)?);
+        sequences.extend(format.load(&recording, &subject, rules)?);
     }
     check_rate(&root, spec, &sequences)?;
     let mut subjects: Vec<String> = sequences.iter().map(|s| s.subject.clone()).collect();
@@ -330,21 +194,10 @@ fn check_rate(root: &Path, spec: &DatasetSpec, sequences: &[Sequence]) -> Result
 /// appends and most edits, without reading gigabytes at every plan.
 pub fn fingerprint(root: &Path, format: DatasetFormat) -> Result<String, DataError> {
     let mut hasher = blake3::Hasher::new();
-    let mut files: Vec<PathBuf> = discover(root, format)?
-        .iter()
-        .flat_map(|r| files_of(r, format))
-        .collect();
-    match format {
-        // OxIOD's own split lists are part of the dataset (`dataset.official_split` reads them).
-        DatasetFormat::Oxiod => files.extend(
-            super::split::oxiod_list_files(root)
-                .into_iter()
-                .map(|(.., path)| path),
-        ),
-        // RIDI's lists give the placements.
-        DatasetFormat::Ridi => files.extend(ridi::list_files(root)),
-        _ => {}
-    }
+    let recordings = discover(root, format)?;
+    let format = file_format(root, format)?;
+    let mut files: Vec<PathBuf> = recordings.iter().flat_map(|r| format.files(r)).collect();
+    files.extend(format.dataset_files(root));
     files.sort();
     files.dedup();
     for file in files {

@@ -100,12 +100,8 @@ pub fn dataset_name(spec: &DatasetSpec) -> String {
 
 /// Where each layout's ground-truth positions come from.
 pub fn ground_truth_source(format: DatasetFormat) -> &'static str {
-    match format {
-        DatasetFormat::Synthetic => "simulated walk (exact)",
-        DatasetFormat::Ronin => "pose/tango_pos in data.hdf5 (Tango / AR device)",
-        DatasetFormat::Ridi => "pos_x..z in processed/data.csv (Tango)",
-        DatasetFormat::Asl => "mav0 motion capture / state estimate",
-        DatasetFormat::Oxiod => "vi*.csv (Vicon)",
-        DatasetFormat::Idol => "processedPos (LiDAR SLAM)",
+    match super::formats::source(format) {
+        super::formats::Source::Synthetic => "simulated walk (exact)",
+        super::formats::Source::Files(file_format) => file_format.ground_truth(),
     }
 }

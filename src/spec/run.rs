@@ -52,20 +52,6 @@ impl DatasetFormat {
             DatasetFormat::Idol => "idol",
         }
     }
-
-    /// The subject of a sequence when the grid gives no `subject_pattern`: RoNIN names
-    /// sequences `<subject>_<n>`; ASL folders `dataset-<subject>_...`; OxIOD sequences are named
-    /// `<group>-<dataN>_imuK` (the group, or `userN` under `multi users`); IDOL sequences
-    /// `<building>-<subset>-<file>` (the building).
-    pub fn default_subject_pattern(self) -> &'static str {
-        match self {
-            DatasetFormat::Synthetic | DatasetFormat::Ronin => "^(.+)_[^_]+$",
-            DatasetFormat::Asl => "^(?:dataset-)?([^_]+)",
-            DatasetFormat::Ridi => "^([^_]+)_",
-            DatasetFormat::Oxiod => "^(?:multi users-)?([^-_]+)",
-            DatasetFormat::Idol => "^([^-]+)",
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

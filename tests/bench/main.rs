@@ -197,13 +197,17 @@ fn data_bench() -> serde_json::Value {
             .map(|m| m.len())
             .sum();
         let recordings = source::discover(&root, format).expect("discover");
+        let layout = source::FILE_FORMATS
+            .into_iter()
+            .find(|f| f.format() == format)
+            .expect("a file format");
         let rules = ctin_exp::data::asl::SegmentRules {
             max_gap_s: 0.25,
             min_segment_s: 20.0,
         };
         let mut loaded = Vec::new();
         let decode = median_ms(5, || {
-            loaded = source::load_recording(&recordings[0], format, "s00", rules).expect("decode");
+            loaded = layout.load(&recordings[0], "s00", rules).expect("decode");
         });
         let sequence = &loaded[0];
         let mut prepared = None;
