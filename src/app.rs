@@ -222,7 +222,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
     let Some((format, recordings)) = source::detect(path) else {
         let expected: Vec<String> = source::FILE_FORMATS
             .iter()
-            .map(|f| format!("{} ({})", f.format().name(), f.layout()))
+            .map(|f| format!("{} ({})", f.format().name(), f.facts().layout))
             .collect();
         return Err(AppError::Data(format!(
             "{}: no recording found; expected one of: {}",
@@ -230,7 +230,7 @@ fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppErr
             expected.join("; ")
         )));
     };
-    let pattern = subject_pattern.unwrap_or(format.default_subject_pattern());
+    let pattern = subject_pattern.unwrap_or(format.facts().default_subject_pattern);
     let pattern = regex::Regex::new(pattern)
         .map_err(|e| AppError::Usage(format!("--subject-pattern: {e}")))?;
     let rules = asl::SegmentRules {

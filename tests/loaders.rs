@@ -719,7 +719,7 @@ fn every_file_format_of_the_enum_has_exactly_one_layout_and_synthetic_none() {
             Source::Synthetic => assert_eq!((format, layouts), (DatasetFormat::Synthetic, 0)),
             Source::Files(layout) => {
                 assert_eq!((layout.format(), layouts), (format, 1));
-                assert!(regex::Regex::new(layout.default_subject_pattern()).is_ok());
+                assert!(regex::Regex::new(layout.facts().default_subject_pattern).is_ok());
             }
         }
     }

@@ -8,7 +8,7 @@
 //! are dropped. The layout has no device orientation estimate.
 
 use super::Sequence;
-use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
+use super::formats::{FileFormat, LayoutFacts, Recording};
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
 };
@@ -217,30 +217,18 @@ pub const FORMAT: Asl = Asl;
 pub struct Asl;
 
 impl FileFormat for Asl {
-    fn format(&self) -> DatasetFormat {
-        DatasetFormat::Asl
+    fn facts(&self) -> LayoutFacts {
+        LayoutFacts {
+            format: DatasetFormat::Asl,
+            layout: "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv",
+            ground_truth: "mav0 motion capture / state estimate",
+            // ASL folders are named `dataset-<subject>_...`.
+            default_subject_pattern: "^(?:dataset-)?([^_]+)",
+        }
     }
 
-    fn layout(&self) -> &'static str {
-        "sub-folders with mav0/imu0/data.csv and mav0/mocap0/data.csv"
-    }
-
-    fn ground_truth(&self) -> &'static str {
-        "mav0 motion capture / state estimate"
-    }
-
-    /// ASL folders are named `dataset-<subject>_...`.
-    fn default_subject_pattern(&self) -> &'static str {
-        "^(?:dataset-)?([^_]+)"
-    }
-
-    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
-        let folders = sequence_folders(root, is_recording)?;
-        Ok(folders.iter().map(|f| named_after_file(f)).collect())
-    }
-
-    fn single_recording(&self, path: &Path) -> Option<Recording> {
-        is_recording(path).then(|| named_after_file(path))
+    fn is_sequence_folder(&self, folder: &Path) -> bool {
+        is_recording(folder)
     }
 
     fn load(

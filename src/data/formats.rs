@@ -27,26 +27,48 @@ pub struct Recording {
     pub attachment: Option<String>,
 }
 
-/// A published layout of recordings on disk.
-pub trait FileFormat: Sync {
+/// What a layout says of itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayoutFacts {
     /// The grid's name of the format.
-    fn format(&self) -> DatasetFormat;
-
+    pub format: DatasetFormat,
     /// What a root of this format must contain (for "not found" messages).
-    fn layout(&self) -> &'static str;
-
+    pub layout: &'static str,
     /// Where the layout's ground-truth positions come from (Table 1 of the report).
-    fn ground_truth(&self) -> &'static str;
-
+    pub ground_truth: &'static str,
     /// The subject of a sequence from its name when the grid gives no `subject_pattern`: the
     /// first capture group.
-    fn default_subject_pattern(&self) -> &'static str;
+    pub default_subject_pattern: &'static str,
+}
+
+/// A published layout of recordings on disk.
+pub trait FileFormat: Sync {
+    /// The layout's facts.
+    fn facts(&self) -> LayoutFacts;
+
+    /// The grid's name of the format.
+    fn format(&self) -> DatasetFormat {
+        self.facts().format
+    }
+
+    /// For a folder-per-sequence layout: whether `folder` is one recording. The default
+    /// [`FileFormat::recordings`] and [`FileFormat::single_recording`] go by it; the layouts of
+    /// files override those two instead.
+    fn is_sequence_folder(&self, _folder: &Path) -> bool {
+        false
+    }
 
     /// The recordings under `root`, sorted by path (empty where the root holds none).
-    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError>;
+    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
+        let folders = sequence_folders(root, |folder| self.is_sequence_folder(folder))?;
+        Ok(folders.iter().map(|f| named_after_file(f)).collect())
+    }
 
     /// `path` itself as one recording of this format, if it is one.
-    fn single_recording(&self, path: &Path) -> Option<Recording>;
+    fn single_recording(&self, path: &Path) -> Option<Recording> {
+        self.is_sequence_folder(path)
+            .then(|| named_after_file(path))
+    }
 
     /// Decodes and validates one recording.
     fn load(

@@ -10,7 +10,7 @@
 
 use super::Sequence;
 use super::asl::SegmentRules;
-use super::formats::{FileFormat, Recording};
+use super::formats::{FileFormat, LayoutFacts, Recording};
 use super::oxiod::STANDARD_GRAVITY;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
@@ -232,21 +232,14 @@ pub const FORMAT: Idol = Idol;
 pub struct Idol;
 
 impl FileFormat for Idol {
-    fn format(&self) -> DatasetFormat {
-        DatasetFormat::Idol
-    }
-
-    fn layout(&self) -> &'static str {
-        "*.feather files (building<N>/<subset>/...)"
-    }
-
-    fn ground_truth(&self) -> &'static str {
-        "processedPos (LiDAR SLAM)"
-    }
-
-    /// IDOL sequences are named `<building>-<subset>-<file>` (the building).
-    fn default_subject_pattern(&self) -> &'static str {
-        "^([^-]+)"
+    fn facts(&self) -> LayoutFacts {
+        LayoutFacts {
+            format: DatasetFormat::Idol,
+            layout: "*.feather files (building<N>/<subset>/...)",
+            ground_truth: "processedPos (LiDAR SLAM)",
+            // IDOL sequences are named `<building>-<subset>-<file>` (the building).
+            default_subject_pattern: "^([^-]+)",
+        }
     }
 
     fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {

@@ -13,7 +13,7 @@
 
 use super::Sequence;
 use super::asl::SegmentRules;
-use super::formats::{FileFormat, Recording, named_after_file};
+use super::formats::{FileFormat, LayoutFacts, Recording, named_after_file};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
@@ -254,22 +254,15 @@ pub const FORMAT: Oxiod = Oxiod;
 pub struct Oxiod;
 
 impl FileFormat for Oxiod {
-    fn format(&self) -> DatasetFormat {
-        DatasetFormat::Oxiod
-    }
-
-    fn layout(&self) -> &'static str {
-        "<group>/<dataN>/syn/imuK.csv with viK.csv beside it"
-    }
-
-    fn ground_truth(&self) -> &'static str {
-        "vi*.csv (Vicon)"
-    }
-
-    /// OxIOD sequences are named `<group>-<dataN>_imuK` (the group, or `userN` under `multi
-    /// users`).
-    fn default_subject_pattern(&self) -> &'static str {
-        "^(?:multi users-)?([^-_]+)"
+    fn facts(&self) -> LayoutFacts {
+        LayoutFacts {
+            format: DatasetFormat::Oxiod,
+            layout: "<group>/<dataN>/syn/imuK.csv with viK.csv beside it",
+            ground_truth: "vi*.csv (Vicon)",
+            // OxIOD sequences are named `<group>-<dataN>_imuK` (the group, or `userN` under `multi
+            // users`).
+            default_subject_pattern: "^(?:multi users-)?([^-_]+)",
+        }
     }
 
     fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {

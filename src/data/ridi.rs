@@ -5,7 +5,7 @@
 
 use super::Sequence;
 use super::asl::SegmentRules;
-use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
+use super::formats::{FileFormat, LayoutFacts, Recording, named_after_file, sequence_folders};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
@@ -210,25 +210,22 @@ pub const FORMAT: RidiLayout = RidiLayout;
 pub struct RidiLayout;
 
 impl FileFormat for RidiLayout {
-    fn format(&self) -> DatasetFormat {
-        DatasetFormat::Ridi
+    fn facts(&self) -> LayoutFacts {
+        LayoutFacts {
+            format: DatasetFormat::Ridi,
+            layout: "sub-folders with processed/data.csv",
+            ground_truth: "pos_x..z in processed/data.csv (Tango)",
+            // RIDI names sequences `<subject>_<placement><n>`.
+            default_subject_pattern: "^([^_]+)_",
+        }
     }
 
-    fn layout(&self) -> &'static str {
-        "sub-folders with processed/data.csv"
-    }
-
-    fn ground_truth(&self) -> &'static str {
-        "pos_x..z in processed/data.csv (Tango)"
-    }
-
-    /// RIDI names sequences `<subject>_<placement><n>`.
-    fn default_subject_pattern(&self) -> &'static str {
-        "^([^_]+)_"
+    fn is_sequence_folder(&self, folder: &Path) -> bool {
+        data_file(folder).is_file()
     }
 
     fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
-        let folders = sequence_folders(root, |folder| data_file(folder).is_file())?;
+        let folders = sequence_folders(root, |folder| self.is_sequence_folder(folder))?;
         // RIDI's lists name each sequence's placement (`huayi_lopata1,body`), which its name
         // does not always spell.
         let placements = listed_placements(root);
@@ -242,10 +239,6 @@ impl FileFormat for RidiLayout {
                 }
             })
             .collect())
-    }
-
-    fn single_recording(&self, path: &Path) -> Option<Recording> {
-        data_file(path).is_file().then(|| named_after_file(path))
     }
 
     fn load(

@@ -8,7 +8,7 @@
 
 use super::Sequence;
 use super::asl::SegmentRules;
-use super::formats::{FileFormat, Recording, named_after_file, sequence_folders};
+use super::formats::{FileFormat, LayoutFacts, Recording};
 use super::sequence::align_to_truth;
 use super::validate::{
     DataError, OrientationOrigin, check_quaternions, check_sequence, check_times, quaternion_wxyz,
@@ -252,32 +252,18 @@ pub const FORMAT: Ronin = Ronin;
 pub struct Ronin;
 
 impl FileFormat for Ronin {
-    fn format(&self) -> DatasetFormat {
-        DatasetFormat::Ronin
+    fn facts(&self) -> LayoutFacts {
+        LayoutFacts {
+            format: DatasetFormat::Ronin,
+            layout: "sub-folders with data.hdf5 and info.json",
+            ground_truth: "pose/tango_pos in data.hdf5 (Tango / AR device)",
+            // RoNIN names sequences `<subject>_<n>`.
+            default_subject_pattern: "^(.+)_[^_]+$",
+        }
     }
 
-    fn layout(&self) -> &'static str {
-        "sub-folders with data.hdf5 and info.json"
-    }
-
-    fn ground_truth(&self) -> &'static str {
-        "pose/tango_pos in data.hdf5 (Tango / AR device)"
-    }
-
-    /// RoNIN names sequences `<subject>_<n>`.
-    fn default_subject_pattern(&self) -> &'static str {
-        "^(.+)_[^_]+$"
-    }
-
-    fn recordings(&self, root: &Path) -> Result<Vec<Recording>, DataError> {
-        let folders = sequence_folders(root, |folder| folder.join("data.hdf5").is_file())?;
-        Ok(folders.iter().map(|f| named_after_file(f)).collect())
-    }
-
-    fn single_recording(&self, path: &Path) -> Option<Recording> {
-        path.join("data.hdf5")
-            .is_file()
-            .then(|| named_after_file(path))
+    fn is_sequence_folder(&self, folder: &Path) -> bool {
+        folder.join("data.hdf5").is_file()
     }
 
     fn load(

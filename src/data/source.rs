@@ -38,7 +38,7 @@ pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, Da
         return Err(DataError::new(
             root,
             "dataset.root",
-            format!("no sequence found; expected {}", file_format.layout()),
+            format!("no sequence found; expected {}", file_format.facts().layout),
         ));
     }
     Ok(recordings)
@@ -103,7 +103,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
     let pattern = spec
         .subject_pattern
         .as_deref()
-        .unwrap_or(format.default_subject_pattern());
+        .unwrap_or(format.facts().default_subject_pattern);
     let pattern = regex::Regex::new(pattern).expect("validated at plan time");
     let rules = asl::SegmentRules {
         max_gap_s: spec.max_gap_s,

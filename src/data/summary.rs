@@ -102,6 +102,6 @@ pub fn dataset_name(spec: &DatasetSpec) -> String {
 pub fn ground_truth_source(format: DatasetFormat) -> &'static str {
     match super::formats::source(format) {
         super::formats::Source::Synthetic => "simulated walk (exact)",
-        super::formats::Source::Files(file_format) => file_format.ground_truth(),
+        super::formats::Source::Files(file_format) => file_format.facts().ground_truth,
     }
 }
