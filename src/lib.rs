@@ -18,7 +18,7 @@
 //! 9. `analysis`: polars tables, the paper's numbers, statistics, claims, compare
 //! 10. `estimate` (the plan's wall-time estimate, measured by training), `report` (pages, figures)
 //! 11. `cli`: the command line's shape (clap)
-//! 12. `app`: what each command does
+//! 12. `commands`: what each command does, one file per command
 //!
 //! `main.rs` sits above all. The order departs from "spec → plan → data/model/…" where the code
 //! says otherwise: expansion needs the data's fingerprints and the models' resolved widths.
@@ -37,14 +37,14 @@ pub const FLOORS: &[&[&str]] = &[
     &["analysis"],
     &["estimate", "report"],
     &["cli"],
-    &["app"],
+    &["commands"],
 ];
 
 pub mod allocator;
 pub mod analysis;
-pub mod app;
 pub mod baselines;
 pub mod cli;
+pub mod commands;
 pub mod data;
 pub mod estimate;
 pub mod eval;

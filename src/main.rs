@@ -7,7 +7,7 @@ fn main() {
     // Before any thread starts (see the module); on another C library it changes nothing.
     ctin_exp::allocator::keep_freed_memory();
     let cli = ctin_exp::cli::Cli::parse();
-    if let Err(error) = ctin_exp::app::run(cli) {
+    if let Err(error) = ctin_exp::commands::run(cli) {
         eprintln!("error: {error}");
         std::process::exit(error.exit_code());
     }

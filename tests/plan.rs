@@ -158,7 +158,7 @@ fn every_grid_in_experiments_plans() {
         expected.len(),
         "a grid without a test: {sizes:?}"
     );
-    let quick = ctin_exp::app::load_plan(&dir.join("quick.yaml"), &[]).unwrap();
+    let quick = ctin_exp::commands::load_plan(&dir.join("quick.yaml"), &[]).unwrap();
     assert_eq!(quick.runs.len(), 4, "quick.yaml: 2 models × 2 seeds");
     // Table 2's CTIN trains with IVL+CNL, R-LSTM and R-TCN with RoNIN's global position loss,
     // R-ResNet with MSE, all at the paper's widths and protocol.

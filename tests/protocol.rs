@@ -478,7 +478,8 @@ fn table_2_plans_seen_and_unseen_groups_for_every_paper_dataset_but_ctins() {
     use ctin_exp::data::cache::DatasetCache;
     let dir = tempfile::tempdir().unwrap();
     let overrides = paper_dataset_fixtures(dir.path());
-    let plan = ctin_exp::app::load_plan(&experiments().join("table2.yaml"), &overrides).unwrap();
+    let plan =
+        ctin_exp::commands::load_plan(&experiments().join("table2.yaml"), &overrides).unwrap();
     assert_eq!(plan.runs.len(), 35);
     assert!(plan.runs.iter().all(|r| !r.data_missing()));
     let cache = DatasetCache::new(None);
@@ -625,7 +626,7 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
         ])
         .collect();
     let plan =
-        ctin_exp::app::load_plan(&experiments().join("paper_datasets.yaml"), &strict).unwrap();
+        ctin_exp::commands::load_plan(&experiments().join("paper_datasets.yaml"), &strict).unwrap();
     let cache = ctin_exp::data::cache::DatasetCache::new(None);
     let error = ctin_exp::train::trainer::split_data(&plan.runs[0].spec, &cache).unwrap_err();
     assert!(
@@ -646,7 +647,7 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
         .chain(["dataset.manifest=oxiod".to_string()])
         .collect();
     let plan =
-        ctin_exp::app::load_plan(&experiments().join("paper_datasets.yaml"), &oxiod).unwrap();
+        ctin_exp::commands::load_plan(&experiments().join("paper_datasets.yaml"), &oxiod).unwrap();
     let error = ctin_exp::train::trainer::split_data(&plan.runs[0].spec, &cache).unwrap_err();
     assert!(
         error.contains("handheld/Test.txt:2:") && error.contains("data9/syn/imu1.csv"),

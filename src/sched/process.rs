@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 /// How long a stopped child may take to write its checkpoint before it is killed.
 const STOP_GRACE: Duration = Duration::from_secs(30);
-/// The exit code of a `run-one` that was stopped and checkpointed (`app::exit::INTERRUPTED`).
+/// The exit code of a `run-one` that was stopped and checkpointed (`commands::exit::INTERRUPTED`).
 const INTERRUPTED_EXIT: i32 = 5;
 
 #[derive(Debug, Clone)]

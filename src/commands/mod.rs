@@ -1,0 +1,204 @@
+//! The commands, as library functions, one file per command: the binary parses arguments, calls
+//! [`run`], prints the error chain and exits with [`AppError::exit_code`], the one place where an
+//! error becomes an exit code.
+
+mod compare;
+mod data;
+mod plan;
+mod report;
+mod run;
+mod run_one;
+mod status;
+
+use compare::compare;
+use data::{data_inspect, data_list, data_synth};
+use plan::plan_grid;
+use report::report;
+use run::{run_grid, warn_unused_roots};
+use run_one::run_one;
+use status::status;
+
+use crate::cli::{Cli, Command, DataCommand};
+use crate::plan::Plan;
+use crate::report::html::ReportError;
+use crate::spec::{Grid, SpecError};
+use crate::store::{ResultsDir, StoreError};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Documented exit codes (also in `ctin-exp --help`).
+pub mod exit {
+    pub const OK: i32 = 0;
+    pub const INTERNAL: i32 = 1;
+    pub const INVALID_INPUT: i32 = 2;
+    pub const RUNS_FAILED: i32 = 3;
+    pub const BUSY: i32 = 4;
+    pub const INTERRUPTED: i32 = 5;
+    pub const REGRESSION: i32 = 6;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("failed to render the report: {0}")]
+    Report(#[from] ReportError),
+    #[error("{} is not a results directory: {}", path.display(), why)]
+    NotResults { path: PathBuf, why: String },
+    #[error("invalid argument: {0}")]
+    Usage(String),
+    /// A dataset that fails its checks.
+    #[error("{0}")]
+    Data(String),
+    /// A file that could not be written.
+    #[error("{0}")]
+    Write(String),
+    #[error(
+        "{failed} run(s) failed, {diverged} diverged and {timed_out} ran out of time (their \
+         results are recorded, see the report); {unfinished} have no result yet"
+    )]
+    RunsFailed {
+        failed: usize,
+        diverged: usize,
+        timed_out: usize,
+        unfinished: usize,
+    },
+    #[error(
+        "stopped by signal {signal}: {interrupted} run(s) were checkpointed or not started; run \
+         the same command again to resume them"
+    )]
+    Interrupted { signal: i32, interrupted: usize },
+    #[error("failed to write to standard output: {0}")]
+    Output(#[from] std::io::Error),
+    /// Slurm could not be reached or refused the job.
+    #[error("Slurm: {0}")]
+    Slurm(String),
+    #[error("{regressions} regression(s) beyond {threshold_pct} % or in a claim's verdict (see {})", page.display())]
+    Regression {
+        regressions: usize,
+        threshold_pct: f64,
+        page: PathBuf,
+    },
+}
+
+impl AppError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            AppError::Spec(_)
+            | AppError::NotResults { .. }
+            | AppError::Usage(_)
+            | AppError::Data(_) => exit::INVALID_INPUT,
+            AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
+            AppError::RunsFailed { .. } => exit::RUNS_FAILED,
+            AppError::Interrupted { .. } => exit::INTERRUPTED,
+            AppError::Regression { .. } => exit::REGRESSION,
+            AppError::Store(_)
+            | AppError::Report(_)
+            | AppError::Output(_)
+            | AppError::Write(_)
+            | AppError::Slurm(_) => exit::INTERNAL,
+        }
+    }
+}
+
+/// Runs one command line.
+pub fn run(cli: Cli) -> Result<(), AppError> {
+    match cli.command {
+        Command::Run {
+            grid,
+            overrides,
+            locations,
+            jobs,
+            policy,
+            verbose,
+            cache,
+        } => run_grid(
+            &grid, &overrides, &locations, jobs, &policy, &cache, verbose,
+        ),
+        Command::RunOne {
+            run_dir,
+            watch_stdin,
+            cache,
+        } => run_one(&run_dir, watch_stdin, &cache),
+        Command::Plan {
+            grid,
+            overrides,
+            locations,
+            json,
+            jobs,
+            no_estimate,
+            cache,
+        } => {
+            let estimate = (!no_estimate).then_some(&cache);
+            plan_grid(&grid, &overrides, &locations, json, jobs, estimate)
+        }
+        Command::Report {
+            results,
+            out,
+            templates,
+            without_timings,
+        } => report(&results, out, templates, without_timings),
+        Command::Compare {
+            base,
+            new,
+            threshold,
+            out,
+            templates,
+        } => compare(&base, &new, threshold, &out, &templates),
+        Command::Status { results } => status(&results),
+        Command::Data { command } => match command {
+            DataCommand::Synth { out, grid, seed } => data_synth(&out, grid.as_deref(), seed),
+            DataCommand::Inspect {
+                path,
+                subject_pattern,
+            } => data_inspect(&path, subject_pattern.as_deref()),
+            DataCommand::List { manifests, cache } => data_list(&manifests, cache.folder()),
+        },
+    }
+}
+
+fn default_results_dir(grid_name: &str) -> PathBuf {
+    Path::new("results").join(grid_name)
+}
+
+fn default_report_dir(grid_name: &str) -> PathBuf {
+    Path::new("reports").join(grid_name)
+}
+
+/// Loads a grid, applies `key=value` overrides, and expands it. Nothing is written: bad input
+/// leaves no trace on disk.
+pub fn load_plan(grid_file: &Path, overrides: &[String]) -> Result<Plan, SpecError> {
+    let mut grid = Grid::load(grid_file)?;
+    grid.apply_overrides(overrides)?;
+    let plan = crate::plan::expand(&grid)?;
+    warn_unused_roots(&grid, &plan);
+    Ok(plan)
+}
+
+fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), AppError> {
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "report: {} ({} of {} runs have results)",
+        output.index.display(),
+        output.runs_committed,
+        output.runs_planned
+    )?;
+    Ok(())
+}
+
+fn results_dir(path: &Path) -> Result<ResultsDir, AppError> {
+    let store = ResultsDir::new(path);
+    if !store.plan_path().is_file() {
+        return Err(AppError::NotResults {
+            path: path.to_path_buf(),
+            why: format!(
+                "{} does not exist (run `ctin-exp run GRID` first)",
+                store.plan_path().display()
+            ),
+        });
+    }
+    Ok(store)
+}

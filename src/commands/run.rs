@@ -1,0 +1,230 @@
+//! `ctin-exp run`: a grid expanded, its results folder opened, and its runs scheduled by the
+//! local executors or Slurm until each is committed.
+
+use super::{AppError, default_report_dir, default_results_dir, load_plan, print_report_location};
+use crate::cli::{CacheOptions, Locations, PolicyOverrides};
+use crate::data::cache::DatasetCache;
+use crate::plan::Plan;
+use crate::sched::{
+    ConsoleReporter, EventLog, Executor, MockExecutor, ProcessExecutor, StopFlag, SweepOptions,
+    Tee, run_sweep,
+};
+use crate::spec::Grid;
+use crate::store::{ResultsDir, RunStatus};
+use crate::train::TrainExecutor;
+use std::path::Path;
+
+/// A `roots:` name that matches no manifest of the plan is most likely misspelt: say so.
+pub(super) fn warn_unused_roots(grid: &Grid, plan: &Plan) {
+    let (unused, used) = grid.unused_roots(plan.runs.iter().map(|r| &r.spec));
+    for name in unused {
+        let uses = if used.is_empty() {
+            "no manifest".to_string()
+        } else {
+            format!("the manifests {}", used.join(", "))
+        };
+        eprintln!("warning: roots.{name} is not used: this grid's runs use {uses}");
+    }
+}
+
+/// How a sweep's runs are carried out. The local scheduler hands runs one by one to an
+/// [`Executor`]; Slurm is not one: its driver submits the whole plan as one job array, which
+/// the cluster schedules, and then watches the shared results folder for the commits (so it
+/// needs the plan and the store, not one run at a time).
+enum Driver {
+    Local(Box<dyn Executor>),
+    Slurm,
+}
+
+/// The driver a policy names; the process executor passes the cache options on to its runs.
+fn driver_for(policy: &crate::spec::Policy, cache: &CacheOptions) -> Result<Driver, AppError> {
+    use crate::spec::ExecutorKind;
+    Ok(Driver::Local(match policy.executor {
+        ExecutorKind::InProcess => Box::new(TrainExecutor::new(DatasetCache::new(cache.folder()))),
+        ExecutorKind::Mock => Box::new(MockExecutor::default()),
+        ExecutorKind::Process => {
+            let mut executor = ProcessExecutor::this_binary(cache.as_args())
+                .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?;
+            executor.timeout = policy.timeout_s.map(std::time::Duration::from_secs_f64);
+            executor.retries = policy.retries;
+            Box::new(executor)
+        }
+        ExecutorKind::Slurm => return Ok(Driver::Slurm),
+    }))
+}
+
+pub(super) fn run_grid(
+    grid_file: &Path,
+    grid_overrides: &[String],
+    locations: &Locations,
+    jobs: Option<usize>,
+    overrides: &PolicyOverrides,
+    cache: &CacheOptions,
+    verbose: bool,
+) -> Result<(), AppError> {
+    let mut plan = load_plan(grid_file, grid_overrides)?;
+    if jobs == Some(0) {
+        return Err(AppError::Usage("--jobs must be at least 1".into()));
+    }
+    // The command line overrides the grid's policy.
+    let policy = &mut plan.policy;
+    if let Some(executor) = overrides.executor {
+        policy.executor = executor;
+    }
+    if let Some(timeout) = overrides.timeout {
+        if !(timeout.is_finite() && timeout > 0.0) {
+            return Err(AppError::Usage(format!(
+                "--timeout must be a positive number of seconds, got {timeout}"
+            )));
+        }
+        policy.timeout_s = Some(timeout);
+    }
+    if let Some(retries) = overrides.retries {
+        policy.retries = retries;
+    }
+    policy.fail_fast |= overrides.fail_fast;
+    if let Some(order) = overrides.order {
+        policy.order = order;
+    }
+    if let Err((key, message)) = policy.validate() {
+        return Err(AppError::Usage(format!(
+            "policy.{key} (the grid's or the command line's): {message}"
+        )));
+    }
+    let results = locations
+        .results
+        .clone()
+        .unwrap_or_else(|| default_results_dir(&plan.grid_name));
+    let store = ResultsDir::new(&results);
+    let _lock = store.lock_sweep()?;
+    store.write_plan(&plan)?;
+    retire_selected(&plan, &store, overrides)?;
+
+    let cores = plan.sweep_cores(jobs);
+    let options = SweepOptions {
+        cores,
+        stop: StopFlag::on_signals()
+            .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?,
+        fail_fast: plan.policy.fail_fast,
+        order: plan.policy.order,
+    };
+    let mut reporter = Tee(vec![
+        Box::new(ConsoleReporter::new(verbose)),
+        Box::new(EventLog::new(&store.root().join("events.jsonl"))),
+    ]);
+    let summary = match driver_for(&plan.policy, cache)? {
+        Driver::Slurm => {
+            let threads = plan.threads_per_run();
+            let slurm_options = crate::sched::slurm::SlurmOptions {
+                program: std::env::current_exe().map_err(|e| {
+                    AppError::Write(format!("cannot find the ctin-exp binary: {e}"))
+                })?,
+                extra_args: cache.as_args(),
+                slots: (cores / threads).max(1),
+                sbatch_args: plan.policy.sbatch_args.clone(),
+                detach: overrides.detach,
+                stop: options.stop.clone(),
+            };
+            crate::sched::slurm::run_sweep(&plan, &store, &slurm_options, &mut reporter)
+                .map_err(|e| AppError::Slurm(e.to_string()))?
+        }
+        Driver::Local(executor) => {
+            if overrides.detach {
+                return Err(AppError::Usage(
+                    "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
+                ));
+            }
+            run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?
+        }
+    };
+    if overrides.detach {
+        return Ok(());
+    }
+
+    let out = locations
+        .report
+        .clone()
+        .unwrap_or_else(|| default_report_dir(&plan.grid_name));
+    let report_options = crate::report::ReportOptions {
+        templates_dir: Some(locations.templates.clone()),
+        without_timings: false,
+    };
+    let report = crate::report::render_report(&store, &out, &report_options)
+        .map_err(AppError::from)
+        .and_then(|output| print_report_location(&output));
+    let sweep = if let Some(signal) = options.stop.requested() {
+        Err(AppError::Interrupted {
+            signal,
+            interrupted: summary.interrupted,
+        })
+    } else if !summary.all_succeeded() {
+        Err(AppError::RunsFailed {
+            failed: summary.failed,
+            diverged: summary.diverged,
+            timed_out: summary.timed_out,
+            unfinished: summary.not_finished + summary.interrupted,
+        })
+    } else {
+        Ok(())
+    };
+    match (sweep, report) {
+        // The sweep's own outcome decides the exit code (3 or 5 say what to do next); a report
+        // that could not be written then (a full disk, say) is told, not hidden.
+        (Err(sweep), Err(report)) => {
+            eprintln!("warning: {report}");
+            Err(sweep)
+        }
+        (sweep, report) => sweep.and(report),
+    }
+}
+
+/// `--rerun-failed` / `--rerun-stale` / `--force`: moves the selected runs' results aside so
+/// they run again.
+fn retire_selected(
+    plan: &Plan,
+    store: &ResultsDir,
+    overrides: &PolicyOverrides,
+) -> Result<(), AppError> {
+    if !overrides.rerun_failed && !overrides.rerun_stale && overrides.force.is_none() {
+        return Ok(());
+    }
+    let mut retired = 0;
+    for run in &plan.runs {
+        let forced = overrides
+            .force
+            .as_deref()
+            .is_some_and(|f| run.id.0.starts_with(f) || run.label.contains(f));
+        let result = if overrides.rerun_failed || overrides.rerun_stale {
+            store.read_result(&run.id)?
+        } else {
+            None
+        };
+        let failed = overrides.rerun_failed
+            && matches!(
+                result.as_ref().map(|r| r.status),
+                Some(RunStatus::Failed | RunStatus::Diverged | RunStatus::TimedOut)
+            );
+        let stale =
+            overrides.rerun_stale && result.as_ref().is_some_and(|r| !r.made_by_this_code());
+        if (forced || failed || stale) && store.retire_result(&run.id)? {
+            retired += 1;
+        }
+    }
+    if let Some(filter) = &overrides.force
+        && retired == 0
+        && !overrides.rerun_failed
+        && !overrides.rerun_stale
+    {
+        let matched = plan
+            .runs
+            .iter()
+            .any(|r| r.id.0.starts_with(filter.as_str()) || r.label.contains(filter.as_str()));
+        if !matched {
+            return Err(AppError::Usage(format!(
+                "--force {filter:?} matches no run of the plan (give an id prefix or part of a label)"
+            )));
+        }
+    }
+    eprintln!("{retired} finished run(s) moved aside to run again");
+    Ok(())
+}
