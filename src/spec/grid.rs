@@ -1247,10 +1247,11 @@ pub fn set_path(root: &mut Value, path: &[String], value: Value) {
         if !node.is_mapping() {
             *node = Value::Mapping(Mapping::new());
         }
-        let Value::Mapping(map) = node else {
-            unreachable!()
+        // Always a mapping here (made one just above); the other arm keeps the node as it is.
+        node = match node {
+            Value::Mapping(map) => map.entry(Value::String(key.clone())).or_insert(Value::Null),
+            other => other,
         };
-        node = map.entry(Value::String(key.clone())).or_insert(Value::Null);
     }
     if node.is_null() {
         *node = value;
