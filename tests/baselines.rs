@@ -355,18 +355,12 @@ fn every_model_is_a_network_of_one_architecture_or_exactly_one_baseline() {
 }
 
 #[test]
-fn every_models_name_is_serdes_spelling_and_every_variant_is_listed() {
+fn every_model_serde_knows_is_listed_once_in_all() {
     use ctin_exp::spec::ModelKind;
-    let mut names = std::collections::BTreeSet::new();
-    for kind in ModelKind::ALL {
-        let spelled = serde_json::to_value(kind).unwrap();
-        assert_eq!(spelled.as_str(), Some(kind.name()));
-        let parsed: ModelKind = serde_json::from_value(spelled).unwrap();
-        assert_eq!(parsed, kind);
-        assert!(names.insert(kind.name()), "{} twice", kind.name());
-    }
-    // `ALL` lists every variant: the error message of an unknown name lists serde's variants.
-    let refused = serde_json::from_value::<ModelKind>("no_such_model".into()).unwrap_err();
-    let listed = refused.to_string().matches('`').count() / 2 - 1;
-    assert_eq!(listed, ModelKind::ALL.len(), "{refused}");
+    // Names equal serde's spelling: `spec::every_enums_name_is_serdes_spelling_of_it`.
+    let listed: Vec<String> = ModelKind::ALL
+        .iter()
+        .map(|k| k.name().to_string())
+        .collect();
+    assert_eq!(listed, crate::common::serde_variants::<ModelKind>());
 }

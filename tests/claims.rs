@@ -37,10 +37,46 @@ fn the_exact_signed_rank_distribution_matches_the_published_table() {
     assert!((exact_cdf(7, 28) - 1.0).abs() < 1e-12);
 }
 
+/// The two-sided p-value of the signed-rank statistic by brute force: every sign pattern of the
+/// non-zero differences' mean ranks, counted (an implementation independent of the one tested).
+fn enumerated_p(differences: &[f64]) -> f64 {
+    let mut magnitudes: Vec<f64> = differences
+        .iter()
+        .filter(|d| **d != 0.0)
+        .map(|d| d.abs())
+        .collect();
+    magnitudes.sort_by(f64::total_cmp);
+    let rank = |m: f64| {
+        let below = magnitudes.iter().filter(|x| **x < m).count();
+        let equal = magnitudes.iter().filter(|x| **x == m).count();
+        below as f64 + (equal as f64 + 1.0) / 2.0
+    };
+    let ranks: Vec<f64> = magnitudes.iter().map(|&m| rank(m)).collect();
+    let observed: f64 = differences
+        .iter()
+        .filter(|d| **d > 0.0)
+        .map(|d| rank(d.abs()))
+        .sum();
+    let total: f64 = ranks.iter().sum();
+    let extreme = observed.min(total - observed);
+    let n = ranks.len();
+    let at_most = (0u64..1 << n)
+        .filter(|signs| {
+            let w: f64 = (0..n)
+                .filter(|i| signs >> i & 1 == 1)
+                .map(|i| ranks[i])
+                .sum();
+            w <= extreme + 1e-9
+        })
+        .count();
+    (2.0 * at_most as f64 / (1u64 << n) as f64).min(1.0)
+}
+
 #[test]
 fn signed_rank_p_values_match_scipy() {
-    // scipy.stats.wilcoxon 1.17.1 with its defaults (the exact ones) and, where magnitudes tie,
-    // method="approx" (normal approximation with the tie correction, no continuity correction).
+    // scipy.stats.wilcoxon 1.17.1 with its defaults (the exact ones) and, above 50 differences,
+    // method="approx" (normal approximation with the tie correction, no continuity correction);
+    // small tied samples against an enumeration of every sign pattern.
     let exact = [1.5, -0.3, 2.1, 0.8, -1.1, 3.0, 0.4, 2.6, -0.2, 1.9];
     let r = signed_rank(&exact);
     assert!(r.exact);
@@ -55,13 +91,23 @@ fn signed_rank_p_values_match_scipy() {
         0.0, 1.0, -1.0, 2.0, 2.0, 3.0, -4.0, 5.0, 5.0, 5.0, 6.0, -2.0,
     ];
     let r = signed_rank(&tied_with_zero);
-    assert!(!r.exact);
+    assert!(r.exact, "ties in a small sample are counted exactly");
     assert_eq!(r.n, 11, "the zero is dropped");
+    assert_eq!(r.w_plus, 53.5);
+    let enumerated = enumerated_p(&tied_with_zero);
     assert!(
-        (r.p_value - 0.0671256895206043).abs() < 1e-9,
-        "{}",
+        (r.p_value - enumerated).abs() < 1e-12,
+        "{} vs {enumerated}",
         r.p_value
     );
+    // Where the normal approximation would claim more than any sign pattern can give.
+    let four_ties = signed_rank(&[1.0; 4]);
+    assert!(
+        (four_ties.p_value - 0.125).abs() < 1e-12,
+        "{}",
+        four_ties.p_value
+    );
+    assert!((four_ties.p_value - enumerated_p(&[1.0; 4])).abs() < 1e-12);
 
     let large = [
         0.301, 0.599, 0.026, -0.591, -0.155, -0.692, 0.36, 1.64, -0.192, -0.32, 0.79, 0.657, 0.405,

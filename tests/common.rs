@@ -50,3 +50,31 @@ pub fn ctin_exp_command(cwd: &Path, args: &[&str]) -> Command {
         .current_dir(cwd);
     command
 }
+
+/// Every variant serde knows of enum `T`, read off its refusal of an unknown name
+/// ("unknown variant `x`, expected one of `a`, `b`, …"), so no list is kept by hand.
+pub fn serde_variants<T: serde::de::DeserializeOwned + std::fmt::Debug>() -> Vec<String> {
+    let refused = serde_json::from_value::<T>("no such variant".into()).unwrap_err();
+    let text = refused.to_string();
+    let listed = text.split_once("expected").expect("a list of variants").1;
+    listed
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(str::to_string)
+        .collect()
+}
+
+/// The report of the committed TUM-VI fixture results (`tests/fixtures/tumvi-claims`), rendered
+/// without timings into a fresh folder.
+pub fn render_fixture_report() -> tempfile::TempDir {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let store = ctin_exp::store::ResultsDir::new(repo.join("tests/fixtures/tumvi-claims"));
+    let out = tempfile::tempdir().unwrap();
+    let options = ctin_exp::report::ReportOptions {
+        without_timings: true,
+        ..Default::default()
+    };
+    ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
+    out
+}

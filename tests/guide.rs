@@ -280,13 +280,7 @@ fn the_key_table_is_the_one_generated_from_the_defaults() {
 /// The Claims section of the report of the committed TUM-VI fixture results, as `summary.md`
 /// renders it (from `## Claims` up to the next section).
 fn fixture_claims_section() -> String {
-    let store = ctin_exp::store::ResultsDir::new(repo().join("tests/fixtures/tumvi-claims"));
-    let out = tempfile::tempdir().unwrap();
-    let options = ctin_exp::report::ReportOptions {
-        without_timings: true,
-        ..Default::default()
-    };
-    ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
+    let out = crate::common::render_fixture_report();
     let summary = std::fs::read_to_string(out.path().join("summary.md")).unwrap();
     let start = summary.find("## Claims\n").expect("a Claims section") + "## Claims\n".len();
     let end = start + summary[start..].find("\n## ").expect("a section after it");

@@ -704,17 +704,11 @@ fn ridi_placements_come_from_its_lists_where_present() {
 fn every_file_format_of_the_enum_has_exactly_one_layout_and_synthetic_none() {
     use ctin_exp::data::formats::{FILE_FORMATS, Source, source};
     use ctin_exp::spec::DatasetFormat;
-    for format in [
-        DatasetFormat::Synthetic,
-        DatasetFormat::Ronin,
-        DatasetFormat::Ridi,
-        DatasetFormat::Asl,
-        DatasetFormat::Oxiod,
-        DatasetFormat::Idol,
-    ] {
+    let variants = crate::common::serde_variants::<DatasetFormat>();
+    assert_eq!(variants.len(), 6, "{variants:?}");
+    for spelled in variants {
+        let format: DatasetFormat = serde_json::from_value(spelled.into()).unwrap();
         let layouts = FILE_FORMATS.iter().filter(|f| f.format() == format).count();
-        let spelled = serde_json::to_value(format).unwrap();
-        assert_eq!(spelled.as_str(), Some(format.name()));
         match source(format) {
             Source::Synthetic => assert_eq!((format, layouts), (DatasetFormat::Synthetic, 0)),
             Source::Files(layout) => {
@@ -723,11 +717,4 @@ fn every_file_format_of_the_enum_has_exactly_one_layout_and_synthetic_none() {
             }
         }
     }
-    // The list above is every variant: serde's refusal names them all.
-    let refused = serde_json::from_value::<DatasetFormat>("no_such_format".into()).unwrap_err();
-    assert_eq!(
-        refused.to_string().matches('`').count() / 2 - 1,
-        6,
-        "{refused}"
-    );
 }

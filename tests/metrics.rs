@@ -158,18 +158,12 @@ fn velocity_integrates_to_positions() {
 fn every_metrics_column_is_serdes_spelling_and_its_index_its_place_in_the_table() {
     use ctin_exp::spec::metrics::Metric;
     for (position, metric) in Metric::ALL.into_iter().enumerate() {
-        let spelled = serde_json::to_value(metric).unwrap();
-        assert_eq!(spelled.as_str(), Some(metric.column()));
         assert_eq!(metric.index(), position);
-        assert_eq!(Metric::of_column(metric.column()), Some(metric));
     }
-    // Every variant is in the table: serde's refusal lists them all.
-    let refused = serde_json::from_value::<Metric>("no_such_metric".into()).unwrap_err();
-    assert_eq!(
-        refused.to_string().matches('`').count() / 2 - 1,
-        Metric::ALL.len(),
-        "{refused}"
-    );
+    // Every variant is in the table, in the order serde declares them (which `index` follows);
+    // columns equal serde's spelling: `spec::every_enums_name_is_serdes_spelling_of_it`.
+    let columns: Vec<String> = Metric::ALL.iter().map(|m| m.column().to_string()).collect();
+    assert_eq!(columns, crate::common::serde_variants::<Metric>());
     // A sequence's values follow the table: PDE is shown in %.
     let m = ctin_exp::eval::SequenceMetrics {
         ate: 1.0,

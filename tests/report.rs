@@ -510,14 +510,7 @@ fn compare_reports_deltas_and_exits_6_on_a_regression() {
 /// file, with the report's own code version and fingerprint masked (they change with every
 /// commit; the results' own stay).
 fn fixture_report_files() -> std::collections::BTreeMap<String, Vec<u8>> {
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let store = ctin_exp::store::ResultsDir::new(repo.join("tests/fixtures/tumvi-claims"));
-    let out = tempfile::tempdir().unwrap();
-    let options = ctin_exp::report::ReportOptions {
-        without_timings: true,
-        ..Default::default()
-    };
-    ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
+    let out = crate::common::render_fixture_report();
     crate::sweep::report_files(out.path())
         .into_iter()
         .map(|(name, bytes)| {

@@ -235,25 +235,11 @@ fn a_grid_as_large_as_allowed_and_all_brackets_is_refused_for_its_depth() {
     );
 }
 
-/// Every variant serde knows of enum `T`, read off its refusal of an unknown name
-/// ("unknown variant `x`, expected one of `a`, `b`, …"), so no list is kept by hand.
-fn serde_variants<T: serde::de::DeserializeOwned + std::fmt::Debug>() -> Vec<String> {
-    let refused = serde_json::from_value::<T>("no such variant".into()).unwrap_err();
-    let text = refused.to_string();
-    let listed = text.split_once("expected").expect("a list of variants").1;
-    listed
-        .split('`')
-        .skip(1)
-        .step_by(2)
-        .map(str::to_string)
-        .collect()
-}
-
 /// Each variant's hand-written `name()` is serde's spelling of it.
 fn assert_names_are_serdes<T: serde::de::DeserializeOwned + std::fmt::Debug>(
     name: impl Fn(&T) -> &'static str,
 ) {
-    let variants = serde_variants::<T>();
+    let variants = crate::common::serde_variants::<T>();
     assert!(!variants.is_empty(), "{}", std::any::type_name::<T>());
     for spelled in variants {
         let value: T = serde_json::from_value(spelled.clone().into()).unwrap();

@@ -1,13 +1,15 @@
 //! The significance test of the claims: Wilcoxon's signed-rank test on paired differences, and
 //! Holm's step-down correction over a family of tests.
 //!
-//! Conventions follow scipy's `wilcoxon` with `method="exact"` (no ties, up to [`EXACT_MAX_N`]
-//! differences) or `method="approx"` (otherwise), so its figures can be checked against ours:
-//! zero differences are dropped (`zero_method="wilcox"`), tied magnitudes get their mean rank,
-//! the p-value is two-sided, exact where the null distribution of W⁺ can be counted over every
-//! sign pattern, else from the normal approximation with the tie correction and no continuity
-//! correction. (scipy's default `method="auto"` runs a permutation test for small samples with
-//! ties or zeros instead; the normal approximation is the textbook rule there.)
+//! Conventions follow scipy's `wilcoxon`, so its figures can be checked against ours: zero
+//! differences are dropped (`zero_method="wilcox"`), tied magnitudes get their mean rank, and the
+//! p-value is two-sided. Up to [`EXACT_MAX_N`] differences it is exact: the null distribution of
+//! W⁺ is counted over every sign pattern of the ranks as they are, mean ranks of ties included
+//! (the exact permutation test, what scipy's `method="exact"` gives without ties and its
+//! permutation method with them). Above, it is the normal approximation with the tie correction
+//! and no continuity correction (`method="approx"`). The normal approximation is not used for
+//! small tied samples: there it can give p-values no sign pattern reaches (four differences of
+//! +1: 0.046 against the exact 0.125).
 
 /// The most non-zero differences whose null distribution is counted exactly (scipy's limit).
 pub const EXACT_MAX_N: usize = 50;
@@ -21,7 +23,8 @@ pub struct SignedRank {
     pub w_plus: f64,
     /// Two-sided p-value; 1 where nothing was tested.
     pub p_value: f64,
-    /// Whether the p-value is exact (else the normal approximation).
+    /// Whether the p-value is exact (at most [`EXACT_MAX_N`] differences; else the normal
+    /// approximation).
     pub exact: bool,
 }
 
@@ -42,8 +45,9 @@ pub fn signed_rank(differences: &[f64]) -> SignedRank {
         };
     }
     nonzero.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
-    // Mean ranks over runs of equal magnitude; the tie sizes feed the variance correction.
-    let mut ranks = vec![0.0; n];
+    // Mean ranks over runs of equal magnitude, kept doubled (i + 1 + j, an integer) for the
+    // exact count; the tie sizes feed the normal approximation's variance correction.
+    let mut doubled_ranks = vec![0usize; n];
     let mut ties = Vec::new();
     let mut i = 0;
     while i < n {
@@ -51,23 +55,22 @@ pub fn signed_rank(differences: &[f64]) -> SignedRank {
         while j < n && nonzero[j].abs() == nonzero[i].abs() {
             j += 1;
         }
-        let mean_rank = (i + 1 + j) as f64 / 2.0;
-        ranks[i..j].iter_mut().for_each(|r| *r = mean_rank);
+        doubled_ranks[i..j].iter_mut().for_each(|r| *r = i + 1 + j);
         ties.push(j - i);
         i = j;
     }
-    let w_plus: f64 = nonzero
+    let doubled_w_plus: usize = nonzero
         .iter()
-        .zip(&ranks)
+        .zip(&doubled_ranks)
         .filter(|(d, _)| **d > 0.0)
         .map(|(_, r)| r)
         .sum();
-    let tied = ties.iter().any(|&t| t > 1);
+    let w_plus = doubled_w_plus as f64 / 2.0;
     let total = (n * (n + 1)) as f64 / 2.0;
-    let (p_value, exact) = if n <= EXACT_MAX_N && !tied {
+    let (p_value, exact) = if n <= EXACT_MAX_N {
         // Both tails are the same by symmetry: take the smaller of W⁺ and W⁻.
-        let smaller = w_plus.min(total - w_plus).round() as usize;
-        ((2.0 * exact_cdf(n, smaller)).min(1.0), true)
+        let smaller = doubled_w_plus.min(n * (n + 1) - doubled_w_plus);
+        ((2.0 * rank_sum_cdf(&doubled_ranks, smaller)).min(1.0), true)
     } else {
         let mean = total / 2.0;
         let tie_term: f64 = ties.iter().map(|&t| (t * t * t - t) as f64).sum::<f64>() / 48.0;
@@ -83,14 +86,20 @@ pub fn signed_rank(differences: &[f64]) -> SignedRank {
     }
 }
 
-/// P(W⁺ ≤ w) under the null for `n` differences: every one of the 2ⁿ sign patterns is equally
-/// likely, and the number of patterns with rank sum s is counted by dynamic programming
-/// (probabilities, so nothing overflows).
+/// P(W⁺ ≤ w) under the null for `n` untied differences (ranks 1..n).
 pub fn exact_cdf(n: usize, w: usize) -> f64 {
-    let top = n * (n + 1) / 2;
+    let ranks: Vec<usize> = (1..=n).collect();
+    rank_sum_cdf(&ranks, w)
+}
+
+/// P(sum of the ranks given a positive sign ≤ w) under the null, for integer `ranks`: every one
+/// of the 2ⁿ sign patterns is equally likely, and the patterns with rank sum s are counted by
+/// dynamic programming (probabilities, so nothing overflows).
+pub fn rank_sum_cdf(ranks: &[usize], w: usize) -> f64 {
+    let top: usize = ranks.iter().sum();
     let mut probability = vec![0.0f64; top + 1];
     probability[0] = 1.0;
-    for rank in 1..=n {
+    for &rank in ranks {
         for s in (0..=top).rev() {
             let with = if s >= rank {
                 probability[s - rank]

@@ -306,7 +306,8 @@ impl Tracker for Ridi {
         Ok(integrate_velocity(
             &sequence.times,
             &velocity,
-            sequence.positions_xy()[0],
+            // The start position, without building the whole ground-truth track.
+            [sequence.position[0].x, sequence.position[0].y],
         ))
     }
 }

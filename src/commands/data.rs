@@ -184,16 +184,10 @@ pub(super) fn data_list(folder: &Path, cache: Option<PathBuf>) -> Result<(), App
                 continue;
             }
         };
-        let name = |s: crate::spec::OrientationSource| {
-            serde_json::to_value(s)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default()
-        };
         let orientation = format!(
             "{} / {}",
-            name(m.orientation.train),
-            name(m.orientation.test)
+            crate::spec::spelling(&m.orientation.train),
+            crate::spec::spelling(&m.orientation.test)
         );
         let rate = m
             .rate_hz

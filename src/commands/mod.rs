@@ -14,7 +14,7 @@ use compare::compare;
 use data::{data_inspect, data_list, data_synth};
 use plan::plan_grid;
 use report::report;
-use run::{run_grid, warn_unused_roots};
+use run::run_grid;
 use run_one::run_one;
 use status::status;
 
@@ -175,6 +175,19 @@ pub fn load_plan(grid_file: &Path, overrides: &[String]) -> Result<Plan, SpecErr
     let plan = crate::plan::expand(&grid)?;
     warn_unused_roots(&grid, &plan);
     Ok(plan)
+}
+
+/// A `roots:` name that matches no manifest of the plan is most likely misspelt: say so.
+fn warn_unused_roots(grid: &Grid, plan: &Plan) {
+    let (unused, used) = grid.unused_roots(plan.runs.iter().map(|r| &r.spec));
+    for name in unused {
+        let uses = if used.is_empty() {
+            "no manifest".to_string()
+        } else {
+            format!("the manifests {}", used.join(", "))
+        };
+        eprintln!("warning: roots.{name} is not used: this grid's runs use {uses}");
+    }
 }
 
 fn print_report_location(output: &crate::report::ReportOutput) -> Result<(), AppError> {

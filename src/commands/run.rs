@@ -9,23 +9,9 @@ use crate::sched::{
     ConsoleReporter, EventLog, Executor, MockExecutor, ProcessExecutor, StopFlag, SweepOptions,
     Tee, run_sweep,
 };
-use crate::spec::Grid;
 use crate::store::{ResultsDir, RunStatus};
 use crate::train::TrainExecutor;
 use std::path::Path;
-
-/// A `roots:` name that matches no manifest of the plan is most likely misspelt: say so.
-pub(super) fn warn_unused_roots(grid: &Grid, plan: &Plan) {
-    let (unused, used) = grid.unused_roots(plan.runs.iter().map(|r| &r.spec));
-    for name in unused {
-        let uses = if used.is_empty() {
-            "no manifest".to_string()
-        } else {
-            format!("the manifests {}", used.join(", "))
-        };
-        eprintln!("warning: roots.{name} is not used: this grid's runs use {uses}");
-    }
-}
 
 /// How a sweep's runs are carried out. The local scheduler hands runs one by one to an
 /// [`Executor`]; Slurm is not one: its driver submits the whole plan as one job array, which

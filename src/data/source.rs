@@ -18,7 +18,11 @@ pub struct LoadedDataset {
 /// The recordings under `root` in `format`'s layout, sorted by path: an error naming the root
 /// where there are none (or it is missing, or not a folder).
 pub fn discover(root: &Path, format: DatasetFormat) -> Result<Vec<Recording>, DataError> {
-    let file_format = file_format(root, format)?;
+    recordings_of(root, file_format(root, format)?)
+}
+
+/// [`discover`], for a layout already looked up.
+fn recordings_of(root: &Path, file_format: &dyn FileFormat) -> Result<Vec<Recording>, DataError> {
     if !root.exists() {
         return Err(DataError::new(
             root,
@@ -71,7 +75,7 @@ pub fn detect(path: &Path) -> Option<(&'static dyn FileFormat, Vec<Recording>)> 
     }
     FILE_FORMATS
         .into_iter()
-        .find_map(|f| discover(path, f.format()).ok().map(|found| (f, found)))
+        .find_map(|f| recordings_of(path, f).ok().map(|found| (f, found)))
 }
 
 /// The subject of a recording from its name, or `None` if the pattern does not match.
@@ -110,7 +114,7 @@ pub fn load(spec: &DatasetSpec) -> Result<LoadedDataset, DataError> {
         min_segment_s: spec.min_segment_s,
     };
     let mut sequences = Vec::new();
-    for recording in discover(&root, spec.format)? {
+    for recording in recordings_of(&root, format)? {
         let Some(subject) = subject_of(&pattern, &recording.name) else {
             return Err(DataError::new(
                 &recording.path,
@@ -194,8 +198,8 @@ fn check_rate(root: &Path, spec: &DatasetSpec, sequences: &[Sequence]) -> Result
 /// appends and most edits, without reading gigabytes at every plan.
 pub fn fingerprint(root: &Path, format: DatasetFormat) -> Result<String, DataError> {
     let mut hasher = blake3::Hasher::new();
-    let recordings = discover(root, format)?;
     let format = file_format(root, format)?;
+    let recordings = recordings_of(root, format)?;
     let mut files: Vec<PathBuf> = recordings.iter().flat_map(|r| format.files(r)).collect();
     files.extend(format.dataset_files(root));
     files.sort();

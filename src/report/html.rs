@@ -14,6 +14,7 @@ use crate::analysis::improvement::{self, Improvement, MeanImprovement, Pair};
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS, paper, stats};
 use crate::fsio::atomic::write_atomic;
 use crate::plan::Plan;
+use crate::spec::spelling;
 use crate::store::{ResultsDir, RunRecord, RunStatus, StoreError};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -437,8 +438,8 @@ fn dataset_views(records: &[RunRecord]) -> Vec<DatasetView> {
             ground_truth: d.ground_truth.clone(),
             orientation: format!(
                 "train/val: {}, test: {}",
-                word(&d.orientation_train),
-                word(&d.orientation_test)
+                spelling(&d.orientation_train),
+                spelling(&d.orientation_test)
             ),
         })
         .collect()
@@ -805,14 +806,14 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
             distinct(&|s| {
                 format!(
                     "train/val: {}, test: {}",
-                    word(&s.preprocess.orientation_train),
-                    word(&s.preprocess.orientation_test)
+                    spelling(&s.preprocess.orientation_train),
+                    spelling(&s.preprocess.orientation_test)
                 )
             }),
         ),
         (
             "frame rotation".into(),
-            distinct(&|s| word(&s.preprocess.frame_rotation)),
+            distinct(&|s| spelling(&s.preprocess.frame_rotation)),
         ),
         (
             "window".into(),
@@ -825,7 +826,7 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
         ),
         (
             "model size preset".into(),
-            distinct(&|s| word(&s.model.preset)),
+            distinct(&|s| spelling(&s.model.preset)),
         ),
         (
             "dataset".into(),
@@ -839,13 +840,13 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                     };
                     return format!(
                         "{} at {root}; unseen subjects: {unseen}; split seed {}",
-                        word(&d.format),
+                        spelling(&d.format),
                         d.seed
                     );
                 }
                 format!(
                     "{}: {} subjects ({} seen), {} × {} s per subject, seed {}",
-                    word(&d.format),
+                    spelling(&d.format),
                     d.subjects,
                     d.seen_subjects,
                     d.sequences_per_subject,
@@ -949,15 +950,6 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
             )
         }),
     ]
-}
-
-/// An enum value as users write it in grids (`ground_truth`, not `GroundTruth`).
-fn word<T: Serialize>(value: &T) -> String {
-    match serde_json::to_value(value) {
-        Ok(serde_json::Value::String(text)) => text,
-        Ok(other) => other.to_string(),
-        Err(_) => String::new(),
-    }
 }
 
 /// An efficiency row. The paper's Table 3 was measured on its own dataset: its parameters and

@@ -4,6 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 /// A metric of the tables, figures and claims; its serde spelling is its results-table column.
+/// How a sequence's value is reduced is `eval.convention` ([`MetricConvention`]), and how it is
+/// shown its heading's unit (`SequenceMetrics::value` gives PDE in %).
 /// Every metric is an error: lower is better, in every table, bold mark and claim.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -22,8 +24,6 @@ pub struct MetricFacts {
     pub column: &'static str,
     /// The tables' heading, with the unit the values are shown in.
     pub heading: &'static str,
-    /// What one test sequence's value is (`eval::metrics` computes it).
-    pub per_sequence: &'static str,
 }
 
 impl Metric {
@@ -41,38 +41,15 @@ impl Metric {
 
     /// The one table of the metrics' facts.
     pub const fn facts(self) -> MetricFacts {
-        let (column, heading, per_sequence) = match self {
-            Metric::Ate => (
-                "ate",
-                "ATE (m)",
-                "the position error over the whole sequence, reduced by `eval.convention`",
-            ),
-            Metric::TRte => (
-                "t_rte",
-                "T-RTE (m)",
-                "the position error over windows of `eval.rte_seconds`, start-aligned",
-            ),
-            Metric::DRte => (
-                "d_rte",
-                "D-RTE (m)",
-                "the position error over windows of `eval.drte_metres` of path, start-aligned",
-            ),
-            Metric::Pde => (
-                "pde",
-                "PDE (%)",
-                "the final position error over the ground-truth path length, in %",
-            ),
-            Metric::VelocityMse => (
-                "velocity_mse",
-                "vel. MSE",
-                "the mean squared velocity error over samples and axes, (m/s)²",
-            ),
+        // What each value of a test sequence is: `eval::metrics::SequenceMetrics`.
+        let (column, heading) = match self {
+            Metric::Ate => ("ate", "ATE (m)"),
+            Metric::TRte => ("t_rte", "T-RTE (m)"),
+            Metric::DRte => ("d_rte", "D-RTE (m)"),
+            Metric::Pde => ("pde", "PDE (%)"),
+            Metric::VelocityMse => ("velocity_mse", "vel. MSE"),
         };
-        MetricFacts {
-            column,
-            heading,
-            per_sequence,
-        }
+        MetricFacts { column, heading }
     }
 
     /// The results table's column.
@@ -88,11 +65,6 @@ impl Metric {
     /// The metric's position in [`Metric::ALL`] (the tables' column order).
     pub fn index(self) -> usize {
         self as usize
-    }
-
-    /// The metric whose column is `column`.
-    pub fn of_column(column: &str) -> Option<Metric> {
-        Metric::ALL.into_iter().find(|m| m.column() == column)
     }
 }
 

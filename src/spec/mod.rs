@@ -68,6 +68,16 @@ impl fmt::Display for SpecError {
 
 impl std::error::Error for SpecError {}
 
+/// A typed value as users write it in grids: serde's own spelling (`ground_truth`, not
+/// `GroundTruth`), so that an enum becomes text one way everywhere it is printed.
+pub fn spelling<T: serde::Serialize>(value: &T) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(text)) => text,
+        Ok(other) => other.to_string(),
+        Err(_) => String::new(),
+    }
+}
+
 /// An axis value as short text for labels: scalars as written, mappings as flow YAML.
 pub fn value_text(value: &serde_yaml::Value) -> String {
     match value {
