@@ -680,3 +680,54 @@ fn a_grid_claim_that_applies_nowhere_is_listed_not_dropped() {
     );
     assert!(judged.results.iter().all(|c| !c.words.contains("SINS")));
 }
+
+#[test]
+fn a_selector_matches_numbers_by_value_whether_written_as_integers_or_floats() {
+    use ctin_exp::spec::Selector;
+    let config = serde_json::json!({
+        "train": { "weight_decay": 0.0, "lr": 0.0005, "epochs": 30 },
+        "model": { "name": "ctin" },
+    });
+    for written in [
+        "train.weight_decay=0",
+        "train.weight_decay=0.0",
+        "train.lr=5e-4",
+        "train.epochs=30",
+        "train.epochs=30.0",
+        "model.name=ctin train.weight_decay=0",
+    ] {
+        let selector = Selector::parse(written).unwrap();
+        assert!(selector.matches(&config), "{written}");
+    }
+    for written in [
+        "train.weight_decay=1",
+        "train.epochs=31",
+        "model.name=0",
+        "train.lr=true",
+    ] {
+        let selector = Selector::parse(written).unwrap();
+        assert!(!selector.matches(&config), "{written}");
+    }
+}
+
+#[test]
+fn a_null_model_has_none_of_its_learned_runs_preprocessing_for_a_selector() {
+    // `still` is run beside every learned run but reads no window: a selector on the window
+    // picks the networks, never the null models (as their method keys and table columns say).
+    let plan = planned(&PAIR_GRID.replace(
+        "claims:\n",
+        "claims:\n  - { better: \"model.name=ctin\", than: \"preprocess.window=200\", metric: ate }\n",
+    ));
+    assert!(plan.runs.iter().all(|r| r.spec.preprocess.window == 200));
+    let records: Vec<RunRecord> = pair_records(&plan, |_, b| 0.5 * b)
+        .into_iter()
+        .map(|r| with_still(r, |j| 3.0 + j as f64))
+        .collect();
+    let results = judged(&plan, &records);
+    let against: Vec<&str> = results
+        .iter()
+        .filter(|c| c.origin == claims::Origin::Grid && c.words.contains("ATE"))
+        .map(|c| c.than.as_str())
+        .collect();
+    assert_eq!(against, ["R-ResNet"], "{results:#?}");
+}

@@ -19,6 +19,7 @@
 
 use super::hypothesis::{holm, signed_rank};
 use super::improvement::improvement_pct;
+use super::method::null_model_has;
 use super::stats::{self, MethodErrors, Paired, SeedSequenceErrors};
 use super::{METRICS, paper};
 use crate::spec::metrics::Metric;
@@ -242,12 +243,15 @@ fn method_facts(records: &[RunRecord]) -> BTreeMap<(String, String), MethodFacts
             .or_insert_with(|| {
                 let mut config =
                     serde_json::to_value(&row.record.spec).expect("a RunSpec serialises");
-                if row.null.is_some() {
-                    // A null model has the dataset's and evaluation's settings, none of
-                    // training's.
-                    config["model"] = serde_json::json!({ "name": row.key.model.name() });
-                    config["loss"] = serde_json::Value::Null;
-                    config["train"] = serde_json::Value::Null;
+                if row.null.is_some()
+                    && let serde_json::Value::Object(sections) = &mut config
+                {
+                    // A null model has only the settings `null_model_has`, and its own name.
+                    sections.retain(|section, _| null_model_has(&format!("{section}.")));
+                    sections.insert(
+                        "model".into(),
+                        serde_json::json!({ "name": row.key.model.name() }),
+                    );
                 }
                 // Pairing compares the model too (`model.name`), unless the claim varies it.
                 let mut axes = row.key.settings.clone();

@@ -29,15 +29,15 @@ impl MethodKey {
         }
     }
 
-    /// A null model run beside a learned run: its evaluation settings (`eval.*` axis values)
-    /// are the only ones besides the dataset that change what it scores.
+    /// A null model run beside a learned run: of its settings only those [`null_model_has`]
+    /// (the evaluation's; the dataset's name the dataset, not the method).
     pub fn null(record: &RunRecord, model: ModelKind) -> MethodKey {
         MethodKey {
             model,
             settings: record
                 .axes
                 .iter()
-                .filter(|(key, _)| key.starts_with("eval."))
+                .filter(|(key, _)| null_model_has(key) && !key.starts_with("dataset."))
                 .map(|(k, v)| (k.clone(), v.clone()))
                 .collect(),
         }
@@ -49,6 +49,14 @@ impl MethodKey {
         parts.extend(self.settings.iter().map(|(k, v)| format!("{k}={v}")));
         parts.join(" ")
     }
+}
+
+/// Whether a null model run beside a learned run has the run's setting `key` (a dotted key of
+/// the grid language): the dataset's and the evaluation's change what it scores; the model's,
+/// training's, preprocessing's and the baselines' are the learned run's alone. The one rule the
+/// method keys, the results table's axis columns and the claims' selectors follow.
+pub fn null_model_has(key: &str) -> bool {
+    key.starts_with("dataset.") || key.starts_with("eval.")
 }
 
 /// The key of every method label the records give (their own, and their null models'), to

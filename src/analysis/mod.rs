@@ -53,11 +53,6 @@ pub fn dataset_label(record: &RunRecord) -> String {
     parts.join(" ")
 }
 
-/// The method label of a null model run beside a learned run ([`method::MethodKey::null`]).
-pub fn null_method_label(record: &RunRecord, model: crate::spec::ModelKind) -> String {
-    method::MethodKey::null(record, model).label()
-}
-
 /// One row of the results table: a sequence of a run, or of a null model beside it.
 pub(crate) struct TableRow<'a> {
     pub record: &'a RunRecord,
@@ -211,8 +206,7 @@ pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResul
     for key in axis_keys {
         // A null model has none of its learned run's settings but the dataset's and eval's.
         let values = text(&|row| {
-            let shared =
-                row.null.is_none() || key.starts_with("dataset.") || key.starts_with("eval.");
+            let shared = row.null.is_none() || method::null_model_has(key);
             match (shared, row.record.axes.get(key)) {
                 (true, Some(value)) => value.clone(),
                 _ if key == "model.name" => {

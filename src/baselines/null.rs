@@ -14,7 +14,7 @@ use std::time::Instant;
 
 /// The mean horizontal ground-truth velocity over every sample of the training split (zero if
 /// it has none).
-pub fn mean_velocity(train: &[Sequence]) -> [f64; 2] {
+fn mean_velocity(train: &[Sequence]) -> [f64; 2] {
     let (mut sum, mut count) = ([0.0, 0.0], 0usize);
     for sequence in train {
         for v in sequence.velocity_xy() {
@@ -31,7 +31,7 @@ pub fn mean_velocity(train: &[Sequence]) -> [f64; 2] {
 
 /// The trajectory of a null model on `sequence`: the start position, moved by `velocity`
 /// (zero for `still`) from the first sample on.
-pub fn track(sequence: &Sequence, velocity: [f64; 2]) -> Vec<[f64; 2]> {
+fn track(sequence: &Sequence, velocity: [f64; 2]) -> Vec<[f64; 2]> {
     let start = [sequence.position[0].x, sequence.position[0].y];
     let t0 = sequence.times[0];
     sequence
@@ -45,7 +45,7 @@ pub fn track(sequence: &Sequence, velocity: [f64; 2]) -> Vec<[f64; 2]> {
 }
 
 /// The constant velocity `model` (a null model) predicts after seeing `splits`.
-pub fn velocity_of_model(model: ModelKind, splits: &DatasetSplits) -> [f64; 2] {
+fn velocity_of_model(model: ModelKind, splits: &DatasetSplits) -> [f64; 2] {
     match model {
         ModelKind::MeanVelocity => mean_velocity(&splits.train),
         _ => [0.0, 0.0],

@@ -80,8 +80,17 @@ impl Selector {
             let Some(found) = key.split('.').try_fold(config, |v, k| v.get(k)) else {
                 return false;
             };
-            written_value(value) == *found
+            same_value(&written_value(value), found)
         })
+    }
+}
+
+/// Whether a condition's value is the config's: numbers by value, so `weight_decay=0` matches
+/// the config's `0.0` (JSON keeps integers and floats apart).
+fn same_value(written: &serde_json::Value, found: &serde_json::Value) -> bool {
+    match (written.as_f64(), found.as_f64()) {
+        (Some(a), Some(b)) => a == b,
+        _ => written == found,
     }
 }
 
