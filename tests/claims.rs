@@ -731,3 +731,56 @@ fn a_null_model_has_none_of_its_learned_runs_preprocessing_for_a_selector() {
         .collect();
     assert_eq!(against, ["R-ResNet"], "{results:#?}");
 }
+
+#[test]
+fn a_sequence_without_a_finite_value_on_either_side_is_left_out_of_the_pairing() {
+    // Sequence 3's D-RTE is undefined on one seed of the other side (a path shorter than the
+    // window): the bootstrap and the signed-rank test both judge the other eleven.
+    let reference = errors(&[1, 2], 12, |_, j| 1.0 + j as f64);
+    let mut other = errors(&[1, 2], 12, |_, j| 0.9 + j as f64);
+    other.get_mut(&2).unwrap().get_mut("s03").unwrap()[2] = f64::NAN;
+    let d_rte = Paired::of(&reference, &other, 2);
+    assert_eq!(d_rte.sequences.len(), 11);
+    assert!(!d_rte.sequences.contains(&"s03".to_string()));
+    assert!(
+        d_rte
+            .seed_means()
+            .iter()
+            .all(|(a, b)| a.is_finite() && b.is_finite())
+    );
+    let d = stats::difference(&reference, &other, 2, "finite").unwrap();
+    assert!(d.low.is_finite() && d.high.is_finite(), "{d:?}");
+    // The other metrics keep every sequence.
+    assert_eq!(Paired::of(&reference, &other, 0).sequences.len(), 12);
+}
+
+#[test]
+fn an_effect_carried_by_a_few_sequences_against_the_ranks_is_named_so() {
+    // CTIN is 1.0 better on 4 of 40 sequences and 0.01 worse on the other 36: its mean is
+    // better (the interval excludes zero), the signed ranks lean against it, significantly.
+    let plan = planned(PAIR_GRID);
+    let base = |j: usize| 2.0 + 0.1 * j as f64;
+    let records: Vec<RunRecord> = plan
+        .runs
+        .iter()
+        .map(|run| {
+            let noise = 0.0001 * run.seed as f64;
+            let values: Vec<f64> = (0..40)
+                .map(|j| match (run.spec.model.name, j % 10) {
+                    (ModelKind::Ctin, 0) => base(j) - 1.0 + noise,
+                    (ModelKind::Ctin, _) => base(j) + 0.01 + noise,
+                    _ => base(j) + noise,
+                })
+                .collect();
+            RunRecord {
+                sequences: sequences(&values),
+                ..RunRecord::for_run(run, "test", RunStatus::Completed)
+            }
+        })
+        .collect();
+    let results = judged(&plan, &records);
+    let claim = find(&results, "CTIN better than R-ResNet on vel. MSE");
+    assert!(claim.low_pct > 0.0, "{claim:#?}");
+    assert_eq!(claim.verdict, claims::Verdict::Inconclusive, "{claim:#?}");
+    assert!(claim.hint.contains("leans the other way"), "{}", claim.hint);
+}

@@ -342,34 +342,30 @@ impl ClaimResult {
 
     /// What identifies the instance across two results directories (for `compare`).
     pub fn key(&self) -> String {
-        format!(
-            "{} | {} {} | {} vs {}",
-            self.words, self.dataset, self.group, self.better, self.than
+        instance_key(
+            &self.words,
+            &self.dataset,
+            &self.group,
+            &self.better,
+            &self.than,
         )
     }
 }
 
-/// A selector in words: a model's display name where it names only the model.
+/// A selector in words: each condition as `key=value`, a model named by its display name.
 fn selector_words(selector: &Selector) -> String {
-    match selector.conditions.as_slice() {
-        [(key, value)] if key == "model.name" => serde_yaml::from_str::<ModelKind>(value)
-            .map(|m| m.display_name().to_string())
-            .unwrap_or_else(|_| selector.to_string()),
-        _ => selector
-            .conditions
-            .iter()
-            .map(|(k, v)| {
-                if k == "model.name" {
-                    serde_yaml::from_str::<ModelKind>(v)
-                        .map(|m| m.display_name().to_string())
-                        .unwrap_or_else(|_| format!("{k}={v}"))
-                } else {
-                    format!("{k}={v}")
-                }
-            })
-            .collect::<Vec<_>>()
-            .join(" "),
-    }
+    selector
+        .conditions
+        .iter()
+        .map(|(k, v)| {
+            let model = ModelKind::ALL.into_iter().find(|m| m.name() == v);
+            match model {
+                Some(model) if k == "model.name" => model.display_name().to_string(),
+                _ => format!("{k}={v}"),
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The paper's printed figure of an instance, where it has one: Table 2's improvement of CTIN
@@ -689,6 +685,14 @@ fn verdict(r: &ClaimResult, family: usize) -> (Verdict, String) {
                 "the interval excludes zero, but the signed-rank test cannot reject over {family} \
                  claims with fewer than {test_needs} paired test sequences (here {})",
                 r.sequences
+            )
+        } else if r.p_holm < ALPHA {
+            // Significant, but the ranks lean against the claim: a few large differences carry
+            // the mean while most sequences go the other way.
+            format!(
+                "the interval excludes zero, but the signed-rank test leans the other way (p = \
+                 {:.3}): most of the {} paired sequences favour the other method",
+                r.p_holm, r.sequences
             )
         } else {
             format!(

@@ -95,16 +95,21 @@ pub struct Paired {
 }
 
 impl Paired {
-    /// The paired matrices of metric `m` (an index into [`METRICS`]).
+    /// The paired matrices of metric `m` (an index into [`METRICS`]), over the sequences both
+    /// sides have a finite value of it for.
     pub fn of(reference: &SeedSequenceErrors, other: &SeedSequenceErrors, m: usize) -> Paired {
         let mut shared: Vec<&String> = match reference.values().next() {
             Some(first) => first.keys().collect(),
             None => Vec::new(),
         };
-        shared.retain(|s| {
-            reference.values().all(|r| r.contains_key(*s))
-                && other.values().all(|r| r.contains_key(*s))
-        });
+        // A sequence counts where every seed of both sides has a finite value of the metric (a
+        // D-RTE over a path shorter than its window has none): the bootstrap and the signed-rank
+        // test then see the same sequences.
+        let finite = |runs: &SeedSequenceErrors, s: &String| {
+            runs.values()
+                .all(|r| r.get(s).is_some_and(|values| values[m].is_finite()))
+        };
+        shared.retain(|s| finite(reference, s) && finite(other, s));
         if other.is_empty() {
             shared.clear();
         }
