@@ -56,7 +56,8 @@ pub enum Network {
 /// burn's flex backend draws parameter initialisations from one process-wide generator. Seeding
 /// it and materialising every parameter under this lock makes a network's initial weights a
 /// function of its seed alone, even with other networks initialising beside it. Every network
-/// is built through [`Network::init`], so nothing draws from the generator outside the lock.
+/// is built through [`registry::Architecture::init`], so nothing draws from the generator
+/// outside the lock.
 static INIT_LOCK: Mutex<()> = Mutex::new(());
 
 /// Forces lazily initialised parameters to be drawn now (under [`INIT_LOCK`]).
@@ -177,20 +178,9 @@ pub(crate) fn same_conv(
 }
 
 /// A `model.name` that names a baseline or null model where a network was needed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{} is not a network: it runs as a baseline, without weights", .0.name())]
 pub struct NotANetwork(pub ModelKind);
-
-impl std::fmt::Display for NotANetwork {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{} is not a network: it runs as a baseline, without weights",
-            self.0.name()
-        )
-    }
-}
-
-impl std::error::Error for NotANetwork {}
 
 /// What a network gave for a batch: velocities, and where it has the heads, log σ and the
 /// learned loss weights.
