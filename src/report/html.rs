@@ -929,9 +929,11 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                 "the paper's (wherever the sweep has the methods they name; on the paper's \
                  datasets in Table 2's direction) and the grid's; effect (other − winner) / \
                  other with a 95 % two-level bootstrap interval ({} draws); two-sided Wilcoxon \
-                 signed-rank test, Holm-corrected over the report's claims at α = {}; refuted by \
-                 the interval alone",
+                 signed-rank test (exact up to {} differences, ties at their mean ranks; the \
+                 normal approximation above), Holm-corrected over the report's claims at α = {}; \
+                 refuted by the interval alone",
                 stats::RESAMPLES,
+                crate::analysis::hypothesis::EXACT_MAX_N,
                 claims::ALPHA
             ),
         ),
