@@ -243,3 +243,51 @@ fn architecture_knobs_are_grid_keys_and_checked_at_plan_time() {
     let counts: Vec<usize> = plan.runs.iter().map(params).collect();
     assert_eq!(counts[0], counts[1]);
 }
+
+#[test]
+fn weights_written_after_training_batches_hold_every_running_statistics_update() {
+    // A run stopped mid-epoch writes its weights right after a training batch: the batch norms'
+    // running statistics must be the ones the next batch would blend into, or the resumed run
+    // evaluates with other statistics than the uninterrupted one.
+    use burn::module::Module;
+    use ctin_exp::train::trainer::{load_network, network_bytes};
+    use rand::SeedableRng;
+    let device = Device::flex().autodiff();
+    let spec = ModelSpec::new(ModelKind::RResnet, SizePreset::Tiny);
+    let network = Network::init(&spec, 64, 0, &device).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let batch = |step: usize| {
+        let values: Vec<f32> = (0..4 * 6 * 64)
+            .map(|i| ((i * 7 + step * 13) % 17) as f32 * 0.1 - 0.5)
+            .collect();
+        Tensor::<3>::from_data(TensorData::new(values, [4, 6, 64]), &device)
+    };
+    // Training steps as the trainer takes them: forward, backward, the optimizer's step.
+    let spec_run = Grid::parse(
+        Path::new("g.yaml"),
+        "name: g\nbase: { model: { name: r_resnet, preset: tiny } }\n".into(),
+    )
+    .unwrap()
+    .resolve(&[], 0)
+    .unwrap();
+    let mut optimizer = ctin_exp::train::trainer::adam(&spec_run);
+    let mut network = network;
+    for step in 0..3 {
+        let output = network.forward(batch(step), &mut Noise::Train(&mut rng));
+        let gradients = burn::optim::GradientsParams::from_grads(
+            output.powf_scalar(2.0).mean().backward(),
+            &network,
+        );
+        network = optimizer.step(1e-3, network, gradients);
+    }
+    let bytes = network_bytes(&network).unwrap();
+    let restored = load_network(Network::init(&spec, 64, 1, &device).unwrap(), &bytes).unwrap();
+    let evaluate = |n: &Network| {
+        n.valid()
+            .forward(batch(9), &mut Noise::Eval)
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap()
+    };
+    assert_eq!(evaluate(&restored), evaluate(&network));
+}

@@ -10,9 +10,9 @@ use ctin_exp::train::{EarlyStopping, StopDecision};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// One R-TCN run with epochs long enough (fifty batches) to be interrupted in the
-/// middle of one, and a plateau schedule whose state the checkpoints must carry.
-fn resumable_grid(name: &str) -> String {
+/// One run of `model` with epochs long enough (fifty batches) to be interrupted in the middle
+/// of one, and a plateau schedule whose state the checkpoints must carry.
+fn resumable_grid(name: &str, model: &str) -> String {
     TINY_GRID
         .replace("name: tiny", &format!("name: {name}"))
         .replace(
@@ -20,7 +20,7 @@ fn resumable_grid(name: &str) -> String {
             "train: { epochs: 5, batch_size: 16, patience: 5, lr_schedule: plateau, lr_patience: 1, max_windows_per_epoch: 800 }",
         )
         .replace("preprocess: { train_step: 20,", "preprocess: { train_step: 10,")
-        .replace("model.name: [r_resnet, r_tcn]", "model.name: [r_tcn]")
+        .replace("model.name: [r_resnet, r_tcn]", &format!("model.name: [{model}]"))
 }
 
 /// The single committed result of a results directory.
@@ -78,12 +78,26 @@ fn interrupt_after(
 
 #[test]
 fn killed_and_stopped_runs_resume_to_the_uninterrupted_result() {
+    resumes_to_the_uninterrupted_result("r_tcn");
+}
+
+#[test]
+fn a_network_with_running_statistics_resumes_to_the_uninterrupted_result() {
+    // R-ResNet's batch norms carry running statistics beside the weights: a resumed run must
+    // continue from its own, not the best epoch's (burn loads records in place into state a
+    // module shares with its clones).
+    resumes_to_the_uninterrupted_result("r_resnet");
+}
+
+/// SIGKILL, then SIGTERM, then a finishing attempt of one run of `model`: the same epochs,
+/// history and metrics as the same run uninterrupted.
+fn resumes_to_the_uninterrupted_result(model: &str) {
     // The reference: the same run, never interrupted.
     let reference_dir = tempfile::tempdir().unwrap();
     let grid = write(
         reference_dir.path(),
         "resume.yaml",
-        &resumable_grid("resume"),
+        &resumable_grid("resume", model),
     );
     let output = ctin_exp(reference_dir.path(), &["run", grid.to_str().unwrap()]);
     assert!(output.status.success(), "{}", stderr(&output));
@@ -98,7 +112,7 @@ fn killed_and_stopped_runs_resume_to_the_uninterrupted_result() {
     // SIGKILL after epoch 2 (its checkpoint written), then SIGTERM after epoch 3 of the resumed
     // attempt, then an attempt that finishes.
     let dir = tempfile::tempdir().unwrap();
-    let grid = write(dir.path(), "resume.yaml", &resumable_grid("resume"));
+    let grid = write(dir.path(), "resume.yaml", &resumable_grid("resume", model));
     let killed = interrupt_after(dir.path(), &grid, 2, 9);
     assert!(!killed.success());
     let results = dir.path().join("results/resume");
@@ -286,7 +300,7 @@ fn a_nan_in_the_data_diverges_the_run_and_the_sweep_goes_on() {
 #[test]
 fn a_wall_time_budget_ends_the_run_as_timed_out_with_its_best_epoch_evaluated() {
     let dir = tempfile::tempdir().unwrap();
-    let text = resumable_grid("budget").replace(
+    let text = resumable_grid("budget", "r_tcn").replace(
         "train: { epochs: 5,",
         "train: { max_wall_s: 4.0, epochs: 1000,",
     );

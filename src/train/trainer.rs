@@ -284,22 +284,34 @@ fn gradients_are_finite(gradients: &GradientsParams, network: &Network) -> bool 
 }
 
 /// The network's weights as burnpack bytes (what checkpoints and `model.bpk` hold).
+///
+/// Through `valid()`: burn's running statistics (batch norm's mean and variance) keep their
+/// latest update apart until something synchronises them, and a record reads the synchronised
+/// value. A checkpoint written right after a training batch (a run stopped mid-epoch) would
+/// otherwise lose that batch's update, and the resumed run would evaluate with other running
+/// statistics than the uninterrupted one. `valid()` synchronises them (in place: the training
+/// network shares them, and its next update synchronises them the same way).
 pub fn network_bytes(network: &Network) -> Result<Vec<u8>, String> {
     let bytes = network
-        .clone()
+        .valid()
         .into_record()
         .into_bytes()
         .map_err(|e| format!("failed to serialise the weights: {e}"))?;
     Ok(bytes.to_vec())
 }
 
-/// `network` with the weights of `bytes` (burnpack), or why they do not fit it; never a panic on
-/// corrupt bytes (the checkpoint fuzz target holds it to that).
-pub fn load_network(network: &Network, bytes: &[u8]) -> Result<Network, String> {
+/// `template` with the weights of `bytes` (burnpack), or why they do not fit it; never a panic
+/// on corrupt bytes (the checkpoint fuzz target holds it to that).
+///
+/// It consumes the template: burn applies a record to the running statistics (batch norm's) in
+/// place, and a module shares those with its clones, so loading into a clone of a network still
+/// in use would change that network's statistics too. (Loading a checkpoint's best weights into
+/// a clone of the template its training weights were loaded into gave the resumed run the best
+/// epoch's running statistics.) Build one template per load.
+pub fn load_network(template: Network, bytes: &[u8]) -> Result<Network, String> {
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
         .map_err(|e| format!("weights: {e}"))?;
-    network
-        .clone()
+    template
         .try_load_record(record)
         .map_err(|e| format!("weights do not fit the network: {e}"))
 }
@@ -364,14 +376,16 @@ impl Training {
 }
 
 /// Restores a run's newest usable checkpoint into `fresh` (a newly initialised run), or returns
-/// `fresh` as it is. Notes on unusable checkpoints go to the run's events.
+/// `fresh` as it is. `template` builds a network like `fresh`'s for each set of weights a
+/// checkpoint holds (see [`load_network`]). Notes on unusable checkpoints go to the run's events.
 fn resume(
     run: &PlannedRun,
     context: &RunContext,
     fresh: Training,
+    template: impl Fn() -> Network,
 ) -> Result<(Training, EpochStart), String> {
     let (restored, notes) = checkpoint::load_latest(context.store, &run.id, |c| {
-        let network = load_network(&fresh.network, &c.weights)?;
+        let network = load_network(template(), &c.weights)?;
         let optimizer = fresh
             .optimizer
             .clone()
@@ -379,7 +393,7 @@ fn resume(
             .map_err(|e| format!("optimizer: {e}"))?;
         let best = match (c.progress.best_epoch, c.progress.best_val_loss) {
             (Some(epoch), Some(loss)) if !c.best_weights.is_empty() => Some((
-                load_network(&fresh.network, &c.best_weights)?.valid(),
+                load_network(template(), &c.best_weights)?.valid(),
                 epoch,
                 loss,
             )),
@@ -483,7 +497,8 @@ fn train_and_evaluate(
         ));
     }
 
-    let network = architecture.init(&spec.model, window, spec.seed, &device);
+    let template = || architecture.init(&spec.model, window, spec.seed, &device);
+    let network = template();
     let params = trainable_params(&network);
     let fresh = Training {
         network,
@@ -495,7 +510,7 @@ fn train_and_evaluate(
         epochs_done: 0,
         earlier_seconds: 0.0,
     };
-    let (mut state, mut start) = resume(run, context, fresh)?;
+    let (mut state, mut start) = resume(run, context, fresh, template)?;
     let attempt_started = Instant::now();
     let train_seconds =
         |state: &Training| state.earlier_seconds + attempt_started.elapsed().as_secs_f64();

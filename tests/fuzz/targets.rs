@@ -392,9 +392,9 @@ fn checkpoint_target(resealed: bool) -> Target {
             };
             std::fs::write(&file, bytes).unwrap();
             let (restored, notes) = load_latest(&store, &id, |c| {
-                let weights = load_network(&network, &c.weights)?;
+                let weights = load_network(network.clone(), &c.weights)?;
                 if !c.best_weights.is_empty() {
-                    load_network(&network, &c.best_weights)?;
+                    load_network(network.clone(), &c.best_weights)?;
                 }
                 Ok((c.progress.epochs_done, weights))
             });

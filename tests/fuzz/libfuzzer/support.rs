@@ -170,7 +170,7 @@ pub fn checkpoint_contents(data: &[u8]) -> Verdict {
     });
     match Checkpoint::decode(&reseal(data), id) {
         Err(why) => Ok(why),
-        Ok(c) => match load_network(network, &c.weights) {
+        Ok(c) => match load_network(network.clone(), &c.weights) {
             Err(why) => Ok(why),
             Ok(_) => Ok("restored".into()),
         },
