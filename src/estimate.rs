@@ -8,13 +8,16 @@
 //! non-learned baselines (seconds each).
 
 use crate::data::cache::DatasetCache;
+use crate::data::prepare::{PrepareError, split_data};
 use crate::data::windows;
+use crate::fsio::FileError;
 use crate::plan::{Plan, PlannedRun};
 use crate::spec::RunSpec;
-use crate::train::throughput::{self, Throughput, throughput_key};
+use crate::train::throughput::{self, PoolError, Throughput, throughput_key};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Throughputs measured on this machine, kept in a JSON file so that a second `plan` measures
 /// nothing. Entries from another CPU or another version of ctin-exp are not reused.
@@ -57,7 +60,7 @@ impl ThroughputStore {
     }
 
     /// This machine's throughput for a run's network (measured now if not known yet).
-    pub fn get(&mut self, spec: &RunSpec) -> Result<Option<Throughput>, String> {
+    pub fn get(&mut self, spec: &RunSpec) -> Result<Option<Throughput>, PoolError> {
         if !spec.model.name.is_network() {
             return Ok(None);
         }
@@ -89,7 +92,7 @@ impl ThroughputStore {
 
     /// Writes the file (atomically) if anything new was measured; a failure to write only
     /// costs the next `plan` a measurement.
-    pub fn save(&self) -> Result<(), String> {
+    pub fn save(&self) -> Result<(), FileError> {
         let Some(file) = &self.file else {
             return Ok(());
         };
@@ -100,13 +103,12 @@ impl ThroughputStore {
             machine: self.machine.clone(),
             entries: self.entries.clone(),
         };
-        let bytes = serde_json::to_vec_pretty(&stored).map_err(|e| e.to_string())?;
+        let bytes = serde_json::to_vec_pretty(&stored).expect("throughputs always serialise");
         if let Some(folder) = file.parent() {
             crate::fsio::modes::create_dir_all(folder)
-                .map_err(|e| format!("cannot create {}: {e}", folder.display()))?;
+                .map_err(crate::fsio::io_error("create", folder))?;
         }
         crate::fsio::atomic::write_atomic(file, &bytes)
-            .map_err(|e| format!("cannot write {}: {e}", file.display()))
     }
 }
 
@@ -168,8 +170,8 @@ impl RunWork {
 
 /// Counts a run's windows from its dataset (loaded through `cache`, so a dataset is decoded
 /// once per plan and a cached one not at all).
-pub fn run_work(spec: &RunSpec, cache: &DatasetCache) -> Result<RunWork, String> {
-    let splits = crate::train::trainer::split_data(spec, cache)?;
+pub fn run_work(spec: &RunSpec, cache: &DatasetCache) -> Result<RunWork, PrepareError> {
+    let splits = split_data(spec, cache)?;
     let p = &spec.preprocess;
     let strided = |len: usize, step: usize| {
         if len < p.window {
@@ -281,9 +283,9 @@ pub struct PlanEstimate {
 
 /// One line saying how a run's dataset splits: its sequences per part, the test groups, and
 /// the rule that made them.
-pub fn split_line(spec: &RunSpec, cache: &DatasetCache) -> Result<String, String> {
+pub fn split_line(spec: &RunSpec, cache: &DatasetCache) -> Result<String, PrepareError> {
     use crate::data::TestGroup;
-    let splits = crate::train::trainer::split_data(spec, cache)?;
+    let splits = split_data(spec, cache)?;
     let group = |g| splits.test.iter().filter(|(t, _)| *t == g).count();
     let d = &spec.dataset;
     let rule = crate::data::split::SplitRule::of(d).describe(d);
@@ -312,6 +314,9 @@ pub struct EpochCost {
 }
 
 /// Estimates the runs of `plan` for which `to_do` is true.
+///
+/// (Long: one pass over the runs that shares the counted work and measured throughputs between
+/// runs of the same dataset and network.)
 pub fn estimate(
     plan: &Plan,
     to_do: &[bool],
@@ -321,7 +326,8 @@ pub fn estimate(
 ) -> PlanEstimate {
     let threads = plan.threads_per_run();
     let slots = (cores / threads.max(1)).max(1);
-    let mut work: BTreeMap<String, Result<RunWork, String>> = BTreeMap::new();
+    // Shared by every run of the same dataset and windowing (an error too, hence the `Arc`).
+    let mut work: BTreeMap<String, Result<RunWork, Arc<PrepareError>>> = BTreeMap::new();
     let mut throughputs: Vec<(PlannedRun, Throughput)> = Vec::new();
     let mut epochs: Vec<EpochCost> = Vec::new();
     let (mut splits, mut split_keys): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
@@ -356,7 +362,7 @@ pub fn estimate(
                             assumption,
                         }
                     }
-                    Err(why) => RunEstimate::Unknown(why),
+                    Err(why) => RunEstimate::Unknown(why.to_string()),
                 },
             };
             runs.push(estimate);
@@ -371,17 +377,19 @@ pub fn estimate(
         .to_string();
         let counted = work
             .entry(key)
-            .or_insert_with(|| run_work(spec, cache))
+            .or_insert_with(|| run_work(spec, cache).map_err(Arc::new))
             .clone();
-        let estimate = counted.and_then(|counted| {
-            let speed = store.get(spec)?.expect("a network has a throughput");
-            remember(&mut throughputs, run, speed);
-            remember_epoch(&mut epochs, run, &counted, &speed, false);
-            Ok(counted.seconds(spec, &speed))
-        });
-        runs.push(match estimate {
-            Ok(seconds) => RunEstimate::Seconds(seconds),
-            Err(why) => RunEstimate::Unknown(why),
+        runs.push(match counted {
+            Err(why) => RunEstimate::Unknown(why.to_string()),
+            Ok(counted) => match store.get(spec) {
+                Ok(speed) => {
+                    let speed = speed.expect("a network has a throughput");
+                    remember(&mut throughputs, run, speed);
+                    remember_epoch(&mut epochs, run, &counted, &speed, false);
+                    RunEstimate::Seconds(counted.seconds(spec, &speed))
+                }
+                Err(why) => RunEstimate::Unknown(why.to_string()),
+            },
         });
     }
     let seconds: Vec<f64> = runs.iter().filter_map(RunEstimate::seconds).collect();

@@ -5,7 +5,8 @@
 //! can be read knowing only the ones under it. [`FLOORS`] is the list; `tests/floors.rs` reads
 //! every `crate::` path in `src/` and fails on an upward import or a module without a floor.
 //!
-//! 0. `fsio` (atomic writes, file modes, sealed files), `allocator` (the C allocator's tuning)
+//! 0. `fsio` (atomic writes, file modes, sealed files), `allocator` (the C allocator's tuning),
+//!    `error` (the kinds of failure every layer's error type answers)
 //! 1. `spec`: the grid language → typed run configs, the metric conventions, claims as written
 //! 2. `data` (sequences, sources, splits, windows, the cache), `eval` (trajectories, metrics)
 //! 3. `model`: the networks (burn), their fused kernels, the checks that need their widths
@@ -25,7 +26,7 @@
 
 /// The floors of the crate, bottom first (see the crate's documentation).
 pub const FLOORS: &[&[&str]] = &[
-    &["fsio", "allocator"],
+    &["fsio", "allocator", "error"],
     &["spec"],
     &["data", "eval"],
     &["model"],
@@ -46,6 +47,7 @@ pub mod baselines;
 pub mod cli;
 pub mod commands;
 pub mod data;
+pub mod error;
 pub mod estimate;
 pub mod eval;
 pub mod fsio;

@@ -125,7 +125,7 @@ fn device_orientation_drifts_in_heading_only() {
 fn split_keeps_unseen_subjects_out_of_training() {
     let sequences = synthetic::generate(&dataset(1));
     let seen = vec!["s00".to_string(), "s01".to_string()];
-    let splits = split_by_subject(sequences, &seen, 3).unwrap();
+    let splits = split_by_subject(sequences, &seen, 3);
     assert_eq!(
         (splits.train.len(), splits.val.len()),
         (8, 1),
@@ -394,7 +394,10 @@ fn split_lists_assign_sequences_by_name_and_refuse_unknown_names() {
     );
 
     std::fs::write(dir.path().join("list_val.txt"), "s00_w2\ns09_w9\n").unwrap();
-    let error = split_by_lists(sequences, dir.path(), false).err().unwrap();
+    let error = split_by_lists(sequences, dir.path(), false)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         error.contains("list_val.txt:2: no sequence \"s09_w9\""),
         "{error}"

@@ -138,3 +138,120 @@ fn a_planted_upward_import_and_a_peer_import_are_caught() {
         "{found:#?}"
     );
 }
+
+/// Every function of `src` that returns its errors as bare text (`Result<_, String>`), as
+/// `file:line`: each layer has a typed error (`crate::error`). Comments are not code.
+fn string_errors(src: &Path) -> Vec<String> {
+    let string_error = regex::Regex::new(r"Result<.*,\s*String>").unwrap();
+    let mut files = Vec::new();
+    rust_files(src, &mut files);
+    files.sort();
+    let mut found = Vec::new();
+    for file in files {
+        let text = std::fs::read_to_string(&file).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or_default();
+            if string_error.is_match(code) {
+                let relative = file.strip_prefix(src).unwrap().display();
+                found.push(format!("{relative}:{}", n + 1));
+            }
+        }
+    }
+    found
+}
+
+/// Longer than this many lines, a function says why at its head (`(Long: …)` in its doc).
+const LONG_FUNCTION_LINES: usize = 85;
+
+/// Every function of `src` longer than [`LONG_FUNCTION_LINES`] without `(Long:` in the doc
+/// comment above it, as `file:line: name (N lines)`. A function ends at the first line that is
+/// its own indentation and `}` (rustfmt's layout).
+fn long_functions_without_a_reason(src: &Path) -> Vec<String> {
+    let signature =
+        regex::Regex::new(r"^(\s*)(pub(\([a-z]+\))? )?(const )?(unsafe )?fn ([A-Za-z0-9_]+)")
+            .unwrap();
+    let mut files = Vec::new();
+    rust_files(src, &mut files);
+    files.sort();
+    let mut found = Vec::new();
+    for file in files {
+        let text = std::fs::read_to_string(&file).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        for (start, line) in lines.iter().enumerate() {
+            let Some(captures) = signature.captures(line) else {
+                continue;
+            };
+            let closing = format!("{}}}", &captures[1]);
+            let Some(length) = lines[start..]
+                .iter()
+                .position(|l| *l == closing)
+                .map(|end| end + 1)
+            else {
+                continue; // a declaration without a body (a trait's)
+            };
+            let doc = lines[..start].iter().rev().take_while(|l| {
+                l.trim_start().starts_with("///") || l.trim_start().starts_with("#[")
+            });
+            let reasoned = doc.into_iter().any(|l| l.contains("(Long:"));
+            if length > LONG_FUNCTION_LINES && !reasoned {
+                let relative = file.strip_prefix(src).unwrap().display();
+                found.push(format!(
+                    "{relative}:{}: {} ({length} lines)",
+                    start + 1,
+                    &captures[6]
+                ));
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn no_function_returns_text_as_its_error() {
+    let found = string_errors(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+    assert!(found.is_empty(), "use the layer's typed error: {found:#?}");
+}
+
+#[test]
+fn every_long_function_says_why_at_its_head() {
+    let found = long_functions_without_a_reason(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+    assert!(
+        found.is_empty(),
+        "split these, or say at their head why they are long (`/// (Long: …)`): {found:#?}"
+    );
+}
+
+#[test]
+fn a_planted_string_error_and_a_planted_long_function_are_caught() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    let body = |name: &str, doc: &str, lines: usize| {
+        let mut text = format!("{doc}pub fn {name}() -> usize {{\n");
+        for i in 0..lines {
+            text.push_str(&format!("    let _x{i} = {i};\n"));
+        }
+        text.push_str("    0\n}\n");
+        text
+    };
+    let text = [
+        "fn parse() -> Result<u8, String> { Ok(1) }\n".to_string(),
+        "// fn old() -> Result<u8, String> (a comment)\n".to_string(),
+        body("short", "", 10),
+        body("long", "/// Does a lot.\n", 100),
+        body(
+            "reasoned",
+            "/// Does a lot.\n///\n/// (Long: a table of cases.)\n",
+            100,
+        ),
+        "trait T {\n    fn declared(&self) -> usize;\n}\n".to_string(),
+    ]
+    .concat();
+    std::fs::write(src.join("planted.rs"), text).unwrap();
+    assert_eq!(string_errors(src), vec!["planted.rs:1".to_string()]);
+    let long = long_functions_without_a_reason(src);
+    assert_eq!(long.len(), 1, "{long:#?}");
+    assert!(
+        long[0].starts_with("planted.rs:") && long[0].contains(": long (103 lines)"),
+        "{long:#?}"
+    );
+}

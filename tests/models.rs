@@ -3,8 +3,8 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use ctin_exp::model::{Network, Noise};
+use ctin_exp::model::{init_network, trainable_params};
 use ctin_exp::spec::{Grid, ModelKind, ModelSpec, SizePreset};
-use ctin_exp::train::trainer::{init_network, trainable_params};
 use std::path::Path;
 
 fn forward_shape(kind: ModelKind, window: usize) -> [usize; 3] {
@@ -250,7 +250,7 @@ fn weights_written_after_training_batches_hold_every_running_statistics_update()
     // running statistics must be the ones the next batch would blend into, or the resumed run
     // evaluates with other statistics than the uninterrupted one.
     use burn::module::Module;
-    use ctin_exp::train::trainer::{load_network, network_bytes};
+    use ctin_exp::model::{load_network, network_bytes};
     use rand::SeedableRng;
     let device = Device::flex().autodiff();
     let spec = ModelSpec::new(ModelKind::RResnet, SizePreset::Tiny);

@@ -279,7 +279,7 @@ fn params(kind: ModelKind, edit: impl Fn(&mut ModelSpec)) -> usize {
     edit(&mut spec);
     let network =
         ctin_exp::model::Network::init(&spec, 200, 0, &Device::flex().autodiff()).unwrap();
-    ctin_exp::train::trainer::trainable_params(&network)
+    ctin_exp::model::trainable_params(&network)
 }
 
 /// R-TCN at the paper's width: Table 3's 2.03 M parameters, weight-normalised as RoNIN's; at
@@ -488,7 +488,7 @@ fn table_2_plans_seen_and_unseen_groups_for_every_paper_dataset_but_ctins() {
     let mut splits_of = std::collections::BTreeMap::new();
     for run in &plan.runs {
         let name = ctin_exp::data::summary::dataset_name(&run.spec.dataset);
-        let splits = ctin_exp::train::trainer::split_data(&run.spec, &cache)
+        let splits = ctin_exp::data::prepare::split_data(&run.spec, &cache)
             .unwrap_or_else(|e| panic!("{}: {e}", run.label));
         let test: Vec<(TestGroup, String)> = splits
             .test
@@ -628,7 +628,9 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
     let plan =
         ctin_exp::commands::load_plan(&experiments().join("paper_datasets.yaml"), &strict).unwrap();
     let cache = ctin_exp::data::cache::DatasetCache::new(None);
-    let error = ctin_exp::train::trainer::split_data(&plan.runs[0].spec, &cache).unwrap_err();
+    let error = ctin_exp::data::prepare::split_data(&plan.runs[0].spec, &cache)
+        .unwrap_err()
+        .to_string();
     assert!(
         error.contains("splits/ronin/list_train.txt:")
             && error.contains("no sequence")
@@ -648,7 +650,9 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
         .collect();
     let plan =
         ctin_exp::commands::load_plan(&experiments().join("paper_datasets.yaml"), &oxiod).unwrap();
-    let error = ctin_exp::train::trainer::split_data(&plan.runs[0].spec, &cache).unwrap_err();
+    let error = ctin_exp::data::prepare::split_data(&plan.runs[0].spec, &cache)
+        .unwrap_err()
+        .to_string();
     assert!(
         error.contains("handheld/Test.txt:2:") && error.contains("data9/syn/imu1.csv"),
         "{error}"
@@ -658,7 +662,9 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
     for file in ["Train.txt", "Test.txt"] {
         std::fs::remove_file(dir.path().join("OxIOD/handheld").join(file)).unwrap();
     }
-    let error = ctin_exp::train::trainer::split_data(&plan.runs[0].spec, &cache).unwrap_err();
+    let error = ctin_exp::data::prepare::split_data(&plan.runs[0].spec, &cache)
+        .unwrap_err()
+        .to_string();
     assert!(
         error.contains("found no group folder with Train.txt"),
         "{error}"
@@ -676,7 +682,8 @@ fn split_lists_refuse_recordings_the_copy_lacks() {
     let error =
         ctin_exp::data::split::split_by_lists(vec![named("a"), named("b")], lists.path(), true)
             .err()
-            .unwrap();
+            .unwrap()
+            .to_string();
     assert!(
         error.contains("list_train.txt:3:") && error.contains("\"a\""),
         "{error}"

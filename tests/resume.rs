@@ -248,11 +248,13 @@ fn a_corrupt_checkpoint_falls_back_to_the_previous_one() {
         2
     );
     let other = sample_checkpoint("00000000000000bb", 5).encode();
-    let error = Checkpoint::decode(&other, &id).unwrap_err();
+    let error = Checkpoint::decode(&other, &id).unwrap_err().to_string();
     assert!(error.contains("belongs to run 00000000000000bb"), "{error}");
     // The caller's own check (weights that do not fit) passes a checkpoint over too.
     let (none, notes) = checkpoint::load_latest(&store, &id, |_| {
-        Err::<(), _>("weights do not fit".to_string())
+        Err::<(), _>(checkpoint::CheckpointError::Weights(
+            ctin_exp::model::WeightsError::Mismatch("a missing layer".into()),
+        ))
     });
     assert!(none.is_none() && notes.len() == 2, "{notes:?}");
 }

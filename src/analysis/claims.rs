@@ -20,7 +20,7 @@
 use super::hypothesis::{holm, signed_rank};
 use super::improvement::improvement_pct;
 use super::method::null_model_has;
-use super::stats::{self, MethodErrors, Paired, SeedSequenceErrors};
+use super::stats::{MethodErrors, Paired, SeedSequenceErrors};
 use super::{METRICS, paper};
 use crate::spec::metrics::Metric;
 use crate::spec::{ClaimSpec, ModelKind, Selector};
@@ -413,8 +413,7 @@ fn pairs<'a>(
         .flat_map(|b| than.iter().map(move |t| (*b, *t)))
         .filter(|(b, t)| b != t)
         .collect();
-    let alike: Vec<(&String, &String)> = all.iter().copied().filter(|(b, t)| alike(b, t)).collect();
-    if alike.is_empty() { all } else { alike }
+    super::method::like_with_like(all, |(b, t)| alike(b, t))
 }
 
 /// The claims judged on one results directory.
@@ -438,6 +437,9 @@ pub fn judge(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors) -> 
 }
 
 /// The instances of `claims` with their statistics, before the family's correction.
+///
+/// (Long: enumerates a claim's instances (dataset × group × pair) and the methods each selector
+/// picks; the loops share the per-dataset method lists.)
 pub fn instances(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors) -> Judged {
     let facts = method_facts(records);
     // (dataset, group) → its methods.
@@ -559,13 +561,8 @@ pub fn bootstrap_label(dataset: &str, group: &str, better: &str, than: &str, m: 
 /// in %) and its 95 % bootstrap interval, drawn with the generator of `label`; `None` where
 /// nothing can be resampled.
 pub fn effect_interval(paired: &Paired, label: &str) -> Option<(f64, f64, f64)> {
-    if !paired.resamplable() {
-        return None;
-    }
-    let ((reference, other), draws) = paired.bootstrap(&mut stats::labelled_rng(label));
-    let mut effects: Vec<f64> = draws.iter().map(|(r, o)| improvement_pct(*r, *o)).collect();
-    let (low, high) = stats::interval_95(&mut effects);
-    Some((improvement_pct(reference, other), low, high))
+    let (_, effect, low, high) = paired.interval(label, improvement_pct)?;
+    Some((effect, low, high))
 }
 
 /// One instance's statistics (the verdict waits for the family's correction).

@@ -158,6 +158,9 @@ fn run_means(record: &RunRecord) -> Vec<f64> {
 /// Compares `new` against `base`. A run regresses when it was evaluated in base and is not in
 /// new (failed, diverged, missing), or when a judged metric grew by more than `threshold_pct`;
 /// a method regresses when its mean over seeds and sequences did.
+///
+/// (Long: the comparison's rules (missing runs, per-run and per-method regressions) applied in one
+/// pass over the matched runs.)
 pub fn compare(
     base: &[RunRecord],
     new: &[RunRecord],

@@ -99,6 +99,9 @@ pub fn departures_of_runs(specs: &[&RunSpec]) -> std::collections::BTreeMap<Stri
 /// The departures from the paper of one run, in words (empty where it follows the paper as far
 /// as the paper says). `loss_is_ablated`: the grid varies the loss on purpose (Fig. 4), so a
 /// loss other than Table 2's is the experiment, not a departure.
+///
+/// (Long: one check per documented departure from the paper, in the order of REFERENCE.md, each a
+/// few lines.)
 pub fn departures(spec: &RunSpec, loss_is_ablated: bool) -> Vec<String> {
     let mut found = Vec::new();
     let model = spec.model.name;

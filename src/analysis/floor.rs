@@ -33,6 +33,9 @@ pub struct FloorCheck {
 
 /// Checks every dataset × group of `summary` that has a `still` method and learned ones.
 /// `keys` gives each method label's [`MethodKey`] (`method::method_keys`).
+///
+/// (Long: per dataset × group: pairs each learned method with the null model and marks it, the
+/// marks' rules beside each other.)
 pub fn floor_checks(
     summary: &[SummaryRow],
     errors: &MethodErrors,

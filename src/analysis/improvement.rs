@@ -58,36 +58,32 @@ pub fn improvements(rows: &[SummaryRow], keys: &BTreeMap<String, MethodKey>) -> 
             && baseline.dataset == ours.dataset
             && baseline.group == ours.group
     };
-    let ctin: Vec<&SummaryRow> = rows
+    let pairs: Vec<(&SummaryRow, &SummaryRow)> = rows
         .iter()
         .filter(|r| CTIN_MODELS.contains(&r.model.as_str()))
+        .flat_map(|ours| {
+            rows.iter()
+                .filter(move |b| candidates(ours, b))
+                .map(move |b| (ours, b))
+        })
         .collect();
-    let like_with_like = ctin.iter().any(|ours| {
-        rows.iter()
-            .any(|b| candidates(ours, b) && settings(&b.method) == settings(&ours.method))
-    });
-    let mut out = Vec::new();
-    for ours in ctin {
-        for baseline in rows.iter().filter(|b| {
-            candidates(ours, b)
-                && (!like_with_like || settings(&b.method) == settings(&ours.method))
-        }) {
-            out.push(Improvement {
-                dataset: ours.dataset.clone(),
-                group: ours.group.clone(),
-                pair: Pair {
-                    ours: ours.method.clone(),
-                    ours_model: ours.model.clone(),
-                    baseline: baseline.method.clone(),
-                    baseline_model: baseline.model.clone(),
-                },
-                pct: std::array::from_fn(|m| {
-                    improvement_pct(baseline.metrics[m].0, ours.metrics[m].0)
-                }),
-            });
-        }
-    }
-    out
+    let alike = |(ours, baseline): &(&SummaryRow, &SummaryRow)| {
+        settings(&baseline.method) == settings(&ours.method)
+    };
+    super::method::like_with_like(pairs, alike)
+        .into_iter()
+        .map(|(ours, baseline)| Improvement {
+            dataset: ours.dataset.clone(),
+            group: ours.group.clone(),
+            pair: Pair {
+                ours: ours.method.clone(),
+                ours_model: ours.model.clone(),
+                baseline: baseline.method.clone(),
+                baseline_model: baseline.model.clone(),
+            },
+            pct: std::array::from_fn(|m| improvement_pct(baseline.metrics[m].0, ours.metrics[m].0)),
+        })
+        .collect()
 }
 
 /// The mean improvement of one pair over every dataset that has both, per test group.

@@ -73,3 +73,12 @@ pub fn method_keys(records: &[RunRecord]) -> BTreeMap<String, MethodKey> {
     }
     keys
 }
+
+/// Like with like: of the candidate pairs of methods, those `alike` accepts (the same settings
+/// on every axis the comparison does not vary) where there are any; otherwise every pair, as
+/// the paper compares CTIN trained with its own loss against RoNIN's models with theirs. The
+/// claims and Table 3's improvements both pair methods by this one rule.
+pub fn like_with_like<P: Copy>(candidates: Vec<P>, alike: impl Fn(&P) -> bool) -> Vec<P> {
+    let alike: Vec<P> = candidates.iter().copied().filter(|p| alike(p)).collect();
+    if alike.is_empty() { candidates } else { alike }
+}

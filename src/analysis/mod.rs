@@ -112,6 +112,9 @@ pub(crate) fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
 /// One row per evaluated run × test sequence (completed runs, and timed-out ones evaluated at
 /// their best epoch so far, told apart by `status`), then the null models run beside them;
 /// axis values as `axis:<key>` columns.
+///
+/// (Long: one column per field of the results table, in its order; the columns are the table's
+/// schema.)
 pub fn results_table(records: &[RunRecord], axis_keys: &[String]) -> PolarsResult<DataFrame> {
     let rows = table_rows(records);
     let text = |f: &dyn Fn(&TableRow) -> String| -> Vec<String> { rows.iter().map(f).collect() };

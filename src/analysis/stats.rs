@@ -180,6 +180,24 @@ impl Paired {
         }
         (observed, draws)
     }
+
+    /// `statistic(reference mean, other mean)` on the data as they are and its 95 % bootstrap
+    /// interval over [`Paired::bootstrap`]'s draws from the generator of `label`, with the two
+    /// means: `(means, value, low, high)`; `None` where nothing can be resampled. Every
+    /// interval of the crate is drawn here, so two that share a label share their draws.
+    pub fn interval(
+        &self,
+        label: &str,
+        statistic: impl Fn(f64, f64) -> f64,
+    ) -> Option<((f64, f64), f64, f64, f64)> {
+        if !self.resamplable() {
+            return None;
+        }
+        let (means, draws) = self.bootstrap(&mut labelled_rng(label));
+        let mut values: Vec<f64> = draws.iter().map(|(r, o)| statistic(*r, *o)).collect();
+        let (low, high) = interval_95(&mut values);
+        Some((means, statistic(means.0, means.1), low, high))
+    }
 }
 
 /// The generator of one comparison: seeded from its label, so the same inputs give the same
@@ -205,17 +223,14 @@ pub fn difference(
     label: &str,
 ) -> Option<Difference> {
     let paired = Paired::of(reference, other, m);
-    if !paired.resamplable() {
-        return None;
-    }
-    let ((reference_mean, other_mean), draws) =
-        paired.bootstrap(&mut labelled_rng(&format!("{label}:{m}")));
-    let mut differences: Vec<f64> = draws.iter().map(|(a, b)| b - a).collect();
-    let (low, high) = interval_95(&mut differences);
+    let ((reference_mean, other_mean), difference, low, high) = paired
+        .interval(&format!("{label}:{m}"), |reference, other| {
+            other - reference
+        })?;
     Some(Difference {
         reference_mean,
         other_mean,
-        difference: other_mean - reference_mean,
+        difference,
         low,
         high,
     })

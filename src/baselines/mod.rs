@@ -9,6 +9,8 @@ pub mod registry;
 pub mod ridi;
 pub mod sins;
 
+pub use registry::BaselineError;
+
 use crate::data::windows::select_orientation;
 use crate::data::{DatasetSplits, Sequence, TestGroup};
 use crate::eval::{MetricsSpec, compute_metrics};
@@ -76,31 +78,59 @@ pub fn run(
     baseline: &registry::Baseline,
     spec: &RunSpec,
     splits: &DatasetSplits,
-) -> Result<BaselineOutcome, String> {
+) -> Result<BaselineOutcome, registry::BaselineError> {
     let p = &spec.preprocess;
     let metrics = spec.eval.metrics();
     let started = Instant::now();
     let tracker = (baseline.fit)(spec, splits)?;
     let fit_seconds = started.elapsed().as_secs_f64();
-    let (sequences, trajectories) = splits
-        .test
-        .iter()
-        .map(|(group, sequence)| {
-            let orientation =
-                select_orientation(sequence, p.orientation_test, p.device_max_error_deg)?;
-            let begun = Instant::now();
-            let positions = tracker.track(spec, sequence, orientation)?;
-            let inference_s = begun.elapsed().as_secs_f64();
-            Ok(result(&metrics, *group, sequence, &positions, inference_s))
-        })
-        .collect::<Result<Vec<_>, String>>()?
+    let orientation = |sequence| {
+        select_orientation(sequence, p.orientation_test, p.device_max_error_deg)
+            .map_err(BaselineError::from)
+    };
+    let (sequences, trajectories) = track_tests(spec, splits, tracker.as_ref(), orientation)?
         .into_iter()
+        .map(|t| result(&metrics, t.group, t.sequence, &t.positions, t.inference_s))
         .unzip();
     Ok(BaselineOutcome {
         sequences,
         trajectories,
         fit_seconds,
     })
+}
+
+/// One test sequence tracked by a baseline.
+struct Tracked<'s> {
+    group: TestGroup,
+    sequence: &'s Sequence,
+    positions: Vec<[f64; 2]>,
+    /// Tracking time (s).
+    inference_s: f64,
+}
+
+/// Every test sequence of `splits` tracked by `tracker`, each in the orientation `orientation`
+/// selects for it, and timed.
+fn track_tests<'s>(
+    spec: &RunSpec,
+    splits: &'s DatasetSplits,
+    tracker: &dyn registry::Tracker,
+    orientation: impl Fn(&'s Sequence) -> Result<&'s [UnitQuaternion<f64>], BaselineError>,
+) -> Result<Vec<Tracked<'s>>, BaselineError> {
+    splits
+        .test
+        .iter()
+        .map(|(group, sequence)| {
+            let orientation = orientation(sequence)?;
+            let begun = Instant::now();
+            let positions = tracker.track(spec, sequence, orientation)?;
+            Ok(Tracked {
+                group: *group,
+                sequence,
+                positions,
+                inference_s: begun.elapsed().as_secs_f64(),
+            })
+        })
+        .collect()
 }
 
 /// A tracked sequence's metrics, and its thinned trajectory for the report's figures.

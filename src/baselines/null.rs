@@ -4,13 +4,12 @@
 //! same test sequences, so a report can say where a metric cannot tell a model that learned the
 //! walk from one that did not (in a small room, ATE of standing still is small).
 
-use super::registry::{Baseline, Tracker};
-use super::sequence_result;
+use super::registry::{Baseline, BaselineError, Tracker};
+use super::{sequence_result, track_tests};
 use crate::data::{DatasetSplits, Sequence};
 use crate::spec::{ModelKind, RunSpec};
 use crate::store::NullModelResult;
 use nalgebra::UnitQuaternion;
-use std::time::Instant;
 
 /// The mean horizontal ground-truth velocity over every sample of the training split (zero if
 /// it has none).
@@ -60,20 +59,24 @@ pub fn beside(spec: &RunSpec, splits: &DatasetSplits) -> Vec<NullModelResult> {
     ModelKind::NULL_MODELS
         .iter()
         .map(|&model| {
-            let velocity = velocity_of_model(model, splits);
-            let sequences = splits
-                .test
-                .iter()
-                .map(|(group, sequence)| {
-                    let begun = Instant::now();
-                    let positions = track(sequence, velocity);
-                    let inference_s = begun.elapsed().as_secs_f64();
-                    sequence_result(&metrics, *group, sequence, &positions, inference_s)
+            let tracker = NullModel {
+                velocity: velocity_of_model(model, splits),
+            };
+            let sequences = track_tests(spec, splits, &tracker, ground_truth_orientation)
+                .expect("a null model tracks every sequence")
+                .into_iter()
+                .map(|t| {
+                    sequence_result(&metrics, t.group, t.sequence, &t.positions, t.inference_s)
                 })
                 .collect();
             NullModelResult { model, sequences }
         })
         .collect()
+}
+
+/// A null model reads no orientation; the ground truth's stands in (every sequence has it).
+fn ground_truth_orientation(sequence: &Sequence) -> Result<&[UnitQuaternion<f64>], BaselineError> {
+    Ok(&sequence.orientation_truth)
 }
 
 /// Both null models (see `baselines::registry`): fitted to the training split's mean velocity
@@ -98,7 +101,7 @@ impl Tracker for NullModel {
         _spec: &RunSpec,
         sequence: &Sequence,
         _orientation: &[UnitQuaternion<f64>],
-    ) -> Result<Vec<[f64; 2]>, String> {
+    ) -> Result<Vec<[f64; 2]>, BaselineError> {
         Ok(track(sequence, self.velocity))
     }
 }

@@ -10,7 +10,7 @@
 //! `align_seconds` (as SINS is given the ground-truth initial velocity).
 
 use super::flattest_axis;
-use super::registry::{Baseline, Tracker};
+use super::registry::{Baseline, BaselineError, Tracker};
 use crate::data::Sequence;
 use crate::spec::PdrSpec;
 use crate::spec::{ModelKind, RunSpec};
@@ -194,7 +194,7 @@ impl Tracker for Pdr {
         spec: &RunSpec,
         sequence: &Sequence,
         orientation: &[UnitQuaternion<f64>],
-    ) -> Result<Vec<[f64; 2]>, String> {
+    ) -> Result<Vec<[f64; 2]>, BaselineError> {
         let truth = sequence.positions_xy();
         Ok(track(
             &spec.baseline.pdr,

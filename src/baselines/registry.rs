@@ -9,9 +9,32 @@
 //! network of `model::registry` or exactly one baseline here.
 
 use super::{null, pdr, ridi, sins};
+use crate::data::windows::NoDeviceOrientation;
 use crate::data::{DatasetSplits, Sequence};
+use crate::error::ErrorKind;
 use crate::spec::{ModelKind, RunSpec};
 use nalgebra::UnitQuaternion;
+
+/// Why a baseline could not fit or track; every case is the data's or the config's.
+#[derive(Debug, thiserror::Error)]
+pub enum BaselineError {
+    #[error(transparent)]
+    Orientation(#[from] NoDeviceOrientation),
+    #[error("RIDI has {windows} training windows of {window} samples; expected at least 10")]
+    TooFewWindows { windows: usize, window: usize },
+    #[error("sequence {sequence} has {samples} samples, fewer than preprocess.window ({window})")]
+    TooShort {
+        sequence: String,
+        samples: usize,
+        window: usize,
+    },
+}
+
+impl BaselineError {
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
+    }
+}
 
 /// A baseline fitted to a run's splits, ready to track its test sequences.
 pub trait Tracker {
@@ -21,11 +44,11 @@ pub trait Tracker {
         spec: &RunSpec,
         sequence: &Sequence,
         orientation: &[UnitQuaternion<f64>],
-    ) -> Result<Vec<[f64; 2]>, String>;
+    ) -> Result<Vec<[f64; 2]>, BaselineError>;
 }
 
 /// Fits a baseline to a run's splits (most have nothing to fit).
-pub type Fit = fn(&RunSpec, &DatasetSplits) -> Result<Box<dyn Tracker>, String>;
+pub type Fit = fn(&RunSpec, &DatasetSplits) -> Result<Box<dyn Tracker>, BaselineError>;
 
 /// One baseline of `baselines/`, and the `model.name`s it runs.
 pub struct Baseline {

@@ -12,7 +12,7 @@
 //! A prediction is turned back by +ψ_s. One regressor per device attachment where the training
 //! split has them, and a pooled one for the rest.
 
-use super::registry::{Baseline, Tracker};
+use super::registry::{Baseline, BaselineError, Tracker};
 use super::{flattest_axis, heading_of};
 use crate::data::DatasetSplits;
 use crate::data::Sequence;
@@ -188,7 +188,7 @@ impl Ridi {
         window: usize,
         step: usize,
         seed: u64,
-    ) -> Result<Ridi, String> {
+    ) -> Result<Ridi, BaselineError> {
         let mut samples: Vec<(&str, [f64; FEATURES], [f64; 2])> = Vec::new();
         let total: usize = train
             .iter()
@@ -212,11 +212,9 @@ impl Ridi {
             Regressor::fit(spec, &x, &y, seed)
         };
         let all: Vec<_> = samples.iter().collect();
-        let pooled = fit(&all).ok_or_else(|| {
-            format!(
-                "RIDI has {} training windows of {window} samples; expected at least 10",
-                samples.len()
-            )
+        let pooled = fit(&all).ok_or(BaselineError::TooFewWindows {
+            windows: samples.len(),
+            window,
         })?;
         let mut by_attachment = BTreeMap::new();
         if spec.per_attachment {
@@ -264,7 +262,10 @@ pub const BASELINE: Baseline = Baseline {
 
 /// RIDI's regression fitted to the training split, each sequence in the orientation
 /// `preprocess.orientation_train` selects.
-fn fit_to_splits(spec: &RunSpec, splits: &DatasetSplits) -> Result<Box<dyn Tracker>, String> {
+fn fit_to_splits(
+    spec: &RunSpec,
+    splits: &DatasetSplits,
+) -> Result<Box<dyn Tracker>, BaselineError> {
     let p = &spec.preprocess;
     let oriented: Vec<Oriented> = splits
         .train
@@ -290,15 +291,15 @@ impl Tracker for Ridi {
         spec: &RunSpec,
         sequence: &Sequence,
         orientation: &[UnitQuaternion<f64>],
-    ) -> Result<Vec<[f64; 2]>, String> {
+    ) -> Result<Vec<[f64; 2]>, BaselineError> {
         let window = spec.preprocess.window;
         let starts = evaluation_starts(sequence.len(), window, spec.preprocess.eval_step);
         if starts.is_empty() {
-            return Err(format!(
-                "sequence {} has {} samples, fewer than preprocess.window ({window})",
-                sequence.name,
-                sequence.len()
-            ));
+            return Err(BaselineError::TooShort {
+                sequence: sequence.name.clone(),
+                samples: sequence.len(),
+                window,
+            });
         }
         let input = Oriented::new(sequence, orientation);
         let per_window = self.predict(&input, &starts, window);

@@ -3,7 +3,7 @@
 //! velocity. With real sensor errors it drifts without bound (position error grows roughly with
 //! the cube of time under a constant bias), which is what the paper's Table 2 shows.
 
-use super::registry::{Baseline, Tracker};
+use super::registry::{Baseline, BaselineError, Tracker};
 use crate::data::Sequence;
 use crate::spec::{ModelKind, RunSpec};
 use crate::spec::{SinsAttitude, SinsSpec};
@@ -62,7 +62,7 @@ impl Tracker for Sins {
         spec: &RunSpec,
         sequence: &Sequence,
         orientation: &[UnitQuaternion<f64>],
-    ) -> Result<Vec<[f64; 2]>, String> {
+    ) -> Result<Vec<[f64; 2]>, BaselineError> {
         let dt = sequence.times[1] - sequence.times[0];
         let start_velocity = (sequence.position[1] - sequence.position[0]) / dt;
         Ok(integrate(

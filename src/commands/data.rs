@@ -40,15 +40,11 @@ pub(super) fn data_synth(
     let partial = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
     let sequences = crate::data::synthetic::generate(&spec);
     for sequence in &sequences {
-        crate::data::ronin::write(&partial.join(&sequence.name), sequence)
-            .map_err(|e| AppError::Write(e.to_string()))?;
+        crate::data::ronin::write(&partial.join(&sequence.name), sequence)?;
     }
-    std::fs::rename(&partial, out).map_err(|e| {
-        AppError::Write(format!(
-            "failed to move {} to {}: {e}",
-            partial.display(),
-            out.display()
-        ))
+    std::fs::rename(&partial, out).map_err(|source| AppError::System {
+        what: format!("failed to move {} to {}", partial.display(), out.display()),
+        source,
     })?;
     let mut stdout = std::io::stdout().lock();
     let seen: Vec<String> = crate::data::synthetic::subjects(&spec)
@@ -69,6 +65,8 @@ pub(super) fn data_synth(
 }
 
 /// Inspects one recording or a dataset root; exits with INVALID_INPUT if any check fails.
+///
+/// (Long: the inspect command's checks and output in the order printed.)
 pub(super) fn data_inspect(path: &Path, subject_pattern: Option<&str>) -> Result<(), AppError> {
     use crate::data::{asl, source};
     let Some((format, recordings)) = source::detect(path) else {

@@ -19,8 +19,10 @@ use run_one::run_one;
 use status::status;
 
 use crate::cli::{Cli, Command, DataCommand};
+use crate::error::ErrorKind;
 use crate::plan::Plan;
 use crate::report::html::ReportError;
+use crate::sched::slurm::SlurmError;
 use crate::spec::{Grid, SpecError};
 use crate::store::{ResultsDir, StoreError};
 use std::io::Write;
@@ -52,9 +54,17 @@ pub enum AppError {
     /// A dataset that fails its checks.
     #[error("{0}")]
     Data(String),
-    /// A file that could not be written.
-    #[error("{0}")]
-    Write(String),
+    /// What the operating system refused: signal handlers, the program's own path, a rename.
+    #[error("{what}: {source}")]
+    System {
+        what: String,
+        source: std::io::Error,
+    },
+    /// A dataset's files that could not be written.
+    #[error(transparent)]
+    DatasetWrite(#[from] crate::data::DataError),
+    #[error("run {id}: the result could not be committed (see the message above)")]
+    CommitFailed { id: String },
     #[error(
         "{failed} run(s) failed, {diverged} diverged and {timed_out} ran out of time (their \
          results are recorded, see the report); {unfinished} have no result yet"
@@ -74,7 +84,7 @@ pub enum AppError {
     Output(#[from] std::io::Error),
     /// Slurm could not be reached or refused the job.
     #[error("Slurm: {0}")]
-    Slurm(String),
+    Slurm(#[from] SlurmError),
     #[error("{regressions} regression(s) beyond {threshold_pct} % or in a claim's verdict (see {})", page.display())]
     Regression {
         regressions: usize,
@@ -84,21 +94,29 @@ pub enum AppError {
 }
 
 impl AppError {
+    /// The one place where an error becomes an exit code: the outcomes of a sweep have codes of
+    /// their own; every other error by its kind (see `crate::error`).
     pub fn exit_code(&self) -> i32 {
-        match self {
-            AppError::Spec(_)
-            | AppError::NotResults { .. }
-            | AppError::Usage(_)
-            | AppError::Data(_) => exit::INVALID_INPUT,
-            AppError::Store(StoreError::Busy { .. }) => exit::BUSY,
-            AppError::RunsFailed { .. } => exit::RUNS_FAILED,
-            AppError::Interrupted { .. } => exit::INTERRUPTED,
-            AppError::Regression { .. } => exit::REGRESSION,
-            AppError::Store(_)
-            | AppError::Report(_)
-            | AppError::Output(_)
-            | AppError::Write(_)
-            | AppError::Slurm(_) => exit::INTERNAL,
+        let kind = match self {
+            AppError::Store(StoreError::Busy { .. }) => return exit::BUSY,
+            AppError::RunsFailed { .. } => return exit::RUNS_FAILED,
+            AppError::Interrupted { .. } => return exit::INTERRUPTED,
+            AppError::Regression { .. } => return exit::REGRESSION,
+            AppError::Spec(e) => e.kind(),
+            AppError::Store(e) => e.kind(),
+            AppError::Report(e) => e.kind(),
+            AppError::Slurm(e) => e.kind(),
+            AppError::NotResults { .. } | AppError::Usage(_) | AppError::Data(_) => {
+                ErrorKind::Input
+            }
+            AppError::Output(_)
+            | AppError::System { .. }
+            | AppError::DatasetWrite(_)
+            | AppError::CommitFailed { .. } => ErrorKind::Broken,
+        };
+        match kind {
+            ErrorKind::Input => exit::INVALID_INPUT,
+            ErrorKind::Broken => exit::INTERNAL,
         }
     }
 }

@@ -10,6 +10,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// `estimate`: where datasets and measured throughputs are cached, or `None` to list only.
+///
+/// (Long: the plan command's output in order: the runs, the data it is missing, then the
+/// estimate.)
 pub(super) fn plan_grid(
     grid_file: &Path,
     grid_overrides: &[String],
@@ -121,6 +124,8 @@ pub(super) fn plan_grid(
 }
 
 /// The estimate's summary lines under the plan's list.
+///
+/// (Long: one paragraph of output per part of the estimate, in the order printed.)
 fn write_estimate(
     out: &mut impl Write,
     estimated: &crate::estimate::PlanEstimate,

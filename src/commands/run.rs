@@ -7,7 +7,7 @@ use crate::data::cache::DatasetCache;
 use crate::plan::Plan;
 use crate::sched::{
     ConsoleReporter, EventLog, Executor, MockExecutor, ProcessExecutor, StopFlag, SweepOptions,
-    Tee, run_sweep,
+    SweepSummary, Tee, run_sweep,
 };
 use crate::store::{ResultsDir, RunStatus};
 use crate::train::TrainExecutor;
@@ -29,8 +29,12 @@ fn driver_for(policy: &crate::spec::Policy, cache: &CacheOptions) -> Result<Driv
         ExecutorKind::InProcess => Box::new(TrainExecutor::new(DatasetCache::new(cache.folder()))),
         ExecutorKind::Mock => Box::new(MockExecutor::default()),
         ExecutorKind::Process => {
-            let mut executor = ProcessExecutor::this_binary(cache.as_args())
-                .map_err(|e| AppError::Write(format!("cannot find the ctin-exp binary: {e}")))?;
+            let mut executor = ProcessExecutor::this_binary(cache.as_args()).map_err(|source| {
+                AppError::System {
+                    what: "cannot find the ctin-exp binary".into(),
+                    source,
+                }
+            })?;
             executor.timeout = policy.timeout_s.map(std::time::Duration::from_secs_f64);
             executor.retries = policy.retries;
             Box::new(executor)
@@ -52,31 +56,7 @@ pub(super) fn run_grid(
     if jobs == Some(0) {
         return Err(AppError::Usage("--jobs must be at least 1".into()));
     }
-    // The command line overrides the grid's policy.
-    let policy = &mut plan.policy;
-    if let Some(executor) = overrides.executor {
-        policy.executor = executor;
-    }
-    if let Some(timeout) = overrides.timeout {
-        if !(timeout.is_finite() && timeout > 0.0) {
-            return Err(AppError::Usage(format!(
-                "--timeout must be a positive number of seconds, got {timeout}"
-            )));
-        }
-        policy.timeout_s = Some(timeout);
-    }
-    if let Some(retries) = overrides.retries {
-        policy.retries = retries;
-    }
-    policy.fail_fast |= overrides.fail_fast;
-    if let Some(order) = overrides.order {
-        policy.order = order;
-    }
-    if let Err((key, message)) = policy.validate() {
-        return Err(AppError::Usage(format!(
-            "policy.{key} (the grid's or the command line's): {message}"
-        )));
-    }
+    apply_policy_overrides(&mut plan.policy, overrides)?;
     let results = locations
         .results
         .clone()
@@ -85,48 +65,15 @@ pub(super) fn run_grid(
     let _lock = store.lock_sweep()?;
     store.write_plan(&plan)?;
     retire_selected(&plan, &store, overrides)?;
-
     let cores = plan.sweep_cores(jobs);
-    let options = SweepOptions {
-        cores,
-        stop: StopFlag::on_signals()
-            .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?,
-        fail_fast: plan.policy.fail_fast,
-        order: plan.policy.order,
-    };
-    let mut reporter = Tee(vec![
-        Box::new(ConsoleReporter::new(verbose)),
-        Box::new(EventLog::new(&store.root().join("events.jsonl"))),
-    ]);
-    let summary = match driver_for(&plan.policy, cache)? {
-        Driver::Slurm => {
-            let threads = plan.threads_per_run();
-            let slurm_options = crate::sched::slurm::SlurmOptions {
-                program: std::env::current_exe().map_err(|e| {
-                    AppError::Write(format!("cannot find the ctin-exp binary: {e}"))
-                })?,
-                extra_args: cache.as_args(),
-                slots: (cores / threads).max(1),
-                sbatch_args: plan.policy.sbatch_args.clone(),
-                detach: overrides.detach,
-                stop: options.stop.clone(),
-            };
-            crate::sched::slurm::run_sweep(&plan, &store, &slurm_options, &mut reporter)
-                .map_err(|e| AppError::Slurm(e.to_string()))?
-        }
-        Driver::Local(executor) => {
-            if overrides.detach {
-                return Err(AppError::Usage(
-                    "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
-                ));
-            }
-            run_sweep(&plan, &store, executor.as_ref(), &options, &mut reporter)?
-        }
-    };
+    let stop = StopFlag::on_signals().map_err(|source| AppError::System {
+        what: "failed to install signal handlers".into(),
+        source,
+    })?;
+    let summary = sweep(&plan, &store, cores, &stop, overrides, cache, verbose)?;
     if overrides.detach {
         return Ok(());
     }
-
     let out = locations
         .report
         .clone()
@@ -138,7 +85,7 @@ pub(super) fn run_grid(
     let report = crate::report::render_report(&store, &out, &report_options)
         .map_err(AppError::from)
         .and_then(|output| print_report_location(&output));
-    let sweep = if let Some(signal) = options.stop.requested() {
+    let sweep = if let Some(signal) = stop.requested() {
         Err(AppError::Interrupted {
             signal,
             interrupted: summary.interrupted,
@@ -162,6 +109,85 @@ pub(super) fn run_grid(
         }
         (sweep, report) => sweep.and(report),
     }
+}
+
+/// The command line's policy options over the grid's `policy:`, validated together.
+fn apply_policy_overrides(
+    policy: &mut crate::spec::Policy,
+    overrides: &PolicyOverrides,
+) -> Result<(), AppError> {
+    if let Some(executor) = overrides.executor {
+        policy.executor = executor;
+    }
+    if let Some(timeout) = overrides.timeout {
+        if !(timeout.is_finite() && timeout > 0.0) {
+            return Err(AppError::Usage(format!(
+                "--timeout must be a positive number of seconds, got {timeout}"
+            )));
+        }
+        policy.timeout_s = Some(timeout);
+    }
+    if let Some(retries) = overrides.retries {
+        policy.retries = retries;
+    }
+    policy.fail_fast |= overrides.fail_fast;
+    if let Some(order) = overrides.order {
+        policy.order = order;
+    }
+    if let Err((key, message)) = policy.validate() {
+        return Err(AppError::Usage(format!(
+            "policy.{key} (the grid's or the command line's): {message}"
+        )));
+    }
+    Ok(())
+}
+
+/// Carries out the plan's runs with the policy's driver (local or Slurm), reporting to the
+/// console and the results' `events.jsonl`.
+fn sweep(
+    plan: &Plan,
+    store: &ResultsDir,
+    cores: usize,
+    stop: &StopFlag,
+    overrides: &PolicyOverrides,
+    cache: &CacheOptions,
+    verbose: bool,
+) -> Result<SweepSummary, AppError> {
+    let options = SweepOptions {
+        cores,
+        stop: stop.clone(),
+        fail_fast: plan.policy.fail_fast,
+        order: plan.policy.order,
+    };
+    let mut reporter = Tee(vec![
+        Box::new(ConsoleReporter::new(verbose)),
+        Box::new(EventLog::new(&store.root().join("events.jsonl"))),
+    ]);
+    Ok(match driver_for(&plan.policy, cache)? {
+        Driver::Slurm => {
+            let threads = plan.threads_per_run();
+            let slurm_options = crate::sched::slurm::SlurmOptions {
+                program: std::env::current_exe().map_err(|source| AppError::System {
+                    what: "cannot find the ctin-exp binary".into(),
+                    source,
+                })?,
+                extra_args: cache.as_args(),
+                slots: (cores / threads).max(1),
+                sbatch_args: plan.policy.sbatch_args.clone(),
+                detach: overrides.detach,
+                stop: stop.clone(),
+            };
+            crate::sched::slurm::run_sweep(plan, store, &slurm_options, &mut reporter)?
+        }
+        Driver::Local(executor) => {
+            if overrides.detach {
+                return Err(AppError::Usage(
+                    "--detach needs --executor slurm (a local sweep ends with its driver)".into(),
+                ));
+            }
+            run_sweep(plan, store, executor.as_ref(), &options, &mut reporter)?
+        }
+    })
 }
 
 /// `--rerun-failed` / `--rerun-stale` / `--force`: moves the selected runs' results aside so

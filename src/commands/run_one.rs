@@ -37,8 +37,10 @@ pub(super) fn run_one(
         .iter()
         .find(|r| r.id.0 == id)
         .ok_or_else(|| not_a_run("its plan.json has no run with this id"))?;
-    let stop = StopFlag::on_signals()
-        .map_err(|e| AppError::Write(format!("failed to install signal handlers: {e}")))?;
+    let stop = StopFlag::on_signals().map_err(|source| AppError::System {
+        what: "failed to install signal handlers".into(),
+        source,
+    })?;
     if watch_stdin {
         let stop = stop.clone();
         std::thread::spawn(move || {
@@ -72,8 +74,6 @@ pub(super) fn run_one(
             signal: stop.requested().unwrap_or(0),
             interrupted: 1,
         }),
-        AttemptEnd::CommitFailed => Err(AppError::Write(format!(
-            "run {id}: the result could not be committed (see the message above)"
-        ))),
+        AttemptEnd::CommitFailed => Err(AppError::CommitFailed { id: id.to_string() }),
     }
 }

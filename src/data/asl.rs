@@ -96,6 +96,9 @@ fn read_rows(file: &Path, columns: usize, what: &str) -> Result<Vec<(i64, Vec<f6
 
 /// Loads one recording folder into its segments. `name` names the sequences, `subject` their
 /// carrier.
+///
+/// (Long: reads the recording's CSV files one by one, each with its checks and the error that
+/// names it, then segments at gaps.)
 pub fn load(
     folder: &Path,
     name: &str,

@@ -177,20 +177,35 @@ fn quaternion_parts(q: &UnitQuaternion<f64>) -> [f64; 4] {
     [q.w, q.i, q.j, q.k]
 }
 
+/// Why a cache file was not used (it is then decoded afresh from the dataset).
+#[derive(Debug, thiserror::Error)]
+pub enum CacheFileError {
+    #[error(transparent)]
+    Read(#[from] std::io::Error),
+    #[error(transparent)]
+    Sealed(#[from] crate::fsio::sealed::SealError),
+    #[error(transparent)]
+    Header(#[from] serde_json::Error),
+    #[error("fewer values than the header says")]
+    TooFewValues,
+    #[error("more values than the header says")]
+    TooManyValues,
+}
+
 /// Reads a cache file; any mismatch (magic, hash, lengths) is an error, never a partial dataset.
-pub fn read(file: &Path) -> Result<LoadedDataset, String> {
-    let bytes = std::fs::read(file).map_err(|e| e.to_string())?;
+pub fn read(file: &Path) -> Result<LoadedDataset, CacheFileError> {
+    let bytes = std::fs::read(file)?;
     let (header, payload) = crate::fsio::sealed::open(&bytes, MAGIC)?;
-    let header: Header = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let header: Header = serde_json::from_slice(header)?;
     let mut values = payload
         .chunks_exact(8)
         .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
-    let mut take = |n: usize| -> Result<Vec<f64>, String> {
+    let mut take = |n: usize| -> Result<Vec<f64>, CacheFileError> {
         let taken: Vec<f64> = values.by_ref().take(n).collect();
         if taken.len() == n {
             Ok(taken)
         } else {
-            Err("fewer values than the header says".into())
+            Err(CacheFileError::TooFewValues)
         }
     };
     let vectors = |flat: Vec<f64>| -> Vec<Vector3<f64>> {
@@ -231,7 +246,7 @@ pub fn read(file: &Path) -> Result<LoadedDataset, String> {
         });
     }
     if values.next().is_some() {
-        return Err("more values than the header says".into());
+        return Err(CacheFileError::TooManyValues);
     }
     Ok(LoadedDataset {
         sequences,

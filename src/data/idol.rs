@@ -175,7 +175,11 @@ pub fn load(file: &Path, name: &str, subject: &str) -> Result<Sequence, DataErro
 
 /// Writes `sequence` as an IDOL Feather file (for fixtures and examples), its world frame turned
 /// by `tilt` so that it is not gravity-aligned, as IDOL's is not; the magnetometer as zeros.
-pub fn write(file: &Path, sequence: &Sequence, tilt: UnitQuaternion<f64>) -> Result<(), String> {
+pub fn write(
+    file: &Path,
+    sequence: &Sequence,
+    tilt: UnitQuaternion<f64>,
+) -> Result<(), WriteError> {
     let n = sequence.len();
     let orientation: Vec<UnitQuaternion<f64>> = sequence
         .orientation_truth
@@ -214,15 +218,23 @@ pub fn write(file: &Path, sequence: &Sequence, tilt: UnitQuaternion<f64>) -> Res
         let values: Vec<f64> = position.iter().map(|p| p[k]).collect();
         columns.push(Column::new(format!("processedPos{axis}").into(), values));
     }
-    let mut frame = DataFrame::new_infer_height(columns).map_err(|e| e.to_string())?;
+    let mut frame = DataFrame::new_infer_height(columns)?;
     if let Some(parent) = file.parent() {
-        crate::fsio::modes::create_dir_all(parent).map_err(|e| e.to_string())?;
+        crate::fsio::modes::create_dir_all(parent)
+            .map_err(crate::fsio::io_error("create", parent))?;
     }
     let mut bytes = Vec::new();
-    IpcWriter::new(&mut bytes)
-        .finish(&mut frame)
-        .map_err(|e| e.to_string())?;
-    crate::fsio::atomic::write_atomic(file, &bytes).map_err(|e| e.to_string())
+    IpcWriter::new(&mut bytes).finish(&mut frame)?;
+    Ok(crate::fsio::atomic::write_atomic(file, &bytes)?)
+}
+
+/// An IDOL file that could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteError {
+    #[error("failed to encode the Feather file: {0}")]
+    Encode(#[from] polars::prelude::PolarsError),
+    #[error(transparent)]
+    File(#[from] crate::fsio::FileError),
 }
 
 /// The IDOL layout (see `data::formats`).

@@ -74,6 +74,9 @@ pub fn attachment_of(name: &str) -> String {
 }
 
 /// Loads one RIDI sequence folder.
+///
+/// (Long: reads RIDI's CSV columns one by one, each with its checks and the error that names the
+/// column.)
 pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataError> {
     let path = data_file(folder);
     let mut reader = csv::ReaderBuilder::new()

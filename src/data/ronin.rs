@@ -71,6 +71,9 @@ fn read_matrix(
 }
 
 /// Loads one sequence folder.
+///
+/// (Long: reads RoNIN's info.json and HDF5 datasets one by one, each with its checks and the error
+/// that names it.)
 pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataError> {
     let info_path = folder.join("info.json");
     let text = std::fs::read_to_string(&info_path)

@@ -7,7 +7,7 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 /// Which of the split functions below a dataset's settings select: the one place that decides
-/// (`train::trainer::split_data` splits by it, `plan` describes it).
+/// (`data::prepare::split_data` splits by it, `plan` describes it).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SplitRule<'a> {
     /// RoNIN-style lists in this folder (`dataset.split_lists`), a partial copy allowed or not.
@@ -79,14 +79,34 @@ pub struct DatasetSplits {
     pub test: Vec<(TestGroup, Sequence)>,
 }
 
+/// A split that its list files refuse.
+#[derive(Debug, thiserror::Error)]
+pub enum SplitError {
+    #[error("{}: failed to read: {source}", file.display())]
+    Read {
+        file: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// A list file's line that names no recording (or one named twice).
+    #[error("{}:{line}: {message}", file.display())]
+    Listed {
+        file: std::path::PathBuf,
+        line: usize,
+        message: String,
+    },
+    /// The lists (or the folder they should be in) leave a split without training or
+    /// validation sequences.
+    #[error("{}: {message}", folder.display())]
+    Unusable {
+        folder: std::path::PathBuf,
+        message: String,
+    },
+}
+
 /// Splits sequences of `seen` subjects 8:1:1 by sequence (shuffled with `seed`, at least one in
 /// each part), and puts every sequence of the other subjects in the unseen test group. Fails
 /// with fewer than three seen sequences.
-pub fn split_by_subject(
-    sequences: Vec<Sequence>,
-    seen: &[String],
-    seed: u64,
-) -> Result<DatasetSplits, String> {
+pub fn split_by_subject(sequences: Vec<Sequence>, seen: &[String], seed: u64) -> DatasetSplits {
     let (seen_sequences, unseen): (Vec<_>, Vec<_>) = sequences
         .into_iter()
         .partition(|s| seen.contains(&s.subject));
@@ -95,11 +115,11 @@ pub fn split_by_subject(
         "split needs at least three seen sequences (checked at plan time)"
     );
     let (train, val, test_seen) = split_8_1_1(seen_sequences, seed);
-    Ok(DatasetSplits {
+    DatasetSplits {
         train,
         val,
         test: with_unseen(test_seen, unseen),
-    })
+    }
 }
 
 /// Sequences shuffled with `seed` (from name order) and split 8:1:1: at least one in validation
@@ -169,12 +189,15 @@ pub fn oxiod_list_files(root: &std::path::Path) -> Vec<(String, usize, std::path
 /// sequence; sequences of unseen subjects (`dataset.unseen_subjects`, e.g. the `multi users`
 /// group's users) form the unseen test group; a recording listed but missing is refused with
 /// the list file and line; one a group's lists leave out is left out.
+///
+/// (Long: OxIOD's split rules (lists, unlisted groups, unseen subjects, the validation share)
+/// applied in one pass, in the order the dataset's documentation gives them.)
 pub fn split_by_oxiod_lists(
     sequences: Vec<Sequence>,
     root: &std::path::Path,
     seen: &[String],
     seed: u64,
-) -> Result<DatasetSplits, String> {
+) -> Result<DatasetSplits, SplitError> {
     // Every recording by name, so that a list may name any of them; an unseen subject's stays
     // in the unseen group whatever a list says of it.
     let mut by_name: std::collections::BTreeMap<String, Sequence> =
@@ -183,16 +206,27 @@ pub fn split_by_oxiod_lists(
     let mut unseen: Vec<Sequence> = Vec::new();
     let mut parts: [Vec<Sequence>; 2] = [Vec::new(), Vec::new()];
     for (group, part, path) in oxiod_list_files(root) {
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| format!("{}: failed to read: {e}", path.display()))?;
+        let text = std::fs::read_to_string(&path).map_err(|source| SplitError::Read {
+            file: path.clone(),
+            source,
+        })?;
         listed_groups.insert(group.clone());
         for (line, entry) in text.lines().enumerate() {
             let entry = entry.trim().trim_end_matches('/');
             if entry.is_empty() || entry.starts_with('#') {
                 continue;
             }
-            let names = oxiod_entry_names(&group, entry, &by_name)
-                .map_err(|why| format!("{}:{}: {why}", path.display(), line + 1))?;
+            let names = oxiod_entry_names(&group, entry, &by_name);
+            if names.is_empty() {
+                return Err(SplitError::Listed {
+                    file: path,
+                    line: line + 1,
+                    message: format!(
+                        "{entry:?} names no recording of {group:?} in the dataset (or it is \
+                         listed twice)"
+                    ),
+                });
+            }
             for name in names {
                 let sequence = by_name.remove(&name).expect("matched above");
                 if seen.contains(&sequence.subject) {
@@ -204,12 +238,13 @@ pub fn split_by_oxiod_lists(
         }
     }
     if listed_groups.is_empty() {
-        return Err(format!(
-            "{}: dataset.official_split found no group folder with Train.txt or Test.txt \
-             (expected the distribution's own folder, e.g. `Oxford Inertial Odometry \
-             Dataset`, as dataset.root; or official_split: false for an 8:1:1 split)",
-            root.display()
-        ));
+        return Err(SplitError::Unusable {
+            folder: root.to_path_buf(),
+            message: "dataset.official_split found no group folder with Train.txt or Test.txt \
+                      (expected the distribution's own folder, e.g. `Oxford Inertial Odometry \
+                      Dataset`, as dataset.root; or official_split: false for an 8:1:1 split)"
+                .into(),
+        });
     }
     let (rest, unseen_rest): (Vec<_>, Vec<_>) = by_name
         .into_values()
@@ -239,10 +274,10 @@ pub fn split_by_oxiod_lists(
     let mut test_seen = listed_test;
     test_seen.extend(test_rest);
     if train.is_empty() || val.is_empty() {
-        return Err(format!(
-            "{}: OxIOD's lists and groups leave no training or no validation sequence",
-            root.display()
-        ));
+        return Err(SplitError::Unusable {
+            folder: root.to_path_buf(),
+            message: "OxIOD's lists and groups leave no training or no validation sequence".into(),
+        });
     }
     Ok(DatasetSplits {
         train,
@@ -257,12 +292,12 @@ fn oxiod_group(name: &str) -> &str {
 }
 
 /// The sequence names one list entry of `group` stands for: `dataN` (all of that folder's),
-/// `dataN/imuK.csv` or `dataN/syn/imuK.csv` (one); an entry that names nothing is refused.
+/// `dataN/imuK.csv` or `dataN/syn/imuK.csv` (one); none for an entry that names nothing.
 fn oxiod_entry_names(
     group: &str,
     entry: &str,
     available: &std::collections::BTreeMap<String, Sequence>,
-) -> Result<Vec<String>, String> {
+) -> Vec<String> {
     let parts: Vec<&str> = entry.split('/').filter(|p| !p.is_empty()).collect();
     let folder = parts.first().copied().unwrap_or(entry);
     let file = parts
@@ -285,12 +320,7 @@ fn oxiod_entry_names(
             .cloned()
             .collect(),
     };
-    if names.is_empty() {
-        return Err(format!(
-            "{entry:?} names no recording of {group:?} in the dataset (or it is listed twice)"
-        ));
-    }
-    Ok(names)
+    names
 }
 
 /// The RoNIN list files a `split_lists` folder holds, and where each puts its sequences.
@@ -310,7 +340,7 @@ pub fn split_by_lists(
     sequences: Vec<Sequence>,
     folder: &std::path::Path,
     partial: bool,
-) -> Result<DatasetSplits, String> {
+) -> Result<DatasetSplits, SplitError> {
     let mut by_name: std::collections::BTreeMap<String, Sequence> =
         sequences.into_iter().map(|s| (s.name.clone(), s)).collect();
     let mut parts: [Vec<(Option<TestGroup>, Sequence)>; 3] = [Vec::new(), Vec::new(), Vec::new()];
@@ -320,7 +350,7 @@ pub fn split_by_lists(
         let text = match std::fs::read_to_string(&path) {
             Ok(text) => text,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(e) => return Err(format!("{}: failed to read: {e}", path.display())),
+            Err(source) => return Err(SplitError::Read { file: path, source }),
         };
         for (line, name) in text.lines().enumerate() {
             let name = name.split('#').next().unwrap_or_default().trim();
@@ -339,12 +369,14 @@ pub fn split_by_lists(
                 if partial && !listed.contains(name) {
                     continue;
                 }
-                return Err(format!(
-                    "{}:{}: no sequence {name:?} in the dataset (or it is listed twice); \
-                     dataset.split_lists_partial: true passes over names a partial copy lacks",
-                    path.display(),
-                    line + 1
-                ));
+                return Err(SplitError::Listed {
+                    file: path,
+                    line: line + 1,
+                    message: format!(
+                        "no sequence {name:?} in the dataset (or it is listed twice); \
+                         dataset.split_lists_partial: true passes over names a partial copy lacks"
+                    ),
+                });
             };
             listed.insert(name.to_string());
             parts[part].push((group, sequence));
@@ -352,10 +384,10 @@ pub fn split_by_lists(
     }
     let [train, val, test] = parts;
     if train.is_empty() || val.is_empty() {
-        return Err(format!(
-            "{}: list_train.txt and list_val.txt must each name at least one sequence",
-            folder.display()
-        ));
+        return Err(SplitError::Unusable {
+            folder: folder.to_path_buf(),
+            message: "list_train.txt and list_val.txt must each name at least one sequence".into(),
+        });
     }
     Ok(DatasetSplits {
         train: train.into_iter().map(|(_, s)| s).collect(),

@@ -220,6 +220,9 @@ pub const STEP_AMPLITUDE: f64 = 0.3;
 
 /// [`walk`], and the times of the walker's steps: the foot strikes at the bottom of each bounce
 /// (gait phase π mod 2π) while the gait amplitude is at least [`STEP_AMPLITUDE`].
+///
+/// (Long: one integration loop of the walker's motion; the gait, heading, IMU and orientation
+/// error advance together sample by sample.)
 pub fn walk_with_steps(
     subject: &Subject,
     name: &str,

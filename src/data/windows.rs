@@ -63,19 +63,25 @@ impl PreparedSequence {
     }
 }
 
+/// A run that asks for the device's orientation estimate of a sequence that has none.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "sequence {sequence} has no device orientation estimate; set preprocess.orientation_train and \
+     preprocess.orientation_test to ground_truth"
+)]
+pub struct NoDeviceOrientation {
+    pub sequence: String,
+}
+
 /// The orientation per sample that `source` selects (the Rotation Matrix Selector). Fails if the
 /// device orientation is asked for and the sequence has none.
 pub fn select_orientation(
     sequence: &Sequence,
     source: OrientationSource,
     device_max_error_deg: f64,
-) -> Result<&[UnitQuaternion<f64>], String> {
-    let missing_device = || {
-        format!(
-            "sequence {} has no device orientation estimate; set preprocess.orientation_train and \
-             preprocess.orientation_test to ground_truth",
-            sequence.name
-        )
+) -> Result<&[UnitQuaternion<f64>], NoDeviceOrientation> {
+    let missing_device = || NoDeviceOrientation {
+        sequence: sequence.name.clone(),
     };
     Ok(match source {
         OrientationSource::GroundTruth => &sequence.orientation_truth,
@@ -99,7 +105,7 @@ pub fn prepare(
     device_max_error_deg: f64,
     rotation: FrameRotation,
     group: Option<TestGroup>,
-) -> Result<PreparedSequence, String> {
+) -> Result<PreparedSequence, NoDeviceOrientation> {
     let orientations = select_orientation(sequence, orientation, device_max_error_deg)?;
     let pack = |g: Vector3<f64>, a: Vector3<f64>| {
         [

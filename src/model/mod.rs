@@ -30,8 +30,10 @@ pub mod registry;
 pub mod resnet1d;
 pub mod tcn;
 pub mod weight_norm;
+pub mod weights;
 
 pub use dropout::Noise;
+pub use weights::{WeightsError, init_network, load_network, network_bytes, trainable_params};
 
 use crate::data::windows::{CHANNELS, TargetKind};
 use crate::spec::{ModelKind, ModelSpec};

@@ -159,6 +159,9 @@ pub fn expand_listing_missing(grid: &Grid) -> Result<(Plan, Vec<SpecError>), Spe
     expand_with(grid, true)
 }
 
+/// (Long: one walk over the grid's points that resolves, fingerprints, labels and checks each run;
+/// its steps share the point's state, and the order of the checks is the order of the errors a
+/// user sees.)
 fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>), SpecError> {
     let mut fingerprints: BTreeMap<(String, String), Option<String>> = BTreeMap::new();
     let mut missing: Vec<SpecError> = Vec::new();

@@ -134,6 +134,7 @@ fn number(value: f64) -> String {
     }
 }
 
+/// (Long: the comparison page's view model, field by field.)
 fn context(
     base: &ResultsDir,
     new: &ResultsDir,

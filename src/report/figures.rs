@@ -51,6 +51,9 @@ struct Method<'a> {
 }
 
 /// Every figure section of the report, in page order.
+///
+/// (Long: one section per figure, in page order, each a few lines of data gathering before its
+/// plot call.)
 pub fn figures(
     store: &ResultsDir,
     records: &[RunRecord],
@@ -250,10 +253,10 @@ fn slug(text: &str) -> String {
     out
 }
 
-fn figure_error(title: &str) -> impl Fn(String) -> ReportError + '_ {
-    move |message| ReportError::Figure {
+fn figure_error(title: &str) -> impl Fn(plots::PlotError) -> ReportError + '_ {
+    move |error| ReportError::Figure {
         name: title.to_string(),
-        message,
+        message: error.to_string(),
     }
 }
 

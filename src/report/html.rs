@@ -38,6 +38,13 @@ pub enum ReportError {
     },
 }
 
+impl ReportError {
+    /// Rendering works on results ctin-exp wrote: a failure there is broken, not a wrong input.
+    pub fn kind(&self) -> crate::error::ErrorKind {
+        crate::error::ErrorKind::Broken
+    }
+}
+
 impl From<crate::fsio::FileError> for ReportError {
     fn from(error: crate::fsio::FileError) -> Self {
         ReportError::Store(error.into())
@@ -292,6 +299,9 @@ pub fn committed_records(
 }
 
 /// Renders the report of a results directory into `out_dir`.
+///
+/// (Long: the report's steps in order (load, tables, claims, figures, exports, pages), each a few
+/// lines; the order is the commit order of its files.)
 pub fn render_report(
     store: &ResultsDir,
     out_dir: &Path,
@@ -553,6 +563,8 @@ impl PaperComparable {
     }
 }
 
+/// (Long: builds the accuracy section's tables row by row; each column's formatting sits beside
+/// its value.)
 fn accuracy_views(
     summary: &[SummaryRow],
     improvements: &[Improvement],
@@ -771,6 +783,9 @@ fn comparisons(errors: &stats::MethodErrors, summary: &[SummaryRow]) -> Vec<Comp
 }
 
 /// The settings every reader needs to interpret the numbers, with "varies" where runs differ.
+///
+/// (Long: one row per convention, in the box's order: a flat list a reader can check line by line
+/// against the page.)
 fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
     let distinct = |f: &dyn Fn(&crate::spec::RunSpec) -> String| -> String {
         let values: BTreeSet<String> = plan.runs.iter().map(|r| f(&r.spec)).collect();

@@ -28,6 +28,18 @@ fn register_fonts() {
     });
 }
 
+/// A figure plotters could not draw (its backend's error, as text: plotters' error type is
+/// generic over the backend).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct PlotError(String);
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for PlotError {
+    fn from(error: DrawingAreaErrorKind<E>) -> Self {
+        PlotError(error.to_string())
+    }
+}
+
 /// One panel's data: its axis label and one series per method.
 pub struct Panel<T> {
     pub label: String,
@@ -38,7 +50,7 @@ fn style_mesh<'a, DB: DrawingBackend + 'a, X, Y>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
     x_desc: &str,
     y_desc: &str,
-) -> Result<(), String>
+) -> Result<(), PlotError>
 where
     X: Ranged<ValueType = f64> + ValueFormatter<f64>,
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
@@ -51,13 +63,13 @@ where
         .bold_line_style(RGBColor(215, 215, 215))
         .label_style(("sans-serif", 13))
         .draw()
-        .map_err(|e| e.to_string())
+        .map_err(PlotError::from)
 }
 
 fn legend<'a, DB: DrawingBackend + 'a, X: Ranged, Y: Ranged>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
     position: SeriesLabelPosition,
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     chart
         .configure_series_labels()
         .position(position)
@@ -65,7 +77,7 @@ fn legend<'a, DB: DrawingBackend + 'a, X: Ranged, Y: Ranged>(
         .border_style(BLACK)
         .label_font(("sans-serif", 12))
         .draw()
-        .map_err(|e| e.to_string())
+        .map_err(PlotError::from)
 }
 
 /// Draws one method's line in `color`; `labelled` also puts it in the legend.
@@ -75,10 +87,8 @@ fn draw_line<'a, DB: DrawingBackend + 'a>(
     color: RGBColor,
     name: &str,
     labelled: bool,
-) -> Result<(), String> {
-    let series = chart
-        .draw_series(LineSeries::new(points, color.stroke_width(2)))
-        .map_err(|e| e.to_string())?;
+) -> Result<(), PlotError> {
+    let series = chart.draw_series(LineSeries::new(points, color.stroke_width(2)))?;
     if labelled {
         series.label(name).legend(move |(x, y)| {
             PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
@@ -94,28 +104,29 @@ fn panels_svg(
     panel_width: u32,
     height: u32,
     count: usize,
-    mut draw: impl FnMut(usize, &DrawingArea<SVGBackend, plotters::coord::Shift>) -> Result<(), String>,
-) -> Result<String, String> {
+    mut draw: impl FnMut(
+        usize,
+        &DrawingArea<SVGBackend, plotters::coord::Shift>,
+    ) -> Result<(), PlotError>,
+) -> Result<String, PlotError> {
     register_fonts();
     let mut svg = String::new();
     {
         let width = panel_width * count.max(1) as u32;
         let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 20))
-            .map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
+        let root = root.titled(title, ("sans-serif", 20))?;
         for (p, area) in root.split_evenly((1, count.max(1))).iter().enumerate() {
             draw(p, area)?;
         }
-        root.present().map_err(|e| e.to_string())?;
+        root.present()?;
     }
     Ok(svg)
 }
 
 /// Empirical CDFs, one panel per metric (values sorted ascending): step lines, x = the metric,
 /// y = the fraction of test sequences with an error at most x. The legend is in the last panel.
-pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, String> {
+pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String, PlotError> {
     panels_svg(title, 420, 400, panels.len(), |p, area| {
         let panel = &panels[p];
         let x_max = panel
@@ -130,8 +141,7 @@ pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String,
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.0..x_max, 0.0..1.0)
-            .map_err(|e| e.to_string())?;
+            .build_cartesian_2d(0.0..x_max, 0.0..1.0)?;
         style_mesh(&mut chart, &panel.label, "fraction of sequences")?;
         for (i, (name, values)) in panel.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
@@ -155,7 +165,10 @@ pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String,
 
 /// Horizontal bars of a mean per method with a ±std whisker (where there is one), one panel per
 /// quantity; method names label the bars of the first panel.
-pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<String, String> {
+///
+/// (Long: one chart's layout and drawing in plotters' builder style; each call configures one part
+/// of the chart.)
+pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<String, PlotError> {
     register_fonts();
     let rows = panels.first().map_or(0, |p| p.series.len()).max(1);
     let longest = panels.first().map_or(0, |p| {
@@ -172,10 +185,8 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
     {
         let width = name_area + 380 * panels.len().max(1) as u32;
         let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let root = root
-            .titled(title, ("sans-serif", 20))
-            .map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
+        let root = root.titled(title, ("sans-serif", 20))?;
         let (names, rest) = root.split_horizontally(name_area);
         let areas = rest.split_evenly((1, panels.len().max(1)));
         for (p, (panel, area)) in panels.iter().zip(&areas).enumerate() {
@@ -191,8 +202,7 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
                 .margin(10)
                 .x_label_area_size(40)
                 .y_label_area_size(if p == 0 { 0 } else { 10 })
-                .build_cartesian_2d(0.0..x_max, -0.5..rows as f64 - 0.5)
-                .map_err(|e| e.to_string())?;
+                .build_cartesian_2d(0.0..x_max, -0.5..rows as f64 - 0.5)?;
             chart
                 .configure_mesh()
                 .x_desc(panel.label.as_str())
@@ -201,20 +211,17 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
                 .light_line_style(RGBColor(242, 242, 242))
                 .bold_line_style(RGBColor(215, 215, 215))
                 .label_style(("sans-serif", 13))
-                .draw()
-                .map_err(|e| e.to_string())?;
+                .draw()?;
             for (i, (_, (mean, std))) in panel.series.iter().enumerate() {
                 let color = PALETTE[i % PALETTE.len()];
                 let y = (rows - 1 - i) as f64;
                 if !mean.is_finite() {
                     continue;
                 }
-                chart
-                    .draw_series([Rectangle::new(
-                        [(0.0, y - 0.35), (*mean, y + 0.35)],
-                        color.filled(),
-                    )])
-                    .map_err(|e| e.to_string())?;
+                chart.draw_series([Rectangle::new(
+                    [(0.0, y - 0.35), (*mean, y + 0.35)],
+                    color.filled(),
+                )])?;
                 if std.is_finite() && *std > 0.0 {
                     let (lo, hi) = ((mean - std).max(0.0), mean + std);
                     let whisker = vec![
@@ -228,7 +235,7 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
                             BLACK.stroke_width(1),
                         ),
                     ];
-                    chart.draw_series(whisker).map_err(|e| e.to_string())?;
+                    chart.draw_series(whisker)?;
                 }
             }
             if p == 0 {
@@ -237,27 +244,28 @@ pub fn bar_panels_svg(title: &str, panels: &[Panel<(f64, f64)>]) -> Result<Strin
                 let plot_height = (area.dim_in_pixel().1 as i32 - 10 - 40 - plot_top).max(1);
                 for (i, (name, _)) in panel.series.iter().enumerate() {
                     let y = plot_top + ((i as f64 + 0.5) * plot_height as f64 / rows as f64) as i32;
-                    names
-                        .draw(&Text::new(
-                            name.clone(),
-                            (name_area as i32 - 6, y),
-                            ("sans-serif", 13)
-                                .into_font()
-                                .color(&BLACK)
-                                .pos(Pos::new(HPos::Right, VPos::Center)),
-                        ))
-                        .map_err(|e| e.to_string())?;
+                    names.draw(&Text::new(
+                        name.clone(),
+                        (name_area as i32 - 6, y),
+                        ("sans-serif", 13)
+                            .into_font()
+                            .color(&BLACK)
+                            .pos(Pos::new(HPos::Right, VPos::Center)),
+                    ))?;
                 }
             }
         }
-        root.present().map_err(|e| e.to_string())?;
+        root.present()?;
     }
     Ok(svg)
 }
 
 /// Learning curves: one panel per quantity (e.g. training and validation loss), loss against
 /// epoch, one line per method, each panel with its legend.
-pub fn curve_panels_svg(title: &str, panels: &[Panel<Vec<(f64, f64)>>]) -> Result<String, String> {
+pub fn curve_panels_svg(
+    title: &str,
+    panels: &[Panel<Vec<(f64, f64)>>],
+) -> Result<String, PlotError> {
     panels_svg(title, 520, 400, panels.len(), |p, area| {
         let panel = &panels[p];
         let points = || {
@@ -279,8 +287,7 @@ pub fn curve_panels_svg(title: &str, panels: &[Panel<Vec<(f64, f64)>>]) -> Resul
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))
-            .map_err(|e| e.to_string())?;
+            .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))?;
         style_mesh(&mut chart, "epoch", &panel.label)?;
         for (i, (name, values)) in panel.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
@@ -304,7 +311,7 @@ pub fn trajectory_svg(
     title: &str,
     truth: &[[f64; 2]],
     series: &[(String, Vec<[f64; 2]>)],
-) -> Result<String, String> {
+) -> Result<String, PlotError> {
     register_fonts();
     let (width, height) = (640u32, 480u32);
     let all = truth
@@ -333,14 +340,13 @@ pub fn trajectory_svg(
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(cx - half_x..cx + half_x, cy - half_y..cy + half_y)
-            .map_err(|e| e.to_string())?;
+            .build_cartesian_2d(cx - half_x..cx + half_x, cy - half_y..cy + half_y)?;
         chart
             .configure_mesh()
             .x_desc("x (m)")
@@ -348,8 +354,7 @@ pub fn trajectory_svg(
             .light_line_style(RGBColor(242, 242, 242))
             .bold_line_style(RGBColor(215, 215, 215))
             .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(|e| e.to_string())?;
+            .draw()?;
         let line = |points: &[[f64; 2]]| -> Vec<(f64, f64)> {
             points
                 .iter()
@@ -358,8 +363,7 @@ pub fn trajectory_svg(
                 .collect()
         };
         chart
-            .draw_series(LineSeries::new(line(truth), BLACK.stroke_width(2)))
-            .map_err(|e| e.to_string())?
+            .draw_series(LineSeries::new(line(truth), BLACK.stroke_width(2)))?
             .label("ground truth")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
         for (i, (name, points)) in series.iter().enumerate() {
@@ -373,9 +377,8 @@ pub fn trajectory_svg(
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
+            .draw()?;
+        root.present()?;
     }
     Ok(svg)
 }

@@ -188,6 +188,7 @@ impl ConsoleReporter {
 }
 
 impl Reporter for ConsoleReporter {
+    /// (Long: one arm per event kind, each the line the console prints for it.)
     fn report(&mut self, event: &RunEvent) {
         use std::fmt::Write as _;
         let mut err = String::new();

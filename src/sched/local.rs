@@ -89,6 +89,9 @@ impl SweepSummary {
 }
 
 /// Runs every run of `plan` that has no committed result.
+///
+/// (Long: the scheduler's loop: free slots, start, collect, stop and fail-fast handling share the
+/// pending queue and the running set.)
 pub fn run_sweep(
     plan: &Plan,
     store: &ResultsDir,
@@ -231,6 +234,9 @@ const HEARTBEAT_PERIOD: std::time::Duration = std::time::Duration::from_secs(5);
 /// One attempt at one run: lock (waiting while another process holds it), execute (panics become
 /// failed results), commit, remove the checkpoints. Executors that carry out the whole attempt in
 /// another process ([`Executor::commits_itself`]) are only started and observed here.
+///
+/// (Long: the commit protocol in order (lock, execute, commit, clean up), each step with its
+/// failure case beside it so the protocol reads top to bottom.)
 pub fn attempt(
     run: &PlannedRun,
     store: &ResultsDir,

@@ -38,6 +38,8 @@ impl Executor for MockExecutor {
 }
 
 impl MockExecutor {
+    /// (Long: one branch per behaviour the mock executor can be told to fake (fail, diverge,
+    /// panic, time out, sleep), for the scheduler's tests.)
     fn fabricate(&self, run: &PlannedRun, context: &RunContext) -> RunRecord {
         let failed = |message: String| {
             super::executor::failed_record(run, self.name(), RunStatus::Failed, message, 0.0)

@@ -17,7 +17,7 @@
 use super::executor::{Outcome, failed_record};
 use super::{Executor, RunContext, RunEvent};
 use crate::plan::PlannedRun;
-use crate::store::{RunRecord, RunStatus};
+use crate::store::{RunRecord, RunStatus, StoreError};
 use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::ExitStatusExt;
@@ -65,7 +65,8 @@ impl Executor for ProcessExecutor {
             let started = Instant::now();
             let (status, stopped) = match self.run_child(run, context) {
                 Ok(ended) => ended,
-                Err(message) => {
+                Err(error) => {
+                    let message = error.to_string();
                     return self.commit_failure(run, context, RunStatus::Failed, message, 0.0);
                 }
             };
@@ -149,15 +150,15 @@ impl ProcessExecutor {
         &self,
         run: &PlannedRun,
         context: &RunContext,
-    ) -> Result<(std::process::ExitStatus, Option<StopReason>), String> {
+    ) -> Result<(std::process::ExitStatus, Option<StopReason>), StoreError> {
         let store = context.store;
-        let run_dir = store.prepare_run_dir(&run.id).map_err(|e| e.to_string())?;
+        let run_dir = store.prepare_run_dir(&run.id)?;
         let log_path = run_dir.join("attempts.log");
         let log = crate::fsio::modes::open_options()
             .create(true)
             .append(true)
             .open(&log_path)
-            .map_err(|e| format!("failed to open {}: {e}", log_path.display()))?;
+            .map_err(crate::store::io_error("open", &log_path))?;
         let mut child = Command::new(&self.program)
             .arg("run-one")
             .arg(&run_dir)
@@ -167,7 +168,7 @@ impl ProcessExecutor {
             .stdout(Stdio::piped())
             .stderr(log)
             .spawn()
-            .map_err(|e| format!("failed to start {}: {e}", self.program.display()))?;
+            .map_err(crate::store::io_error("start", &self.program))?;
         let stdout = child.stdout.take().expect("stdout is piped");
         let events = context.events.clone();
         // The child's events (one JSON object per line): epochs and notes go on to the driver's
@@ -189,7 +190,7 @@ impl ProcessExecutor {
             match child.try_wait() {
                 Ok(Some(status)) => break status,
                 Ok(None) => {}
-                Err(e) => return Err(format!("failed to wait for run-one: {e}")),
+                Err(e) => return Err(crate::store::io_error("wait for", &self.program)(e)),
             }
             if stopped.is_none() {
                 let reason = if context.stop.requested().is_some() {

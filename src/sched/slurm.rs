@@ -44,6 +44,16 @@ pub enum SlurmError {
     Command { command: String, message: String },
 }
 
+impl SlurmError {
+    /// Slurm that cannot be reached or refuses a job is the cluster's failure, not the grid's.
+    pub fn kind(&self) -> crate::error::ErrorKind {
+        match self {
+            SlurmError::Store(e) => e.kind(),
+            SlurmError::Command { .. } => crate::error::ErrorKind::Broken,
+        }
+    }
+}
+
 impl From<crate::fsio::FileError> for SlurmError {
     fn from(error: crate::fsio::FileError) -> Self {
         SlurmError::Store(error.into())
@@ -154,6 +164,9 @@ fn submit(
 }
 
 /// Hands the plan's pending runs to Slurm and (unless detached) follows them to their end.
+///
+/// (Long: submit, then follow the array to its end: the follow loop reads the queue, the commits
+/// and the stop flag together, and its steps share the pending set.)
 pub fn run_sweep(
     plan: &Plan,
     store: &ResultsDir,

@@ -15,6 +15,7 @@
 
 use super::locate::{KeyPath, Segment};
 use super::metrics::Metric;
+use super::yaml_limits::shorten_quoted;
 use serde::{Deserialize, Deserializer, Serialize};
 
 /// A test group a claim is narrowed to.
@@ -42,28 +43,37 @@ pub struct Selector {
     pub conditions: Vec<(String, String)>,
 }
 
+/// A selector that does not parse. A token is quoted cut short (a selector can be any text).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SelectorError {
+    #[error("{}", shorten_quoted(&format!("expected `key=value` conditions separated by spaces, got {:?}", .0)))]
+    NotKeyValue(String),
+    #[error("{}", shorten_quoted(&format!("expected a key and a value on both sides of `=`, got {:?}", .0)))]
+    EmptySide(String),
+    #[error("`{0}` is given twice")]
+    Twice(String),
+    #[error("expected at least one `key=value` condition")]
+    Empty,
+}
+
 impl Selector {
     /// Parses `key=value key=value`.
-    pub fn parse(text: &str) -> Result<Selector, String> {
+    pub fn parse(text: &str) -> Result<Selector, SelectorError> {
         let mut conditions = Vec::new();
         for token in text.split_whitespace() {
             let Some((key, value)) = token.split_once('=') else {
-                return Err(super::yaml_limits::shorten_quoted(&format!(
-                    "expected `key=value` conditions separated by spaces, got {token:?}"
-                )));
+                return Err(SelectorError::NotKeyValue(token.to_string()));
             };
             if key.is_empty() || value.is_empty() {
-                return Err(super::yaml_limits::shorten_quoted(&format!(
-                    "expected a key and a value on both sides of `=`, got {token:?}"
-                )));
+                return Err(SelectorError::EmptySide(token.to_string()));
             }
             if conditions.iter().any(|(k, _): &(String, String)| k == key) {
-                return Err(format!("`{key}` is given twice"));
+                return Err(SelectorError::Twice(key.to_string()));
             }
             conditions.push((key.to_string(), value.to_string()));
         }
         if conditions.is_empty() {
-            return Err("expected at least one `key=value` condition".into());
+            return Err(SelectorError::Empty);
         }
         Ok(Selector { conditions })
     }
@@ -103,8 +113,8 @@ fn written_value(text: &str) -> serde_json::Value {
 }
 
 impl TryFrom<String> for Selector {
-    type Error = String;
-    fn try_from(text: String) -> Result<Self, String> {
+    type Error = SelectorError;
+    fn try_from(text: String) -> Result<Self, SelectorError> {
         Selector::parse(&text)
     }
 }
@@ -197,8 +207,9 @@ pub fn check(claim: &ClaimSpec, sample: Option<&super::RunSpec>) -> Result<(), (
                 return Err((path, format!("`{key}` is a section; name one of its keys")));
             }
             if let Some(sample) = &sample
-                && let Err(message) = accepts(sample, key, value)
+                && let Err(refusal) = accepts(sample, key, value)
             {
+                let message = super::yaml_limits::error_text(&refusal.to_string());
                 return Err((path, format!("`{key}={value}`: {message}")));
             }
         }
@@ -208,7 +219,7 @@ pub fn check(claim: &ClaimSpec, sample: Option<&super::RunSpec>) -> Result<(), (
 
 /// Whether `key` accepts `value`: `sample` with that one value replaced must still deserialise
 /// as a run config.
-fn accepts(sample: &serde_json::Value, key: &str, value: &str) -> Result<(), String> {
+fn accepts(sample: &serde_json::Value, key: &str, value: &str) -> Result<(), serde_json::Error> {
     let mut changed = sample.clone();
     let mut node = &mut changed;
     for part in key.split('.') {
@@ -219,7 +230,5 @@ fn accepts(sample: &serde_json::Value, key: &str, value: &str) -> Result<(), Str
         }
     }
     *node = written_value(value);
-    serde_json::from_value::<super::RunSpec>(changed)
-        .map(|_| ())
-        .map_err(|e| super::yaml_limits::error_text(&e.to_string()))
+    serde_json::from_value::<super::RunSpec>(changed).map(|_| ())
 }

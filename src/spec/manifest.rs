@@ -161,16 +161,13 @@ impl Manifest {
 /// Where `dataset.manifest: <reference>` points, for a grid in `grid_file`: a path (containing
 /// `/` or ending in `.yaml`) relative to the grid's folder, or a name looked up as
 /// `<grid folder>/../datasets/<name>.yaml`, then `./datasets/<name>.yaml`.
-pub fn find(reference: &str, grid_file: &Path) -> Result<PathBuf, String> {
+pub fn find(reference: &str, grid_file: &Path) -> Result<PathBuf, ManifestNotFound> {
     let grid_folder = grid_file.parent().unwrap_or(Path::new(""));
     // A manifest is a YAML file: anything else (`/etc/passwd`) is refused before it is read,
     // so that no error can quote it.
     let named_by_path = reference.contains('/') || reference.contains('.');
     if named_by_path && !(reference.ends_with(".yaml") || reference.ends_with(".yml")) {
-        return Err(format!(
-            "dataset manifest {reference:?} is not a .yaml or .yml file: expected a manifest's \
-             name (`ridi`) or the path of one (`datasets/ridi.yaml`)"
-        ));
+        return Err(ManifestNotFound::NotYaml(reference.to_string()));
     }
     let candidates: Vec<PathBuf> = if named_by_path {
         vec![grid_folder.join(reference)]
@@ -185,16 +182,28 @@ pub fn find(reference: &str, grid_file: &Path) -> Result<PathBuf, String> {
         .iter()
         .map(|c| normalise(c))
         .find(|c| c.is_file())
-        .ok_or_else(|| {
-            let tried: Vec<String> = candidates
-                .iter()
-                .map(|c| normalise(c).display().to_string())
-                .collect();
-            format!(
-                "no dataset manifest {reference:?}; looked for {} (`ctin-exp data list` shows the manifests)",
-                tried.join(" and ")
-            )
+        .ok_or_else(|| ManifestNotFound::Missing {
+            reference: reference.to_string(),
+            tried: candidates.iter().map(|c| normalise(c)).collect(),
         })
+}
+
+/// A `dataset.manifest` reference that names no manifest file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ManifestNotFound {
+    #[error(
+        "dataset manifest {0:?} is not a .yaml or .yml file: expected a manifest's name (`ridi`) \
+         or the path of one (`datasets/ridi.yaml`)"
+    )]
+    NotYaml(String),
+    #[error(
+        "no dataset manifest {reference:?}; looked for {} (`ctin-exp data list` shows the manifests)",
+        tried.iter().map(|t| t.display().to_string()).collect::<Vec<_>>().join(" and ")
+    )]
+    Missing {
+        reference: String,
+        tried: Vec<PathBuf>,
+    },
 }
 
 /// The manifests in `folder` (`*.yaml`), sorted by file name, each parsed or with its error.

@@ -51,6 +51,11 @@ impl SpecError {
             message: message.into(),
         }
     }
+
+    /// Always the user's: the file, key and position say what to change.
+    pub fn kind(&self) -> crate::error::ErrorKind {
+        crate::error::ErrorKind::Input
+    }
 }
 
 impl fmt::Display for SpecError {

@@ -591,15 +591,28 @@ pub struct RangeError {
     pub message: String,
 }
 
+/// A range check's refusal at `path`.
+fn fail(path: &str, message: String) -> Result<(), RangeError> {
+    Err(RangeError {
+        path: path.into(),
+        message,
+    })
+}
+
 impl RunSpec {
     /// Range checks serde cannot express. Returns the first violation, naming its key path.
+    /// One method per section of the config, in the order of `defaults.yaml`.
     pub fn validate(&self) -> Result<(), RangeError> {
-        let fail = |path: &str, message: String| {
-            Err(RangeError {
-                path: path.into(),
-                message,
-            })
-        };
+        self.check_combinations()?;
+        self.check_dataset()?;
+        self.check_preprocess()?;
+        self.check_train()?;
+        self.check_eval()
+    }
+
+    /// Settings that each are valid and together are not: a source and its root, a loss and the
+    /// model it needs.
+    fn check_combinations(&self) -> Result<(), RangeError> {
         let d = &self.dataset;
         match (d.format, &d.root) {
             (DatasetFormat::Synthetic, Some(_)) => {
@@ -668,6 +681,12 @@ impl RunSpec {
                 ),
             );
         }
+        Ok(())
+    }
+
+    /// The `dataset:` keys.
+    fn check_dataset(&self) -> Result<(), RangeError> {
+        let d = &self.dataset;
         if d.official_split && d.format != DatasetFormat::Oxiod {
             return fail(
                 "dataset.official_split",
@@ -740,6 +759,12 @@ impl RunSpec {
                 format!("expected a rate between 10 and 2000 Hz, got {}", d.rate_hz),
             );
         }
+        Ok(())
+    }
+
+    /// The `preprocess:` keys (the window against the synthetic source's length) and the dropout.
+    fn check_preprocess(&self) -> Result<(), RangeError> {
+        let d = &self.dataset;
         let p = &self.preprocess;
         if p.window < 16 {
             return fail(
@@ -792,6 +817,11 @@ impl RunSpec {
                 format!("expected a probability in [0, 1), got {dropout}"),
             );
         }
+        Ok(())
+    }
+
+    /// The `train:` keys.
+    fn check_train(&self) -> Result<(), RangeError> {
         let t = &self.train;
         if t.epochs == 0 {
             return fail("train.epochs", "expected at least 1 epoch".into());
@@ -849,6 +879,11 @@ impl RunSpec {
                 format!("expected null or a positive number of seconds, got {budget}"),
             );
         }
+        Ok(())
+    }
+
+    /// The `eval:` keys and the thread count.
+    fn check_eval(&self) -> Result<(), RangeError> {
         let e = &self.eval;
         if !(e.rte_seconds.is_finite() && e.rte_seconds > 0.0) {
             return fail(

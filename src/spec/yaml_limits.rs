@@ -170,6 +170,10 @@ struct DeepRun {
 /// starts (after `: `, `- `, `? ` or an indentation); `a [b` there is plain text. `None` when
 /// no collection goes [`SIMPLE_KEY_REACH`] bytes past the limit (the whole text is then cheap
 /// to scan).
+///
+/// (Long: a single-pass lexer over the bytes; its cursors (line, indentation, open brackets, the
+/// deep run and its cut) change together, and split into functions they would travel as seven
+/// mutable arguments.)
 pub fn shortened_past_excess_nesting(source: &str) -> Option<ExcessNesting> {
     let bytes = source.as_bytes();
     let mut closers: Vec<u8> = Vec::new(); // innermost last

@@ -57,6 +57,15 @@ pub enum StoreError {
     Unsafe { path: PathBuf, message: String },
 }
 
+impl StoreError {
+    /// The results directory is ctin-exp's own: a failed read or write, a corrupt file or a
+    /// link planted where it writes is a broken store, not a wrong input. (A folder in use by
+    /// another sweep has its own exit code, `BUSY`.)
+    pub fn kind(&self) -> crate::error::ErrorKind {
+        crate::error::ErrorKind::Broken
+    }
+}
+
 impl From<crate::fsio::FileError> for StoreError {
     fn from(error: crate::fsio::FileError) -> Self {
         match error {

@@ -67,16 +67,22 @@ impl Checkpoint {
         sealed::seal(MAGIC, &header, &payload)
     }
 
-    pub fn decode(bytes: &[u8], run: &RunId) -> Result<Checkpoint, String> {
+    pub fn decode(bytes: &[u8], run: &RunId) -> Result<Checkpoint, CheckpointError> {
         let (header, payload) = sealed::open(bytes, MAGIC)?;
-        let progress: Progress =
-            serde_json::from_slice(header).map_err(|e| format!("header: {e}"))?;
+        let progress: Progress = serde_json::from_slice(header)?;
         if progress.run_id != run.0 {
-            return Err(format!("belongs to run {}, not {}", progress.run_id, run.0));
+            return Err(CheckpointError::ForeignRun {
+                found: progress.run_id,
+                expected: run.0.clone(),
+            });
         }
         let [weights, optimizer, best] = progress.sections;
-        if weights + optimizer + best != payload.len() {
-            return Err("sections do not add up to the payload".into());
+        if weights
+            .checked_add(optimizer)
+            .and_then(|n| n.checked_add(best))
+            != Some(payload.len())
+        {
+            return Err(CheckpointError::Sections);
         }
         let (weights_bytes, rest) = payload.split_at(weights);
         let (optimizer_bytes, best_bytes) = rest.split_at(optimizer);
@@ -87,6 +93,23 @@ impl Checkpoint {
             progress,
         })
     }
+}
+
+/// Why a checkpoint was passed over (the run then resumes from an older one, or afresh).
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error(transparent)]
+    Sealed(#[from] sealed::SealError),
+    #[error("header: {0}")]
+    Header(#[from] serde_json::Error),
+    #[error("belongs to run {found}, not {expected}")]
+    ForeignRun { found: String, expected: String },
+    #[error("sections do not add up to the payload")]
+    Sections,
+    #[error(transparent)]
+    Weights(#[from] crate::model::WeightsError),
+    #[error("optimizer: {0}")]
+    Optimizer(String),
 }
 
 /// Writes a run's checkpoint (the previous one is kept as the fallback).
@@ -101,7 +124,7 @@ pub fn save(store: &ResultsDir, checkpoint: &Checkpoint) -> Result<(), StoreErro
 pub fn load_latest<T>(
     store: &ResultsDir,
     run: &RunId,
-    mut accept: impl FnMut(Checkpoint) -> Result<T, String>,
+    mut accept: impl FnMut(Checkpoint) -> Result<T, CheckpointError>,
 ) -> (Option<T>, Vec<String>) {
     let mut notes = Vec::new();
     for path in [

@@ -69,25 +69,31 @@ impl Timing {
     };
 }
 
+/// A measurement that could not start its threads.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot start a thread pool of {threads} threads: {source}")]
+pub struct PoolError {
+    pub threads: usize,
+    pub source: rayon::ThreadPoolBuildError,
+}
+
 /// Measures a network run's throughput with [`Timing::QUICK`]; `None` for a non-learned
 /// baseline.
-pub fn measure(spec: &RunSpec) -> Result<Option<Throughput>, String> {
+pub fn measure(spec: &RunSpec) -> Result<Option<Throughput>, PoolError> {
     measure_with(spec, Timing::QUICK)
 }
 
 /// Measures a network run's throughput, training then inference, each timed as `timing` says.
-pub fn measure_with(spec: &RunSpec, timing: Timing) -> Result<Option<Throughput>, String> {
+pub fn measure_with(spec: &RunSpec, timing: Timing) -> Result<Option<Throughput>, PoolError> {
     let Some(architecture) = crate::model::registry::architecture(spec.model.name) else {
         return Ok(None);
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(spec.threads.max(1))
         .build()
-        .map_err(|e| {
-            format!(
-                "cannot start a thread pool of {} threads: {e}",
-                spec.threads
-            )
+        .map_err(|source| PoolError {
+            threads: spec.threads,
+            source,
         })?;
     Ok(Some(
         pool.install(|| measure_here(spec, architecture, timing)),

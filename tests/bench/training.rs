@@ -77,12 +77,12 @@ pub fn child(model: &str, preset: &str, threads: usize) -> ! {
         .expect("a network");
     // Parameters count as trainable on an autodiff device only.
     let device = burn::tensor::Device::flex().autodiff();
-    let network = ctin_exp::train::trainer::init_network(&spec, &device).expect("a network");
+    let network = ctin_exp::model::init_network(&spec, &device).expect("a network");
     let measurement = Measurement {
         model: model.into(),
         preset: preset.into(),
         threads,
-        params: ctin_exp::train::trainer::trainable_params(&network) as u64,
+        params: ctin_exp::model::trainable_params(&network) as u64,
         train_windows_per_s: speed.train_windows_per_s,
         inference_windows_per_s: speed.inference_windows_per_s,
         peak_rss_mib: peak_rss_mib(),

@@ -332,9 +332,8 @@ fn tiny_checkpoint() -> (ctin_exp::model::Network, ctin_exp::plan::RunId, Vec<u8
     let grid = Grid::parse(Path::new("t.yaml"), crate::common::TINY_GRID.into()).unwrap();
     let plan = ctin_exp::plan::expand(&grid).unwrap();
     let run = &plan.runs[0];
-    let network =
-        ctin_exp::train::trainer::init_network(&run.spec, &burn::tensor::Device::flex()).unwrap();
-    let weights = ctin_exp::train::trainer::network_bytes(&network).unwrap();
+    let network = ctin_exp::model::init_network(&run.spec, &burn::tensor::Device::flex()).unwrap();
+    let weights = ctin_exp::model::network_bytes(&network).unwrap();
     let checkpoint = Checkpoint {
         progress: Progress {
             run_id: run.id.0.clone(),
@@ -359,8 +358,8 @@ fn tiny_checkpoint() -> (ctin_exp::model::Network, ctin_exp::plan::RunId, Vec<u8
 /// Checkpoints as resume reads them: the newest readable one (decoded, weights loaded into the
 /// network), the others passed over with a note.
 fn checkpoint_target(resealed: bool) -> Target {
+    use ctin_exp::model::load_network;
     use ctin_exp::train::checkpoint::load_latest;
-    use ctin_exp::train::trainer::load_network;
     let (network, id, bytes) = tiny_checkpoint();
     let folder = tempfile::tempdir().unwrap();
     let store = ResultsDir::new(folder.path());
@@ -435,8 +434,8 @@ fn dataset_cache_target() -> Target {
                     Err("a cached sequence with mismatched lengths was accepted".into())
                 }
                 Ok(_) => Ok("read".into()),
-                Err(e) if e.trim().is_empty() => Err("an empty error".into()),
-                Err(e) => Ok(e),
+                Err(e) if e.to_string().trim().is_empty() => Err("an empty error".into()),
+                Err(e) => Ok(e.to_string()),
             }
         }),
     }

@@ -156,8 +156,8 @@ pub fn idol_feather(data: &[u8]) -> Verdict {
 
 /// A sealed checkpoint body (resealed here): decoded, and its weights loaded into the network.
 pub fn checkpoint_contents(data: &[u8]) -> Verdict {
+    use ctin_exp::model::{init_network, load_network};
     use ctin_exp::train::checkpoint::Checkpoint;
-    use ctin_exp::train::trainer::{init_network, load_network};
     static NETWORK: OnceLock<(ctin_exp::model::Network, ctin_exp::plan::RunId)> = OnceLock::new();
     let (network, id) = NETWORK.get_or_init(|| {
         let text = "name: f\nbase:\n  model: { name: r_tcn, preset: tiny }\n";
@@ -169,9 +169,9 @@ pub fn checkpoint_contents(data: &[u8]) -> Verdict {
         )
     });
     match Checkpoint::decode(&reseal(data), id) {
-        Err(why) => Ok(why),
+        Err(why) => Ok(why.to_string()),
         Ok(c) => match load_network(network.clone(), &c.weights) {
-            Err(why) => Ok(why),
+            Err(why) => Ok(why.to_string()),
             Ok(_) => Ok("restored".into()),
         },
     }
@@ -194,7 +194,7 @@ pub fn dataset_cache(data: &[u8]) -> Verdict {
             Err("a cached sequence with mismatched lengths was accepted".into())
         }
         Ok(_) => Ok("read".into()),
-        Err(e) => Ok(e),
+        Err(e) => Ok(e.to_string()),
     }
 }
 
