@@ -116,13 +116,14 @@ pub fn load(
     let imu = read_rows(&imu_file, 7, "timestamp, gyro xyz, acc xyz")?;
     let gt = read_rows(&gt_file, 8, "timestamp, position xyz, quaternion wxyz")?;
 
+    let stamps = |rows: &[(i64, Vec<f64>)]| -> Vec<i64> { rows.iter().map(|(s, _)| *s).collect() };
+    check_times(&imu_file, "timestamp", &stamps(&imu))?;
+    check_times(&gt_file, "timestamp", &stamps(&gt))?;
     // Seconds relative to the first IMU sample: nanosecond epochs do not fit an f64 exactly.
     let t0 = imu[0].0;
     let seconds = |stamp: i64| (stamp - t0) as f64 * 1e-9;
     let imu_times: Vec<f64> = imu.iter().map(|(s, _)| seconds(*s)).collect();
     let gt_times: Vec<f64> = gt.iter().map(|(s, _)| seconds(*s)).collect();
-    check_times(&imu_file, "timestamp", &imu_times)?;
-    check_times(&gt_file, "timestamp", &gt_times)?;
     let quaternions: Vec<[f64; 4]> = gt.iter().map(|(_, v)| [v[3], v[4], v[5], v[6]]).collect();
     check_quaternions(&gt_file, "quaternion", "w, x, y, z", &quaternions)?;
     let gt_position: Vec<Vector3<f64>> = gt

@@ -113,9 +113,9 @@ fn read_columns(file: &Path) -> Result<Vec<Vec<f64>>, DataError> {
 pub fn load(file: &Path, name: &str, subject: &str) -> Result<Sequence, DataError> {
     let c = read_columns(file)?;
     let n = c[0].len();
+    check_times(file, "timestamp", &c[0])?;
     let t0 = c[0].first().copied().unwrap_or(0.0);
     let times: Vec<f64> = c[0].iter().map(|t| t - t0).collect();
-    check_times(file, "timestamp", &times)?;
     let quaternions: Vec<[f64; 4]> = (0..n)
         .map(|i| [c[7][i], c[8][i], c[9][i], c[10][i]])
         .collect();

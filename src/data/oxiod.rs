@@ -176,9 +176,10 @@ pub fn load(
             ),
         ));
     }
+    let raw: Vec<f64> = imu.iter().map(|r| r[0]).collect();
+    check_times(imu_file, "time", &raw)?;
     let t0 = imu[0][0];
     let times: Vec<f64> = imu.iter().map(|r| r[0] - t0).collect();
-    check_times(imu_file, "time", &times)?;
     let quaternions: Vec<[f64; 4]> = vi.iter().map(|r| [r[8], r[5], r[6], r[7]]).collect();
     check_quaternions(&vi_file, "rotation", "x, y, z, w", &quaternions)?;
     let orientation_truth: Vec<UnitQuaternion<f64>> =

@@ -131,9 +131,10 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     if rows.len() < 2 {
         return Err(DataError::new(&path, "data.csv", "fewer than 2 data rows"));
     }
+    let raw: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+    check_times(&path, "time", &raw)?;
     let t0 = rows[0][0];
     let times: Vec<f64> = rows.iter().map(|r| (r[0] - t0) * 1e-9).collect();
-    check_times(&path, "time", &times)?;
     let quaternion = |r: &[f64; COLUMNS.len()], at: usize| [r[at], r[at + 1], r[at + 2], r[at + 3]];
     let truth: Vec<[f64; 4]> = rows.iter().map(|r| quaternion(r, 10)).collect();
     let device: Vec<[f64; 4]> = rows.iter().map(|r| quaternion(r, 14)).collect();

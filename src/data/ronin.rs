@@ -131,9 +131,10 @@ pub fn load(folder: &Path, name: &str, subject: &str) -> Result<Sequence, DataEr
     check_quaternions(&path, "synced/game_rv", "w, x, y, z", &grv)?;
     check_quaternions(&path, "pose/tango_ori", "w, x, y, z", &truth)?;
 
+    let raw: Vec<f64> = time[keep.clone()].iter().map(|r| r[0]).collect();
+    check_times(&path, "synced/time", &raw)?;
     let t0 = time[info.start_frame][0];
-    let times: Vec<f64> = time[keep.clone()].iter().map(|r| r[0] - t0).collect();
-    check_times(&path, "synced/time", &times)?;
+    let times: Vec<f64> = raw.iter().map(|t| t - t0).collect();
     let vector = |r: &Vec<f64>| Vector3::new(r[0], r[1], r[2]);
     let gyro_bias = Vector3::from(info.imu_init_gyro_bias);
     let acce_bias = Vector3::from(info.imu_acce_bias);

@@ -25,8 +25,28 @@ impl DataError {
     }
 }
 
-/// Timestamps strictly increasing and finite; `what` names the field in errors.
-pub fn check_times(file: &Path, field: &str, times: &[f64]) -> Result<(), DataError> {
+/// A timestamp as a file holds it: integer nanoseconds (TUM-VI / ASL) or a float.
+pub trait Stamp: Copy + PartialOrd + std::fmt::Display {
+    fn is_finite(self) -> bool;
+}
+
+impl Stamp for f64 {
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+}
+
+impl Stamp for i64 {
+    fn is_finite(self) -> bool {
+        true
+    }
+}
+
+/// Timestamps strictly increasing and finite; `field` names the column in errors. The loaders
+/// check the values as the file wrote them, before any shift to the first sample or change of
+/// unit, so an error quotes the file's own numbers (`1403715276262142976`, not the
+/// `2.5029860000000004` of their difference in seconds).
+pub fn check_times<T: Stamp>(file: &Path, field: &str, times: &[T]) -> Result<(), DataError> {
     if times.len() < 2 {
         return Err(DataError::new(
             file,

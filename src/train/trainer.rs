@@ -245,7 +245,7 @@ impl<'a> Session<'a> {
     }
 
     /// Trains epoch by epoch from the newest usable checkpoint, then evaluates the best epoch.
-    fn train_and_evaluate(self) -> Result<Outcome, TrainError> {
+    fn train_and_evaluate(mut self) -> Result<Outcome, TrainError> {
         let spec = self.spec;
         let (stopper, schedule) = self.fresh_selection();
         let fresh = Training {
@@ -258,6 +258,8 @@ impl<'a> Session<'a> {
             earlier_seconds: 0.0,
         };
         let (mut state, mut start) = resume(self.run, self.context, fresh, || self.template())?;
+        // This attempt's training time starts here, after the set-up and the resume.
+        self.attempt_started = Instant::now();
         let mut timed_out = false;
         for epoch in (state.epochs_done + 1)..=spec.train.epochs {
             let epoch_started = Instant::now();

@@ -96,7 +96,6 @@ impl Grid {
             .seeds
             .or_else(|| parent.map(|p| p.seeds.clone()))
             .unwrap_or_else(|| vec![0]);
-        check_name_and_seeds(&at, &name, &seeds)?;
         let policy = wire
             .policy
             .or_else(|| parent.map(|p| p.policy.clone()))
@@ -104,6 +103,7 @@ impl Grid {
         if let Err((key, message)) = policy.validate() {
             return Err(at.error(KeyPath::keys(["policy", key]), message));
         }
+        check_name_and_seeds(&at, &name, &seeds)?;
         let own_claims = wire.claims.len();
         let mut claims = parent.map(|p| p.claims.clone()).unwrap_or_default();
         claims.extend(wire.claims.iter().cloned());
