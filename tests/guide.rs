@@ -206,10 +206,11 @@ fn every_command_line_example_parses_and_its_grid_plans() {
     assert!(checked >= 10, "{checked} command lines");
 }
 
-/// The key table, generated from the embedded defaults: each key with its default and the
-/// comment above it (keys that share a comment repeat it).
+/// The key table, generated from the embedded defaults and the schema: each key with its
+/// default, what it accepts (`spec::schema`) and the comment above it (keys that share a
+/// comment repeat it).
 fn key_table() -> String {
-    let mut table = String::from("| key | default | meaning |\n|---|---|---|\n");
+    let mut table = String::from("| key | default | accepts | meaning |\n|---|---|---|---|\n");
     let mut sections: Vec<(usize, String)> = Vec::new();
     let mut comment: Vec<String> = Vec::new();
     let mut after_key = false;
@@ -244,11 +245,14 @@ fn key_table() -> String {
             .chain([key])
             .collect();
         let meaning = comment.join(" ").replace('|', "\\|");
+        let path = path.join(".");
+        let accepts = ctin_exp::spec::schema::RUN_KEYS
+            .iter()
+            .find(|k| k.path == path)
+            .map_or_else(|| "(no schema entry)".to_string(), |k| k.expected());
         table.push_str(&format!(
-            "| `{}` | `{}` | {} |\n",
-            path.join("."),
+            "| `{path}` | `{}` | {accepts} | {meaning} |\n",
             value.trim(),
-            meaning
         ));
         after_key = true;
     }

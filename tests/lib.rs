@@ -23,6 +23,7 @@ mod protocol;
 mod report;
 mod resume;
 mod sched;
+mod schema;
 mod security;
 mod slurm;
 mod spec;

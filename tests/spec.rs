@@ -113,7 +113,12 @@ fn wrong_type_is_rejected() {
 fn out_of_range_value_is_rejected_with_its_path() {
     let error = expand_error("name: x\naxes:\n  train.lr: [0.001, -1.0]\n");
     assert_eq!(error.key_path.to_string(), "axes.\"train.lr\"[1]");
-    assert!(error.message.contains("positive learning rate"), "{error}");
+    assert!(
+        error
+            .message
+            .contains("expected a finite number > 0, got -1"),
+        "{error}"
+    );
     assert_eq!(error.position.map(|p| p.0), Some(3));
 }
 

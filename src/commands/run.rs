@@ -119,12 +119,8 @@ fn apply_policy_overrides(
     if let Some(executor) = overrides.executor {
         policy.executor = executor;
     }
+    // Checked with the rest of the policy, against the one schema.
     if let Some(timeout) = overrides.timeout {
-        if !(timeout.is_finite() && timeout > 0.0) {
-            return Err(AppError::Usage(format!(
-                "--timeout must be a positive number of seconds, got {timeout}"
-            )));
-        }
         policy.timeout_s = Some(timeout);
     }
     if let Some(retries) = overrides.retries {
@@ -134,9 +130,10 @@ fn apply_policy_overrides(
     if let Some(order) = overrides.order {
         policy.order = order;
     }
-    if let Err((key, message)) = policy.validate() {
+    if let Err(e) = policy.validate() {
         return Err(AppError::Usage(format!(
-            "policy.{key} (the grid's or the command line's): {message}"
+            "policy.{} (the grid's or the command line's): {}",
+            e.path, e.message
         )));
     }
     Ok(())

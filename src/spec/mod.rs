@@ -8,6 +8,7 @@ pub mod manifest;
 pub mod metrics;
 pub mod policy;
 pub mod run;
+pub mod schema;
 pub mod yaml_limits;
 
 pub use claims::{ClaimGroup, ClaimSpec, Selector};

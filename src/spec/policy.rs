@@ -43,26 +43,10 @@ impl Default for Policy {
 
 impl Policy {
     /// Range checks serde cannot express, for the grid's `policy:` and the command line's
-    /// overrides alike: the first violation's key (under `policy.`) and what was expected.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        if let Some(timeout) = self.timeout_s
-            && !(timeout.is_finite() && timeout > 0.0)
-        {
-            return Err((
-                "timeout_s",
-                format!("expected null or a positive, finite number of seconds, got {timeout}"),
-            ));
-        }
-        if self.cores == Some(0) {
-            return Err(("cores", "expected null or at least 1 core".into()));
-        }
-        if let Some(empty) = self.sbatch_args.iter().position(|a| a.trim().is_empty()) {
-            return Err((
-                "sbatch_args",
-                format!("argument {} is empty: expected an sbatch option", empty + 1),
-            ));
-        }
-        Ok(())
+    /// overrides alike, from the one schema (`spec::schema::POLICY_KEYS`): the first
+    /// violation's key (under `policy.`) and what was expected.
+    pub fn validate(&self) -> Result<(), super::RangeError> {
+        super::schema::check(super::schema::POLICY_KEYS, self, "")
     }
 }
 

@@ -600,14 +600,14 @@ fn fail(path: &str, message: String) -> Result<(), RangeError> {
 }
 
 impl RunSpec {
-    /// Range checks serde cannot express. Returns the first violation, naming its key path.
-    /// One method per section of the config, in the order of `defaults.yaml`.
+    /// Range checks serde cannot express. Returns the first violation, naming its key path:
+    /// every key against its range in the one schema (`spec::schema`), then the settings that
+    /// each are valid and together are not.
     pub fn validate(&self) -> Result<(), RangeError> {
+        super::schema::check(super::schema::RUN_KEYS, self, "")?;
         self.check_combinations()?;
         self.check_dataset()?;
-        self.check_preprocess()?;
-        self.check_train()?;
-        self.check_eval()
+        self.check_windows_and_steps()
     }
 
     /// Settings that each are valid and together are not: a source and its root, a loss and the
@@ -684,7 +684,7 @@ impl RunSpec {
         Ok(())
     }
 
-    /// The `dataset:` keys.
+    /// The dataset's settings against one another.
     fn check_dataset(&self) -> Result<(), RangeError> {
         let d = &self.dataset;
         if d.official_split && d.format != DatasetFormat::Oxiod {
@@ -703,41 +703,7 @@ impl RunSpec {
                 "the synthetic source splits by subject: expected null".into(),
             );
         }
-        if let Some(pattern) = &d.subject_pattern {
-            match regex::Regex::new(pattern) {
-                Ok(re) if re.captures_len() == 2 => {}
-                Ok(_) => {
-                    return fail(
-                        "dataset.subject_pattern",
-                        format!(
-                            "expected exactly one capture group (the subject), got {pattern:?}"
-                        ),
-                    );
-                }
-                Err(e) => {
-                    return fail(
-                        "dataset.subject_pattern",
-                        format!("not a regular expression: {e}"),
-                    );
-                }
-            }
-        }
-        if !(d.max_gap_s.is_finite() && d.max_gap_s > 0.0) {
-            return fail(
-                "dataset.max_gap_s",
-                format!("expected > 0 s, got {}", d.max_gap_s),
-            );
-        }
-        if !(d.min_segment_s.is_finite() && d.min_segment_s > 0.0) {
-            return fail(
-                "dataset.min_segment_s",
-                format!("expected > 0 s, got {}", d.min_segment_s),
-            );
-        }
-        if d.subjects == 0 {
-            return fail("dataset.subjects", "expected at least 1 subject".into());
-        }
-        if d.seen_subjects == 0 || d.seen_subjects > d.subjects {
+        if d.seen_subjects > d.subjects {
             return fail(
                 "dataset.seen_subjects",
                 format!(
@@ -753,27 +719,15 @@ impl RunSpec {
                 "expected seen_subjects × sequences_per_subject ≥ 3 (train, val and test need one each)".into(),
             );
         }
-        if !(d.rate_hz.is_finite() && d.rate_hz >= 10.0 && d.rate_hz <= 2000.0) {
-            return fail(
-                "dataset.rate_hz",
-                format!("expected a rate between 10 and 2000 Hz, got {}", d.rate_hz),
-            );
-        }
         Ok(())
     }
 
-    /// The `preprocess:` keys (the window against the synthetic source's length) and the dropout.
-    fn check_preprocess(&self) -> Result<(), RangeError> {
+    /// The windows against the synthetic source's length and one another; PDR's step bounds.
+    fn check_windows_and_steps(&self) -> Result<(), RangeError> {
         let d = &self.dataset;
         let p = &self.preprocess;
-        if p.window < 16 {
-            return fail(
-                "preprocess.window",
-                format!("expected at least 16 samples, got {}", p.window),
-            );
-        }
         let window_s = p.window as f64 / d.rate_hz;
-        if !(d.duration_s.is_finite() && d.duration_s >= 2.0 * window_s) {
+        if d.duration_s < 2.0 * window_s {
             return fail(
                 "dataset.duration_s",
                 format!(
@@ -783,24 +737,7 @@ impl RunSpec {
                 ),
             );
         }
-        for (key, value) in [
-            ("preprocess.bias_acc", p.bias_acc),
-            ("preprocess.bias_gyro", p.bias_gyro),
-        ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return fail(
-                    key,
-                    format!("expected a half-width ≥ 0 (0 disables), got {value}"),
-                );
-            }
-        }
-        if p.train_step == 0 {
-            return fail(
-                "preprocess.train_step",
-                "expected a stride of at least 1 sample".into(),
-            );
-        }
-        if p.eval_step == 0 || p.eval_step > p.window {
+        if p.eval_step > p.window {
             return fail(
                 "preprocess.eval_step",
                 format!(
@@ -809,98 +746,14 @@ impl RunSpec {
                 ),
             );
         }
-        if let Some(dropout) = self.model.dropout
-            && !(0.0..1.0).contains(&dropout)
-        {
+        let pdr = &self.baseline.pdr;
+        if pdr.max_step_s <= pdr.min_step_s {
             return fail(
-                "model.dropout",
-                format!("expected a probability in [0, 1), got {dropout}"),
-            );
-        }
-        Ok(())
-    }
-
-    /// The `train:` keys.
-    fn check_train(&self) -> Result<(), RangeError> {
-        let t = &self.train;
-        if t.epochs == 0 {
-            return fail("train.epochs", "expected at least 1 epoch".into());
-        }
-        if t.batch_size == 0 {
-            return fail(
-                "train.batch_size",
-                "expected at least 1 window per batch".into(),
-            );
-        }
-        if !(t.lr.is_finite() && t.lr > 0.0) {
-            return fail(
-                "train.lr",
-                format!("expected a positive learning rate, got {}", t.lr),
-            );
-        }
-        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
-            return fail(
-                "train.weight_decay",
-                format!("expected ≥ 0, got {}", t.weight_decay),
-            );
-        }
-        if !(t.adam_epsilon.is_finite() && t.adam_epsilon > 0.0) {
-            return fail(
-                "train.adam_epsilon",
-                format!("expected > 0, got {}", t.adam_epsilon),
-            );
-        }
-        if !(t.min_delta.is_finite() && t.min_delta >= 0.0) {
-            return fail(
-                "train.min_delta",
-                format!("expected ≥ 0, got {}", t.min_delta),
-            );
-        }
-        if t.max_windows_per_epoch == Some(0) {
-            return fail(
-                "train.max_windows_per_epoch",
-                "expected null or at least 1".into(),
-            );
-        }
-        if !(t.lr_factor.is_finite() && t.lr_factor > 0.0 && t.lr_factor < 1.0) {
-            return fail(
-                "train.lr_factor",
-                format!("expected a factor in (0, 1), got {}", t.lr_factor),
-            );
-        }
-        if !(t.lr_min.is_finite() && t.lr_min >= 0.0) {
-            return fail("train.lr_min", format!("expected ≥ 0, got {}", t.lr_min));
-        }
-        if let Some(budget) = t.max_wall_s
-            && !(budget.is_finite() && budget > 0.0)
-        {
-            return fail(
-                "train.max_wall_s",
-                format!("expected null or a positive number of seconds, got {budget}"),
-            );
-        }
-        Ok(())
-    }
-
-    /// The `eval:` keys and the thread count.
-    fn check_eval(&self) -> Result<(), RangeError> {
-        let e = &self.eval;
-        if !(e.rte_seconds.is_finite() && e.rte_seconds > 0.0) {
-            return fail(
-                "eval.rte_seconds",
-                format!("expected > 0 s, got {}", e.rte_seconds),
-            );
-        }
-        if !(e.drte_metres.is_finite() && e.drte_metres > 0.0) {
-            return fail(
-                "eval.drte_metres",
-                format!("expected > 0 m, got {}", e.drte_metres),
-            );
-        }
-        if self.threads == 0 || self.threads > 256 {
-            return fail(
-                "threads",
-                format!("expected between 1 and 256, got {}", self.threads),
+                "baseline.pdr.max_step_s",
+                format!(
+                    "expected more than baseline.pdr.min_step_s ({} s), got {}",
+                    pdr.min_step_s, pdr.max_step_s
+                ),
             );
         }
         Ok(())

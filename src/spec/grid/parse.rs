@@ -100,8 +100,9 @@ impl Grid {
             .policy
             .or_else(|| parent.map(|p| p.policy.clone()))
             .unwrap_or_default();
-        if let Err((key, message)) = policy.validate() {
-            return Err(at.error(KeyPath::keys(["policy", key]), message));
+        if let Err(e) = policy.validate() {
+            let path = KeyPath::keys(["policy"]).join(&KeyPath::keys(e.path.split('.')));
+            return Err(at.error(path, e.message));
         }
         check_name_and_seeds(&at, &name, &seeds)?;
         let own_claims = wire.claims.len();
