@@ -557,3 +557,79 @@ fn the_fixture_sweeps_report_is_byte_identical_to_its_golden_copy() {
         );
     }
 }
+
+/// Copies a folder tree (results folders in these tests hold plain files only).
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
+#[test]
+fn reports_rendered_at_once_into_one_folder_are_each_whole() {
+    use ctin_exp::report::{ReportOptions, render_report};
+    use ctin_exp::store::ResultsDir;
+    let dir = tempfile::tempdir().unwrap();
+    let grid = format!("{SMALL_DATA}axes:\n  model.name: [r_tcn, r_lstm]\nseeds: [1, 2, 3]\n");
+    mock_sweep(dir.path(), "small.yaml", &grid, "results/later");
+    // The earlier state of the same sweep: one result not committed yet.
+    let later = ResultsDir::new(dir.path().join("results/later"));
+    let earlier_root = dir.path().join("results/earlier");
+    copy_tree(later.root(), &earlier_root);
+    let earlier = ResultsDir::new(&earlier_root);
+    let plan = earlier.read_plan().unwrap();
+    std::fs::remove_file(earlier.result_path(&plan.runs[0].id)).unwrap();
+    let options = ReportOptions {
+        templates_dir: None,
+        without_timings: true,
+        pause_between_files: None,
+    };
+    let reference = |store: &ResultsDir, name: &str| {
+        let out = dir.path().join(name);
+        render_report(store, &out, &options).unwrap();
+        crate::sweep::report_files(&out)
+    };
+    let (of_earlier, of_later) = (
+        reference(&earlier, "ref-earlier"),
+        reference(&later, "ref-later"),
+    );
+    assert_ne!(of_earlier["index.html"], of_later["index.html"]);
+    // Two renders of the two states into one folder at once, again and again, the second
+    // started a little later and writing faster, so that unguarded it would overtake the first
+    // halfway: the folder must hold one whole report, never the page of one with the other's
+    // files.
+    let shared = dir.path().join("shared");
+    let paced = |ms: u64| ReportOptions {
+        pause_between_files: Some(std::time::Duration::from_millis(ms)),
+        ..options.clone()
+    };
+    let (slow, fast) = (paced(40), paced(2));
+    for round in 0..4 {
+        std::thread::scope(|scope| {
+            let shared = &shared;
+            let (slow, fast, earlier, later) = (&slow, &fast, &earlier, &later);
+            scope.spawn(move || render_report(earlier, shared, slow).unwrap());
+            scope.spawn(move || {
+                std::thread::sleep(std::time::Duration::from_millis(150));
+                render_report(later, shared, fast).unwrap()
+            });
+        });
+        let now = crate::sweep::report_files(&shared);
+        let whole = |reference: &std::collections::BTreeMap<String, Vec<u8>>| {
+            reference
+                .iter()
+                .all(|(name, bytes)| now.get(name) == Some(bytes))
+        };
+        assert!(
+            whole(&of_earlier) || whole(&of_later),
+            "round {round}: a mixed report"
+        );
+    }
+}

@@ -363,3 +363,58 @@ fn run_one_is_idempotent_and_refuses_what_is_not_a_run_folder() {
         assert!(stderr(&output).contains(named), "{}", stderr(&output));
     }
 }
+
+#[test]
+fn a_second_grid_pointed_at_a_sweeps_results_folder_is_refused_and_the_first_is_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = write(dir.path(), "first.yaml", "name: first\n");
+    let run = ctin_exp(
+        dir.path(),
+        &[
+            "run",
+            first.to_str().unwrap(),
+            "--executor",
+            "mock",
+            "--results",
+            "shared",
+        ],
+    );
+    assert!(run.status.success(), "{}", stderr(&run));
+    let plan_before = std::fs::read(dir.path().join("shared/plan.json")).unwrap();
+    let second = write(dir.path(), "second.yaml", "name: second\n");
+    let refused = ctin_exp(
+        dir.path(),
+        &[
+            "run",
+            second.to_str().unwrap(),
+            "--executor",
+            "mock",
+            "--results",
+            "shared",
+        ],
+    );
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(
+        stderr(&refused).contains("holds the sweep of grid `first`")
+            && stderr(&refused).contains("--results"),
+        "{}",
+        stderr(&refused)
+    );
+    assert_eq!(
+        std::fs::read(dir.path().join("shared/plan.json")).unwrap(),
+        plan_before
+    );
+    // The same grid again (edited or not) goes on in its folder.
+    let again = ctin_exp(
+        dir.path(),
+        &[
+            "run",
+            first.to_str().unwrap(),
+            "--executor",
+            "mock",
+            "--results",
+            "shared",
+        ],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+}

@@ -16,6 +16,7 @@ pub(super) fn report(
     let options = crate::report::ReportOptions {
         templates_dir: Some(templates),
         without_timings,
+        pause_between_files: None,
     };
     let output = crate::report::render_report(&store, &out, &options)?;
     print_report_location(&output)

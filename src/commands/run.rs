@@ -63,6 +63,7 @@ pub(super) fn run_grid(
         .unwrap_or_else(|| default_results_dir(&plan.grid_name));
     let store = ResultsDir::new(&results);
     let _lock = store.lock_sweep()?;
+    refuse_another_grids_folder(&store, &plan)?;
     store.write_plan(&plan)?;
     retire_selected(&plan, &store, overrides)?;
     let cores = plan.sweep_cores(jobs);
@@ -81,6 +82,7 @@ pub(super) fn run_grid(
     let report_options = crate::report::ReportOptions {
         templates_dir: Some(locations.templates.clone()),
         without_timings: false,
+        pause_between_files: None,
     };
     let report = crate::report::render_report(&store, &out, &report_options)
         .map_err(AppError::from)
@@ -108,6 +110,25 @@ pub(super) fn run_grid(
             Err(sweep)
         }
         (sweep, report) => sweep.and(report),
+    }
+}
+
+/// A results folder holds one grid's sweep: a grid of another name would replace its plan and
+/// mix two sweeps' results in one report. (The same grid, edited, is the usual way to extend a
+/// sweep. A plan that cannot be read, from an older version say, is replaced as before.)
+fn refuse_another_grids_folder(store: &ResultsDir, plan: &Plan) -> Result<(), AppError> {
+    if !store.plan_path().exists() {
+        return Ok(());
+    }
+    match store.read_plan() {
+        Ok(existing) if existing.grid_name != plan.grid_name => Err(AppError::Usage(format!(
+            "{} holds the sweep of grid `{}`; grid `{}` would mix two sweeps in one folder: \
+             give it its own folder with --results",
+            store.root().display(),
+            existing.grid_name,
+            plan.grid_name
+        ))),
+        _ => Ok(()),
     }
 }
 

@@ -267,6 +267,9 @@ pub struct ReportOptions {
     /// Leave out wall-clock measurements (train and inference times): the report then depends
     /// on the results alone, so two sweeps that computed the same results give identical bytes.
     pub without_timings: bool,
+    /// Fault injection for tests: a pause after each file written, so that two renders into
+    /// one folder overlap their writes (the lock is what keeps them apart). `None` in use.
+    pub pause_between_files: Option<std::time::Duration>,
 }
 
 /// The committed records of a results directory (sorted by RunId) and the planned runs that
@@ -300,9 +303,40 @@ pub fn committed_records(
 
 /// Renders the report of a results directory into `out_dir`.
 ///
+/// One report at a time per folder: the folder is locked (`flock` on the folder itself, so no
+/// file is added to it) from before the results are read until the page is written. Two
+/// renders into one folder (a sweep's own and a user's `report` while the sweep commits) then
+/// each write a whole report of the results they read, the later one of the later results,
+/// never a page of one with the figures of the other.
+pub fn render_report(
+    store: &ResultsDir,
+    out_dir: &Path,
+    options: &ReportOptions,
+) -> Result<ReportOutput, ReportError> {
+    let created = !out_dir.exists();
+    create_dir(out_dir)?;
+    let _lock = lock_folder(out_dir)?;
+    let rendered = render_locked(store, out_dir, options);
+    if rendered.is_err() && created {
+        // Nothing partial: a folder this render made is removed again if it is still empty.
+        let _ = std::fs::remove_dir(out_dir);
+    }
+    rendered
+}
+
+/// Holds an exclusive lock on a folder until dropped, waiting for any other holder.
+fn lock_folder(folder: &Path) -> Result<std::fs::File, ReportError> {
+    let handle = std::fs::File::open(folder)
+        .map_err(crate::store::io_error("open the report directory", folder))?;
+    handle
+        .lock()
+        .map_err(crate::store::io_error("lock the report directory", folder))?;
+    Ok(handle)
+}
+
 /// (Long: the report's steps in order (load, tables, claims, figures, exports, pages), each a few
 /// lines; the order is the commit order of its files.)
-pub fn render_report(
+fn render_locked(
     store: &ResultsDir,
     out_dir: &Path,
     options: &ReportOptions,
@@ -376,9 +410,14 @@ pub fn render_report(
 
     let html = templates::render("index.html", &context, templates_dir)?;
     let markdown = templates::render("summary.md", &context, templates_dir)?;
-    create_dir(out_dir)?;
+    let pause = || {
+        if let Some(pause) = options.pause_between_files {
+            std::thread::sleep(pause);
+        }
+    };
     for figure in context.figure_sections.iter().flat_map(|s| &s.figures) {
         write_atomic(&out_dir.join(&figure.file), figure.svg.as_bytes())?;
+        pause();
     }
     write_atomic(
         &out_dir.join("results.csv"),
@@ -388,7 +427,9 @@ pub fn render_report(
         &out_dir.join("results.parquet"),
         &analysis::parquet_bytes(&mut table)?,
     )?;
+    pause();
     write_atomic(&out_dir.join("summary.md"), markdown.as_bytes())?;
+    pause();
     let json = serde_json::to_vec_pretty(&context).expect("the context always serialises");
     write_atomic(&out_dir.join("context.json"), &json)?;
     // The page last: a reader who sees it sees every file it links to.
