@@ -251,3 +251,109 @@ fn slurm_detach_returns_at_once_and_a_stopped_driver_cancels_its_job() {
     let logs = task_logs(&results);
     assert!(logs.contains("resumed from its checkpoint"));
 }
+
+/// The folder `.ci/slurm-up.sh` keeps Slurm's state, logs and pid files in.
+fn slurm_dir() -> std::path::PathBuf {
+    std::env::var_os("SLURM_DIR").map_or_else(|| "/tmp/ci-slurm".into(), Into::into)
+}
+
+/// Kills -9 Slurm's controller, waits `down`, and starts it again as `.ci/slurm-up.sh` does
+/// (it daemonises and recovers the queue from its state folder).
+fn restart_controller_after(down: Duration) {
+    let pid_file = slurm_dir().join("run/slurmctld.pid");
+    let pid: u32 = std::fs::read_to_string(&pid_file)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    crate::sweep::kill("-9", pid);
+    std::thread::sleep(down);
+    let started = std::process::Command::new("slurmctld").status().unwrap();
+    assert!(started.success(), "slurmctld did not start again");
+}
+
+/// One trial: the chaos sweep (whose uninterrupted report is `clean`) with its controller
+/// killed -9 while a run is in flight and started again after `down`; the driver rides the
+/// outage out. Returns the driver's stderr.
+fn controller_outage_trial(
+    clean: &std::collections::BTreeMap<String, Vec<u8>>,
+    down: Duration,
+) -> String {
+    let grid = crate::sweep::chaos_grid("chaos");
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "chaos.yaml", &grid);
+    let results = dir.path().join("results/chaos");
+    let driver = ctin_exp_command(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(300);
+    while !results.join("plan.json").exists() {
+        assert!(Instant::now() < deadline);
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let store = ResultsDir::new(&results);
+    let ids = crate::sweep::planned_ids(&store);
+    // A run in flight with a checkpoint, and a moment for the controller to save the state of
+    // its launches: killed within a second of a launch, a restarted slurmctld launches the
+    // task again, slurmd refuses the duplicate and the node drains (ROBUSTNESS.md).
+    while !ids
+        .iter()
+        .any(|id| store.checkpoint_path(id).exists() && crate::sweep::run_pid(&store, id).is_some())
+    {
+        assert!(Instant::now() < deadline, "no run reached a checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    restart_controller_after(down);
+    let output = driver.wait_with_output().unwrap();
+    let told = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert!(output.status.success(), "{told}");
+    assert_all_completed(&store, &ids);
+    assert!(!told.contains("could not be committed"), "{told}");
+    crate::sweep::assert_same_report(clean, &crate::sweep::timeless_report(dir.path(), "after"));
+    told
+}
+
+#[test]
+fn slurm_a_controller_killed_mid_sweep_and_started_again_loses_nothing() {
+    if !slurm_asked_for() {
+        return;
+    }
+    let clean = crate::sweep::reference_report(&crate::sweep::chaos_grid("chaos"));
+    // Longer than squeue waits for a controller (about 9 s): the driver sees the outage.
+    let told = controller_outage_trial(&clean, Duration::from_secs(15));
+    assert!(
+        told.contains("waiting up to"),
+        "the driver saw the outage: {told}"
+    );
+}
+
+/// The long run behind ROBUSTNESS.md's figure: `CTIN_EXP_SLURM_TRIALS=N` trials of the
+/// controller's outage, of 2 to 20 s (squeue gives up after about 9).
+#[test]
+fn slurm_controller_outage_trials() {
+    let Some(trials) = std::env::var("CTIN_EXP_SLURM_TRIALS")
+        .ok()
+        .and_then(|n| n.parse::<u64>().ok())
+    else {
+        return;
+    };
+    assert!(
+        slurm_asked_for(),
+        "CTIN_EXP_SLURM_TRIALS needs CTIN_EXP_SLURM_TESTS=1"
+    );
+    let clean = crate::sweep::reference_report(&crate::sweep::chaos_grid("chaos"));
+    for trial in 0..trials {
+        let down = Duration::from_secs(2 + 2 * (trial % 10));
+        let started = Instant::now();
+        let told = controller_outage_trial(&clean, down);
+        eprintln!(
+            "trial {trial}: controller down {} s, sweep {:.0} s, outage seen by the driver: {}; \
+             every run committed once, report identical",
+            down.as_secs(),
+            started.elapsed().as_secs_f64(),
+            told.contains("waiting up to")
+        );
+    }
+}

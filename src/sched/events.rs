@@ -51,6 +51,12 @@ pub enum RunEvent {
         id: RunId,
         message: String,
     },
+    /// Slurm's controller stopped answering (`answering: false`, with the error) or answers
+    /// again: the driver waits for it, and the tasks go on committing meanwhile.
+    SlurmController {
+        answering: bool,
+        message: String,
+    },
     /// Runs handed to Slurm as job array `job` (`tasks` 0: attached to a job submitted earlier).
     Submitted {
         job: String,
@@ -290,6 +296,7 @@ impl Reporter for ConsoleReporter {
                 )
             }
             RunEvent::Note { id, message } => writeln!(err, "  note  {id}  {message}"),
+            RunEvent::SlurmController { message, .. } => writeln!(err, "  slurm  {message}"),
             RunEvent::Submitted { job, name, tasks } if *tasks > 0 => writeln!(
                 err,
                 "submitted Slurm job array {job} ({name}) of {tasks} task(s)"

@@ -104,6 +104,59 @@ fn live_jobs(name: &str) -> Result<Vec<String>, SlurmError> {
     Ok(ids.into_iter().collect())
 }
 
+/// How long the driver waits for a controller that does not answer before it gives up (the
+/// job goes on; `run` again attaches to it). Slurm's own `SlurmctldTimeout` defaults to 120 s.
+const CONTROLLER_GRACE: Duration = Duration::from_secs(600);
+
+/// The controller's outage the driver is riding out, if any.
+#[derive(Default)]
+struct Outage {
+    since: Option<Instant>,
+}
+
+impl Outage {
+    /// `Some(answer)` when the controller answered; `None` while it is down (reported once);
+    /// the error once it has been down longer than [`CONTROLLER_GRACE`].
+    fn ride<T>(
+        &mut self,
+        answer: Result<T, SlurmError>,
+        reporter: &mut dyn Reporter,
+    ) -> Result<Option<T>, SlurmError> {
+        match answer {
+            Ok(value) => {
+                if let Some(since) = self.since.take() {
+                    reporter.report(&RunEvent::SlurmController {
+                        answering: true,
+                        message: format!(
+                            "the controller answers again after {:.0} s",
+                            since.elapsed().as_secs_f64()
+                        ),
+                    });
+                }
+                Ok(Some(value))
+            }
+            Err(SlurmError::Command { command, message }) => {
+                let since = *self.since.get_or_insert_with(|| {
+                    reporter.report(&RunEvent::SlurmController {
+                        answering: false,
+                        message: format!(
+                            "`{command}` failed ({}); waiting up to {} s for the controller",
+                            message.trim(),
+                            CONTROLLER_GRACE.as_secs()
+                        ),
+                    });
+                    Instant::now()
+                });
+                if since.elapsed() > CONTROLLER_GRACE {
+                    return Err(SlurmError::Command { command, message });
+                }
+                Ok(None)
+            }
+            Err(other) => Err(other),
+        }
+    }
+}
+
 /// Writes the task script and the list of run folders, and submits the array; returns the job id.
 fn submit(
     store: &ResultsDir,
@@ -220,6 +273,7 @@ pub fn run_sweep(
         return Ok(summary);
     }
     let mut cancelled_at: Option<Instant> = None;
+    let mut outage = Outage::default();
     let mut waiting: Vec<&PlannedRun> = pending;
     loop {
         waiting.retain(|run| match store.read_result(&run.id) {
@@ -239,6 +293,12 @@ pub fn run_sweep(
         if waiting.is_empty() {
             break;
         }
+        // A controller that does not answer (killed, restarting) is waited for: the tasks it
+        // started go on and commit through the shared folder meanwhile.
+        let Some(live) = outage.ride(live_jobs(&name), reporter)? else {
+            std::thread::sleep(Duration::from_millis(500));
+            continue;
+        };
         if options.stop.requested().is_some() && cancelled_at.is_none() {
             for job in &jobs {
                 slurm("scancel", &[job.as_str()])?;
@@ -246,7 +306,7 @@ pub fn run_sweep(
             cancelled_at = Some(Instant::now());
         }
         // Nothing of ours is queued or running any more: what is still waiting will not come.
-        if live_jobs(&name)?.is_empty() {
+        if live.is_empty() {
             // One last look: a task may have committed just before it left the queue.
             std::thread::sleep(Duration::from_millis(200));
             let left: Vec<&PlannedRun> = waiting
