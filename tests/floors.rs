@@ -21,17 +21,27 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// Every Rust file below `src` (its path relative to `src`) with its text, in path order.
+fn sources(src: &Path) -> Vec<(PathBuf, String)> {
+    let mut files = Vec::new();
+    rust_files(src, &mut files);
+    files.sort();
+    files
+        .into_iter()
+        .map(|file| {
+            let text = std::fs::read_to_string(&file).unwrap();
+            (file.strip_prefix(src).unwrap().to_path_buf(), text)
+        })
+        .collect()
+}
+
 /// Every import of `src` that goes to its own floor or upward, and every module without a
 /// floor, as `file:line: what`. Comments are not imports.
 fn violations(src: &Path) -> Vec<String> {
     let path_use = regex::Regex::new(r"crate::([A-Za-z_][A-Za-z0-9_]*)").unwrap();
-    let mut files = Vec::new();
-    rust_files(src, &mut files);
-    files.sort();
     let mut found = Vec::new();
-    for file in files {
-        let relative = file.strip_prefix(src).unwrap();
-        let first = relative
+    for (file, text) in sources(src) {
+        let first = file
             .components()
             .next()
             .unwrap()
@@ -48,7 +58,6 @@ fn violations(src: &Path) -> Vec<String> {
             ));
             continue;
         };
-        let text = std::fs::read_to_string(&file).unwrap();
         for (n, line) in text.lines().enumerate() {
             let code = line.split("//").next().unwrap_or("");
             for capture in path_use.captures_iter(code) {
@@ -143,17 +152,12 @@ fn a_planted_upward_import_and_a_peer_import_are_caught() {
 /// `file:line`: each layer has a typed error (`crate::error`). Comments are not code.
 fn string_errors(src: &Path) -> Vec<String> {
     let string_error = regex::Regex::new(r"Result<.*,\s*String>").unwrap();
-    let mut files = Vec::new();
-    rust_files(src, &mut files);
-    files.sort();
     let mut found = Vec::new();
-    for file in files {
-        let text = std::fs::read_to_string(&file).unwrap();
+    for (file, text) in sources(src) {
         for (n, line) in text.lines().enumerate() {
             let code = line.split("//").next().unwrap_or_default();
             if string_error.is_match(code) {
-                let relative = file.strip_prefix(src).unwrap().display();
-                found.push(format!("{relative}:{}", n + 1));
+                found.push(format!("{}:{}", file.display(), n + 1));
             }
         }
     }
@@ -170,12 +174,8 @@ fn long_functions_without_a_reason(src: &Path) -> Vec<String> {
     let signature =
         regex::Regex::new(r"^(\s*)(pub(\([a-z]+\))? )?(const )?(unsafe )?fn ([A-Za-z0-9_]+)")
             .unwrap();
-    let mut files = Vec::new();
-    rust_files(src, &mut files);
-    files.sort();
     let mut found = Vec::new();
-    for file in files {
-        let text = std::fs::read_to_string(&file).unwrap();
+    for (file, text) in sources(src) {
         let lines: Vec<&str> = text.lines().collect();
         for (start, line) in lines.iter().enumerate() {
             let Some(captures) = signature.captures(line) else {
@@ -194,9 +194,9 @@ fn long_functions_without_a_reason(src: &Path) -> Vec<String> {
             });
             let reasoned = doc.into_iter().any(|l| l.contains("(Long:"));
             if length > LONG_FUNCTION_LINES && !reasoned {
-                let relative = file.strip_prefix(src).unwrap().display();
                 found.push(format!(
-                    "{relative}:{}: {} ({length} lines)",
+                    "{}:{}: {} ({length} lines)",
+                    file.display(),
                     start + 1,
                     &captures[6]
                 ));

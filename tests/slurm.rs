@@ -133,29 +133,10 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
     let clean = crate::sweep::reference_report(&grid);
 
     let dir = tempfile::tempdir().unwrap();
-    write(dir.path(), "chaos.yaml", &grid);
-    let results = dir.path().join("results/chaos");
-    let mut driver = ctin_exp_command(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"])
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(300);
-    while !results.join("plan.json").exists() {
-        assert!(Instant::now() < deadline);
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let store = ResultsDir::new(&results);
-    let ids = crate::sweep::planned_ids(&store);
+    let (mut driver, store, ids, victim) =
+        chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::null());
+    let results = store.root().to_path_buf();
     // Kill -9 one task's run-one once it has a checkpoint, and the driver with it.
-    let victim = loop {
-        assert!(Instant::now() < deadline, "no run reached a checkpoint");
-        if let Some(id) = ids.iter().find(|id| {
-            store.checkpoint_path(id).exists() && crate::sweep::run_pid(&store, id).is_some()
-        }) {
-            break id.clone();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
     crate::sweep::kill("-9", crate::sweep::run_pid(&store, &victim).unwrap());
     crate::sweep::kill("-9", driver.id());
     driver.wait().unwrap();
@@ -272,19 +253,23 @@ fn restart_controller_after(down: Duration) {
     assert!(started.success(), "slurmctld did not start again");
 }
 
-/// One trial: the chaos sweep (whose uninterrupted report is `clean`) with its controller
-/// killed -9 while a run is in flight and started again after `down`; the driver rides the
-/// outage out. Returns the driver's stderr.
-fn controller_outage_trial(
-    clean: &std::collections::BTreeMap<String, Vec<u8>>,
-    down: Duration,
-) -> String {
-    let grid = crate::sweep::chaos_grid("chaos");
-    let dir = tempfile::tempdir().unwrap();
-    write(dir.path(), "chaos.yaml", &grid);
-    let results = dir.path().join("results/chaos");
-    let driver = ctin_exp_command(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"])
-        .stderr(std::process::Stdio::piped())
+/// Starts the chaos sweep `grid` on Slurm in `dir` (the driver's stderr to `stderr`) and waits
+/// for a run in flight that has written a checkpoint: the driver, the store, the planned ids
+/// and that run.
+fn chaos_sweep_with_a_run_in_flight(
+    dir: &std::path::Path,
+    grid: &str,
+    stderr: std::process::Stdio,
+) -> (
+    std::process::Child,
+    ResultsDir,
+    Vec<ctin_exp::plan::RunId>,
+    ctin_exp::plan::RunId,
+) {
+    write(dir, "chaos.yaml", grid);
+    let results = dir.join("results/chaos");
+    let driver = ctin_exp_command(dir, &["run", "chaos.yaml", "--executor", "slurm"])
+        .stderr(stderr)
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(300);
@@ -294,16 +279,32 @@ fn controller_outage_trial(
     }
     let store = ResultsDir::new(&results);
     let ids = crate::sweep::planned_ids(&store);
-    // A run in flight with a checkpoint, and a moment for the controller to save the state of
-    // its launches: killed within a second of a launch, a restarted slurmctld launches the
-    // task again, slurmd refuses the duplicate and the node drains (ROBUSTNESS.md).
-    while !ids
-        .iter()
-        .any(|id| store.checkpoint_path(id).exists() && crate::sweep::run_pid(&store, id).is_some())
-    {
+    let in_flight = loop {
         assert!(Instant::now() < deadline, "no run reached a checkpoint");
+        if let Some(id) = ids.iter().find(|id| {
+            store.checkpoint_path(id).exists() && crate::sweep::run_pid(&store, id).is_some()
+        }) {
+            break id.clone();
+        }
         std::thread::sleep(Duration::from_millis(20));
-    }
+    };
+    (driver, store, ids, in_flight)
+}
+
+/// One trial: the chaos sweep (whose uninterrupted report is `clean`) with its controller
+/// killed -9 while a run is in flight and started again after `down`; the driver rides the
+/// outage out. Returns the driver's stderr.
+fn controller_outage_trial(
+    clean: &std::collections::BTreeMap<String, Vec<u8>>,
+    down: Duration,
+) -> String {
+    let grid = crate::sweep::chaos_grid("chaos");
+    let dir = tempfile::tempdir().unwrap();
+    let (driver, store, ids, _) =
+        chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::piped());
+    // A moment for the controller to save the state of its launches: killed within a second
+    // of a launch, a restarted slurmctld launches the task again, slurmd refuses the duplicate
+    // and the node drains (ROBUSTNESS.md).
     std::thread::sleep(Duration::from_secs(2));
     restart_controller_after(down);
     let output = driver.wait_with_output().unwrap();

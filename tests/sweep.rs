@@ -367,32 +367,18 @@ fn run_one_is_idempotent_and_refuses_what_is_not_a_run_folder() {
 #[test]
 fn a_second_grid_pointed_at_a_sweeps_results_folder_is_refused_and_the_first_is_untouched() {
     let dir = tempfile::tempdir().unwrap();
+    let into_shared = |grid: &Path| {
+        let grid = grid.to_str().unwrap();
+        ctin_exp(
+            dir.path(),
+            &["run", grid, "--executor", "mock", "--results", "shared"],
+        )
+    };
     let first = write(dir.path(), "first.yaml", "name: first\n");
-    let run = ctin_exp(
-        dir.path(),
-        &[
-            "run",
-            first.to_str().unwrap(),
-            "--executor",
-            "mock",
-            "--results",
-            "shared",
-        ],
-    );
+    let run = into_shared(&first);
     assert!(run.status.success(), "{}", stderr(&run));
     let plan_before = std::fs::read(dir.path().join("shared/plan.json")).unwrap();
-    let second = write(dir.path(), "second.yaml", "name: second\n");
-    let refused = ctin_exp(
-        dir.path(),
-        &[
-            "run",
-            second.to_str().unwrap(),
-            "--executor",
-            "mock",
-            "--results",
-            "shared",
-        ],
-    );
+    let refused = into_shared(&write(dir.path(), "second.yaml", "name: second\n"));
     assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
     assert!(
         stderr(&refused).contains("holds the sweep of grid `first`")
@@ -405,16 +391,6 @@ fn a_second_grid_pointed_at_a_sweeps_results_folder_is_refused_and_the_first_is_
         plan_before
     );
     // The same grid again (edited or not) goes on in its folder.
-    let again = ctin_exp(
-        dir.path(),
-        &[
-            "run",
-            first.to_str().unwrap(),
-            "--executor",
-            "mock",
-            "--results",
-            "shared",
-        ],
-    );
+    let again = into_shared(&first);
     assert!(again.status.success(), "{}", stderr(&again));
 }

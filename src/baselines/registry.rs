@@ -11,7 +11,6 @@
 use super::{null, pdr, ridi, sins};
 use crate::data::windows::NoDeviceOrientation;
 use crate::data::{DatasetSplits, Sequence};
-use crate::error::ErrorKind;
 use crate::spec::{ModelKind, RunSpec};
 use nalgebra::UnitQuaternion;
 
@@ -28,12 +27,6 @@ pub enum BaselineError {
         samples: usize,
         window: usize,
     },
-}
-
-impl BaselineError {
-    pub fn kind(&self) -> ErrorKind {
-        ErrorKind::Input
-    }
 }
 
 /// A baseline fitted to a run's splits, ready to track its test sequences.

@@ -7,7 +7,6 @@ use super::split::{SplitError, SplitRule, split_by_lists, split_by_oxiod_lists, 
 use super::summary::DatasetSummary;
 use super::windows::{self, NoDeviceOrientation, PreparedSequence};
 use super::{DataError, DatasetSplits, Sequence};
-use crate::error::ErrorKind;
 use crate::spec::RunSpec;
 use std::path::Path;
 
@@ -29,16 +28,6 @@ pub enum PrepareError {
     },
     #[error(transparent)]
     Orientation(#[from] NoDeviceOrientation),
-}
-
-impl PrepareError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            // A list file that cannot be read is the disk's failure, not the user's.
-            PrepareError::Split(SplitError::Read { .. }) => ErrorKind::Broken,
-            _ => ErrorKind::Input,
-        }
-    }
 }
 
 /// The dataset of a run, split and rotated into the navigation frame.

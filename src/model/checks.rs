@@ -1,7 +1,7 @@
-//! The checks of a run config that need the networks' resolved widths: the knobs (positive,
-//! heads dividing the width, …) and `global_pos`'s receptive field. The spec layer checks what
-//! its own values say; these run at plan time (`plan::expand`), which blames the grid line that
-//! set the value, as for every other refusal.
+//! The checks of a run config that need the networks' resolved widths: how the knobs fit
+//! together (heads dividing the width, …) and `global_pos`'s receptive field. The spec layer
+//! (its schema) checks what each value says on its own; these run at plan time
+//! (`plan::expand`), which blames the grid line that set the value, as for every other refusal.
 
 use crate::spec::{GlobalPosMode, LossKind, ModelKind, RangeError, RunSpec};
 

@@ -48,7 +48,7 @@ use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batched_conv::conv1d;
 use super::fused_attention::multi_head_attention;
-use super::registry::{Architecture, knob_error, positive};
+use super::registry::{Architecture, knob_error};
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
 use crate::spec::{
@@ -441,18 +441,7 @@ pub const ARCHITECTURE: Architecture = Architecture {
 /// CTIN's knobs on the widths they resolve to.
 fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), RangeError> {
     let c = CtinConfig::from_spec(spec, window);
-    for (path, value) in [
-        ("ctin.width", c.width),
-        ("ctin.heads", c.heads),
-        ("ctin.feed_forward", c.feed_forward),
-        ("ctin.bottleneck", c.bottleneck),
-        ("ctin.encoder_blocks", c.encoder_blocks),
-        ("ctin.decoder_layers", c.decoder_layers),
-        ("ctin.kernel", c.kernel),
-        ("ctin.groups", c.groups),
-    ] {
-        positive(path, value)?;
-    }
+    // Each knob's own range is the schema's (`spec::schema`); here, how they fit together.
     if !c.width.is_multiple_of(c.heads) || !c.bottleneck.is_multiple_of(c.heads) {
         return Err(knob_error(
             "ctin.heads",

@@ -7,10 +7,10 @@
 //! preset has PyTorch's parameter count: 205,832.
 
 use super::Network;
-use super::registry::{Architecture, positive};
+use super::registry::Architecture;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
-use crate::spec::{ModelKind, RangeError};
+use crate::spec::ModelKind;
 use crate::spec::{ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig, Lstm, LstmConfig};
@@ -111,12 +111,7 @@ pub const ARCHITECTURE: Architecture = Architecture {
     kinds: &[ModelKind::RLstm],
     build: |spec, _window, device| Network::Lstm(RLstmConfig::from_spec(spec).init(device)),
     flops: |spec, window| RLstmConfig::from_spec(spec).flops(window),
-    check_knobs,
+    // Its knobs do not constrain one another; each knob's range is the schema's
+    // (`spec::schema`).
+    check_knobs: |_, _| Ok(()),
 };
-
-/// R-LSTM's knobs.
-fn check_knobs(spec: &ModelSpec, _window: usize) -> Result<(), RangeError> {
-    let c = RLstmConfig::from_spec(spec);
-    positive("r_lstm.hidden", c.hidden)?;
-    positive("r_lstm.layers", c.layers)
-}

@@ -59,12 +59,3 @@ pub(crate) fn knob_error(path: &str, message: String) -> RangeError {
         message,
     }
 }
-
-/// Refuses a zero width at `model.<path>`.
-pub(crate) fn positive(path: &str, value: usize) -> Result<(), RangeError> {
-    if value == 0 {
-        Err(knob_error(path, "expected a positive integer".into()))
-    } else {
-        Ok(())
-    }
-}

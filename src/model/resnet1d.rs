@@ -13,7 +13,7 @@ use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
-use super::registry::{Architecture, knob_error, positive};
+use super::registry::{Architecture, knob_error};
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
 use crate::spec::RangeError;
@@ -382,9 +382,7 @@ pub const ARCHITECTURE: Architecture = Architecture {
 /// R-ResNet's knobs on the widths they resolve to.
 fn check_knobs(spec: &ModelSpec, window: usize) -> Result<(), RangeError> {
     let c = ResNet1dConfig::from_spec(spec, window);
-    positive("r_resnet.base_planes", c.base_planes)?;
-    positive("r_resnet.fc_width", c.fc_width)?;
-    positive("r_resnet.heads", c.heads)?;
+    // Each knob's own range is the schema's (`spec::schema`); here, how they fit together.
     if c.attention && !c.base_planes.is_multiple_of(c.heads.max(c.groups)) {
         return Err(knob_error(
             "r_resnet.base_planes",

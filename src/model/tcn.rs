@@ -11,11 +11,11 @@
 
 use super::Network;
 use super::batched_conv::conv1d;
-use super::registry::{Architecture, knob_error, positive};
+use super::registry::Architecture;
 use super::weight_norm::WeightNormConv1d;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
-use crate::spec::{ModelKind, RangeError};
+use crate::spec::ModelKind;
 use crate::spec::{ModelSpec, SizePreset};
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
@@ -201,30 +201,7 @@ pub const ARCHITECTURE: Architecture = Architecture {
     kinds: &[ModelKind::RTcn],
     build: |spec, _window, device| Network::Tcn(TcnConfig::from_spec(spec).init(device)),
     flops: |spec, window| TcnConfig::from_spec(spec).flops(window),
-    check_knobs,
+    // Its knobs do not constrain one another; each knob's range is the schema's
+    // (`spec::schema`).
+    check_knobs: |_, _| Ok(()),
 };
-
-/// R-TCN's knobs.
-fn check_knobs(spec: &ModelSpec, _window: usize) -> Result<(), RangeError> {
-    let c = TcnConfig::from_spec(spec);
-    if c.channels.is_empty() || c.channels.contains(&0) {
-        return Err(knob_error(
-            "r_tcn.channels",
-            format!(
-                "{:?}: expected a non-empty list of positive widths",
-                c.channels
-            ),
-        ));
-    }
-    positive("r_tcn.kernel", c.kernel_size)?;
-    if c.channels.len() > 16 {
-        return Err(knob_error(
-            "r_tcn.channels",
-            format!(
-                "{} blocks: dilation 2^i overflows past 16",
-                c.channels.len()
-            ),
-        ));
-    }
-    Ok(())
-}

@@ -17,7 +17,6 @@ use crate::data::cache::DatasetCache;
 use crate::data::prepare::{PrepareError, PreparedData, prepare_splits, split_data};
 use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
-use crate::error::ErrorKind;
 use crate::fsio::atomic::write_atomic;
 use crate::model::registry::Architecture;
 use crate::model::{Network, Noise, WeightsError, network_bytes, target_kind, trainable_params};
@@ -54,20 +53,6 @@ pub enum TrainError {
     Unregistered(ModelKind),
     #[error("the train or validation split has no window of {0} samples")]
     NoWindow(usize),
-}
-
-impl TrainError {
-    pub fn kind(&self) -> ErrorKind {
-        match self {
-            TrainError::Data(e) => e.kind(),
-            TrainError::Baseline(e) => e.kind(),
-            TrainError::NoWindow(_) => ErrorKind::Input,
-            TrainError::Weights(_)
-            | TrainError::Optimizer(_)
-            | TrainError::Store(_)
-            | TrainError::Unregistered(_) => ErrorKind::Broken,
-        }
-    }
 }
 
 /// Trains for real, in this process. Runs share decoded datasets through `cache`.
@@ -167,6 +152,7 @@ struct Session<'a> {
     kind: TargetKind,
     val_refs: Vec<WindowRef>,
     objective: Objective,
+    /// The network's trainable parameters, counted when training starts.
     params: usize,
     /// Epochs of the likelihood losses' warm-up (0 for the other losses).
     warmup: usize,
@@ -198,7 +184,7 @@ impl<'a> Session<'a> {
         }
         let plain = Device::flex();
         let device = plain.clone().autodiff();
-        let mut session = Session {
+        Ok(Session {
             run,
             context,
             spec,
@@ -220,9 +206,7 @@ impl<'a> Session<'a> {
             inject_nan: injected_nan_batch(),
             started,
             attempt_started: Instant::now(),
-        };
-        session.params = trainable_params(&session.template());
-        Ok(session)
+        })
     }
 
     /// A newly initialised network of the run (the same weights every call).
@@ -248,8 +232,11 @@ impl<'a> Session<'a> {
     fn train_and_evaluate(mut self) -> Result<Outcome, TrainError> {
         let spec = self.spec;
         let (stopper, schedule) = self.fresh_selection();
+        let network = self.template();
+        // Counted on the newly built network (a resumed one has the same parameters).
+        self.params = trainable_params(&network);
         let fresh = Training {
-            network: self.template(),
+            network,
             optimizer: adam(spec),
             stopper,
             schedule,
