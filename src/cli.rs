@@ -69,6 +69,10 @@ pub enum Command {
         /// a killed driver stops its runs instead of orphaning them).
         #[arg(long)]
         watch_stdin: bool,
+        /// Inside a Slurm task (the task script passes it): on SIGUSR1, Slurm's warning before
+        /// the time limit, checkpoint and requeue this task, which resumes on its next start.
+        #[arg(long)]
+        slurm_requeue: bool,
         #[command(flatten)]
         cache: CacheOptions,
     },

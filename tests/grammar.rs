@@ -385,11 +385,26 @@ axes:
         .unwrap_err()
         .to_string();
     assert!(error.contains("extends itself"), "{error}");
-    // A missing parent names the path it looked for.
-    let orphan = write(dir.path(), "orphan.yaml", "extends: gone.yaml\n");
+    // A missing parent is refused at this file's `extends:`, in the user's spelling, with the
+    // path looked for; so is a parent that is a folder.
+    let orphan = write(
+        dir.path(),
+        "orphan.yaml",
+        "name: o\nextends: ./sub/../gone.yaml\n",
+    );
     let error = Grid::load(&orphan).unwrap_err().to_string();
     assert!(
-        error.contains("gone.yaml") && error.contains("failed to read the grid file"),
+        error.starts_with(&format!("{}:2:10: at `extends`", orphan.display()))
+            && error.contains("\"./sub/../gone.yaml\"")
+            && error.contains("No such file"),
+        "{error}"
+    );
+    std::fs::create_dir(dir.path().join("folder.yaml")).unwrap();
+    let error = Grid::load(&write(dir.path(), "f.yaml", "extends: folder.yaml\n"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains(":1:10: at `extends`") && error.contains("not a regular file"),
         "{error}"
     );
 }

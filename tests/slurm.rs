@@ -5,17 +5,26 @@ use crate::common::{TINY_GRID, ctin_exp, ctin_exp_command, stderr, write};
 use ctin_exp::store::{ResultsDir, RunStatus};
 use std::time::{Duration, Instant};
 
-/// True if the Slurm tests are asked for (and then Slurm must answer); false skips them.
-fn slurm_asked_for() -> bool {
+/// The Slurm tests one at a time: some kill Slurm's daemons, which would requeue or stall the
+/// tasks of any other Slurm test running beside them.
+static SLURM: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Slurm to this test alone if the Slurm tests are asked for (and then Slurm must answer);
+/// `None` skips them.
+fn slurm_asked_for() -> Option<std::sync::MutexGuard<'static, ()>> {
     if std::env::var("CTIN_EXP_SLURM_TESTS").as_deref() != Ok("1") {
         eprintln!("Slurm tests skipped: set CTIN_EXP_SLURM_TESTS=1 with a running Slurm");
-        return false;
+        return None;
     }
+    // A test that failed holding it leaves nothing behind that the next one minds.
+    let guard = SLURM
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let sinfo = std::process::Command::new("sinfo")
         .arg("--noheader")
         .output();
     match sinfo {
-        Ok(output) if output.status.success() => true,
+        Ok(output) if output.status.success() => Some(guard),
         Ok(output) => panic!(
             "CTIN_EXP_SLURM_TESTS=1 but sinfo fails: {}",
             String::from_utf8_lossy(&output.stderr)
@@ -34,10 +43,23 @@ fn task_logs(results: &std::path::Path) -> String {
         .collect()
 }
 
+/// Every run completed, committed once (no result moved aside), each epoch once in its history.
 fn assert_all_completed(store: &ResultsDir, ids: &[ctin_exp::plan::RunId]) {
     for id in ids {
         let record = store.read_result(id).unwrap().unwrap();
         assert_eq!(record.status, RunStatus::Completed, "{id}");
+        assert!(
+            !store.run_dir(id).join("superseded").exists(),
+            "committed once: {id}"
+        );
+        let epochs: Vec<u64> = store
+            .read_history(id)
+            .unwrap()
+            .iter()
+            .map(|e| e["epoch"].as_u64().unwrap())
+            .collect();
+        let once: Vec<u64> = (1..=epochs.len() as u64).collect();
+        assert_eq!(epochs, once, "each epoch once in the history of {id}");
     }
 }
 
@@ -49,9 +71,9 @@ fn small_grid(name: &str) -> String {
 
 #[test]
 fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
-    if !slurm_asked_for() {
+    let Some(_slurm) = slurm_asked_for() else {
         return;
-    }
+    };
     let root = tempfile::tempdir().unwrap();
     // A folder name, a cache folder and a grid value that a careless script would execute.
     let dir = root
@@ -125,9 +147,9 @@ fn slurm_runs_a_sweep_as_a_job_array_and_never_lets_a_shell_read_a_path() {
 
 #[test]
 fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmission() {
-    if !slurm_asked_for() {
+    let Some(_slurm) = slurm_asked_for() else {
         return;
-    }
+    };
     let grid = crate::sweep::chaos_grid("chaos");
     // The reference: the same sweep with local processes, never interrupted.
     let clean = crate::sweep::reference_report(&grid);
@@ -167,9 +189,9 @@ fn slurm_chaos_a_killed_driver_reattaches_and_a_killed_task_resumes_on_resubmiss
 
 #[test]
 fn slurm_detach_returns_at_once_and_a_stopped_driver_cancels_its_job() {
-    if !slurm_asked_for() {
+    let Some(_slurm) = slurm_asked_for() else {
         return;
-    }
+    };
     let dir = tempfile::tempdir().unwrap();
     write(
         dir.path(),
@@ -318,9 +340,9 @@ fn controller_outage_trial(
 
 #[test]
 fn slurm_a_controller_killed_mid_sweep_and_started_again_loses_nothing() {
-    if !slurm_asked_for() {
+    let Some(_slurm) = slurm_asked_for() else {
         return;
-    }
+    };
     let clean = crate::sweep::reference_report(&crate::sweep::chaos_grid("chaos"));
     // Longer than squeue waits for a controller (about 9 s): the driver sees the outage.
     let told = controller_outage_trial(&clean, Duration::from_secs(15));
@@ -334,16 +356,9 @@ fn slurm_a_controller_killed_mid_sweep_and_started_again_loses_nothing() {
 /// controller's outage, of 2 to 20 s (squeue gives up after about 9).
 #[test]
 fn slurm_controller_outage_trials() {
-    let Some(trials) = std::env::var("CTIN_EXP_SLURM_TRIALS")
-        .ok()
-        .and_then(|n| n.parse::<u64>().ok())
-    else {
+    let Some((trials, _slurm)) = trials_asked_for() else {
         return;
     };
-    assert!(
-        slurm_asked_for(),
-        "CTIN_EXP_SLURM_TRIALS needs CTIN_EXP_SLURM_TESTS=1"
-    );
     let clean = crate::sweep::reference_report(&crate::sweep::chaos_grid("chaos"));
     for trial in 0..trials {
         let down = Duration::from_secs(2 + 2 * (trial % 10));
@@ -355,6 +370,246 @@ fn slurm_controller_outage_trials() {
             down.as_secs(),
             started.elapsed().as_secs_f64(),
             told.contains("waiting up to")
+        );
+    }
+}
+
+/// The chaos grid, one run per seed of `seeds` (e.g. `[1]`), each `epochs` epochs long, with
+/// `policy` (a YAML mapping, or empty) added: long enough to outlast a Slurm fault.
+fn long_chaos_grid(epochs: usize, seeds: &str, policy: &str) -> String {
+    let grid = crate::sweep::chaos_grid("chaos")
+        .replace(
+            "epochs: 4, batch_size: 16, patience: 4,",
+            &format!("epochs: {epochs}, batch_size: 16, patience: {epochs},"),
+        )
+        .replace("seeds: [1, 2, 3]", &format!("seeds: {seeds}"));
+    if policy.is_empty() {
+        grid
+    } else {
+        format!("{grid}policy: {policy}\n")
+    }
+}
+
+/// The state `sinfo` gives the single node (`idle`, `mixed`, `down*`, …).
+fn node_state() -> String {
+    let output = std::process::Command::new("sinfo")
+        .args(["--noheader", "--format", "%T"])
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&output.stdout).trim().to_string()
+}
+
+/// Kills -9 the node's slurmd (its tasks' slurmstepd go on running them), waits until the
+/// controller declares the node down (`SlurmdTimeout`, 30 s in `.ci/slurm-up.sh`; Slurm then
+/// requeues its tasks) or `down` passes, whichever is later, and starts slurmd again: the
+/// node registers, returns to service (`ReturnToService=2`), and the tasks' old starts are
+/// killed there. Whether the node was declared down, and how long slurmd was down.
+fn restart_slurmd(down: Duration, until_node_down: bool) -> (bool, Duration) {
+    let pid: u32 = std::fs::read_to_string(slurm_dir().join("run/slurmd.pid"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    crate::sweep::kill("-9", pid);
+    let killed = Instant::now();
+    let mut declared_down = false;
+    while killed.elapsed() < down || (until_node_down && !declared_down) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(180),
+            "the controller never declared the node down: {}",
+            node_state()
+        );
+        declared_down |= node_state().starts_with("down");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let started = std::process::Command::new("slurmd").status().unwrap();
+    assert!(started.success(), "slurmd did not start again");
+    (declared_down, killed.elapsed())
+}
+
+/// A report's files by name (`crate::sweep::report_files`).
+type Report = std::collections::BTreeMap<String, Vec<u8>>;
+
+/// One trial of a node failure: the long chaos sweep `grid` with its node's slurmd killed -9
+/// `after` a run's first checkpoint and started again once `down` has passed (and, with
+/// `until_node_down`, the node was declared down).
+fn node_failure_trial(
+    grid: &str,
+    after: Duration,
+    down: Duration,
+    until_node_down: bool,
+) -> NodeFailure {
+    let dir = tempfile::tempdir().unwrap();
+    let (driver, store, ids, in_flight) =
+        chaos_sweep_with_a_run_in_flight(dir.path(), grid, std::process::Stdio::piped());
+    std::thread::sleep(after);
+    let (declared_down, down) = restart_slurmd(down, until_node_down);
+    if declared_down {
+        assert!(
+            store.read_result(&in_flight).unwrap().is_none(),
+            "the run finished before the node was declared down: lengthen the grid"
+        );
+    }
+    let output = driver.wait_with_output().unwrap();
+    let told = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert!(output.status.success(), "{told}");
+    assert_all_completed(&store, &ids);
+    NodeFailure {
+        declared_down,
+        down,
+        logs: task_logs(store.root()),
+        report: crate::sweep::timeless_report(dir.path(), "after"),
+    }
+}
+
+/// What a node-failure trial saw: whether the node was declared down, how long slurmd was
+/// down, the tasks' logs and the timeless report (to compare with the uninterrupted sweep's).
+struct NodeFailure {
+    declared_down: bool,
+    down: Duration,
+    logs: String,
+    report: Report,
+}
+
+/// 40 epochs of one run: 65 to 80 s here, well beyond the 40 s the controller takes to declare
+/// the node down (the killed slurmd's task trains on meanwhile).
+fn node_failure_grid() -> String {
+    long_chaos_grid(40, "[1]", "")
+}
+
+#[test]
+fn slurm_a_node_whose_slurmd_is_killed_comes_back_and_its_requeued_task_resumes() {
+    let Some(_slurm) = slurm_asked_for() else {
+        return;
+    };
+    let grid = node_failure_grid();
+    // The uninterrupted reference beside the sweep (the local run uses the second core).
+    let (clean, trial) = std::thread::scope(|scope| {
+        let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
+        let trial = node_failure_trial(&grid, Duration::ZERO, Duration::ZERO, true);
+        (reference.join().unwrap(), trial)
+    });
+    crate::sweep::assert_same_report(&clean, &trial.report);
+    assert!(trial.declared_down);
+    assert!(
+        trial.logs.contains("resumed from its checkpoint"),
+        "the requeued task resumed: {}",
+        trial.logs
+    );
+}
+
+/// One run of `epochs` epochs under a one-minute `--time`, warned `warning_s` before it.
+fn time_limit_grid(epochs: usize, warning_s: u64) -> String {
+    long_chaos_grid(
+        epochs,
+        "[1]",
+        &format!("{{ sbatch_args: ['--time=1'], slurm_warning_s: {warning_s} }}"),
+    )
+}
+
+/// One trial of the time limit: the sweep of `grid` on Slurm, never touched; its tasks are
+/// warned before their time limit, checkpoint, requeue themselves and resume. Returns how many
+/// times a task requeued itself, and the timeless report.
+fn time_limit_trial(grid: &str) -> (usize, Report) {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "chaos.yaml", grid);
+    let output = ctin_exp(dir.path(), &["run", "chaos.yaml", "--executor", "slurm"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let store = ResultsDir::new(dir.path().join("results/chaos"));
+    assert_all_completed(&store, &crate::sweep::planned_ids(&store));
+    let logs = task_logs(store.root());
+    // The console's lines (the JSON events on stdout say it again).
+    let notes = |text: &str| {
+        logs.lines()
+            .filter(|l| l.starts_with("  note") && l.contains(text))
+            .count()
+    };
+    let requeued = notes("requeued, its next start resumes there");
+    assert_eq!(
+        notes("resumed from its checkpoint"),
+        requeued,
+        "every requeued start resumed, in the task's one log (appended to): {logs}"
+    );
+    (requeued, crate::sweep::timeless_report(dir.path(), "after"))
+}
+
+#[test]
+fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_checkpoint() {
+    let Some(_slurm) = slurm_asked_for() else {
+        return;
+    };
+    // Warned 50 s before a 60 s limit: 10 to 40 s into each start (Slurm checks every 30 s);
+    // the run takes about 25 s of training here, plus each start's set-up.
+    let grid = time_limit_grid(12, 50);
+    let (clean, (requeued, after)) = std::thread::scope(|scope| {
+        let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
+        let trial = time_limit_trial(&grid);
+        (reference.join().unwrap(), trial)
+    });
+    crate::sweep::assert_same_report(&clean, &after);
+    assert!(
+        requeued >= 1,
+        "the time limit stopped the task at least once"
+    );
+}
+
+/// The trials of ROBUSTNESS.md's figures, `CTIN_EXP_SLURM_TRIALS=N` of them (none without).
+fn trials_asked_for() -> Option<(u64, std::sync::MutexGuard<'static, ()>)> {
+    let trials = std::env::var("CTIN_EXP_SLURM_TRIALS")
+        .ok()
+        .and_then(|n| n.parse::<u64>().ok())?;
+    let slurm = slurm_asked_for().expect("CTIN_EXP_SLURM_TRIALS needs CTIN_EXP_SLURM_TESTS=1");
+    Some((trials, slurm))
+}
+
+/// The long run behind ROBUSTNESS.md's node-failure figure: slurmd killed -9 0 to 4 s after
+/// the run's first checkpoint, started again 0 to 45 s after the node was declared down.
+#[test]
+fn slurm_node_failure_trials() {
+    let Some((trials, _slurm)) = trials_asked_for() else {
+        return;
+    };
+    let grid = node_failure_grid();
+    let clean = crate::sweep::reference_report(&grid);
+    for trial in 0..trials {
+        let after = Duration::from_secs(trial % 5);
+        let extra = Duration::from_secs(5 * (trial % 10));
+        let started = Instant::now();
+        // At least until the node is declared down (about 40 s), up to 45 s more.
+        let seen = node_failure_trial(&grid, after, Duration::from_secs(35) + extra, true);
+        crate::sweep::assert_same_report(&clean, &seen.report);
+        assert!(seen.declared_down);
+        eprintln!(
+            "trial {trial}: slurmd killed {} s after the first checkpoint, down for {:.0} s; \
+             sweep {:.0} s; resumed from a checkpoint: {}; committed once, report identical",
+            after.as_secs(),
+            seen.down.as_secs_f64(),
+            started.elapsed().as_secs_f64(),
+            seen.logs.contains("resumed from its checkpoint")
+        );
+    }
+}
+
+/// The long run behind ROBUSTNESS.md's time-limit figure: runs of 12 to 21 epochs under a
+/// one-minute limit, warned 30 to 50 s before it.
+#[test]
+fn slurm_time_limit_trials() {
+    let Some((trials, _slurm)) = trials_asked_for() else {
+        return;
+    };
+    for trial in 0..trials {
+        let epochs = 12 + (trial % 10) as usize;
+        let warning_s = 30 + 2 * (trial % 11);
+        let grid = time_limit_grid(epochs, warning_s);
+        let clean = crate::sweep::reference_report(&grid);
+        let started = Instant::now();
+        let (requeued, report) = time_limit_trial(&grid);
+        crate::sweep::assert_same_report(&clean, &report);
+        eprintln!(
+            "trial {trial}: {epochs} epochs, warned {warning_s} s before a 60 s limit; sweep \
+             {:.0} s; the task requeued itself {requeued} time(s) and resumed each time; \
+             committed once, report identical",
+            started.elapsed().as_secs_f64(),
         );
     }
 }

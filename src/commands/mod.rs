@@ -138,8 +138,9 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
         Command::RunOne {
             run_dir,
             watch_stdin,
+            slurm_requeue,
             cache,
-        } => run_one(&run_dir, watch_stdin, &cache),
+        } => run_one(&run_dir, watch_stdin, slurm_requeue, &cache),
         Command::Plan {
             grid,
             overrides,

@@ -192,6 +192,7 @@ fn sweep(
                 extra_args: cache.as_args(),
                 slots: (cores / threads).max(1),
                 sbatch_args: plan.policy.sbatch_args.clone(),
+                warning_s: plan.policy.slurm_warning_s,
                 detach: overrides.detach,
                 stop: stop.clone(),
             };

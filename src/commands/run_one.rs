@@ -14,6 +14,7 @@ use std::path::Path;
 pub(super) fn run_one(
     run_dir: &Path,
     watch_stdin: bool,
+    slurm_requeue: bool,
     cache: &CacheOptions,
 ) -> Result<(), AppError> {
     let not_a_run = |why: &str| AppError::NotResults {
@@ -37,10 +38,16 @@ pub(super) fn run_one(
         .iter()
         .find(|r| r.id.0 == id)
         .ok_or_else(|| not_a_run("its plan.json has no run with this id"))?;
-    let stop = StopFlag::on_signals().map_err(|source| AppError::System {
+    let signals = |source| AppError::System {
         what: "failed to install signal handlers".into(),
         source,
-    })?;
+    };
+    let stop = StopFlag::on_signals().map_err(signals)?;
+    if slurm_requeue {
+        stop.also_on_time_warning().map_err(signals)?;
+    }
+    // Where this start found the run, to tell whether it got anywhere before its time was up.
+    let found_at = crate::train::checkpoint::position(&store, &run.id);
     if watch_stdin {
         let stop = stop.clone();
         std::thread::spawn(move || {
@@ -68,6 +75,14 @@ pub(super) fn run_one(
     let end = crate::sched::attempt(run, &store, &executor, &sender, &stop);
     drop(sender);
     let _ = printer.join();
+    if matches!(end, AttemptEnd::Interrupted)
+        && slurm_requeue
+        && stop.time_is_up()
+        && requeue_after_time_warning(&store, &run.id, found_at)
+    {
+        // Back in the queue: this start did its part (Slurm ends it as requeued).
+        return Ok(());
+    }
     match end {
         AttemptEnd::Committed(_) | AttemptEnd::AlreadyDone => Ok(()),
         AttemptEnd::Interrupted => Err(AppError::Interrupted {
@@ -76,4 +91,48 @@ pub(super) fn run_one(
         }),
         AttemptEnd::CommitFailed => Err(AppError::CommitFailed { id: id.to_string() }),
     }
+}
+
+/// Slurm warned that this task's time limit is near, and the run has stopped at a checkpoint:
+/// the task goes back in the queue if this start trained anything, so the next start resumes
+/// there. A start that got nowhere is not requeued (it would be again and again); the run stays
+/// pending, and the driver says so. True if requeued.
+fn requeue_after_time_warning(
+    store: &crate::store::ResultsDir,
+    id: &RunId,
+    found_at: Option<(usize, usize)>,
+) -> bool {
+    let now_at = crate::train::checkpoint::position(store, id);
+    let (requeued, message) = match now_at {
+        Some((epochs, batches)) if now_at > found_at => {
+            match crate::sched::slurm::requeue_this_task() {
+                Ok(job) => (
+                    true,
+                    format!(
+                        "Slurm's time limit is near: checkpointed after epoch {epochs}, batch \
+                         {batches}; task {job} requeued, its next start resumes there"
+                    ),
+                ),
+                Err(e) => (
+                    false,
+                    format!(
+                        "Slurm's time limit is near: checkpointed after epoch {epochs}, batch \
+                         {batches}, but the task could not be requeued ({e}); run again to \
+                         resume"
+                    ),
+                ),
+            }
+        }
+        _ => (
+            false,
+            "Slurm's time limit is near and this start trained nothing since its checkpoint: \
+             not requeued (raise the time limit, --time, or lower policy.slurm_warning_s)"
+                .to_string(),
+        ),
+    };
+    ConsoleReporter::new(true).report(&crate::sched::RunEvent::Note {
+        id: id.clone(),
+        message,
+    });
+    requeued
 }

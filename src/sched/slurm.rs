@@ -10,6 +10,10 @@
 //! - A stop request (SIGINT/SIGTERM to the driver) `scancel`s the job: Slurm sends SIGTERM to
 //!   each task, which checkpoints and exits; the next `run` resubmits what is left.
 //! - `--detach` submits and returns; `run` or `status` later shows the progress.
+//! - Tasks outlive their time limit and their node: Slurm warns a task before its `--time` runs
+//!   out (`--signal=B:USR1@N`), and the task checkpoints and requeues itself
+//!   ([`requeue_this_task`]); a task whose node fails is requeued by Slurm (`--requeue`). Either
+//!   way its next start resumes from the checkpoint, and its log is appended to, not replaced.
 
 use super::{Reporter, RunEvent, StopFlag, SweepSummary};
 use crate::plan::{Plan, PlannedRun};
@@ -31,6 +35,8 @@ pub struct SlurmOptions {
     pub slots: usize,
     /// Extra `sbatch` arguments from the policy (e.g. `--partition=gpu`), each passed as is.
     pub sbatch_args: Vec<String>,
+    /// Seconds before a time limit at which a task is warned (`policy.slurm_warning_s`).
+    pub warning_s: u64,
     /// Submit and return without waiting.
     pub detach: bool,
     pub stop: StopFlag,
@@ -196,7 +202,7 @@ fn submit(
          # Written by ctin-exp: array task i carries out the run on line i + 1 of the list.\n\
          set -eu\n\
          run_dir=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" {list})\n\
-         exec {program} run-one \"$run_dir\" {extra}\n",
+         exec {program} run-one \"$run_dir\" --slurm-requeue {extra}\n",
         list = shell_quote(&list.display().to_string()),
         program = shell_quote(&options.program.display().to_string()),
         extra = extra.join(" "),
@@ -207,8 +213,20 @@ fn submit(
     let output = format!("--output={}/%A_%a.out", folder.display());
     let cpus = format!("--cpus-per-task={threads}");
     let job = format!("--job-name={name}");
+    // B: the batch shell alone, which `exec` made the run-one process.
+    let warning = format!("--signal=B:USR1@{}", options.warning_s);
     let script_arg = script_path.display().to_string();
-    let mut args: Vec<&str> = vec!["--parsable", &array, &job, &cpus, &output, "--requeue"];
+    let mut args: Vec<&str> = vec![
+        "--parsable",
+        &array,
+        &job,
+        &cpus,
+        &output,
+        // A requeued task's log goes on where the last start's ended (Slurm truncates it).
+        "--open-mode=append",
+        "--requeue",
+        &warning,
+    ];
     args.extend(options.sbatch_args.iter().map(String::as_str));
     args.push(&script_arg);
     let id = slurm("sbatch", &args)?;
@@ -343,4 +361,16 @@ pub fn run_sweep(
     }
     reporter.report(&summary.finished_event());
     Ok(summary)
+}
+
+/// Inside a Slurm task: puts this task back in the queue (`scontrol requeue $SLURM_JOB_ID`),
+/// as its time limit's warning asks; Slurm then stops this start and launches the task again
+/// once the job's credential has expired (`AuthInfo=cred_expire`, 120 s by default).
+pub fn requeue_this_task() -> Result<String, SlurmError> {
+    let job = std::env::var("SLURM_JOB_ID").map_err(|_| SlurmError::Command {
+        command: "scontrol requeue".into(),
+        message: "SLURM_JOB_ID is not set: not inside a Slurm task".into(),
+    })?;
+    slurm("scontrol", &["requeue", &job])?;
+    Ok(job)
 }

@@ -32,6 +32,20 @@ impl StopFlag {
         Ok(flag)
     }
 
+    /// Also raised by SIGUSR1, the warning Slurm sends a task before its time limit
+    /// (`--signal=B:USR1@N`): the run stops as for SIGTERM, and [`time_is_up`](Self::time_is_up)
+    /// tells its task to requeue itself. A SIGTERM after it still stops gracefully.
+    pub fn also_on_time_warning(&self) -> std::io::Result<()> {
+        use signal_hook::consts::SIGUSR1;
+        signal_hook::flag::register_usize(SIGUSR1, self.0.clone(), SIGUSR1 as usize)?;
+        Ok(())
+    }
+
+    /// True if the stop was asked for by a time limit's warning (SIGUSR1).
+    pub fn time_is_up(&self) -> bool {
+        self.requested() == Some(signal_hook::consts::SIGUSR1)
+    }
+
     /// Asks every run to stop (tests, and callers that stop a sweep for their own reasons).
     pub fn request(&self, signal: i32) {
         self.0.store(signal.max(1) as usize, Ordering::SeqCst);

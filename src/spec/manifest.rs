@@ -178,14 +178,16 @@ pub fn find(reference: &str, grid_file: &Path) -> Result<PathBuf, ManifestNotFou
             Path::new("datasets").join(&file),
         ]
     };
-    candidates
-        .iter()
-        .map(|c| normalise(c))
-        .find(|c| c.is_file())
-        .ok_or_else(|| ManifestNotFound::Missing {
+    let mut tried: Vec<PathBuf> = candidates.iter().map(|c| normalise(c)).collect();
+    // A grid in `experiments/` run from the project's folder: both places are one.
+    tried.dedup();
+    match tried.iter().find(|c| c.is_file()) {
+        Some(found) => Ok(found.clone()),
+        None => Err(ManifestNotFound::Missing {
             reference: reference.to_string(),
-            tried: candidates.iter().map(|c| normalise(c)).collect(),
-        })
+            tried,
+        }),
+    }
 }
 
 /// A `dataset.manifest` reference that names no manifest file.

@@ -25,6 +25,11 @@ pub struct Policy {
     /// Extra `sbatch` arguments for the Slurm executor (e.g. `--partition=cpu`,
     /// `--time=08:00:00`), each passed to sbatch as one argument, never through a shell.
     pub sbatch_args: Vec<String>,
+    /// Seconds before a Slurm time limit (`--time` among `sbatch_args`) at which Slurm warns a
+    /// task (SIGUSR1, `--signal=B:USR1@N`): the task checkpoints and requeues itself, and its
+    /// next start resumes there. Slurm checks limits about every 30 s, so the warning comes up
+    /// to that much later than asked for; the task needs the rest to write its checkpoint.
+    pub slurm_warning_s: u64,
 }
 
 impl Default for Policy {
@@ -37,6 +42,7 @@ impl Default for Policy {
             fail_fast: false,
             order: RunOrder::Plan,
             sbatch_args: Vec::new(),
+            slurm_warning_s: 120,
         }
     }
 }

@@ -118,6 +118,15 @@ pub fn save(store: &ResultsDir, checkpoint: &Checkpoint) -> Result<(), StoreErro
     store.write_checkpoint(&id, &checkpoint.encode())
 }
 
+/// How far the newest readable checkpoint of a run has come: (epochs done, batches of the next
+/// epoch done); `None` without one. A later position is progress.
+pub fn position(store: &ResultsDir, run: &RunId) -> Option<(usize, usize)> {
+    load_latest(store, run, |c| {
+        Ok((c.progress.epochs_done, c.progress.batches_done))
+    })
+    .0
+}
+
 /// The newest readable checkpoint of a run, and a note for each unreadable one passed over.
 /// `accept` does the checks only the caller can (that the weights load into the network);
 /// a checkpoint it rejects is passed over like a corrupt one.

@@ -43,6 +43,21 @@ pub(super) fn load_parent(
             format!("more than {MAX_EXTENDS} grids extend one another"),
         ));
     }
+    // A parent that cannot be read is this file's error, at its `extends:`, in its words.
+    let unreadable = match std::fs::metadata(&parent_file) {
+        Ok(meta) if meta.is_file() => None,
+        Ok(_) => Some("not a regular file".to_string()),
+        Err(e) => Some(e.to_string()),
+    };
+    if let Some(why) = unreadable {
+        return Err(here.error(
+            KeyPath::keys(["extends"]),
+            format!(
+                "cannot read the grid {reference:?} it extends ({}: {why})",
+                parent_file.display()
+            ),
+        ));
+    }
     let mut longer = chain.to_vec();
     longer.push(canonical);
     Ok(Some(Arc::new(Grid::load_in_chain(&parent_file, &longer)?)))
