@@ -219,6 +219,7 @@ fn sequences(values: &[f64]) -> Vec<SequenceResult> {
             group: TestGroup::Seen,
             metrics: metrics(v),
             inference_s: 0.0,
+            calibration: None,
         })
         .collect()
 }

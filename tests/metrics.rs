@@ -180,3 +180,121 @@ fn every_metrics_column_is_serdes_spelling_and_its_index_its_place_in_the_table(
         [1.0, 2.0, 3.0, 4.0, 5.0]
     );
 }
+
+/// Coverage, NEES and log-likelihood of five hand-computed samples, two of which cannot be
+/// judged (a NaN σ, a zero σ); a boundary error of exactly 3σ counts as within 3σ.
+#[test]
+fn calibration_arithmetic_matches_hand_computed_values() {
+    use ctin_exp::eval::Calibration;
+    let truth = vec![[0.0, 0.0]; 5];
+    // Errors and σ chosen so every e/σ is exact: (0.5, -1.5), (2.5, 0), (-3, 3.5).
+    let predicted = [
+        [0.5, -1.5],
+        [2.5, 0.0],
+        [-0.75, 3.5],
+        [0.0, 0.0],
+        [1.0, 1.0],
+    ];
+    let sigma = [
+        [1.0, 1.0],
+        [1.0, 2.0],
+        [0.25, 1.0],
+        [f64::NAN, 1.0],
+        [1.0, 0.0],
+    ];
+    let c = Calibration::of(&predicted, &truth, &sigma).unwrap();
+    assert_eq!((c.samples, c.skipped), (3, 2));
+    let third = 1.0 / 3.0;
+    // x: |z| = 0.5, 2.5, 3; y: |z| = 1.5, 0, 3.5.
+    for (got, want) in c.within_sigma[0].iter().zip([third, third, 1.0]) {
+        close(*got, want);
+    }
+    for (got, want) in c.within_sigma[1]
+        .iter()
+        .zip([third, 2.0 * third, 2.0 * third])
+    {
+        close(*got, want);
+    }
+    // NEES: (0.25 + 2.25) + (6.25 + 0) + (9 + 12.25) = 30 over 3 samples.
+    close(c.nees, 10.0);
+    // log N(e; 0, diag σ²) = -z²/2 - ln σx - ln σy - ln 2π per sample.
+    let ln_2pi = (2.0 * std::f64::consts::PI).ln();
+    let want = (-1.25 + (-3.125 - 2f64.ln()) + (-10.625 - 0.25f64.ln()) - 3.0 * ln_2pi) / 3.0;
+    close(c.log_likelihood, want);
+    // The curve pools both axes: within 1σ 2 of 6 errors (0.5 and 0), within 3σ 5 of 6.
+    let at = |k: f64| {
+        let i = ctin_exp::eval::uncertainty::CURVE_SIGMAS
+            .iter()
+            .position(|s| (s - k).abs() < 1e-12)
+            .unwrap();
+        c.curve[i]
+    };
+    close(at(1.0), 2.0 / 6.0);
+    close(at(3.0), 5.0 / 6.0);
+    close(at(0.1), 1.0 / 6.0);
+    // Nothing to judge: no calibration.
+    assert!(Calibration::of(&[[0.0, 0.0]], &[[1.0, 0.0]], &[[0.0, 1.0]]).is_none());
+}
+
+/// Gaussian errors judged against their own σ reach the Gaussian's coverage and a NEES of 2;
+/// the same errors against σ halved (a planted miscalibration) fall to the coverage of 0.5σ,
+/// 1σ and 1.5σ and a NEES of 8; pooling two halves equals judging them together.
+#[test]
+fn calibrated_and_halved_sigmas_give_the_gaussian_coverages() {
+    use ctin_exp::eval::Calibration;
+    use ctin_exp::eval::uncertainty::expected_coverage;
+    use rand::{RngExt, SeedableRng};
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let n = 200_000;
+    let sigma: Vec<[f64; 2]> = (0..n)
+        .map(|_| [rng.random_range(0.05..2.0), rng.random_range(0.05..2.0)])
+        .collect();
+    let predicted: Vec<[f64; 2]> = sigma
+        .iter()
+        .map(|s| {
+            let z: [f64; 2] = [
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            ];
+            [s[0] * z[0], s[1] * z[1]]
+        })
+        .collect();
+    let truth = vec![[0.0, 0.0]; n];
+    let calibrated = Calibration::of(&predicted, &truth, &sigma).unwrap();
+    let halved: Vec<[f64; 2]> = sigma.iter().map(|s| [s[0] / 2.0, s[1] / 2.0]).collect();
+    let overconfident = Calibration::of(&predicted, &truth, &halved).unwrap();
+    for axis in 0..2 {
+        for k in 0..3 {
+            let sigmas = (k + 1) as f64;
+            let near = |got: f64, want: f64| assert!((got - want).abs() < 0.005, "{got} vs {want}");
+            near(calibrated.within_sigma[axis][k], expected_coverage(sigmas));
+            near(
+                overconfident.within_sigma[axis][k],
+                expected_coverage(sigmas / 2.0),
+            );
+        }
+    }
+    assert!((calibrated.nees - 2.0).abs() < 0.03, "{}", calibrated.nees);
+    assert!(
+        (overconfident.nees - 8.0).abs() < 0.12,
+        "{}",
+        overconfident.nees
+    );
+    assert!(overconfident.log_likelihood < calibrated.log_likelihood);
+    // 68.3 / 95.4 / 99.7 %.
+    close((expected_coverage(1.0) * 1000.0).round(), 683.0);
+    close((expected_coverage(2.0) * 1000.0).round(), 954.0);
+    close((expected_coverage(3.0) * 1000.0).round(), 997.0);
+    // Pooling is the statistics of all samples together.
+    let half = n / 2;
+    let first = Calibration::of(&predicted[..half], &truth[..half], &sigma[..half]).unwrap();
+    let second = Calibration::of(&predicted[half..], &truth[half..], &sigma[half..]).unwrap();
+    let pooled = Calibration::pooled([&first, &second]).unwrap();
+    assert_eq!(pooled.samples, calibrated.samples);
+    for (a, b) in pooled.curve.iter().zip(&calibrated.curve) {
+        assert!((a - b).abs() < 1e-12);
+    }
+    assert!((pooled.nees - calibrated.nees).abs() < 1e-9);
+    assert!((pooled.log_likelihood - calibrated.log_likelihood).abs() < 1e-9);
+}

@@ -633,3 +633,124 @@ fn reports_rendered_at_once_into_one_folder_are_each_whole() {
         );
     }
 }
+
+/// Each test sequence of every committed result of `store` given the calibration of Gaussian
+/// velocity errors judged against σ × `sigma_scale(record)` (1: calibrated; 0.5: σ halved,
+/// over-confident), as a run whose loss trains the covariance head would have committed.
+fn plant_calibrations(
+    store: &ctin_exp::store::ResultsDir,
+    sigma_scale: impl Fn(&ctin_exp::store::RunRecord) -> f64,
+) {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    for id in crate::sweep::planned_ids(store) {
+        let path = store.result_path(&id);
+        let mut record = store.read_result(&id).unwrap().unwrap();
+        let scale = sigma_scale(&record);
+        for sequence in &mut record.sequences {
+            let sigma = vec![[0.3, 0.6]; 2000];
+            let errors: Vec<[f64; 2]> = sigma
+                .iter()
+                .map(|s| {
+                    let z: [f64; 2] = [
+                        StandardNormal.sample(&mut rng),
+                        StandardNormal.sample(&mut rng),
+                    ];
+                    [s[0] * z[0], s[1] * z[1]]
+                })
+                .collect();
+            let judged: Vec<[f64; 2]> =
+                sigma.iter().map(|s| [s[0] * scale, s[1] * scale]).collect();
+            sequence.calibration =
+                ctin_exp::eval::Calibration::of(&errors, &vec![[0.0, 0.0]; 2000], &judged);
+        }
+        std::fs::write(&path, serde_json::to_vec_pretty(&record).unwrap()).unwrap();
+    }
+}
+
+/// The calibration section of a report: the table's rows (from `context.json`), the figure
+/// file's bytes, and the page.
+fn calibration_of_report(dir: &Path, out: &str) -> (Vec<serde_json::Value>, String, String) {
+    let rendered = ctin_exp(dir, &["report", "results/cal", "--out", out]);
+    assert!(rendered.status.success(), "{}", stderr(&rendered));
+    let report = dir.join(out);
+    // Left out of context.json without any.
+    let rows = context(&report)["calibration"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    let figure =
+        std::fs::read_to_string(report.join("synthetic_calibration.svg")).unwrap_or_default();
+    let page = std::fs::read_to_string(report.join("index.html")).unwrap();
+    (rows, figure, page)
+}
+
+/// A sweep of CTIN with the two losses that train its covariance head: with σ calibrated, the
+/// table shows the Gaussian's coverages and a NEES of 2 for both; with σ halved for one loss
+/// (planted), its row falls to 38 / 68 / 87 % and a NEES of 8, and its curve in the figure
+/// moves. The conventions box names the statistics; a report without σ has no section.
+#[test]
+fn a_planted_miscalibration_shows_in_the_calibration_table_and_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = format!(
+        "{SMALL_DATA}  model: {{ name: ctin }}\naxes:\n  loss: [cnl, ivl_cnl]\nseeds: [1, 2]\n"
+    )
+    .replace("name: small", "name: cal");
+    mock_sweep(dir.path(), "cal.yaml", &grid, "results/cal");
+    let (rows, _, page) = calibration_of_report(dir.path(), "none");
+    assert!(rows.is_empty() && !page.contains("Uncertainty calibration"));
+
+    let store = ctin_exp::store::ResultsDir::new(dir.path().join("results/cal"));
+    plant_calibrations(&store, |_| 1.0);
+    let (rows, calibrated_figure, page) = calibration_of_report(dir.path(), "calibrated");
+    assert!(page.contains("<h2 id=\"calibration\">Uncertainty calibration</h2>"));
+    assert!(page.contains("<dt>uncertainty</dt>"), "the conventions box");
+    assert!(page.contains("synthetic_calibration.svg"));
+    let summary = std::fs::read_to_string(dir.path().join("calibrated/summary.md")).unwrap();
+    assert!(summary.contains("## Uncertainty calibration"), "{summary}");
+    let within = |row: &serde_json::Value| -> Vec<f64> {
+        row["within"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_str().unwrap().parse().unwrap())
+            .collect()
+    };
+    let nees = |row: &serde_json::Value| -> f64 { row["nees"].as_str().unwrap().parse().unwrap() };
+    // Two methods × the seen and unseen groups, each pooling both seeds.
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for row in &rows {
+        assert_eq!(row["runs"], 2);
+        for (got, want) in within(row).iter().zip([68.3, 95.4, 99.7, 68.3, 95.4, 99.7]) {
+            assert!((got - want).abs() < 1.5, "{row}");
+        }
+        assert!((nees(row) - 2.0).abs() < 0.15, "{row}");
+    }
+
+    plant_calibrations(&store, |record| {
+        if record.spec.loss.name() == "ivl_cnl" {
+            0.5
+        } else {
+            1.0
+        }
+    });
+    let (rows, planted_figure, _) = calibration_of_report(dir.path(), "planted");
+    for row in &rows {
+        let halved = row["method"].as_str().unwrap().contains("ivl_cnl");
+        let want = if halved {
+            [38.3, 68.3, 86.6, 38.3, 68.3, 86.6]
+        } else {
+            [68.3, 95.4, 99.7, 68.3, 95.4, 99.7]
+        };
+        for (got, want) in within(row).iter().zip(want) {
+            assert!((got - want).abs() < 1.5, "{row}");
+        }
+        let want_nees = if halved { 8.0 } else { 2.0 };
+        assert!((nees(row) - want_nees).abs() < 0.5, "{row}");
+    }
+    assert_ne!(
+        calibrated_figure, planted_figure,
+        "the halved σ's curve moves in the figure"
+    );
+}

@@ -113,6 +113,19 @@ fn every_ctin_and_loss_pair_trains_and_lowers_the_validation_loss() {
             train_tiny_with(model, &[fast, short, ("base:\n", loss_line.as_str())]);
         assert_eq!(record.spec.loss.name(), loss);
         assert_learned(&format!("{model} with {loss}"), &record, &history);
+        // A loss that trains the covariance head has its σ judged on every test sequence.
+        for sequence in &record.sequences {
+            match (&sequence.calibration, loss.contains("cnl")) {
+                (Some(c), true) => {
+                    assert!(c.samples > 0 && c.nees.is_finite() && c.log_likelihood.is_finite());
+                    for axis in c.within_sigma {
+                        assert!(axis[0] <= axis[1] && axis[1] <= axis[2], "{c:?}");
+                    }
+                }
+                (None, false) => {}
+                (other, _) => panic!("{model} with {loss}: calibration {other:?}"),
+            }
+        }
     }
 }
 

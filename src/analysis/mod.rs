@@ -2,6 +2,7 @@
 //! sequence), the summary by dataset, test group and method (mean ± std over seeds), and the
 //! paper's tables computed from them.
 
+pub mod calibration;
 pub mod claims;
 pub mod compare;
 pub mod fidelity;

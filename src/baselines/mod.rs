@@ -173,5 +173,6 @@ fn sequence_result(
             &sequence.velocity_xy(),
         ),
         inference_s,
+        calibration: None,
     }
 }

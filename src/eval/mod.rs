@@ -5,6 +5,8 @@
 
 pub mod metrics;
 pub mod trajectory;
+pub mod uncertainty;
 
 pub use metrics::{Metric, MetricConvention, MetricsSpec, SequenceMetrics, compute_metrics};
 pub use trajectory::integrate_velocity;
+pub use uncertainty::Calibration;

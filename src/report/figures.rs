@@ -5,6 +5,7 @@
 
 use super::ReportError;
 use super::plots::{self, Panel};
+use crate::analysis::calibration::CalibrationRow;
 use crate::analysis::{self, METRICS, SummaryRow, TRAJECTORY_ERRORS};
 use crate::spec::metrics::Metric;
 use crate::store::{ResultsDir, RunRecord, RunStatus, SequenceTrajectory};
@@ -59,6 +60,7 @@ pub fn figures(
     records: &[RunRecord],
     table: &DataFrame,
     summary: &[SummaryRow],
+    calibration_rows: &[CalibrationRow],
 ) -> Result<Vec<FigureSection>, ReportError> {
     // dataset → method label → method.
     let mut datasets: BTreeMap<String, BTreeMap<String, Method>> = BTreeMap::new();
@@ -206,6 +208,13 @@ pub fn figures(
                 figures: trajectories,
             });
         }
+        if let Some(calibration) = calibration_figure(calibration_rows, dataset, &slug)? {
+            sections.push(FigureSection {
+                heading: format!("{dataset}: uncertainty calibration"),
+                note: "The share of per-sample velocity errors (both axes) within k σ of the predicted σ, against the share a Gaussian has within k σ, for k from 0.1 to 3; every seed's test sequences pooled. On the dashed diagonal σ is calibrated; below it σ is too small (over-confident), above it too large.".into(),
+                figures: vec![calibration],
+            });
+        }
         if let Some(curves) = learning_curves(store, &drawn, dataset, &slug)? {
             sections.push(FigureSection {
                 heading: format!("{dataset}: learning curves"),
@@ -215,6 +224,46 @@ pub fn figures(
         }
     }
     Ok(sections)
+}
+
+/// The calibration curves of `dataset`'s methods that predict σ, one panel per test group (at
+/// most [`MAX_METHODS_PER_FIGURE`] methods, in label order); `None` without any.
+fn calibration_figure(
+    rows: &[CalibrationRow],
+    dataset: &str,
+    slug: &str,
+) -> Result<Option<Figure>, ReportError> {
+    // Test group → (method, its (expected, observed) coverage points).
+    type Curves = Vec<(String, Vec<(f64, f64)>)>;
+    let mut groups: BTreeMap<&str, Curves> = BTreeMap::new();
+    for row in rows.iter().filter(|r| r.dataset == dataset) {
+        let series = groups.entry(row.group.as_str()).or_default();
+        if series.len() < MAX_METHODS_PER_FIGURE {
+            let points = crate::eval::uncertainty::CURVE_SIGMAS
+                .iter()
+                .zip(&row.calibration.curve)
+                .map(|(k, observed)| (crate::eval::uncertainty::expected_coverage(*k), *observed))
+                .collect();
+            series.push((row.method.clone(), points));
+        }
+    }
+    if groups.is_empty() {
+        return Ok(None);
+    }
+    let panels: Vec<Panel<Vec<(f64, f64)>>> = groups
+        .into_iter()
+        .map(|(group, series)| Panel {
+            label: format!("observed coverage, {group} test subjects"),
+            series,
+        })
+        .collect();
+    let title = format!("{dataset}: calibration of the predicted σ");
+    let svg = plots::calibration_panels_svg(&title, &panels).map_err(figure_error(&title))?;
+    Ok(Some(Figure {
+        file: format!("{slug}_calibration.svg"),
+        title,
+        svg,
+    }))
 }
 
 /// Methods sorted by mean ATE (ties by label).

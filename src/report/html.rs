@@ -84,6 +84,10 @@ struct ReportContext {
     max_compared: usize,
     resamples: usize,
     efficiency: Vec<EfficiencyView>,
+    /// Methods that predict σ (a loss that trains the covariance head); left out of
+    /// `context.json` when there are none, as the page leaves out its section.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    calibration: Vec<CalibrationView>,
     figure_sections: Vec<FigureSection>,
     runs: Vec<RunRow>,
     /// Per results table whose runs come from more than one code version: what is mixed.
@@ -236,6 +240,21 @@ struct EfficiencyView {
     paper_errors: Vec<String>,
 }
 
+/// One method's calibration row: coverage in % per axis at 1σ, 2σ, 3σ; NEES; log-likelihood.
+#[derive(Debug, Serialize)]
+struct CalibrationView {
+    dataset: String,
+    group: String,
+    method: String,
+    runs: usize,
+    sequences: usize,
+    samples: usize,
+    /// x at 1σ, 2σ, 3σ, then y at 1σ, 2σ, 3σ.
+    within: Vec<String>,
+    nees: String,
+    log_likelihood: String,
+}
+
 #[derive(Debug, Serialize)]
 struct Cell {
     text: String,
@@ -358,7 +377,8 @@ fn render_locked(
     let judged = claims::judge(&claims::all_claims(&plan.claims), &records, &errors);
     let claims = &judged.results;
     let paper_comparable = PaperComparable::of(&records);
-    let figure_sections = figures::figures(store, &records, &table, &summary)?;
+    let calibration_rows = analysis::calibration::calibration_rows(&records);
+    let figure_sections = figures::figures(store, &records, &table, &summary, &calibration_rows)?;
     let count = |status| records.iter().filter(|r| r.status == status).count();
 
     let context = ReportContext {
@@ -391,6 +411,7 @@ fn render_locked(
             .iter()
             .map(|row| efficiency_view(row, &paper_comparable))
             .collect(),
+        calibration: calibration_rows.iter().map(calibration_view).collect(),
         figure_sections,
         runs: records.iter().map(run_row).collect(),
         mixed_versions: mixed_versions(&records),
@@ -993,21 +1014,40 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                 claims::ALPHA
             ),
         ),
-        ("code version".into(), {
-            let versions: BTreeSet<String> = records.iter().map(RunRecord::code_label).collect();
-            format!(
-                "results by ctin-exp {}; report by ctin-exp {} (code {}; result schema {})",
-                if versions.is_empty() {
-                    "–".to_string()
-                } else {
-                    versions.into_iter().collect::<Vec<_>>().join(", ")
-                },
-                crate::CODE_VERSION,
-                &crate::CODE_FINGERPRINT[..8],
-                crate::plan::RESULT_SCHEMA
-            )
-        }),
     ]
+    .into_iter()
+    .chain(
+        records
+            .iter()
+            .flat_map(|r| &r.sequences)
+            .any(|s| s.calibration.is_some())
+            .then(|| {
+                (
+                    "uncertainty".into(),
+                    "σ per axis and sample from the covariance head (diagonal Σ), overlapping \
+                     windows' log σ averaged; coverage at kσ = share of per-sample velocity \
+                     errors within k σ (a Gaussian: 68.3 / 95.4 / 99.7 %); NEES = mean eᵀΣ⁻¹e \
+                     (ideal 2); log-likelihood = mean per-sample log N(e; 0, Σ) in nats; only \
+                     runs whose loss trains the head (cnl, ivl_cnl)"
+                        .into(),
+                )
+            }),
+    )
+    .chain([("code version".into(), {
+        let versions: BTreeSet<String> = records.iter().map(RunRecord::code_label).collect();
+        format!(
+            "results by ctin-exp {}; report by ctin-exp {} (code {}; result schema {})",
+            if versions.is_empty() {
+                "–".to_string()
+            } else {
+                versions.into_iter().collect::<Vec<_>>().join(", ")
+            },
+            crate::CODE_VERSION,
+            &crate::CODE_FINGERPRINT[..8],
+            crate::plan::RESULT_SCHEMA
+        )
+    })])
+    .collect()
 }
 
 /// An efficiency row. The paper's Table 3 was measured on its own dataset: its parameters and
@@ -1040,6 +1080,26 @@ fn efficiency_view(row: &analysis::EfficiencyRow, comparable: &PaperComparable) 
             Some(p) => p.errors.iter().map(|e| format!("{e:.2}")).collect(),
             None => vec!["–".into(); TRAJECTORY_ERRORS],
         },
+    }
+}
+
+fn calibration_view(row: &analysis::calibration::CalibrationRow) -> CalibrationView {
+    let c = &row.calibration;
+    CalibrationView {
+        dataset: row.dataset.clone(),
+        group: row.group.clone(),
+        method: row.method.clone(),
+        runs: row.runs,
+        sequences: row.sequences,
+        samples: c.samples,
+        within: c
+            .within_sigma
+            .iter()
+            .flatten()
+            .map(|share| format!("{:.1}", share * 100.0))
+            .collect(),
+        nees: format!("{:.2}", c.nees),
+        log_likelihood: format!("{:.2}", c.log_likelihood),
     }
 }
 

@@ -163,6 +163,47 @@ pub fn cdf_panels_svg(title: &str, panels: &[Panel<Vec<f64>>]) -> Result<String,
     })
 }
 
+/// Calibration curves, one panel per test group: the share of velocity errors within k σ
+/// against the share a Gaussian has there (`eval::uncertainty`), one line per method, over the
+/// dashed diagonal of a calibrated σ. Below it, σ is too small; above, too large.
+pub fn calibration_panels_svg(
+    title: &str,
+    panels: &[Panel<Vec<(f64, f64)>>],
+) -> Result<String, PlotError> {
+    panels_svg(title, 420, 420, panels.len(), |p, area| {
+        let panel = &panels[p];
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+        style_mesh(&mut chart, "expected coverage", &panel.label)?;
+        let grey = RGBColor(150, 150, 150);
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(0.0, 0.0), (1.0, 1.0)],
+                6,
+                4,
+                grey.stroke_width(1),
+            ))?
+            .label("calibrated")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey));
+        for (i, (name, points)) in panel.series.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let mut line = vec![(0.0, 0.0)];
+            line.extend(
+                points
+                    .iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite()),
+            );
+            draw_line(&mut chart, line, color, name, true)?;
+        }
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        Ok(())
+    })
+}
+
 /// Horizontal bars of a mean per method with a ±std whisker (where there is one), one panel per
 /// quantity; method names label the bars of the first panel.
 ///

@@ -107,6 +107,7 @@ impl MockExecutor {
                     group,
                     metrics,
                     inference_s: 0.001,
+                    calibration: None,
                 });
             }
         }

@@ -44,6 +44,10 @@ pub struct SequenceResult {
     pub metrics: SequenceMetrics,
     /// Wall time of inference over the whole sequence (s).
     pub inference_s: f64,
+    /// How the predicted σ describes the velocity errors, for a model whose loss trains its
+    /// covariance head (`cnl`, `ivl_cnl`); absent otherwise (and in results written before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::eval::Calibration>,
 }
 
 /// A null model's results on the test sequences of the learned run it was run beside.

@@ -494,6 +494,7 @@ impl<'a> Session<'a> {
                     spec.preprocess.window,
                     spec.preprocess.eval_step,
                     &metrics,
+                    spec.loss.has_likelihood(),
                     &self.plain,
                 )
             })
