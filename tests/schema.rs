@@ -284,3 +284,42 @@ fn the_command_lines_policy_options_go_through_the_same_schema() {
         );
     }
 }
+
+/// Slurm's time-limit forms, as sbatch arguments give them, and the warning they leave room for.
+#[test]
+fn a_slurm_time_limit_is_read_in_each_of_its_forms_and_bounds_the_warning() {
+    use ctin_exp::spec::policy::{Policy, time_limit_s};
+    let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    for (given, seconds) in [
+        (&["--time=90"][..], Some(5400)),
+        (&["--time=1:30"], Some(90)),
+        (&["--time", "2:00:00"], Some(7200)),
+        (&["-t", "1-2"], Some(93600)),
+        (&["-t1-0:30"], Some(88_200)),
+        (
+            &["--partition=cpu", "--time=2-03:04:05"],
+            Some(2 * 86400 + 3 * 3600 + 245),
+        ),
+        (&["--time=UNLIMITED"], None),
+        (&["--time=1:2:3:4"], None),
+        (&["--partition=cpu"], None),
+    ] {
+        assert_eq!(time_limit_s(&args(given)), seconds, "{given:?}");
+    }
+    let policy = |warning: u64, time: &str| Policy {
+        sbatch_args: args(&[time]),
+        slurm_warning_s: warning,
+        ..Policy::default()
+    };
+    assert!(policy(50, "--time=1").validate().is_ok());
+    let refused = policy(51, "--time=1").validate().unwrap_err();
+    assert_eq!(refused.path, "slurm_warning_s");
+    assert!(
+        refused.message.contains("expected at most 50 s"),
+        "{}",
+        refused.message
+    );
+    // The default warning under a 2-minute limit is refused; without a limit any warning is fine.
+    assert!(policy(120, "--time=2").validate().is_err());
+    assert!(policy(120, "--partition=cpu").validate().is_ok());
+}

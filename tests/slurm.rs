@@ -260,6 +260,24 @@ fn slurm_dir() -> std::path::PathBuf {
     std::env::var_os("SLURM_DIR").map_or_else(|| "/tmp/ci-slurm".into(), Into::into)
 }
 
+/// Waits until the controller has saved its job state since this call (so it holds every
+/// launch made before): `StateSaveLocation/job_state` rewritten.
+fn wait_for_saved_launches() {
+    let state = slurm_dir().join("state/job_state");
+    let since = std::time::SystemTime::now();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::metadata(&state)
+        .and_then(|m| m.modified())
+        .map_or(true, |saved| saved <= since)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the controller never saved its state"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// Kills -9 Slurm's controller, waits `down`, and starts it again as `.ci/slurm-up.sh` does
 /// (it daemonises and recovers the queue from its state folder).
 fn restart_controller_after(down: Duration) {
@@ -324,10 +342,10 @@ fn controller_outage_trial(
     let dir = tempfile::tempdir().unwrap();
     let (driver, store, ids, _) =
         chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::piped());
-    // A moment for the controller to save the state of its launches: killed within a second
-    // of a launch, a restarted slurmctld launches the task again, slurmd refuses the duplicate
-    // and the node drains (ROBUSTNESS.md).
-    std::thread::sleep(Duration::from_secs(2));
+    // The controller's saved state must hold the launches first: killed before it saved them
+    // (it saves a few seconds after a change), a restarted slurmctld launches the tasks again,
+    // slurmd refuses the duplicates and the node drains (ROBUSTNESS.md, finding 15).
+    wait_for_saved_launches();
     restart_controller_after(down);
     let output = driver.wait_with_output().unwrap();
     let told = String::from_utf8_lossy(&output.stderr).into_owned();
@@ -411,6 +429,8 @@ fn restart_slurmd(down: Duration, until_node_down: bool) -> (bool, Duration) {
         .parse()
         .unwrap();
     crate::sweep::kill("-9", pid);
+    // Whatever happens below, the next test finds a node.
+    let _back = SlurmdBack;
     let killed = Instant::now();
     let mut declared_down = false;
     while killed.elapsed() < down || (until_node_down && !declared_down) {
@@ -422,9 +442,40 @@ fn restart_slurmd(down: Duration, until_node_down: bool) -> (bool, Duration) {
         declared_down |= node_state().starts_with("down");
         std::thread::sleep(Duration::from_millis(500));
     }
-    let started = std::process::Command::new("slurmd").status().unwrap();
-    assert!(started.success(), "slurmd did not start again");
     (declared_down, killed.elapsed())
+}
+
+/// Starts slurmd when dropped: at the end of [`restart_slurmd`], and after a failed assertion in
+/// it, so a failed test does not leave the later ones without a node. (A slurmd already running
+/// refuses to start a second time.)
+struct SlurmdBack;
+
+impl Drop for SlurmdBack {
+    fn drop(&mut self) {
+        let started = std::process::Command::new("slurmd").status();
+        if !matches!(started, Ok(status) if status.success()) && !std::thread::panicking() {
+            panic!("slurmd did not start again: {started:?}");
+        }
+    }
+}
+
+/// The driver's output once it exits, or a panic with what it said if it has not within
+/// `limit` (it is killed first): a sweep that never ends fails the test instead of hanging CI.
+fn wait_for_driver(mut driver: std::process::Child, limit: Duration) -> std::process::Output {
+    let deadline = Instant::now() + limit;
+    while driver.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = driver.kill();
+            let output = driver.wait_with_output().unwrap();
+            panic!(
+                "the driver did not finish within {} s: {}",
+                limit.as_secs(),
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    driver.wait_with_output().unwrap()
 }
 
 /// A report's files by name (`crate::sweep::report_files`).
@@ -450,13 +501,14 @@ fn node_failure_trial(
             "the run finished before the node was declared down: lengthen the grid"
         );
     }
-    let output = driver.wait_with_output().unwrap();
+    let output = wait_for_driver(driver, Duration::from_secs(600));
     let told = String::from_utf8_lossy(&output.stderr).into_owned();
     assert!(output.status.success(), "{told}");
     assert_all_completed(&store, &ids);
     NodeFailure {
         declared_down,
         down,
+        resubmitted: told.contains("resubmitted (retry"),
         logs: task_logs(store.root()),
         report: crate::sweep::timeless_report(dir.path(), "after"),
     }
@@ -467,6 +519,9 @@ fn node_failure_trial(
 struct NodeFailure {
     declared_down: bool,
     down: Duration,
+    /// The driver resubmitted the run: Slurm's requeued start was refused (its credential had
+    /// been revoked when the node, back, killed the old start).
+    resubmitted: bool,
     logs: String,
     report: Report,
 }
@@ -498,11 +553,12 @@ fn slurm_a_node_whose_slurmd_is_killed_comes_back_and_its_requeued_task_resumes(
     );
 }
 
-/// One run of `epochs` epochs under a one-minute `--time`, warned `warning_s` before it.
+/// Two runs (seeds, two tasks of one array) of `epochs` epochs under a one-minute `--time`,
+/// warned `warning_s` before it.
 fn time_limit_grid(epochs: usize, warning_s: u64) -> String {
     long_chaos_grid(
         epochs,
-        "[1]",
+        "[1, 2]",
         &format!("{{ sbatch_args: ['--time=1'], slurm_warning_s: {warning_s} }}"),
     )
 }
@@ -518,16 +574,17 @@ fn time_limit_trial(grid: &str) -> (usize, Report) {
     let store = ResultsDir::new(dir.path().join("results/chaos"));
     assert_all_completed(&store, &crate::sweep::planned_ids(&store));
     let logs = task_logs(store.root());
-    // The console's lines (the JSON events on stdout say it again).
+    // The console's lines (stdout's JSON events repeat the resume, not the requeue).
     let notes = |text: &str| {
         logs.lines()
             .filter(|l| l.starts_with("  note") && l.contains(text))
             .count()
     };
-    let requeued = notes("requeued, its next start resumes there");
-    assert_eq!(
-        notes("resumed from its checkpoint"),
-        requeued,
+    // A start's last lines can be lost to Slurm's kill after the requeue (its note is printed
+    // once `scontrol requeue` returns): every requeue noted was followed by a resumed start.
+    let requeued = notes("its next start resumes there");
+    assert!(
+        notes("resumed from its checkpoint") >= requeued,
         "every requeued start resumed, in the task's one log (appended to): {logs}"
     );
     (requeued, crate::sweep::timeless_report(dir.path(), "after"))
@@ -539,8 +596,8 @@ fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_c
         return;
     };
     // Warned 50 s before a 60 s limit: 10 to 40 s into each start (Slurm checks every 30 s);
-    // the run takes about 25 s of training here, plus each start's set-up.
-    let grid = time_limit_grid(12, 50);
+    // each run takes 50 s or more of training here, beside the other and the reference.
+    let grid = time_limit_grid(25, 50);
     let (clean, (requeued, after)) = std::thread::scope(|scope| {
         let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
         let trial = time_limit_trial(&grid);
@@ -581,16 +638,18 @@ fn slurm_node_failure_trials() {
         assert!(seen.declared_down);
         eprintln!(
             "trial {trial}: slurmd killed {} s after the first checkpoint, down for {:.0} s; \
-             sweep {:.0} s; resumed from a checkpoint: {}; committed once, report identical",
+             sweep {:.0} s; resumed from a checkpoint: {}; resubmitted by the driver: {}; \
+             committed once, report identical",
             after.as_secs(),
             seen.down.as_secs_f64(),
             started.elapsed().as_secs_f64(),
-            seen.logs.contains("resumed from its checkpoint")
+            seen.logs.contains("resumed from its checkpoint"),
+            seen.resubmitted
         );
     }
 }
 
-/// The long run behind ROBUSTNESS.md's time-limit figure: runs of 12 to 21 epochs under a
+/// The long run behind ROBUSTNESS.md's time-limit figure: two runs of 20 to 29 epochs under a
 /// one-minute limit, warned 30 to 50 s before it.
 #[test]
 fn slurm_time_limit_trials() {
@@ -598,7 +657,7 @@ fn slurm_time_limit_trials() {
         return;
     };
     for trial in 0..trials {
-        let epochs = 12 + (trial % 10) as usize;
+        let epochs = 20 + (trial % 10) as usize;
         let warning_s = 30 + 2 * (trial % 11);
         let grid = time_limit_grid(epochs, warning_s);
         let clean = crate::sweep::reference_report(&grid);
@@ -612,4 +671,28 @@ fn slurm_time_limit_trials() {
             started.elapsed().as_secs_f64(),
         );
     }
+}
+
+#[test]
+fn slurm_a_task_killed_outside_the_sweep_is_resubmitted_by_the_driver_and_resumes() {
+    let Some(_slurm) = slurm_asked_for() else {
+        return;
+    };
+    let grid = crate::sweep::chaos_grid("chaos");
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, output, store, ids) = std::thread::scope(|scope| {
+        let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
+        let (driver, store, ids, victim) =
+            chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::piped());
+        // Not the driver's doing, not Slurm's: the task fails without a result.
+        crate::sweep::kill("-9", crate::sweep::run_pid(&store, &victim).unwrap());
+        let output = wait_for_driver(driver, Duration::from_secs(600));
+        (reference.join().unwrap(), output, store, ids)
+    });
+    let told = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{told}");
+    assert!(told.contains("resubmitted (retry 1 of 2)"), "{told}");
+    assert_all_completed(&store, &ids);
+    assert!(task_logs(store.root()).contains("resumed from its checkpoint"));
+    crate::sweep::assert_same_report(&clean, &crate::sweep::timeless_report(dir.path(), "after"));
 }

@@ -19,8 +19,8 @@ pub struct CalibrationRow {
 }
 
 /// The calibration rows of the runs that have one (a loss that trains the covariance head),
-/// sorted by dataset, group and method label. Runs that did not complete (or ran out of time,
-/// and were evaluated at their best epoch) have none.
+/// sorted by dataset, group and method label: runs that completed, or ran out of their time
+/// budget and were evaluated at their best epoch (as in the other tables).
 pub fn calibration_rows(records: &[RunRecord]) -> Vec<CalibrationRow> {
     // (dataset, group, method) → the runs and the calibrations of their sequences.
     let mut cells: BTreeMap<(String, String, String), (usize, Vec<&Calibration>)> = BTreeMap::new();

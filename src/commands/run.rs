@@ -193,6 +193,7 @@ fn sweep(
                 slots: (cores / threads).max(1),
                 sbatch_args: plan.policy.sbatch_args.clone(),
                 warning_s: plan.policy.slurm_warning_s,
+                retries: plan.policy.retries,
                 detach: overrides.detach,
                 stop: stop.clone(),
             };

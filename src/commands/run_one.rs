@@ -47,7 +47,9 @@ pub(super) fn run_one(
         stop.also_on_time_warning().map_err(signals)?;
     }
     // Where this start found the run, to tell whether it got anywhere before its time was up.
-    let found_at = crate::train::checkpoint::position(&store, &run.id);
+    let found_at = slurm_requeue
+        .then(|| crate::train::checkpoint::position(&store, &run.id))
+        .flatten();
     if watch_stdin {
         let stop = stop.clone();
         std::thread::spawn(move || {
@@ -96,43 +98,41 @@ pub(super) fn run_one(
 /// Slurm warned that this task's time limit is near, and the run has stopped at a checkpoint:
 /// the task goes back in the queue if this start trained anything, so the next start resumes
 /// there. A start that got nowhere is not requeued (it would be again and again); the run stays
-/// pending, and the driver says so. True if requeued.
+/// pending, for the driver to resubmit (`policy.retries`) or report. True if requeued.
 fn requeue_after_time_warning(
     store: &crate::store::ResultsDir,
     id: &RunId,
     found_at: Option<(usize, usize)>,
 ) -> bool {
     let now_at = crate::train::checkpoint::position(store, id);
-    let (requeued, message) = match now_at {
-        Some((epochs, batches)) if now_at > found_at => {
-            match crate::sched::slurm::requeue_this_task() {
-                Ok(job) => (
-                    true,
-                    format!(
-                        "Slurm's time limit is near: checkpointed after epoch {epochs}, batch \
-                         {batches}; task {job} requeued, its next start resumes there"
-                    ),
-                ),
-                Err(e) => (
-                    false,
-                    format!(
-                        "Slurm's time limit is near: checkpointed after epoch {epochs}, batch \
-                         {batches}, but the task could not be requeued ({e}); run again to \
-                         resume"
-                    ),
-                ),
-            }
-        }
-        _ => (
-            false,
+    let note = |message: String| {
+        ConsoleReporter::new(true).report(&crate::sched::RunEvent::Note {
+            id: id.clone(),
+            message,
+        })
+    };
+    let Some((epochs, batches)) = now_at.filter(|_| now_at > found_at) else {
+        note(
             "Slurm's time limit is near and this start trained nothing since its checkpoint: \
              not requeued (raise the time limit, --time, or lower policy.slurm_warning_s)"
-                .to_string(),
-        ),
+                .into(),
+        );
+        return false;
     };
-    ConsoleReporter::new(true).report(&crate::sched::RunEvent::Note {
-        id: id.clone(),
-        message,
+    let at = format!("checkpointed after epoch {epochs}, batch {batches}");
+    // Said before the requeue: Slurm ends this start once it is back in the queue.
+    let requeued = crate::sched::slurm::this_array_task().and_then(|task| {
+        note(format!(
+            "Slurm's time limit is near: {at}; requeueing task {task}, its next start resumes \
+             there"
+        ));
+        crate::sched::slurm::requeue(&task)
     });
-    requeued
+    if let Err(e) = &requeued {
+        note(format!(
+            "Slurm's time limit is near: {at}, but the task could not be requeued ({e}); run \
+             again to resume"
+        ));
+    }
+    requeued.is_ok()
 }

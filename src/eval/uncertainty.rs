@@ -58,7 +58,8 @@ impl Calibration {
         let log_2pi = (2.0 * std::f64::consts::PI).ln();
         for ((p, t), s) in predicted.iter().zip(truth).zip(sigma) {
             let z = [(p[0] - t[0]) / s[0], (p[1] - t[1]) / s[1]];
-            let judged = z.iter().all(|z| z.is_finite()) && s.iter().all(|s| *s > 0.0);
+            let judged =
+                z.iter().all(|z| z.is_finite()) && s.iter().all(|s| s.is_finite() && *s > 0.0);
             if !judged {
                 skipped += 1;
                 continue;

@@ -37,6 +37,10 @@ pub struct SlurmOptions {
     pub sbatch_args: Vec<String>,
     /// Seconds before a time limit at which a task is warned (`policy.slurm_warning_s`).
     pub warning_s: u64,
+    /// Resubmissions of runs whose tasks left the queue without a result and without being
+    /// cancelled by this driver (`policy.retries`): a node that failed while Slurm could not
+    /// requeue the task, a task killed outside the sweep.
+    pub retries: usize,
     /// Submit and return without waiting.
     pub detach: bool,
     pub stop: StopFlag,
@@ -291,6 +295,7 @@ pub fn run_sweep(
         return Ok(summary);
     }
     let mut cancelled_at: Option<Instant> = None;
+    let mut resubmitted = 0;
     let mut outage = Outage::default();
     let mut waiting: Vec<&PlannedRun> = pending;
     loop {
@@ -335,6 +340,29 @@ pub fn run_sweep(
             if left.len() < waiting.len() {
                 continue;
             }
+            // Slurm could not requeue them (e.g. a node back after its tasks' credentials
+            // expired refuses the requeued start): the checkpoints are there, so retry.
+            if cancelled_at.is_none() && resubmitted < options.retries {
+                resubmitted += 1;
+                for run in &left {
+                    reporter.report(&RunEvent::Note {
+                        id: run.id.clone(),
+                        message: format!(
+                            "its Slurm task ended without a result; resubmitted (retry \
+                             {resubmitted} of {})",
+                            options.retries
+                        ),
+                    });
+                }
+                let id = submit(store, &left, threads, &name, options)?;
+                reporter.report(&RunEvent::Submitted {
+                    job: id.clone(),
+                    name: name.clone(),
+                    tasks: left.len(),
+                });
+                jobs.push(id);
+                continue;
+            }
             for run in left {
                 if cancelled_at.is_some() {
                     summary.interrupted += 1;
@@ -363,14 +391,26 @@ pub fn run_sweep(
     Ok(summary)
 }
 
-/// Inside a Slurm task: puts this task back in the queue (`scontrol requeue $SLURM_JOB_ID`),
-/// as its time limit's warning asks; Slurm then stops this start and launches the task again
-/// once the job's credential has expired (`AuthInfo=cred_expire`, 120 s by default).
-pub fn requeue_this_task() -> Result<String, SlurmError> {
-    let job = std::env::var("SLURM_JOB_ID").map_err(|_| SlurmError::Command {
-        command: "scontrol requeue".into(),
-        message: "SLURM_JOB_ID is not set: not inside a Slurm task".into(),
-    })?;
-    slurm("scontrol", &["requeue", &job])?;
-    Ok(job)
+/// Inside a Slurm array task: puts `task` ([`this_array_task`]) back in the queue (`scontrol
+/// requeue ARRAYJOB_TASK`), as its time limit's warning asks; Slurm then stops this start and launches
+/// the task again once the job's credential has expired (`AuthInfo=cred_expire`, 120 s by
+/// default). The task is named as `<array job>_<task>`: one task's own `SLURM_JOB_ID` is the
+/// array's id, and requeueing that would requeue every task of the array.
+pub fn requeue(task: &str) -> Result<(), SlurmError> {
+    slurm("scontrol", &["requeue", task]).map(|_| ())
+}
+
+/// This process's Slurm array task, `<array job>_<task>` (see [`requeue`]).
+pub fn this_array_task() -> Result<String, SlurmError> {
+    let var = |name: &str| {
+        std::env::var(name).map_err(|_| SlurmError::Command {
+            command: "scontrol requeue".into(),
+            message: format!("{name} is not set: not inside a Slurm array task"),
+        })
+    };
+    Ok(format!(
+        "{}_{}",
+        var("SLURM_ARRAY_JOB_ID")?,
+        var("SLURM_ARRAY_TASK_ID")?
+    ))
 }

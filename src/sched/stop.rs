@@ -6,11 +6,15 @@
 //! expect of Ctrl-C twice.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// Cheap to clone; every clone sees the same request.
 #[derive(Debug, Clone, Default)]
-pub struct StopFlag(Arc<AtomicUsize>);
+pub struct StopFlag(Arc<AtomicUsize>, SignalledToStop);
+
+/// Set by SIGINT, SIGTERM or SIGHUP whenever one came, whatever came after it (the time
+/// warning overwrites the signal number).
+type SignalledToStop = Arc<AtomicBool>;
 
 impl StopFlag {
     pub fn new() -> Self {
@@ -21,7 +25,7 @@ impl StopFlag {
     pub fn on_signals() -> std::io::Result<Self> {
         use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
         let flag = StopFlag::new();
-        let raised = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let raised = flag.1.clone();
         for signal in [SIGINT, SIGTERM, SIGHUP] {
             // Order matters: the conditional exit is checked before the flag is raised, so the
             // first signal stops gracefully and only a second one exits at once.
@@ -34,16 +38,20 @@ impl StopFlag {
 
     /// Also raised by SIGUSR1, the warning Slurm sends a task before its time limit
     /// (`--signal=B:USR1@N`): the run stops as for SIGTERM, and [`time_is_up`](Self::time_is_up)
-    /// tells its task to requeue itself. A SIGTERM after it still stops gracefully.
+    /// tells its task to requeue itself. A SIGTERM after it still stops gracefully (it does not
+    /// set the conditional exit's flag).
     pub fn also_on_time_warning(&self) -> std::io::Result<()> {
         use signal_hook::consts::SIGUSR1;
         signal_hook::flag::register_usize(SIGUSR1, self.0.clone(), SIGUSR1 as usize)?;
         Ok(())
     }
 
-    /// True if the stop was asked for by a time limit's warning (SIGUSR1).
+    /// True if the stop was asked for by a time limit's warning (SIGUSR1) alone. With a
+    /// SIGINT/SIGTERM/SIGHUP before or after it (a cancel, or the limit's kill itself), false:
+    /// a cancelled task must not come back, and a task the limit killed is the driver's to
+    /// resubmit.
     pub fn time_is_up(&self) -> bool {
-        self.requested() == Some(signal_hook::consts::SIGUSR1)
+        self.requested() == Some(signal_hook::consts::SIGUSR1) && !self.1.load(Ordering::SeqCst)
     }
 
     /// Asks every run to stop (tests, and callers that stop a sweep for their own reasons).

@@ -29,6 +29,7 @@ pub struct Policy {
     /// task (SIGUSR1, `--signal=B:USR1@N`): the task checkpoints and requeues itself, and its
     /// next start resumes there. Slurm checks limits about every 30 s, so the warning comes up
     /// to that much later than asked for; the task needs the rest to write its checkpoint.
+    /// At least 30 s, and at least 10 s less than the `--time` of `sbatch_args`.
     pub slurm_warning_s: u64,
 }
 
@@ -52,8 +53,62 @@ impl Policy {
     /// overrides alike, from the one schema (`spec::schema::POLICY_KEYS`): the first
     /// violation's key (under `policy.`) and what was expected.
     pub fn validate(&self) -> Result<(), super::RangeError> {
-        super::schema::check(super::schema::POLICY_KEYS, self, "")
+        super::schema::check(super::schema::POLICY_KEYS, self, "")?;
+        // A warning as long as the limit would come before the task could catch it.
+        if let Some(limit) = time_limit_s(&self.sbatch_args)
+            && self.slurm_warning_s + WARNING_MARGIN_S > limit
+        {
+            return Err(super::RangeError {
+                path: "slurm_warning_s".into(),
+                message: format!(
+                    "expected at most {} s ({WARNING_MARGIN_S} s less than the time limit of \
+                     sbatch_args, {limit} s), got {}",
+                    limit.saturating_sub(WARNING_MARGIN_S),
+                    self.slurm_warning_s
+                ),
+            });
+        }
+        Ok(())
     }
+}
+
+/// Seconds a Slurm task has, at least, between its start and its time limit's warning: to get
+/// from its shell to the handler that catches the warning (uncaught, SIGUSR1 kills it).
+const WARNING_MARGIN_S: u64 = 10;
+
+/// The time limit (s) that sbatch arguments set (`--time=T`, `--time T`, `-t T`, `-tT`), in
+/// any of Slurm's forms: `M`, `M:S`, `H:M:S`, `D-H`, `D-H:M`, `D-H:M:S`. `None` without one, for
+/// `UNLIMITED` / `INFINITE`, and for a form Slurm would refuse itself.
+pub fn time_limit_s(sbatch_args: &[String]) -> Option<u64> {
+    let mut value = None;
+    for (i, arg) in sbatch_args.iter().enumerate() {
+        if let Some(v) = arg.strip_prefix("--time=") {
+            value = Some(v);
+        } else if arg == "--time" || arg == "-t" {
+            value = sbatch_args.get(i + 1).map(String::as_str);
+        } else if let Some(v) = arg.strip_prefix("-t") {
+            value = Some(v);
+        }
+    }
+    let value = value?.trim();
+    let (days, clock) = match value.split_once('-') {
+        Some((days, clock)) => (Some(days.parse::<u64>().ok()?), clock),
+        None => (None, value),
+    };
+    let parts: Vec<u64> = clock
+        .split(':')
+        .map(|p| p.parse::<u64>().ok())
+        .collect::<Option<_>>()?;
+    let seconds = match (days, parts.as_slice()) {
+        (None, [m]) => m * 60,
+        (None, [m, s]) => m * 60 + s,
+        (None, [h, m, s]) => h * 3600 + m * 60 + s,
+        (Some(d), [h]) => d * 86400 + h * 3600,
+        (Some(d), [h, m]) => d * 86400 + h * 3600 + m * 60,
+        (Some(d), [h, m, s]) => d * 86400 + h * 3600 + m * 60 + s,
+        _ => return None,
+    };
+    Some(seconds)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]

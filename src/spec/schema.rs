@@ -519,8 +519,9 @@ pub const POLICY_KEYS: &[Key<Policy>] = &[
     other("sbatch_args", Kind::Names, |p| {
         Value::Names(Some(&p.sbatch_args))
     }),
-    // Slurm's `--signal` takes at most 65535 s.
-    count("slurm_warning_s", 1, Some(65535), "s", |p| {
+    // Slurm checks time limits about every 30 s: a shorter warning may come with the kill
+    // itself. Its `--signal` takes at most 65535 s.
+    count("slurm_warning_s", 30, Some(65535), "s", |p| {
         Value::Count(Some(p.slurm_warning_s))
     }),
 ];
