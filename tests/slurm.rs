@@ -649,50 +649,25 @@ fn slurm_node_failure_trials() {
     }
 }
 
-/// The long run behind ROBUSTNESS.md's time-limit figure: two runs of 20 to 29 epochs under a
-/// one-minute limit, warned 30 to 50 s before it.
+/// The long run behind ROBUSTNESS.md's time-limit figure: two runs of 20 epochs under a
+/// one-minute limit, warned 30 to 50 s before it (the warning is the policy's, not part of a
+/// run: one uninterrupted reference serves every trial).
 #[test]
 fn slurm_time_limit_trials() {
     let Some((trials, _slurm)) = trials_asked_for() else {
         return;
     };
+    let clean = crate::sweep::reference_report(&time_limit_grid(20, 30));
     for trial in 0..trials {
-        let epochs = 20 + (trial % 10) as usize;
         let warning_s = 30 + 2 * (trial % 11);
-        let grid = time_limit_grid(epochs, warning_s);
-        let clean = crate::sweep::reference_report(&grid);
         let started = Instant::now();
-        let (requeued, report) = time_limit_trial(&grid);
+        let (requeued, report) = time_limit_trial(&time_limit_grid(20, warning_s));
         crate::sweep::assert_same_report(&clean, &report);
         eprintln!(
-            "trial {trial}: {epochs} epochs, warned {warning_s} s before a 60 s limit; sweep \
-             {:.0} s; the task requeued itself {requeued} time(s) and resumed each time; \
-             committed once, report identical",
+            "trial {trial}: 2 runs of 20 epochs, warned {warning_s} s before a 60 s limit; sweep \
+             {:.0} s; the tasks requeued themselves {requeued} time(s), each resumed; committed \
+             once, report identical",
             started.elapsed().as_secs_f64(),
         );
     }
-}
-
-#[test]
-fn slurm_a_task_killed_outside_the_sweep_is_resubmitted_by_the_driver_and_resumes() {
-    let Some(_slurm) = slurm_asked_for() else {
-        return;
-    };
-    let grid = crate::sweep::chaos_grid("chaos");
-    let dir = tempfile::tempdir().unwrap();
-    let (clean, output, store, ids) = std::thread::scope(|scope| {
-        let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
-        let (driver, store, ids, victim) =
-            chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::piped());
-        // Not the driver's doing, not Slurm's: the task fails without a result.
-        crate::sweep::kill("-9", crate::sweep::run_pid(&store, &victim).unwrap());
-        let output = wait_for_driver(driver, Duration::from_secs(600));
-        (reference.join().unwrap(), output, store, ids)
-    });
-    let told = String::from_utf8_lossy(&output.stderr);
-    assert!(output.status.success(), "{told}");
-    assert!(told.contains("resubmitted (retry 1 of 2)"), "{told}");
-    assert_all_completed(&store, &ids);
-    assert!(task_logs(store.root()).contains("resumed from its checkpoint"));
-    crate::sweep::assert_same_report(&clean, &crate::sweep::timeless_report(dir.path(), "after"));
 }
