@@ -422,7 +422,11 @@ fn node_state() -> String {
 /// requeues its tasks) or `down` passes, whichever is later, and starts slurmd again: the
 /// node registers, returns to service (`ReturnToService=2`), and the tasks' old starts are
 /// killed there. Whether the node was declared down, and how long slurmd was down.
-fn restart_slurmd(down: Duration, until_node_down: bool) -> (bool, Duration) {
+fn restart_slurmd(
+    down: Duration,
+    until_node_down: bool,
+    mut when_declared_down: impl FnMut(),
+) -> (bool, Duration) {
     let pid: u32 = std::fs::read_to_string(slurm_dir().join("run/slurmd.pid"))
         .unwrap()
         .trim()
@@ -439,7 +443,10 @@ fn restart_slurmd(down: Duration, until_node_down: bool) -> (bool, Duration) {
             "the controller never declared the node down: {}",
             node_state()
         );
-        declared_down |= node_state().starts_with("down");
+        if !declared_down && node_state().starts_with("down") {
+            declared_down = true;
+            when_declared_down();
+        }
         std::thread::sleep(Duration::from_millis(500));
     }
     (declared_down, killed.elapsed())
@@ -494,10 +501,15 @@ fn node_failure_trial(
     let (driver, store, ids, in_flight) =
         chaos_sweep_with_a_run_in_flight(dir.path(), grid, std::process::Stdio::piped());
     std::thread::sleep(after);
-    let (declared_down, down) = restart_slurmd(down, until_node_down);
+    // Whether the run was still training when Slurm declared the node down (its old start may
+    // then commit while slurmd stays down: the requeued start finds the result, also a pass).
+    let mut unfinished_when_down = false;
+    let (declared_down, down) = restart_slurmd(down, until_node_down, || {
+        unfinished_when_down = store.read_result(&in_flight).unwrap().is_none();
+    });
     if declared_down {
         assert!(
-            store.read_result(&in_flight).unwrap().is_none(),
+            unfinished_when_down,
             "the run finished before the node was declared down: lengthen the grid"
         );
     }
