@@ -378,7 +378,7 @@ fn slurm_controller_outage_trials() {
         return;
     };
     let clean = crate::sweep::reference_report(&crate::sweep::chaos_grid("chaos"));
-    for trial in 0..trials {
+    for trial in trials {
         let down = Duration::from_secs(2 + 2 * (trial % 10));
         let started = Instant::now();
         let told = controller_outage_trial(&clean, down);
@@ -622,13 +622,15 @@ fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_c
     );
 }
 
-/// The trials of ROBUSTNESS.md's figures, `CTIN_EXP_SLURM_TRIALS=N` of them (none without).
-fn trials_asked_for() -> Option<(u64, std::sync::MutexGuard<'static, ()>)> {
-    let trials = std::env::var("CTIN_EXP_SLURM_TRIALS")
-        .ok()
-        .and_then(|n| n.parse::<u64>().ok())?;
+/// The trials of ROBUSTNESS.md's figures: `CTIN_EXP_SLURM_TRIALS=N` of them (none without),
+/// from trial `CTIN_EXP_SLURM_TRIAL_START` (default 0; each trial's settings follow its number,
+/// so a long run can go on where an earlier one stopped).
+fn trials_asked_for() -> Option<(std::ops::Range<u64>, std::sync::MutexGuard<'static, ()>)> {
+    let number = |name: &str| std::env::var(name).ok().and_then(|n| n.parse::<u64>().ok());
+    let trials = number("CTIN_EXP_SLURM_TRIALS")?;
+    let start = number("CTIN_EXP_SLURM_TRIAL_START").unwrap_or(0);
     let slurm = slurm_asked_for().expect("CTIN_EXP_SLURM_TRIALS needs CTIN_EXP_SLURM_TESTS=1");
-    Some((trials, slurm))
+    Some((start..start + trials, slurm))
 }
 
 /// The long run behind ROBUSTNESS.md's node-failure figure: slurmd killed -9 0 to 4 s after
@@ -640,7 +642,7 @@ fn slurm_node_failure_trials() {
     };
     let grid = node_failure_grid();
     let clean = crate::sweep::reference_report(&grid);
-    for trial in 0..trials {
+    for trial in trials {
         let after = Duration::from_secs(trial % 5);
         let extra = Duration::from_secs(5 * (trial % 10));
         let started = Instant::now();
@@ -670,7 +672,7 @@ fn slurm_time_limit_trials() {
         return;
     };
     let clean = crate::sweep::reference_report(&time_limit_grid(20, 30));
-    for trial in 0..trials {
+    for trial in trials {
         let warning_s = 30 + 2 * (trial % 11);
         let started = Instant::now();
         let (requeued, report) = time_limit_trial(&time_limit_grid(20, warning_s));
