@@ -311,15 +311,18 @@ fn a_slurm_time_limit_is_read_in_each_of_its_forms_and_bounds_the_warning() {
         slurm_warning_s: warning,
         ..Policy::default()
     };
-    assert!(policy(50, "--time=1").validate().is_ok());
-    let refused = policy(51, "--time=1").validate().unwrap_err();
+    assert!(policy(80, "--time=2").validate().is_ok());
+    let refused = policy(81, "--time=2").validate().unwrap_err();
     assert_eq!(refused.path, "slurm_warning_s");
     assert!(
-        refused.message.contains("expected at most 50 s"),
+        refused.message.contains("expected at most 80 s"),
         "{}",
         refused.message
     );
-    // The default warning under a 2-minute limit is refused; without a limit any warning is fine.
+    // A one-minute limit leaves no room for a warning; the default warning needs 160 s. Without
+    // a limit any warning is fine.
+    assert!(policy(30, "--time=1").validate().is_err());
     assert!(policy(120, "--time=2").validate().is_err());
+    assert!(policy(120, "--time=2:40").validate().is_ok());
     assert!(policy(120, "--partition=cpu").validate().is_ok());
 }

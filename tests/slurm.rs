@@ -565,13 +565,13 @@ fn slurm_a_node_whose_slurmd_is_killed_comes_back_and_its_requeued_task_resumes(
     );
 }
 
-/// Two runs (seeds, two tasks of one array) of `epochs` epochs under a one-minute `--time`,
+/// Two runs (seeds, two tasks of one array) of `epochs` epochs under a two-minute `--time`,
 /// warned `warning_s` before it.
 fn time_limit_grid(epochs: usize, warning_s: u64) -> String {
     long_chaos_grid(
         epochs,
         "[1, 2]",
-        &format!("{{ sbatch_args: ['--time=1'], slurm_warning_s: {warning_s} }}"),
+        &format!("{{ sbatch_args: ['--time=2'], slurm_warning_s: {warning_s} }}"),
     )
 }
 
@@ -607,9 +607,10 @@ fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_c
     let Some(_slurm) = slurm_asked_for() else {
         return;
     };
-    // Warned 50 s before a 60 s limit: 10 to 40 s into each start (Slurm checks every 30 s);
-    // each run takes 50 s or more of training here, beside the other and the reference.
-    let grid = time_limit_grid(25, 50);
+    // Warned 50 s before a 120 s limit: Slurm warns at its first check (every 30 s) with less
+    // than 80 s left, 40 to 70 s into each start; each run takes 100 s or more of training
+    // here, beside the other and the reference.
+    let grid = time_limit_grid(50, 50);
     let (clean, (requeued, after)) = std::thread::scope(|scope| {
         let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
         let trial = time_limit_trial(&grid);
@@ -663,22 +664,22 @@ fn slurm_node_failure_trials() {
     }
 }
 
-/// The long run behind ROBUSTNESS.md's time-limit figure: two runs of 20 epochs under a
-/// one-minute limit, warned 30 to 50 s before it (the warning is the policy's, not part of a
+/// The long run behind ROBUSTNESS.md's time-limit figure: two runs of 50 epochs under a
+/// two-minute limit, warned 30 to 50 s before it (the warning is the policy's, not part of a
 /// run: one uninterrupted reference serves every trial).
 #[test]
 fn slurm_time_limit_trials() {
     let Some((trials, _slurm)) = trials_asked_for() else {
         return;
     };
-    let clean = crate::sweep::reference_report(&time_limit_grid(20, 30));
+    let clean = crate::sweep::reference_report(&time_limit_grid(50, 30));
     for trial in trials {
         let warning_s = 30 + 2 * (trial % 11);
         let started = Instant::now();
-        let (requeued, report) = time_limit_trial(&time_limit_grid(20, warning_s));
+        let (requeued, report) = time_limit_trial(&time_limit_grid(50, warning_s));
         crate::sweep::assert_same_report(&clean, &report);
         eprintln!(
-            "trial {trial}: 2 runs of 20 epochs, warned {warning_s} s before a 60 s limit; sweep \
+            "trial {trial}: 2 runs of 50 epochs, warned {warning_s} s before a 120 s limit; sweep \
              {:.0} s; the tasks requeued themselves {requeued} time(s), each resumed; committed \
              once, report identical",
             started.elapsed().as_secs_f64(),

@@ -29,7 +29,8 @@ pub struct Policy {
     /// task (SIGUSR1, `--signal=B:USR1@N`): the task checkpoints and requeues itself, and its
     /// next start resumes there. Slurm checks limits about every 30 s, so the warning comes up
     /// to that much later than asked for; the task needs the rest to write its checkpoint.
-    /// At least 30 s, and at least 10 s less than the `--time` of `sbatch_args`.
+    /// At least 30 s, and at most the `--time` of `sbatch_args` less 40 s (Slurm warns up to
+    /// 30 s early; a start needs some time to train).
     pub slurm_warning_s: u64,
 }
 
@@ -54,16 +55,19 @@ impl Policy {
     /// violation's key (under `policy.`) and what was expected.
     pub fn validate(&self) -> Result<(), super::RangeError> {
         super::schema::check(super::schema::POLICY_KEYS, self, "")?;
-        // A warning as long as the limit would come before the task could catch it.
+        // Slurm sends the warning at its first check (every 30 s) at which the time left is
+        // under the warning plus 30 s: with a warning that long, a start would be warned at
+        // once, and a requeued one (started in step with those checks) trains nothing.
         if let Some(limit) = time_limit_s(&self.sbatch_args)
-            && self.slurm_warning_s + WARNING_MARGIN_S > limit
+            && self.slurm_warning_s + SLURM_CHECK_S + WARNING_MARGIN_S > limit
         {
             return Err(super::RangeError {
                 path: "slurm_warning_s".into(),
                 message: format!(
-                    "expected at most {} s ({WARNING_MARGIN_S} s less than the time limit of \
-                     sbatch_args, {limit} s), got {}",
-                    limit.saturating_sub(WARNING_MARGIN_S),
+                    "expected at most {} s (the time limit of sbatch_args, {limit} s, less \
+                     Slurm's {SLURM_CHECK_S} s between checks and {WARNING_MARGIN_S} s to \
+                     train), got {}",
+                    limit.saturating_sub(SLURM_CHECK_S + WARNING_MARGIN_S),
                     self.slurm_warning_s
                 ),
             });
@@ -73,8 +77,13 @@ impl Policy {
 }
 
 /// Seconds a Slurm task has, at least, between its start and its time limit's warning: to get
-/// from its shell to the handler that catches the warning (uncaught, SIGUSR1 kills it).
+/// from its shell to the handler that catches the warning (uncaught, SIGUSR1 kills it) and to
+/// train a little.
 const WARNING_MARGIN_S: u64 = 10;
+
+/// How often Slurm's controller checks time limits (its `PERIODIC_TIMEOUT`); it warns a job
+/// once the time left is under the warning plus this.
+const SLURM_CHECK_S: u64 = 30;
 
 /// The time limit (s) that sbatch arguments set (`--time=T`, `--time T`, `-t T`, `-tT`), in
 /// any of Slurm's forms: `M`, `M:S`, `H:M:S`, `D-H`, `D-H:M`, `D-H:M:S`. `None` without one, for
