@@ -78,3 +78,16 @@ pub fn render_fixture_report() -> tempfile::TempDir {
     ctin_exp::report::render_report(&store, out.path(), &options).unwrap();
     out
 }
+
+/// Velocity errors drawn from N(0, diag σ²), one per sample of `sigma` (per-axis σ): what a
+/// calibrated uncertainty head's errors look like, for the calibration tests.
+pub fn gaussian_errors(sigma: &[[f64; 2]], rng: &mut impl rand::Rng) -> Vec<[f64; 2]> {
+    use rand_distr::{Distribution, StandardNormal};
+    sigma
+        .iter()
+        .map(|s| {
+            let z: [f64; 2] = [StandardNormal.sample(rng), StandardNormal.sample(rng)];
+            [s[0] * z[0], s[1] * z[1]]
+        })
+        .collect()
+}

@@ -244,22 +244,12 @@ fn calibrated_and_halved_sigmas_give_the_gaussian_coverages() {
     use ctin_exp::eval::Calibration;
     use ctin_exp::eval::uncertainty::expected_coverage;
     use rand::{RngExt, SeedableRng};
-    use rand_distr::{Distribution, StandardNormal};
     let mut rng = rand::rngs::StdRng::seed_from_u64(7);
     let n = 200_000;
     let sigma: Vec<[f64; 2]> = (0..n)
         .map(|_| [rng.random_range(0.05..2.0), rng.random_range(0.05..2.0)])
         .collect();
-    let predicted: Vec<[f64; 2]> = sigma
-        .iter()
-        .map(|s| {
-            let z: [f64; 2] = [
-                StandardNormal.sample(&mut rng),
-                StandardNormal.sample(&mut rng),
-            ];
-            [s[0] * z[0], s[1] * z[1]]
-        })
-        .collect();
+    let predicted = crate::common::gaussian_errors(&sigma, &mut rng);
     let truth = vec![[0.0, 0.0]; n];
     let calibrated = Calibration::of(&predicted, &truth, &sigma).unwrap();
     let halved: Vec<[f64; 2]> = sigma.iter().map(|s| [s[0] / 2.0, s[1] / 2.0]).collect();

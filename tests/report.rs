@@ -642,7 +642,6 @@ fn plant_calibrations(
     sigma_scale: impl Fn(&ctin_exp::store::RunRecord) -> f64,
 ) {
     use rand::SeedableRng;
-    use rand_distr::{Distribution, StandardNormal};
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     for id in crate::sweep::planned_ids(store) {
         let path = store.result_path(&id);
@@ -650,16 +649,7 @@ fn plant_calibrations(
         let scale = sigma_scale(&record);
         for sequence in &mut record.sequences {
             let sigma = vec![[0.3, 0.6]; 2000];
-            let errors: Vec<[f64; 2]> = sigma
-                .iter()
-                .map(|s| {
-                    let z: [f64; 2] = [
-                        StandardNormal.sample(&mut rng),
-                        StandardNormal.sample(&mut rng),
-                    ];
-                    [s[0] * z[0], s[1] * z[1]]
-                })
-                .collect();
+            let errors = crate::common::gaussian_errors(&sigma, &mut rng);
             let judged: Vec<[f64; 2]> =
                 sigma.iter().map(|s| [s[0] * scale, s[1] * scale]).collect();
             sequence.calibration =

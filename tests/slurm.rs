@@ -686,3 +686,27 @@ fn slurm_time_limit_trials() {
         );
     }
 }
+
+#[test]
+fn slurm_a_task_killed_outside_the_sweep_is_resubmitted_by_the_driver_and_resumes() {
+    let Some(_slurm) = slurm_asked_for() else {
+        return;
+    };
+    let grid = crate::sweep::chaos_grid("chaos");
+    let dir = tempfile::tempdir().unwrap();
+    let (clean, output, store, ids) = std::thread::scope(|scope| {
+        let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
+        let (driver, store, ids, victim) =
+            chaos_sweep_with_a_run_in_flight(dir.path(), &grid, std::process::Stdio::piped());
+        // Not the driver's doing, not Slurm's: the task fails without a result.
+        crate::sweep::kill("-9", crate::sweep::run_pid(&store, &victim).unwrap());
+        let output = wait_for_driver(driver, Duration::from_secs(600));
+        (reference.join().unwrap(), output, store, ids)
+    });
+    let told = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{told}");
+    assert!(told.contains("resubmitted (retry 1 of 2)"), "{told}");
+    assert_all_completed(&store, &ids);
+    assert!(task_logs(store.root()).contains("resumed from its checkpoint"));
+    crate::sweep::assert_same_report(&clean, &crate::sweep::timeless_report(dir.path(), "after"));
+}

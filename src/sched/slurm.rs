@@ -272,15 +272,23 @@ pub fn run_sweep(
     });
     let name = job_name(store.root());
     let mut jobs = live_jobs(&name)?;
+    // Submits `runs` as one more array of this sweep's job name, and says so.
+    let submit_array = |runs: &[&PlannedRun],
+                        jobs: &mut Vec<String>,
+                        reporter: &mut dyn Reporter|
+     -> Result<(), SlurmError> {
+        let id = submit(store, runs, threads, &name, options)?;
+        reporter.report(&RunEvent::Submitted {
+            job: id.clone(),
+            name: name.clone(),
+            tasks: runs.len(),
+        });
+        jobs.push(id);
+        Ok(())
+    };
     if !pending.is_empty() {
         if jobs.is_empty() {
-            let id = submit(store, &pending, threads, &name, options)?;
-            reporter.report(&RunEvent::Submitted {
-                job: id.clone(),
-                name: name.clone(),
-                tasks: pending.len(),
-            });
-            jobs.push(id);
+            submit_array(&pending, &mut jobs, reporter)?;
         } else {
             // A driver of this sweep submitted them before it was stopped or killed.
             reporter.report(&RunEvent::Submitted {
@@ -354,13 +362,7 @@ pub fn run_sweep(
                         ),
                     });
                 }
-                let id = submit(store, &left, threads, &name, options)?;
-                reporter.report(&RunEvent::Submitted {
-                    job: id.clone(),
-                    name: name.clone(),
-                    tasks: left.len(),
-                });
-                jobs.push(id);
+                submit_array(&left, &mut jobs, reporter)?;
                 continue;
             }
             for run in left {
