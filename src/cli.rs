@@ -59,6 +59,35 @@ pub enum Command {
         #[command(flatten)]
         cache: CacheOptions,
     },
+    /// Evaluate the committed runs of a sweep again under other evaluation settings (test_on,
+    /// eval.*, preprocess.orientation_test, preprocess.eval_step), without training; the new
+    /// results join the folder's report.
+    #[command(
+        after_help = "Examples:\n  ctin-exp evaluate results/quick test_on=tumvi,synthetic\n  ctin-exp evaluate results/quick preprocess.orientation_test=ground_truth eval.perturb.gyro_bias_rad_s=0.01,0.05"
+    )]
+    Evaluate {
+        /// The sweep's results directory.
+        results: PathBuf,
+        /// Evaluation settings, Hydra style: `key=value`, or `key=a,b` for one evaluation per
+        /// value; `roots.NAME=PATH` places a `test_on` dataset.
+        overrides: Vec<String>,
+        /// Report directory (default: reports/<grid name>).
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Directory whose templates override the built-in ones.
+        #[arg(long, default_value = "templates")]
+        templates: PathBuf,
+        /// Runs evaluated at once (default: the grid's `policy.cores`, else the machine's cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[command(flatten)]
+        policy: PolicyOverrides,
+        /// Print one line per epoch.
+        #[arg(long, short)]
+        verbose: bool,
+        #[command(flatten)]
+        cache: CacheOptions,
+    },
     /// Carry out one run of a results directory (what `run` starts per run, and what a Slurm task
     /// executes): take its lock, train or resume, commit. Idempotent: a run with a result exits 0.
     #[command(after_help = "Example:\n  ctin-exp run-one results/quick/runs/1a2b3c4d5e6f7a8b")]
@@ -233,7 +262,7 @@ pub struct Locations {
 }
 
 /// Command-line overrides of the grid's `policy:` section, and which finished runs to redo.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct PolicyOverrides {
     /// Who carries out each run: `process` (one `run-one` process per run, the default),
     /// `in-process`, `mock` (fabricated results in milliseconds, for tests) or `slurm`.

@@ -73,8 +73,9 @@ fn scratch() -> tempfile::TempDir {
     dir
 }
 
-const GRID_KEYS: [&str; 13] = [
+const GRID_KEYS: [&str; 14] = [
     "claims",
+    "test_on",
     "name",
     "description",
     "extends",

@@ -7,6 +7,7 @@ mod cli;
 mod common;
 mod corpus;
 mod data;
+mod evaluation;
 mod faults;
 mod floors;
 mod fuzz;

@@ -27,6 +27,7 @@ pub fn calibration_rows(records: &[RunRecord]) -> Vec<CalibrationRow> {
     for record in records
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
+        .filter(|r| !super::cross_dataset::is_cross_dataset(r))
     {
         let mut counted = std::collections::BTreeSet::new();
         for sequence in &record.sequences {

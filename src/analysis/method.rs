@@ -10,7 +10,8 @@ use std::collections::BTreeMap;
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct MethodKey {
     pub model: ModelKind,
-    /// Every axis value of its runs that is not the model's name or about the dataset.
+    /// Every axis value of its runs that is not the model's name or about the dataset (the
+    /// training's, `dataset.*`, or the test's, `test_on`).
     pub settings: BTreeMap<String, String>,
 }
 
@@ -23,7 +24,9 @@ impl MethodKey {
             settings: record
                 .axes
                 .iter()
-                .filter(|(key, _)| *key != "model.name" && !key.starts_with("dataset."))
+                .filter(|(key, _)| {
+                    *key != "model.name" && !key.starts_with("dataset.") && *key != "test_on"
+                })
                 .map(|(k, v)| (k.clone(), v.clone()))
                 .collect(),
         }
@@ -37,7 +40,9 @@ impl MethodKey {
             settings: record
                 .axes
                 .iter()
-                .filter(|(key, _)| null_model_has(key) && !key.starts_with("dataset."))
+                .filter(|(key, _)| {
+                    null_model_has(key) && !key.starts_with("dataset.") && *key != "test_on"
+                })
                 .map(|(k, v)| (k.clone(), v.clone()))
                 .collect(),
         }
@@ -56,7 +61,7 @@ impl MethodKey {
 /// training's, preprocessing's and the baselines' are the learned run's alone. The one rule the
 /// method keys, the results table's axis columns and the claims' selectors follow.
 pub fn null_model_has(key: &str) -> bool {
-    key.starts_with("dataset.") || key.starts_with("eval.")
+    key.starts_with("dataset.") || key.starts_with("eval.") || key == "test_on"
 }
 
 /// The key of every method label the records give (their own, and their null models'), to

@@ -5,6 +5,7 @@
 pub mod calibration;
 pub mod claims;
 pub mod compare;
+pub mod cross_dataset;
 pub mod fidelity;
 pub mod floor;
 pub mod hypothesis;
@@ -72,9 +73,12 @@ pub(crate) struct TableRow<'a> {
 /// from the first record that has them. The claims read their methods from these rows too, so
 /// both see the same ones.
 pub(crate) fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
+    // Runs tested on another dataset than they trained on are the cross-dataset matrix's
+    // (`analysis::cross_dataset`), not the tables': those compare methods on one dataset.
     let evaluated: Vec<&RunRecord> = records
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
+        .filter(|r| !cross_dataset::is_cross_dataset(r))
         .collect();
     let mut rows: Vec<TableRow> = Vec::new();
     let mut methods: std::collections::BTreeSet<(String, String)> = Default::default();

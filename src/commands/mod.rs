@@ -4,6 +4,7 @@
 
 mod compare;
 mod data;
+mod evaluate;
 mod plan;
 mod report;
 mod run;
@@ -135,6 +136,25 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
         } => run_grid(
             &grid, &overrides, &locations, jobs, &policy, &cache, verbose,
         ),
+        Command::Evaluate {
+            results,
+            overrides,
+            report,
+            templates,
+            jobs,
+            policy,
+            verbose,
+            cache,
+        } => {
+            let locations = crate::cli::Locations {
+                results: Some(results.clone()),
+                report,
+                templates,
+            };
+            evaluate::evaluate(
+                &results, &overrides, &locations, jobs, &policy, &cache, verbose,
+            )
+        }
         Command::RunOne {
             run_dir,
             watch_stdin,

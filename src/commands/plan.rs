@@ -37,12 +37,21 @@ pub(super) fn plan_grid(
     for run in &plan.runs {
         states.push(store.state(&run.id)?);
     }
-    let to_do: Vec<bool> = plan
-        .runs
-        .iter()
-        .zip(&states)
-        .map(|(_, state)| !matches!(state, RunState::Done(_)))
-        .collect();
+    // What each run costs: a training, or only an evaluation (of a training another run of
+    // the plan trains, or that has finished). Only trainings are estimated.
+    let mut trainings_seen = std::collections::HashSet::new();
+    let mut roles = Vec::with_capacity(plan.runs.len());
+    for (run, state) in plan.runs.iter().zip(&states) {
+        let role = match &run.training {
+            _ if matches!(state, RunState::Done(_)) => Role::Done,
+            None => Role::Trains,
+            Some(training) if store.read_training(training)?.is_some() => Role::EvaluatesFinished,
+            Some(training) if !trainings_seen.insert(training.clone()) => Role::EvaluatesShared,
+            Some(_) => Role::Trains,
+        };
+        roles.push(role);
+    }
+    let to_do: Vec<bool> = roles.iter().map(|role| *role == Role::Trains).collect();
     let threads = plan.threads_per_run();
     let cores = plan.sweep_cores(jobs);
     let estimated = estimate.map(|cache| {
@@ -68,6 +77,12 @@ pub(super) fn plan_grid(
     for (index, (run, state)) in plan.runs.iter().zip(&states).enumerate() {
         let state_text = match state {
             _ if run.data_missing() => "no dataset".to_string(),
+            RunState::Pending if roles[index] == Role::EvaluatesFinished => {
+                "to evaluate".to_string()
+            }
+            RunState::Pending if roles[index] == Role::EvaluatesShared => {
+                "to evaluate (shared)".to_string()
+            }
             RunState::Pending => "to run".to_string(),
             RunState::Running => "running elsewhere".to_string(),
             RunState::Done(status) => {
@@ -100,6 +115,25 @@ pub(super) fn plan_grid(
         "{done} of {} runs already have a result",
         plan.runs.len()
     )?;
+    let trainings: std::collections::HashSet<&plan::RunId> = plan
+        .runs
+        .iter()
+        .filter_map(|r| r.training.as_ref())
+        .collect();
+    let networks = plan.runs.iter().filter(|r| r.training.is_some()).count();
+    if networks > trainings.len() {
+        let to_train = roles.iter().filter(|r| **r == Role::Trains).count();
+        let evaluate_only = roles
+            .iter()
+            .filter(|r| matches!(r, Role::EvaluatesShared | Role::EvaluatesFinished))
+            .count();
+        writeln!(
+            out,
+            "{networks} network runs share {} trainings (they differ only in evaluation keys): \
+             {to_train} to train, {evaluate_only} to evaluate a training without training",
+            trainings.len()
+        )?;
+    }
     if !missing.is_empty() {
         writeln!(
             out,
@@ -121,6 +155,18 @@ pub(super) fn plan_grid(
         }
     }
     Ok(())
+}
+
+/// What a run of the plan costs, for its line and the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    Done,
+    /// Trains its network (or runs its baseline).
+    Trains,
+    /// Evaluates a training that another run of this plan trains first.
+    EvaluatesShared,
+    /// Evaluates a training that has finished.
+    EvaluatesFinished,
 }
 
 /// The estimate's summary lines under the plan's list.

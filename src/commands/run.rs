@@ -64,14 +64,34 @@ pub(super) fn run_grid(
     let store = ResultsDir::new(&results);
     let _lock = store.lock_sweep()?;
     refuse_another_grids_folder(&store, &plan)?;
+    keep_added_evaluations(&store, &mut plan);
     store.write_plan(&plan)?;
     retire_selected(&plan, &store, overrides)?;
+    sweep_and_report(
+        &plan, &plan, &store, jobs, overrides, locations, cache, verbose,
+    )
+}
+
+/// Carries out `to_run` (the runs of `plan` to carry out now), then writes `plan`'s report;
+/// the sweep's outcome decides the exit code. `run` and `evaluate` end here.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sweep_and_report(
+    plan: &Plan,
+    to_run: &Plan,
+    store: &ResultsDir,
+    jobs: Option<usize>,
+    overrides: &PolicyOverrides,
+    locations: &Locations,
+    cache: &CacheOptions,
+    verbose: bool,
+) -> Result<(), AppError> {
+    let store = store.clone();
     let cores = plan.sweep_cores(jobs);
     let stop = StopFlag::on_signals().map_err(|source| AppError::System {
         what: "failed to install signal handlers".into(),
         source,
     })?;
-    let summary = sweep(&plan, &store, cores, &stop, overrides, cache, verbose)?;
+    let summary = sweep(to_run, &store, cores, &stop, overrides, cache, verbose)?;
     if overrides.detach {
         return Ok(());
     }
@@ -113,6 +133,31 @@ pub(super) fn run_grid(
     }
 }
 
+/// The runs `evaluate` added to this folder's plan (`PlannedRun::evaluation_of`) stay in it
+/// while the runs they evaluate do: a `run` of the grid rewrites the plan, and their results
+/// would otherwise drop out of the report.
+fn keep_added_evaluations(store: &ResultsDir, plan: &mut Plan) {
+    let Ok(existing) = store.read_plan() else {
+        return;
+    };
+    let ids: std::collections::HashSet<crate::plan::RunId> =
+        plan.runs.iter().map(|r| r.id.clone()).collect();
+    for run in existing.runs {
+        let evaluates_a_run_here = run
+            .evaluation_of
+            .as_ref()
+            .is_some_and(|original| ids.contains(original));
+        if evaluates_a_run_here && !ids.contains(&run.id) {
+            for key in run.axes.keys() {
+                if !plan.axis_keys.contains(key) {
+                    plan.axis_keys.push(key.clone());
+                }
+            }
+            plan.runs.push(run);
+        }
+    }
+}
+
 /// A results folder holds one grid's sweep: a grid of another name would replace its plan and
 /// mix two sweeps' results in one report. (The same grid, edited, is the usual way to extend a
 /// sweep. A plan that cannot be read, from an older version say, is replaced as before.)
@@ -133,7 +178,7 @@ fn refuse_another_grids_folder(store: &ResultsDir, plan: &Plan) -> Result<(), Ap
 }
 
 /// The command line's policy options over the grid's `policy:`, validated together.
-fn apply_policy_overrides(
+pub(super) fn apply_policy_overrides(
     policy: &mut crate::spec::Policy,
     overrides: &PolicyOverrides,
 ) -> Result<(), AppError> {
@@ -240,6 +285,11 @@ fn retire_selected(
             overrides.rerun_stale && result.as_ref().is_some_and(|r| !r.made_by_this_code());
         if (forced || failed || stale) && store.retire_result(&run.id)? {
             retired += 1;
+            // Run again means trained again: its shared training is retired with it (the
+            // other results that evaluated it keep their records).
+            if let Some(training) = &run.training {
+                store.retire_training(training)?;
+            }
         }
     }
     if let Some(filter) = &overrides.force

@@ -11,6 +11,9 @@ use std::io::{Read, Write};
 use std::path::Path;
 
 /// `run-one RUN_DIR`: one attempt at one run, its events as JSON lines on stdout.
+///
+/// (Long: the attempt's steps in order (find the run, install the stops, note where its
+/// training stood, attempt, requeue or report), each needing the ones before it.)
 pub(super) fn run_one(
     run_dir: &Path,
     watch_stdin: bool,
@@ -46,9 +49,16 @@ pub(super) fn run_one(
     if slurm_requeue {
         stop.also_on_time_warning().map_err(signals)?;
     }
-    // Where this start found the run, to tell whether it got anywhere before its time was up.
+    // Where this start found the run, to tell whether it got anywhere before its time was up
+    // (a shared training's checkpoints are in its home run's folder).
+    let trained_in = |store: &crate::store::ResultsDir| {
+        run.training
+            .as_ref()
+            .and_then(|training| store.training_home(training))
+            .unwrap_or_else(|| run.id.clone())
+    };
     let found_at = slurm_requeue
-        .then(|| crate::train::checkpoint::position(&store, &run.id))
+        .then(|| crate::train::checkpoint::position(&store, &trained_in(&store)))
         .flatten();
     if watch_stdin {
         let stop = stop.clone();
@@ -80,7 +90,7 @@ pub(super) fn run_one(
     if matches!(end, AttemptEnd::Interrupted)
         && slurm_requeue
         && stop.time_is_up()
-        && requeue_after_time_warning(&store, &run.id, found_at)
+        && requeue_after_time_warning(&store, &run.id, &trained_in(&store), found_at)
     {
         // Back in the queue: this start did its part (Slurm ends it as requeued).
         return Ok(());
@@ -95,16 +105,18 @@ pub(super) fn run_one(
     }
 }
 
-/// Slurm warned that this task's time limit is near, and the run has stopped at a checkpoint:
+/// Slurm warned that this task's time limit is near, and the run has stopped at a checkpoint
+/// (in `trained_in`'s folder: its own, or its shared training's home):
 /// the task goes back in the queue if this start trained anything, so the next start resumes
 /// there. A start that got nowhere is not requeued (it would be again and again); the run stays
 /// pending, for the driver to resubmit (`policy.retries`) or report. True if requeued.
 fn requeue_after_time_warning(
     store: &crate::store::ResultsDir,
     id: &RunId,
+    trained_in: &RunId,
     found_at: Option<(usize, usize)>,
 ) -> bool {
-    let now_at = crate::train::checkpoint::position(store, id);
+    let now_at = crate::train::checkpoint::position(store, trained_in);
     let note = |message: String| {
         ConsoleReporter::new(true).report(&crate::sched::RunEvent::Note {
             id: id.clone(),

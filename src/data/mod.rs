@@ -9,6 +9,7 @@ pub mod files;
 pub mod formats;
 pub mod idol;
 pub mod oxiod;
+pub mod perturb;
 pub mod prepare;
 pub mod ridi;
 pub mod ronin;

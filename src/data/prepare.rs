@@ -61,6 +61,26 @@ pub fn split_data(spec: &RunSpec, cache: &DatasetCache) -> Result<DatasetSplits,
     })
 }
 
+/// The splits a run trains, validates and is tested on: the training dataset's train and
+/// validation splits, and the test splits of the dataset it is tested on (`test_on`, else its
+/// own) with the test-time perturbations (`eval.perturb`) applied.
+pub fn evaluation_splits(
+    spec: &RunSpec,
+    cache: &DatasetCache,
+) -> Result<DatasetSplits, PrepareError> {
+    let mut splits = split_data(spec, cache)?;
+    if let Some(test) = &spec.test_on {
+        let tested_on = RunSpec {
+            dataset: test.dataset.clone(),
+            test_on: None,
+            ..spec.clone()
+        };
+        splits.test = split_data(&tested_on, cache)?.test;
+    }
+    crate::data::perturb::perturb_tests(&spec.eval.perturb, spec.seed, &mut splits.test);
+    Ok(splits)
+}
+
 /// The splits as the network reads them (checked to hold a window each, rotated, normalised).
 pub fn prepare_splits(spec: &RunSpec, splits: DatasetSplits) -> Result<PreparedData, PrepareError> {
     let summary = DatasetSummary::of_splits(spec, &splits);

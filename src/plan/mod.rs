@@ -38,6 +38,31 @@ impl RunId {
         RunId(hasher.finalize().to_hex()[..16].to_string())
     }
 
+    /// The id of a run: its spec, its data and, with `test_on`, its test data.
+    pub fn of_run(spec: &RunSpec, data: Option<&str>, test_data: Option<&str>) -> RunId {
+        match test_data {
+            None => RunId::of(spec, data),
+            Some(test) => {
+                let both = format!("{}\ntest data {test}", data.unwrap_or("synthetic"));
+                RunId::of(spec, Some(&both))
+            }
+        }
+    }
+
+    /// The id of a run's training: what training reads of the spec (the evaluation keys left
+    /// out, `spec::evaluation::training_view`) and of the data. Never equal to a run's id
+    /// (another prefix is hashed), so the two cannot be confused in `trainings/`.
+    pub fn of_training(spec: &RunSpec, data: Option<&str>) -> RunId {
+        let view = crate::spec::evaluation::training_view(spec);
+        let mut hasher = blake3::Hasher::new();
+        hasher.update(format!("ctin-exp training, result schema {RESULT_SCHEMA}\n").as_bytes());
+        hasher.update(canonical_json(&view).as_bytes());
+        if let Some(fingerprint) = data {
+            hasher.update(format!("\ndata {fingerprint}").as_bytes());
+        }
+        RunId(hasher.finalize().to_hex()[..16].to_string())
+    }
+
     /// True for strings that could be a RunId (used before turning one into a path).
     pub fn is_valid(text: &str) -> bool {
         text.len() == 16
@@ -71,6 +96,19 @@ pub struct PlannedRun {
     pub spec: RunSpec,
     /// Fingerprint of a file dataset's contents (`None` for the synthetic source).
     pub data_fingerprint: Option<String>,
+    /// Fingerprint of the `test_on` dataset's contents (`None` without one, or synthetic).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_fingerprint: Option<String>,
+    /// The id of the network's training ([`RunId::of_training`]): runs with the same one
+    /// differ only in evaluation keys and share one training. `None` for the baselines, which
+    /// fit (or need) nothing worth sharing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training: Option<RunId>,
+    /// The run of the grid this one re-evaluates, for a run `ctin-exp evaluate` added to the
+    /// plan (it differs from that run in evaluation keys only, and stays in the plan while that
+    /// run does).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evaluation_of: Option<RunId>,
 }
 
 impl PlannedRun {
@@ -197,55 +235,53 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         // What needs the networks' resolved widths is checked here, above the spec layer.
         crate::model::checks::check_spec(&spec)
             .map_err(|e| error_at(crate::spec::KeyPath::keys(e.path.split('.')), e.message))?;
-        let data_fingerprint = match &spec.dataset.root {
-            None => None,
-            Some(root) => {
-                let key = (spec.dataset.format.name().to_string(), root.clone());
-                if !fingerprints.contains_key(&key) {
-                    let fingerprint = match crate::data::source::fingerprint(
-                        std::path::Path::new(root),
-                        spec.dataset.format,
-                    ) {
-                        Ok(fingerprint) => Some(fingerprint),
-                        Err(e) => {
-                            let at_grid = error_at(
-                                crate::spec::KeyPath::keys(["dataset", "root"]),
-                                e.to_string(),
-                            );
-                            let error = grid.root_error(&spec, &e.to_string(), at_grid);
-                            if !list_missing {
-                                return Err(error);
-                            }
-                            missing.push(error);
-                            None
-                        }
-                    };
-                    fingerprints.insert(key.clone(), fingerprint);
+        let data_fingerprint = match dataset_fingerprint(&spec.dataset, &mut fingerprints) {
+            Ok(fingerprint) => fingerprint,
+            Err((DataPart::Files, e)) => {
+                let at_grid = error_at(crate::spec::KeyPath::keys(["dataset", "root"]), e.clone());
+                let error = grid.root_error(&spec, &e, at_grid);
+                if !list_missing {
+                    return Err(error);
                 }
-                let data = fingerprints.get(&key).cloned().flatten();
-                // The split lists are part of what a run was trained and tested on.
-                match (data, &spec.dataset.split_lists) {
-                    (Some(data), Some(lists)) => {
-                        match crate::data::source::lists_fingerprint(std::path::Path::new(lists)) {
-                            Ok(lists) => Some(format!("{data}+{lists}")),
-                            Err(e) => {
-                                let error = error_at(
-                                    crate::spec::KeyPath::keys(["dataset", "split_lists"]),
-                                    e.to_string(),
-                                );
-                                if !list_missing {
-                                    return Err(error);
-                                }
-                                missing.push(error);
-                                None
-                            }
-                        }
-                    }
-                    (data, _) => data,
+                missing.push(error);
+                None
+            }
+            Err((DataPart::Lists, e)) => {
+                let error = error_at(crate::spec::KeyPath::keys(["dataset", "split_lists"]), e);
+                if !list_missing {
+                    return Err(error);
                 }
+                missing.push(error);
+                None
             }
         };
-        let id = RunId::of(&spec, data_fingerprint.as_deref());
+        let test_fingerprint = match &spec.test_on {
+            None => None,
+            Some(test) => match dataset_fingerprint(&test.dataset, &mut fingerprints) {
+                Ok(fingerprint) => fingerprint,
+                Err((_, e)) => {
+                    let error = error_at(
+                        crate::spec::KeyPath::keys(["test_on"]),
+                        format!("the test dataset `{}`: {e}", test.manifest),
+                    );
+                    if !list_missing {
+                        return Err(error);
+                    }
+                    missing.push(error);
+                    None
+                }
+            },
+        };
+        let id = RunId::of_run(
+            &spec,
+            data_fingerprint.as_deref(),
+            test_fingerprint.as_deref(),
+        );
+        let training = spec
+            .model
+            .name
+            .is_network()
+            .then(|| RunId::of_training(&spec, data_fingerprint.as_deref()));
         let mut label = variant_label(&axes);
         label.push_str(&format!(" seed={seed}"));
         if let Some(first) = seen.insert(id.clone(), label.clone()) {
@@ -265,6 +301,9 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
             seed,
             spec,
             data_fingerprint,
+            test_fingerprint,
+            training,
+            evaluation_of: None,
         });
         Ok(())
     };
@@ -326,6 +365,43 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         claims: grid.claims.clone(),
     };
     Ok((plan, missing))
+}
+
+/// Which part of a file dataset could not be read: its files or its split lists.
+enum DataPart {
+    Files,
+    Lists,
+}
+
+/// The fingerprint of a dataset's files (and split lists), read once per folder: `None` for
+/// the synthetic source.
+fn dataset_fingerprint(
+    dataset: &crate::spec::DatasetSpec,
+    fingerprints: &mut BTreeMap<(String, String), Option<String>>,
+) -> Result<Option<String>, (DataPart, String)> {
+    let Some(root) = &dataset.root else {
+        return Ok(None);
+    };
+    let key = (dataset.format.name().to_string(), root.clone());
+    let data = match fingerprints.get(&key) {
+        Some(known) => known.clone(),
+        None => {
+            let read = crate::data::source::fingerprint(std::path::Path::new(root), dataset.format);
+            fingerprints.insert(key, read.as_ref().ok().cloned());
+            Some(read.map_err(|e| (DataPart::Files, e.to_string()))?)
+        }
+    };
+    // A folder that failed once is refused once (its error was returned then).
+    let Some(data) = data else {
+        return Ok(None);
+    };
+    // The split lists are part of what a run was trained and tested on.
+    match &dataset.split_lists {
+        Some(lists) => crate::data::source::lists_fingerprint(std::path::Path::new(lists))
+            .map(|lists| Some(format!("{data}+{lists}")))
+            .map_err(|e| (DataPart::Lists, e.to_string())),
+        None => Ok(Some(data)),
+    }
 }
 
 /// Odometer step over the dimensions, last fastest. Returns false after the last combination.

@@ -61,12 +61,14 @@ pub fn figures(
     table: &DataFrame,
     summary: &[SummaryRow],
     calibration_rows: &[CalibrationRow],
+    axis_keys: &[String],
 ) -> Result<Vec<FigureSection>, ReportError> {
-    // dataset → method label → method.
+    // dataset → method label → method (runs tested on another dataset are the matrix's).
     let mut datasets: BTreeMap<String, BTreeMap<String, Method>> = BTreeMap::new();
     for record in records
         .iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
+        .filter(|r| !analysis::cross_dataset::is_cross_dataset(r))
     {
         let label = analysis::method_label(record);
         datasets
@@ -222,6 +224,94 @@ pub fn figures(
                 figures: vec![curves],
             });
         }
+    }
+    sections.extend(cross_dataset_section(records)?);
+    sections.extend(robustness_sections(records, axis_keys)?);
+    Ok(sections)
+}
+
+/// The cross-dataset matrix as heat maps of mean ATE, one per method; `None` without `test_on`.
+fn cross_dataset_section(records: &[RunRecord]) -> Result<Option<FigureSection>, ReportError> {
+    let matrices = analysis::cross_dataset::matrices(records);
+    if matrices.is_empty() {
+        return Ok(None);
+    }
+    let panels: Vec<plots::HeatPanel> = matrices
+        .iter()
+        .take(MAX_METHODS_PER_FIGURE)
+        .map(|m| plots::HeatPanel {
+            label: format!("{}: ATE (m)", m.method),
+            rows: m.trained_on.clone(),
+            columns: m.tested_on.clone(),
+            values: m
+                .cells
+                .iter()
+                .map(|row| row.iter().map(|c| c.as_ref().map(|c| c.ate)).collect())
+                .collect(),
+            marked: (0..m.trained_on.len())
+                .flat_map(|r| (0..m.tested_on.len()).map(move |c| (r, c)))
+                .filter(|&(r, c)| m.is_diagonal(r, c))
+                .collect(),
+        })
+        .collect();
+    let title = "Cross-dataset ATE: trained on (rows) → tested on (columns)".to_string();
+    let svg = plots::heat_map_panels_svg(&title, &panels).map_err(figure_error(&title))?;
+    Ok(Some(FigureSection {
+        heading: "Cross-dataset generalisation".into(),
+        note: "Mean ATE over every test sequence (seen and unseen pooled) and seed, per method: rows the dataset it trained on, columns the dataset it was tested on (`test_on`); framed cells are the diagonal (tested on its own dataset). One colour scale for all panels: darker is worse.".into(),
+        figures: vec![Figure {
+            file: "cross_dataset_matrix.svg".into(),
+            title,
+            svg,
+        }],
+    }))
+}
+
+/// One figure per `eval.perturb.*` axis and dataset: mean ATE and T-RTE against the
+/// perturbation, one line per method.
+fn robustness_sections(
+    records: &[RunRecord],
+    axis_keys: &[String],
+) -> Result<Vec<FigureSection>, ReportError> {
+    let curves = analysis::cross_dataset::robustness_curves(records, axis_keys);
+    // (key, dataset) → its curves.
+    let mut figures: BTreeMap<(&str, &str), Vec<&analysis::cross_dataset::RobustnessCurve>> =
+        BTreeMap::new();
+    for curve in &curves {
+        figures
+            .entry((curve.key.as_str(), curve.dataset.as_str()))
+            .or_default()
+            .push(curve);
+    }
+    let mut sections = Vec::new();
+    for ((key, dataset), curves) in figures {
+        let shown = &curves[..curves.len().min(MAX_METHODS_PER_FIGURE)];
+        let panel = |label: &str, pick: fn(&(f64, f64, f64)) -> f64| plots::Panel {
+            label: label.to_string(),
+            series: shown
+                .iter()
+                .map(|c| {
+                    (
+                        c.method.clone(),
+                        c.points.iter().map(|p| (p.0, pick(p))).collect(),
+                    )
+                })
+                .collect(),
+        };
+        let panels = vec![panel("ATE (m)", |p| p.1), panel("T-RTE (m)", |p| p.2)];
+        let perturbation = key.trim_start_matches("eval.perturb.");
+        let title = format!("{dataset}: errors against {perturbation}");
+        let svg =
+            plots::robustness_panels_svg(&title, key, &panels).map_err(figure_error(&title))?;
+        sections.push(FigureSection {
+            heading: format!("{dataset}: robustness to {perturbation}"),
+            note: format!("Mean ATE and T-RTE over every test sequence (seen and unseen pooled) and seed, per method, against `{key}`: the test IMU perturbed before the model reads it, the training data untouched (the conventions box says how)."),
+            figures: vec![Figure {
+                file: format!("{}_robustness_{}.svg", slug(dataset), slug(perturbation)),
+                title,
+                svg,
+            }],
+        });
     }
     Ok(sections)
 }

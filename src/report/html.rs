@@ -88,6 +88,9 @@ struct ReportContext {
     /// `context.json` when there are none, as the page leaves out its section.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     calibration: Vec<CalibrationView>,
+    /// The cross-dataset matrix per method (runs with `test_on`); left out when there is none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    cross_dataset: Vec<MatrixView>,
     figure_sections: Vec<FigureSection>,
     runs: Vec<RunRow>,
     /// Per results table whose runs come from more than one code version: what is mixed.
@@ -240,6 +243,52 @@ struct EfficiencyView {
     paper_errors: Vec<String>,
 }
 
+/// One method's cross-dataset matrix: test datasets across, training datasets down.
+#[derive(Debug, Serialize)]
+struct MatrixView {
+    method: String,
+    columns: Vec<String>,
+    rows: Vec<MatrixRowView>,
+}
+
+#[derive(Debug, Serialize)]
+struct MatrixRowView {
+    trained_on: String,
+    cells: Vec<MatrixCellView>,
+}
+
+/// `ATE / T-RTE` in metres (with the seeds averaged), or a dash.
+#[derive(Debug, Serialize)]
+struct MatrixCellView {
+    text: String,
+    diagonal: bool,
+}
+
+fn matrix_view(matrix: &analysis::cross_dataset::MethodMatrix) -> MatrixView {
+    MatrixView {
+        method: matrix.method.clone(),
+        columns: matrix.tested_on.clone(),
+        rows: matrix
+            .trained_on
+            .iter()
+            .enumerate()
+            .map(|(r, trained_on)| MatrixRowView {
+                trained_on: trained_on.clone(),
+                cells: matrix.cells[r]
+                    .iter()
+                    .enumerate()
+                    .map(|(c, cell)| MatrixCellView {
+                        text: cell.as_ref().map_or("–".into(), |cell| {
+                            format!("{:.2} / {:.2} ({})", cell.ate, cell.t_rte, cell.runs)
+                        }),
+                        diagonal: matrix.is_diagonal(r, c),
+                    })
+                    .collect(),
+            })
+            .collect(),
+    }
+}
+
 /// One method's calibration row: coverage in % per axis at 1σ, 2σ, 3σ; NEES; log-likelihood.
 #[derive(Debug, Serialize)]
 struct CalibrationView {
@@ -378,7 +427,14 @@ fn render_locked(
     let claims = &judged.results;
     let paper_comparable = PaperComparable::of(&records);
     let calibration_rows = analysis::calibration::calibration_rows(&records);
-    let figure_sections = figures::figures(store, &records, &table, &summary, &calibration_rows)?;
+    let figure_sections = figures::figures(
+        store,
+        &records,
+        &table,
+        &summary,
+        &calibration_rows,
+        &plan.axis_keys,
+    )?;
     let count = |status| records.iter().filter(|r| r.status == status).count();
 
     let context = ReportContext {
@@ -412,6 +468,10 @@ fn render_locked(
             .map(|row| efficiency_view(row, &paper_comparable))
             .collect(),
         calibration: calibration_rows.iter().map(calibration_view).collect(),
+        cross_dataset: analysis::cross_dataset::matrices(&records)
+            .iter()
+            .map(matrix_view)
+            .collect(),
         figure_sections,
         runs: records.iter().map(run_row).collect(),
         mixed_versions: mixed_versions(&records),
@@ -1033,6 +1093,55 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                 )
             }),
     )
+    .chain(plan.runs.iter().any(|r| r.spec.test_on.is_some()).then(|| {
+        (
+            "test datasets".into(),
+            distinct(&|s| match &s.test_on {
+                Some(test) => format!(
+                    "{} tested on {} (its test splits, split seed {})",
+                    crate::data::summary::dataset_name(&s.dataset),
+                    test.manifest,
+                    test.dataset.seed
+                ),
+                None => format!(
+                    "{} tested on its own test splits",
+                    crate::data::summary::dataset_name(&s.dataset)
+                ),
+            }),
+        )
+    }))
+    .chain(
+        plan.runs
+            .iter()
+            .any(|r| !r.spec.eval.perturb.is_none())
+            .then(|| {
+                (
+                    "test IMU perturbation".into(),
+                    distinct(&|s| {
+                        let p = &s.eval.perturb;
+                        format!(
+                            "gyro bias {} rad/s, acc bias {} m/s², gyro noise σ {} rad/s, acc \
+                             noise σ {} m/s², dropped {} (held at the last sample)",
+                            p.gyro_bias_rad_s,
+                            p.acc_bias_m_s2,
+                            p.gyro_noise_rad_s,
+                            p.acc_noise_m_s2,
+                            p.dropped_share
+                        )
+                    }) + "; added to the test sequences' device-frame IMU only, before the frame \
+                          rotation, the orientations and ground truth as recorded",
+                )
+            }),
+    )
+    .chain(records.iter().any(|r| r.trained_in.is_some()).then(|| {
+        (
+            "shared trainings".into(),
+            "runs that differ only in evaluation keys (eval.*, test_on, \
+                     preprocess.orientation_test, preprocess.eval_step) evaluate one training's \
+                     model; their results name the run that trained it (trained_in)"
+                .into(),
+        )
+    }))
     .chain([("code version".into(), {
         let versions: BTreeSet<String> = records.iter().map(RunRecord::code_label).collect();
         format!(

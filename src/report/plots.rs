@@ -307,6 +307,27 @@ pub fn curve_panels_svg(
     title: &str,
     panels: &[Panel<Vec<(f64, f64)>>],
 ) -> Result<String, PlotError> {
+    line_panels_svg(title, "epoch", Some(1.0), panels)
+}
+
+/// Robustness curves: one panel per metric, the metric against the perturbation `x_desc`, one
+/// line (with its points marked) per method.
+pub fn robustness_panels_svg(
+    title: &str,
+    x_desc: &str,
+    panels: &[Panel<Vec<(f64, f64)>>],
+) -> Result<String, PlotError> {
+    line_panels_svg(title, x_desc, None, panels)
+}
+
+/// Lines against x, one panel per quantity, each panel with its legend; x runs from `x_from`
+/// (else the smallest x) to the largest.
+fn line_panels_svg(
+    title: &str,
+    x_desc: &str,
+    x_from: Option<f64>,
+    panels: &[Panel<Vec<(f64, f64)>>],
+) -> Result<String, PlotError> {
     panels_svg(title, 520, 400, panels.len(), |p, area| {
         let panel = &panels[p];
         let points = || {
@@ -316,7 +337,9 @@ pub fn curve_panels_svg(
                 .flat_map(|(_, v)| v.iter().copied())
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
         };
-        let x_max = points().map(|(x, _)| x).fold(1.0_f64, f64::max);
+        let x0 = x_from.unwrap_or_else(|| points().map(|(x, _)| x).fold(f64::MAX, f64::min));
+        let x0 = if x0 == f64::MAX { 0.0 } else { x0 };
+        let x1 = points().map(|(x, _)| x).fold(x0 + 1e-9, f64::max);
         let (mut y0, mut y1) = points().fold((f64::MAX, f64::MIN), |(lo, hi), (_, y)| {
             (lo.min(y), hi.max(y))
         });
@@ -328,8 +351,8 @@ pub fn curve_panels_svg(
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(1.0..x_max.max(1.0 + 1e-9), (y0 - pad)..(y1 + pad))?;
-        style_mesh(&mut chart, "epoch", &panel.label)?;
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
+        style_mesh(&mut chart, x_desc, &panel.label)?;
         for (i, (name, values)) in panel.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let line: Vec<(f64, f64)> = values
@@ -337,11 +360,96 @@ pub fn curve_panels_svg(
                 .copied()
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .collect();
+            if x_from.is_none() {
+                chart.draw_series(line.iter().map(|&xy| Circle::new(xy, 3, color.filled())))?;
+            }
             // Every panel has its legend: the panels' series differ (a run's loss weights are
             // drawn beside the methods' losses), so one legend could not name them all.
             draw_line(&mut chart, line, color, name, true)?;
         }
         legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
+/// One panel of a heat map: a value per (row, column), `None` where there is none.
+pub struct HeatPanel {
+    pub label: String,
+    pub rows: Vec<String>,
+    pub columns: Vec<String>,
+    pub values: Vec<Vec<Option<f64>>>,
+    /// Cells drawn with a black frame (the cross-dataset matrix's diagonal).
+    pub marked: Vec<(usize, usize)>,
+}
+
+/// Heat maps side by side, one per panel, on one colour scale (white to the palette's blue,
+/// the largest value darkest), each cell with its value written in it.
+pub fn heat_map_panels_svg(title: &str, panels: &[HeatPanel]) -> Result<String, PlotError> {
+    let all = || {
+        panels
+            .iter()
+            .flat_map(|p| p.values.iter().flatten().flatten().copied())
+            .filter(|v| v.is_finite())
+    };
+    let (low, high) = all().fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let span = if high > low { high - low } else { 1.0 };
+    let columns = panels
+        .iter()
+        .map(|p| p.columns.len())
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let rows = panels
+        .iter()
+        .map(|p| p.rows.len())
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let (cell_w, cell_h, left, top) = (110i32, 44i32, 130i32, 70i32);
+    let width = (left + cell_w * columns as i32 + 20) as u32;
+    let height = (top + cell_h * rows as i32 + 30) as u32;
+    panels_svg(title, width, height, panels.len(), |p, area| {
+        let panel = &panels[p];
+        let text = |size| ("sans-serif", size).into_font().color(&BLACK);
+        area.draw(&Text::new(panel.label.clone(), (left, 30), text(14)))?;
+        for (c, column) in panel.columns.iter().enumerate() {
+            let x = left + cell_w * c as i32 + cell_w / 2;
+            let style = text(12).pos(Pos::new(HPos::Center, VPos::Bottom));
+            area.draw(&Text::new(format!("→ {column}"), (x, top - 6), style))?;
+        }
+        for (r, row) in panel.rows.iter().enumerate() {
+            let y = top + cell_h * r as i32 + cell_h / 2;
+            let style = text(12).pos(Pos::new(HPos::Right, VPos::Center));
+            area.draw(&Text::new(row.clone(), (left - 8, y), style))?;
+            for c in 0..panel.columns.len() {
+                let (x0, y0) = (left + cell_w * c as i32, top + cell_h * r as i32);
+                let corners = [(x0, y0), (x0 + cell_w - 2, y0 + cell_h - 2)];
+                let value = panel.values[r][c].filter(|v| v.is_finite());
+                let fill = match value {
+                    Some(v) => {
+                        let t = (v - low) / span;
+                        let blend = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * t) as u8;
+                        RGBColor(blend(240, 0), blend(246, 84), blend(252, 147))
+                    }
+                    None => RGBColor(250, 250, 250),
+                };
+                area.draw(&Rectangle::new(corners, fill.filled()))?;
+                if panel.marked.contains(&(r, c)) {
+                    area.draw(&Rectangle::new(corners, BLACK.stroke_width(2)))?;
+                }
+                let label = value.map_or("–".to_string(), |v| format!("{v:.2}"));
+                let ink = if value.is_some_and(|v| (v - low) / span > 0.55) {
+                    WHITE
+                } else {
+                    BLACK
+                };
+                let style = ("sans-serif", 13)
+                    .into_font()
+                    .color(&ink)
+                    .pos(Pos::new(HPos::Center, VPos::Center));
+                area.draw(&Text::new(label, (x0 + cell_w / 2, y0 + cell_h / 2), style))?;
+            }
+        }
         Ok(())
     })
 }

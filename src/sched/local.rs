@@ -120,7 +120,7 @@ pub fn run_sweep(
     if options.order == RunOrder::CheapestFirst {
         pending.sort_by_cached_key(|run| estimated_cost(run));
     }
-    let pending: VecDeque<&PlannedRun> = pending.into();
+    let pending: VecDeque<&PlannedRun> = trainings_first(pending).into();
 
     let threads_per_run = plan.threads_per_run();
     let slots = (options.cores / threads_per_run)
@@ -201,6 +201,17 @@ pub fn run_sweep(
     });
     reporter.report(&summary.finished_event());
     Ok(summary)
+}
+
+/// The runs in order, but one run of each shared training before every other run of it (a
+/// stable partition): the others evaluate what that one trains, and a worker that took one of
+/// them first would wait for it (see `train::shared`).
+pub fn trainings_first(runs: Vec<&PlannedRun>) -> Vec<&PlannedRun> {
+    let mut seen = std::collections::HashSet::new();
+    let (first, rest): (Vec<&PlannedRun>, Vec<&PlannedRun>) = runs
+        .into_iter()
+        .partition(|run| run.training.as_ref().is_none_or(|t| seen.insert(t)));
+    first.into_iter().chain(rest).collect()
 }
 
 /// A relative cost for `cheapest_first`: FLOPs of a window × windows seen (epochs × cap).

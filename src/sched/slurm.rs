@@ -263,6 +263,8 @@ pub fn run_sweep(
             None => pending.push(run),
         }
     }
+    // Array tasks start in index order: one run of each shared training first.
+    let pending = super::local::trainings_first(pending);
     let threads = plan.threads_per_run();
     reporter.report(&RunEvent::SweepStarted {
         total: plan.runs.len(),

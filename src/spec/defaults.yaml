@@ -238,6 +238,21 @@ eval:
   rte_seconds: 60.0
   # D-RTE window in metres of ground-truth path (the paper: 1 m).
   drte_metres: 1.0
+  # Perturbations of the test IMU for robustness curves (the training data is never touched;
+  # 0 = none). Applied to the device-frame readings before the frame rotation, drawn from the
+  # run's seed.
+  perturb:
+    # A constant bias added to each gyro axis (rad/s).
+    gyro_bias_rad_s: 0.0
+    # A constant bias added to each accelerometer axis (m/s²).
+    acc_bias_m_s2: 0.0
+    # White noise added to each gyro axis: its standard deviation per sample (rad/s).
+    gyro_noise_rad_s: 0.0
+    # White noise added to each accelerometer axis: its standard deviation per sample (m/s²).
+    acc_noise_m_s2: 0.0
+    # The share of IMU samples dropped (0 to 0.9), each replaced by the last one received; the
+    # timestamps and the ground truth stay as they are.
+    dropped_share: 0.0
 
 # The non-learned baselines (`model.name: sins | pdr | ridi`), evaluated on the same test
 # sequences with the same metrics as the networks.
@@ -283,6 +298,12 @@ baseline:
 # `tiny` (tests, demos), `cpu` (nightly sweeps on 2 cores), `paper` (the paper's widths and
 # training); a grid adds its own under `presets:`. null = none.
 preset: null
+# Another dataset to test on: a manifest (named or a path, looked up like `dataset.manifest`)
+# whose test splits (seen and unseen) replace the training dataset's, split with this run's
+# `dataset.seed`; null = the training dataset's own. An evaluation key (like `eval.*`,
+# `preprocess.orientation_test` and `preprocess.eval_step`): runs that differ only in these share
+# one training. A grid's top-level `test_on: [a, b]` is an axis of these values.
+test_on: null
 # Seed of weight initialisation, data order and augmentation; set per run from the grid's `seeds:`.
 seed: 0
 # CPU threads this run's tensor operations may use (1 per run: two runs use two cores better than

@@ -2,6 +2,7 @@
 //! to. Every refusal is a [`SpecError`] naming the file, line:column and key path.
 
 pub mod claims;
+pub mod evaluation;
 pub mod grid;
 pub mod locate;
 pub mod manifest;

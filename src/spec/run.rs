@@ -19,8 +19,23 @@ pub struct RunSpec {
     pub train: TrainSpec,
     pub eval: EvalSpec,
     pub baseline: BaselineSpec,
+    /// Another dataset to test on (an evaluation key): its test splits replace the training
+    /// dataset's. Absent (`null`) for the training dataset's own, and then not serialised, so a
+    /// run without it keeps the RunId it had before the key existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_on: Option<TestDataset>,
     pub seed: u64,
     pub threads: usize,
+}
+
+/// The dataset a run is tested on when it is not the one it trained on (`test_on: NAME`):
+/// the manifest as written and the dataset it resolves to (the manifest over the defaults,
+/// split with the run's own `dataset.seed`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestDataset {
+    pub manifest: String,
+    pub dataset: DatasetSpec,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -572,6 +587,35 @@ pub struct EvalSpec {
     pub convention: MetricConvention,
     pub rte_seconds: f64,
     pub drte_metres: f64,
+    /// Perturbations of the test IMU (robustness curves). None at all is not serialised, so an
+    /// unperturbed run keeps the RunId it had before the key existed.
+    #[serde(default, skip_serializing_if = "PerturbSpec::is_none")]
+    pub perturb: PerturbSpec,
+}
+
+/// What is done to the test sequences' IMU samples before a model reads them (the training
+/// data is never touched): the device-frame readings a worse sensor would give.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbSpec {
+    /// A constant bias added to every gyro axis (rad/s).
+    pub gyro_bias_rad_s: f64,
+    /// A constant bias added to every accelerometer axis (m/s²).
+    pub acc_bias_m_s2: f64,
+    /// White noise added to every gyro axis: its standard deviation per sample (rad/s).
+    pub gyro_noise_rad_s: f64,
+    /// White noise added to every accelerometer axis: its standard deviation per sample (m/s²).
+    pub acc_noise_m_s2: f64,
+    /// The share of IMU samples dropped, each replaced by the last one received (a logger
+    /// that holds its last reading when a packet is lost); timestamps and ground truth stay.
+    pub dropped_share: f64,
+}
+
+impl PerturbSpec {
+    /// True when nothing is perturbed.
+    pub fn is_none(&self) -> bool {
+        *self == PerturbSpec::default()
+    }
 }
 
 impl EvalSpec {

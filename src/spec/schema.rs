@@ -463,6 +463,26 @@ pub const RUN_KEYS: &[Key<RunSpec>] = &[
     positive("eval.drte_metres", "m", |s| {
         Value::Real(Some(s.eval.drte_metres))
     }),
+    non_negative("eval.perturb.gyro_bias_rad_s", "rad/s", |s| {
+        Value::Real(Some(s.eval.perturb.gyro_bias_rad_s))
+    }),
+    non_negative("eval.perturb.acc_bias_m_s2", "m/s²", |s| {
+        Value::Real(Some(s.eval.perturb.acc_bias_m_s2))
+    }),
+    non_negative("eval.perturb.gyro_noise_rad_s", "rad/s", |s| {
+        Value::Real(Some(s.eval.perturb.gyro_noise_rad_s))
+    }),
+    non_negative("eval.perturb.acc_noise_m_s2", "m/s²", |s| {
+        Value::Real(Some(s.eval.perturb.acc_noise_m_s2))
+    }),
+    // At least one sample in ten kept: past that there is nothing left to navigate with.
+    real(
+        "eval.perturb.dropped_share",
+        Closed(0.0),
+        Closed(0.9),
+        "",
+        |s| Value::Real(Some(s.eval.perturb.dropped_share)),
+    ),
     other("baseline.sins.attitude", Kind::Choice, CHECKED),
     positive("baseline.sins.gravity", "m/s²", |s| {
         Value::Real(Some(s.baseline.sins.gravity))
@@ -501,6 +521,9 @@ pub const RUN_KEYS: &[Key<RunSpec>] = &[
         whole(s.baseline.ridi.max_train_windows)
     }),
     other("baseline.ridi.per_attachment", Kind::Flag, CHECKED),
+    nullable(other("test_on", Kind::Text, |s| {
+        Value::Text(s.test_on.as_ref().map(|t| t.manifest.as_str()))
+    })),
     other("preset", Kind::Choice, CHECKED),
     count("seed", 0, None, "", |s| Value::Count(Some(s.seed))),
     count("threads", 1, Some(256), "", |s| whole(s.threads)),

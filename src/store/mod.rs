@@ -17,6 +17,11 @@
 //!     model.bpk           the best epoch's weights (networks)
 //!     superseded/         results retired by `run --rerun-failed`, `--force` or `--rerun-stale`
 //!     result.json         the commit marker: written once, never overwritten
+//!   trainings/<training id>/    one network training shared by the runs that differ only in
+//!                               evaluation keys (store::trainings, train::shared)
+//!     training.lock       held by the attempt that trains it; the others wait for it
+//!     home                the run whose folder holds its history, checkpoints and model
+//!     trained.json        written once when it has finished, before anything evaluates it
 //! ```
 //!
 //! `result.json` is written to a temporary file, fsynced, then hard-linked into place; linking
@@ -24,6 +29,7 @@
 //! no reader ever sees a partial file. The file system is the database: no state lives in memory.
 
 pub mod record;
+pub mod trainings;
 
 // The file I/O the store is built on lives on the bottom floor (`crate::fsio`); these names
 // keep the store's own paths to it.
@@ -31,8 +37,9 @@ pub use crate::fsio::{atomic, modes, sealed};
 
 pub use record::{
     NullModelResult, RunRecord, RunStatus, SequenceResult, SequenceTrajectory, TRAJECTORY_STEP_S,
-    TrajectoryFile,
+    TrainingRecord, TrajectoryFile,
 };
+pub use trainings::TrainingLock;
 
 use crate::plan::{Plan, RunId};
 use atomic::{write_atomic, write_new_atomic};
@@ -94,7 +101,7 @@ pub(crate) fn io_error<'a>(
 }
 
 /// A JSON file parsed, `None` if it does not exist; unparsable content is `Corrupt`.
-fn read_json_if_present<T: serde::de::DeserializeOwned>(
+pub(crate) fn read_json_if_present<T: serde::de::DeserializeOwned>(
     path: PathBuf,
 ) -> Result<Option<T>, StoreError> {
     match fs::read(&path) {
@@ -403,23 +410,11 @@ impl ResultsDir {
     /// Moves a committed result aside (`superseded/result-N.json`, never overwritten) so the run
     /// is pending again (`run --rerun-failed` / `--force`). Returns false if there was none.
     pub fn retire_result(&self, id: &RunId) -> Result<bool, StoreError> {
-        let result = self.result_path(id);
-        if !result.exists() {
-            return Ok(false);
-        }
-        let folder = self.run_dir(id).join("superseded");
-        modes::create_dir_all(&folder).map_err(io_error("create", &folder))?;
-        for n in 1.. {
-            let target = folder.join(format!("result-{n}.json"));
-            // A hard link never overwrites: the first free number wins, even against a racer.
-            match fs::hard_link(&result, &target) {
-                Ok(()) => break,
-                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
-                Err(e) => return Err(io_error("keep the superseded result", &target)(e)),
-            }
-        }
-        fs::remove_file(&result).map_err(io_error("retire", &result))?;
-        Ok(true)
+        retire_file(
+            &self.result_path(id),
+            &self.run_dir(id).join("superseded"),
+            "result",
+        )
     }
 
     /// The latest training checkpoint of a run.
@@ -493,8 +488,27 @@ fn history_lines(text: &str) -> Vec<(&str, serde_json::Value)> {
         .collect()
 }
 
+/// Moves a committed file aside into `folder` as `<stem>-N.json` (the first free N; a hard
+/// link never overwrites, even against a racer). Returns false if there was no file.
+pub(crate) fn retire_file(file: &Path, folder: &Path, stem: &str) -> Result<bool, StoreError> {
+    if !file.exists() {
+        return Ok(false);
+    }
+    modes::create_dir_all(folder).map_err(io_error("create", folder))?;
+    for n in 1.. {
+        let target = folder.join(format!("{stem}-{n}.json"));
+        match fs::hard_link(file, &target) {
+            Ok(()) => break,
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(io_error("keep the superseded file", &target)(e)),
+        }
+    }
+    fs::remove_file(file).map_err(io_error("retire", file))?;
+    Ok(true)
+}
+
 /// Removes a file; a file that is not there is not an error.
-fn remove_if_present(path: &Path) -> Result<(), StoreError> {
+pub(crate) fn remove_if_present(path: &Path) -> Result<(), StoreError> {
     match fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),

@@ -99,6 +99,15 @@ pub struct RunRecord {
     /// computed twice or lost apart from it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub null_models: Vec<NullModelResult>,
+    /// Fingerprint of the `test_on` dataset the run was tested on (absent without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_fingerprint: Option<String>,
+    /// The run whose training this run evaluated, where another run of the same training
+    /// (`plan::PlannedRun::training`) trained it: its folder holds the history and the model.
+    /// This run trained nothing itself (`train_seconds` 0; `epochs` and `best_epoch` are the
+    /// training's). Absent for a run that trained its own model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trained_in: Option<RunId>,
 }
 
 impl RunRecord {
@@ -146,7 +155,36 @@ impl RunRecord {
             dataset: None,
             sequences: Vec::new(),
             null_models: Vec::new(),
+            test_fingerprint: run.test_fingerprint.clone(),
+            trained_in: None,
         }
+    }
+}
+
+/// A network's finished training, `trainings/<training id>/trained.json`: written once, after
+/// the best weights are in the home run's `model.bpk` and before any evaluation of them, so an
+/// evaluation that finds it finds the model. (See `train::shared`.)
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingRecord {
+    pub training: RunId,
+    /// The run whose folder holds the training's history, checkpoints and `model.bpk`.
+    pub trained_in: RunId,
+    /// `completed`, `timed_out` (the best weights so far) or `diverged` (no weights).
+    pub status: RunStatus,
+    pub message: Option<String>,
+    pub epochs: usize,
+    pub best_epoch: Option<usize>,
+    pub best_val_loss: Option<f64>,
+    pub trainable_params: Option<usize>,
+    pub train_seconds: f64,
+    pub code_version: String,
+    pub code_fingerprint: Option<String>,
+}
+
+impl TrainingRecord {
+    /// True where the training left weights to evaluate.
+    pub fn has_model(&self) -> bool {
+        self.best_epoch.is_some() && self.status != RunStatus::Diverged
     }
 }
 

@@ -5,6 +5,7 @@ pub mod early_stopping;
 pub mod evaluate;
 pub mod losses;
 pub mod schedule;
+mod shared;
 mod state;
 pub mod throughput;
 pub mod trainer;

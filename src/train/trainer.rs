@@ -14,7 +14,7 @@ use super::state::{EpochStart, Training, resume};
 use super::{EarlyStopping, StopDecision};
 use crate::baselines::BaselineError;
 use crate::data::cache::DatasetCache;
-use crate::data::prepare::{PrepareError, PreparedData, prepare_splits, split_data};
+use crate::data::prepare::{PrepareError, PreparedData, evaluation_splits, prepare_splits};
 use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::fsio::atomic::write_atomic;
@@ -25,7 +25,8 @@ use crate::sched::executor::{Outcome, failed_record};
 use crate::sched::{Executor, RunContext, RunEvent};
 use crate::spec::{ModelKind, RunSpec};
 use crate::store::{
-    NullModelResult, RunRecord, RunStatus, SequenceTrajectory, StoreError, TrajectoryFile,
+    NullModelResult, RunRecord, RunStatus, SequenceTrajectory, StoreError, TrainingRecord,
+    TrajectoryFile,
 };
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
@@ -75,8 +76,19 @@ impl Executor for TrainExecutor {
     fn execute(&self, run: &PlannedRun, context: &RunContext) -> Outcome {
         let started = Instant::now();
         let outcome = match crate::model::registry::architecture(run.spec.model.name) {
-            Some(architecture) => Session::new(run, context, &self.cache, architecture, started)
-                .and_then(Session::train_and_evaluate),
+            Some(architecture) => match &run.training {
+                Some(training) => super::shared::execute(
+                    run,
+                    training,
+                    context,
+                    &self.cache,
+                    architecture,
+                    started,
+                ),
+                // A run of a plan written before trainings were shared: its own, as before.
+                None => Session::new(run, context, &self.cache, architecture, started, None)
+                    .and_then(Session::train_and_evaluate),
+            },
             None => run_baseline(run, context, &self.cache),
         };
         match outcome {
@@ -99,7 +111,7 @@ fn run_baseline(
     cache: &DatasetCache,
 ) -> Result<Outcome, TrainError> {
     let spec = &run.spec;
-    let splits = split_data(spec, cache)?;
+    let splits = evaluation_splits(spec, cache)?;
     let summary = DatasetSummary::of_splits(spec, &splits);
     let baseline = crate::baselines::registry::baseline(spec.model.name)
         .ok_or(TrainError::Unregistered(spec.model.name))?;
@@ -139,8 +151,13 @@ enum Verdict {
 }
 
 /// One network's run: what stays fixed from its first epoch to its evaluation.
-struct Session<'a> {
+pub(super) struct Session<'a> {
     run: &'a PlannedRun,
+    /// The run whose folder holds the training's history and checkpoints: this one, or the
+    /// home of a shared training that another run began (`train::shared`).
+    home: PlannedRun,
+    /// Held while this session trains a shared training; let go once it is published.
+    training_lock: Option<crate::store::TrainingLock>,
     context: &'a RunContext<'a>,
     spec: &'a RunSpec,
     architecture: &'static Architecture,
@@ -164,15 +181,28 @@ struct Session<'a> {
 }
 
 impl<'a> Session<'a> {
-    fn new(
+    /// `shared`: the home run and the lock of a shared training this session trains (`None`
+    /// for a run of an older plan, which trains in its own folder).
+    pub(super) fn new(
         run: &'a PlannedRun,
         context: &'a RunContext<'a>,
         cache: &DatasetCache,
         architecture: &'static Architecture,
         started: Instant,
+        shared: Option<(crate::plan::RunId, crate::store::TrainingLock)>,
     ) -> Result<Self, TrainError> {
         let spec = &run.spec;
-        let splits = split_data(spec, cache)?;
+        let (home, training_lock) = match shared {
+            Some((home, lock)) => (
+                PlannedRun {
+                    id: home,
+                    ..run.clone()
+                },
+                Some(lock),
+            ),
+            None => (run.clone(), None),
+        };
+        let splits = evaluation_splits(spec, cache)?;
         let null_models = crate::baselines::null::beside(spec, &splits);
         let data = prepare_splits(spec, splits)?;
         let window = spec.preprocess.window;
@@ -186,6 +216,8 @@ impl<'a> Session<'a> {
         let device = plain.clone().autodiff();
         Ok(Session {
             run,
+            home,
+            training_lock,
             context,
             spec,
             architecture,
@@ -229,7 +261,7 @@ impl<'a> Session<'a> {
     }
 
     /// Trains epoch by epoch from the newest usable checkpoint, then evaluates the best epoch.
-    fn train_and_evaluate(mut self) -> Result<Outcome, TrainError> {
+    pub(super) fn train_and_evaluate(mut self) -> Result<Outcome, TrainError> {
         let spec = self.spec;
         let (stopper, schedule) = self.fresh_selection();
         let network = self.template();
@@ -244,7 +276,7 @@ impl<'a> Session<'a> {
             epochs_done: 0,
             earlier_seconds: 0.0,
         };
-        let (mut state, mut start) = resume(self.run, self.context, fresh, || self.template())?;
+        let (mut state, mut start) = resume(&self.home, self.context, fresh, || self.template())?;
         // This attempt's training time starts here, after the set-up and the resume.
         self.attempt_started = Instant::now();
         let mut timed_out = false;
@@ -264,7 +296,7 @@ impl<'a> Session<'a> {
             let (loss_sum, windows) = match end {
                 EpochEnd::Trained { loss_sum, windows } => (loss_sum, windows),
                 EpochEnd::Interrupted(at) => {
-                    state.checkpoint(self.run, self.context, &at, self.train_seconds(&state))?;
+                    state.checkpoint(&self.home, self.context, &at, self.train_seconds(&state))?;
                     return Ok(Outcome::Interrupted);
                 }
                 EpochEnd::OutOfTime => {
@@ -272,7 +304,7 @@ impl<'a> Session<'a> {
                     break;
                 }
                 EpochEnd::Diverged(message) => {
-                    return Ok(Outcome::ended(self.diverged(epoch, message)));
+                    return self.diverged(epoch, message);
                 }
             };
             start = EpochStart::default();
@@ -288,12 +320,12 @@ impl<'a> Session<'a> {
                 Verdict::Continue => {}
                 Verdict::Stop => break,
                 Verdict::Diverged(message) => {
-                    return Ok(Outcome::ended(self.diverged(epoch, message)));
+                    return self.diverged(epoch, message);
                 }
             }
             let every = spec.train.checkpoint_every;
             if every > 0 && epoch % every == 0 && epoch < spec.train.epochs {
-                state.checkpoint(self.run, self.context, &start, self.train_seconds(&state))?;
+                state.checkpoint(&self.home, self.context, &start, self.train_seconds(&state))?;
             }
         }
         self.evaluate(state, timed_out)
@@ -431,7 +463,7 @@ impl<'a> Session<'a> {
             lr,
             (seconds, self.train_seconds(state), windows),
         );
-        self.context.store.append_history(&self.run.id, &line)?;
+        self.context.store.append_history(&self.home.id, &line)?;
         self.context.emit(RunEvent::Epoch {
             id: self.run.id.clone(),
             epoch,
@@ -452,9 +484,10 @@ impl<'a> Session<'a> {
         })
     }
 
-    /// The run's result: the best epoch's weights evaluated on every test sequence, their
-    /// trajectories and `model.bpk` written before the record is committed.
-    fn evaluate(self, state: Training, timed_out: bool) -> Result<Outcome, TrainError> {
+    /// The run's result: the best epoch's weights kept as the home run's `model.bpk` (and a
+    /// shared training published, so the runs waiting for it evaluate it), then evaluated on
+    /// every test sequence, their trajectories written before the record is committed.
+    fn evaluate(mut self, state: Training, timed_out: bool) -> Result<Outcome, TrainError> {
         let spec = self.spec;
         let run = self.run;
         let train_seconds = self.train_seconds(&state);
@@ -468,8 +501,22 @@ impl<'a> Session<'a> {
             ),
             _ => (RunStatus::Completed, None),
         };
+        let trained = TrainingRecord {
+            training: run.training.clone().unwrap_or_else(|| run.id.clone()),
+            trained_in: self.home.id.clone(),
+            status,
+            message: message.clone(),
+            epochs: state.epochs_done,
+            best_epoch: state.best.as_ref().map(|b| b.1),
+            best_val_loss: state.best.as_ref().map(|b| b.2),
+            trainable_params: Some(self.params),
+            train_seconds,
+            code_version: crate::CODE_VERSION.to_string(),
+            code_fingerprint: Some(crate::CODE_FINGERPRINT.to_string()),
+        };
         let Some((evaluation, best_epoch, best_val_loss)) = state.best else {
             // Only a budget that ran out before the first epoch ended leaves nothing to evaluate.
+            self.publish(&trained)?;
             return Ok(Outcome::ended(RunRecord {
                 message: Some(format!(
                     "{}; no epoch finished, so nothing was evaluated",
@@ -482,27 +529,13 @@ impl<'a> Session<'a> {
                 ..RunRecord::for_run(run, "local", status)
             }));
         };
-        let metrics = spec.eval.metrics();
-        let (sequences, trajectories): (Vec<_>, Vec<_>) = self
-            .data
-            .test
-            .iter()
-            .map(|s| {
-                evaluate_sequence(
-                    &evaluation,
-                    s,
-                    spec.preprocess.window,
-                    spec.preprocess.eval_step,
-                    &metrics,
-                    spec.loss.has_likelihood(),
-                    &self.plain,
-                )
-            })
-            .unzip();
-        write_trajectories(run, self.context, trajectories)?;
         let weights = network_bytes(&evaluation)?;
-        write_atomic(&self.context.store.model_path(&run.id), &weights)
+        write_atomic(&self.context.store.model_path(&self.home.id), &weights)
             .map_err(StoreError::from)?;
+        self.publish(&trained)?;
+        let (sequences, trajectories) =
+            evaluate_tests(&evaluation, &self.data.test, spec, &self.plain);
+        write_trajectories(run, self.context, trajectories)?;
         Ok(Outcome::ended(RunRecord {
             message,
             epochs: state.epochs_done,
@@ -513,12 +546,25 @@ impl<'a> Session<'a> {
             sequences,
             null_models: self.null_models,
             dataset: Some(self.data.summary),
+            trained_in: (self.home.id != run.id).then(|| self.home.id.clone()),
             ..RunRecord::for_run(run, "local", status)
         }))
     }
 
-    /// The record of a run that diverged at `epoch`: a result, with what became non-finite.
-    fn diverged(&self, epoch: usize, message: String) -> RunRecord {
+    /// A shared training's end, recorded once and its lock let go: the runs waiting for it
+    /// evaluate it (or, diverged, report it) from here on. Nothing for an unshared run.
+    fn publish(&mut self, trained: &TrainingRecord) -> Result<(), StoreError> {
+        let Some(lock) = self.training_lock.take() else {
+            return Ok(());
+        };
+        self.context.store.commit_training(trained)?;
+        drop(lock);
+        Ok(())
+    }
+
+    /// The record of a run that diverged at `epoch`: a result, with what became non-finite
+    /// (and, for a shared training, its end: the runs of it all report the divergence).
+    fn diverged(mut self, epoch: usize, message: String) -> Result<Outcome, TrainError> {
         let mut record = failed_record(
             self.run,
             "local",
@@ -528,12 +574,51 @@ impl<'a> Session<'a> {
         );
         record.epochs = epoch;
         record.trainable_params = Some(self.params);
-        record
+        if let Some(training) = &self.run.training {
+            self.publish(&TrainingRecord {
+                training: training.clone(),
+                trained_in: self.home.id.clone(),
+                status: RunStatus::Diverged,
+                message: record.message.clone(),
+                epochs: epoch,
+                best_epoch: None,
+                best_val_loss: None,
+                trainable_params: Some(self.params),
+                train_seconds: record.train_seconds,
+                code_version: crate::CODE_VERSION.to_string(),
+                code_fingerprint: Some(crate::CODE_FINGERPRINT.to_string()),
+            })?;
+        }
+        Ok(Outcome::ended(record))
     }
 }
 
+/// A trained network on every test sequence of a run: per-sequence results and trajectories.
+pub(super) fn evaluate_tests(
+    network: &Network,
+    tests: &[PreparedSequence],
+    spec: &RunSpec,
+    device: &Device,
+) -> (Vec<crate::store::SequenceResult>, Vec<SequenceTrajectory>) {
+    let metrics = spec.eval.metrics();
+    tests
+        .iter()
+        .map(|s| {
+            evaluate_sequence(
+                network,
+                s,
+                spec.preprocess.window,
+                spec.preprocess.eval_step,
+                &metrics,
+                spec.loss.has_likelihood(),
+                device,
+            )
+        })
+        .unzip()
+}
+
 /// Stores a run's evaluated trajectories before its result is committed.
-fn write_trajectories(
+pub(super) fn write_trajectories(
     run: &PlannedRun,
     context: &RunContext,
     sequences: Vec<SequenceTrajectory>,

@@ -49,6 +49,9 @@ struct GridFile {
     /// Conclusions to check (see `spec::claims`), after the extended grid's.
     #[serde(default)]
     claims: Vec<ClaimSpec>,
+    /// The datasets to test on: an axis of `test_on` values (see `spec::evaluation`).
+    #[serde(default)]
+    test_on: Option<Value>,
 }
 
 /// Key path segments shown in a parse error (a 128-level path would fill the screen).
@@ -117,6 +120,7 @@ impl Grid {
             &at,
             parent,
             wire.axes.unwrap_or_default(),
+            wire.test_on,
             wire.zip,
             &written_in,
         )?;
@@ -299,6 +303,7 @@ fn axes_of(
     at: &InFile,
     parent: Option<&Grid>,
     own: Mapping,
+    test_on: Option<Value>,
     zip: Vec<Mapping>,
     written_in: &Arc<GridSource>,
 ) -> Result<Vec<Axis>, SpecError> {
@@ -316,6 +321,10 @@ fn axes_of(
     };
     for (key, values) in own {
         list.add(&key, values, KeyPath::keys(["axes"]), None)?;
+    }
+    // The top-level `test_on:` list is the axis `test_on`, written where the user wrote it.
+    if let Some(values) = test_on {
+        list.add(&Value::from("test_on"), values, KeyPath::default(), None)?;
     }
     for (g, group) in zip.into_iter().enumerate() {
         let g = g + zip_offset;

@@ -87,6 +87,7 @@ impl Grid {
         if let Value::Mapping(map) = &mut config {
             map.remove(PRESET_KEY);
         }
+        self.resolve_test_on(&mut config, error_at)?;
 
         let spec: RunSpec = serde_path_to_error::deserialize(config).map_err(|e| {
             let path = KeyPath::from_serde_path(e.path());
@@ -94,7 +95,72 @@ impl Grid {
         })?;
         spec.validate()
             .map_err(|e| error_at(KeyPath::keys(e.path.split('.')), e.message))?;
+        if let Some(test) = &spec.test_on {
+            // The test dataset's settings are checked as a training dataset's would be.
+            let as_trained = RunSpec {
+                dataset: test.dataset.clone(),
+                test_on: None,
+                ..spec.clone()
+            };
+            as_trained.validate().map_err(|e| {
+                error_at(
+                    KeyPath::keys(["test_on"]),
+                    format!(
+                        "the test dataset `{}`: {}: {}",
+                        test.manifest, e.path, e.message
+                    ),
+                )
+            })?;
+        }
         Ok(spec)
+    }
+
+    /// `test_on: NAME` becomes the dataset it names: the manifest's dataset layer over the
+    /// defaults' (none of the grid's own `dataset:` settings, which are the training
+    /// dataset's), split with the run's `dataset.seed`.
+    fn resolve_test_on(
+        &self,
+        config: &mut Value,
+        error_at: &dyn Fn(KeyPath, String) -> SpecError,
+    ) -> Result<(), SpecError> {
+        let at = || KeyPath::keys(["test_on"]);
+        let Some(map) = config.as_mapping_mut() else {
+            return Ok(());
+        };
+        let reference = match map.get("test_on") {
+            None | Some(Value::Null) => return Ok(()),
+            Some(Value::String(text)) if !text.trim().is_empty() => text.clone(),
+            Some(_) => {
+                return Err(error_at(
+                    at(),
+                    "expected the name or path of a dataset manifest (datasets/<name>.yaml), or \
+                     null for the training dataset"
+                        .into(),
+                ));
+            }
+        };
+        let layer = self.manifest_layer_at(&reference, at(), error_at)?;
+        let mut dataset = defaults_value()
+            .get("dataset")
+            .cloned()
+            .expect("the defaults have a dataset");
+        if let Some(own) = layer.get("dataset") {
+            merge(&mut dataset, own.clone());
+        }
+        let seed = map
+            .get("dataset")
+            .and_then(|d| d.get("seed"))
+            .cloned()
+            .unwrap_or(Value::Null);
+        if let Some(dataset) = dataset.as_mapping_mut() {
+            dataset.insert("manifest".into(), Value::String(reference.clone()));
+            dataset.insert("seed".into(), seed);
+        }
+        let mut test = Mapping::new();
+        test.insert("manifest".into(), Value::String(reference));
+        test.insert("dataset".into(), dataset);
+        map.insert("test_on".into(), Value::Mapping(test));
+        Ok(())
     }
 
     /// defaults ⊕ extra (the manifest, the presets) ⊕ base ⊕ point values ⊕ seed.
@@ -158,12 +224,22 @@ impl Grid {
         reference: &str,
         error_at: &dyn Fn(KeyPath, String) -> SpecError,
     ) -> Result<Value, SpecError> {
+        self.manifest_layer_at(reference, KeyPath::keys(["dataset", "manifest"]), error_at)
+    }
+
+    /// [`Grid::manifest_layer`] for a manifest named at `at` (`dataset.manifest`, `test_on`).
+    fn manifest_layer_at(
+        &self,
+        reference: &str,
+        at: KeyPath,
+        error_at: &dyn Fn(KeyPath, String) -> SpecError,
+    ) -> Result<Value, SpecError> {
         let mut cache = self.manifests.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(layer) = cache.get(reference) {
             return Ok(layer.clone());
         }
-        let file = manifest::find(reference, &self.file)
-            .map_err(|e| error_at(KeyPath::keys(["dataset", "manifest"]), e.to_string()))?;
+        let file =
+            manifest::find(reference, &self.file).map_err(|e| error_at(at, e.to_string()))?;
         let parsed = Manifest::load(&file)?;
         let mut layer = parsed.overlay(file.parent().unwrap_or(Path::new("")));
         if let Some(root) = self.roots.get(&parsed.name) {
