@@ -344,7 +344,16 @@ fn evaluate_adds_results_without_training_and_a_kill_during_it_loses_nothing() {
     let histories = run_files(&results, "history.jsonl");
 
     // Not an evaluation key: refused before anything, with exit 2.
-    let refused = ctin_exp(cwd, &["evaluate", &results_text, "train.lr=1e-2"]);
+    let refused = ctin_exp(
+        cwd,
+        &[
+            "evaluate",
+            &results_text,
+            "train.lr=1e-2",
+            "--report",
+            &report_text,
+        ],
+    );
     assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
     assert!(stderr(&refused).contains("train.lr is not an evaluation key"));
     assert_eq!(run_files(&results, "result.json").len(), 2, "nothing added");
@@ -420,4 +429,99 @@ fn evaluate_adds_results_without_training_and_a_kill_during_it_loses_nothing() {
         "{}",
         stderr(&rerun)
     );
+
+    // Tested again on the dataset they trained on: new runs, but the same evaluations, which
+    // the tables count once (no seed twice).
+    let same = ctin_exp(
+        cwd,
+        &[
+            "evaluate",
+            &results_text,
+            "test_on=synthetic",
+            "--report",
+            &report_text,
+        ],
+    );
+    assert!(same.status.success(), "{}", stderr(&same));
+    let records: Vec<_> = plan_ids(&results)
+        .iter()
+        .map(|id| store.read_result(id).unwrap().unwrap())
+        .collect();
+    // Every run so far, the perturbed ones too, once more with `test_on`.
+    assert_eq!(records.len(), 12);
+    let once = ctin_exp::analysis::cross_dataset::each_evaluation_once(&records);
+    assert_eq!(once.len(), 6, "the six repeats are left out");
+    assert!(once.iter().all(|r| r.spec.test_on.is_none()));
+    // The same values again: every evaluation already done, none twice.
+    let again = ctin_exp(
+        cwd,
+        &[
+            "evaluate",
+            &results_text,
+            "test_on=synthetic",
+            "--report",
+            &report_text,
+        ],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(
+        stderr(&again).contains("6 already done, 0 to run"),
+        "{}",
+        stderr(&again)
+    );
+    assert_eq!(plan_ids(&results).len(), 12);
+}
+
+#[test]
+fn forcing_one_run_of_a_shared_training_evaluates_it_again_and_forcing_all_trains_it_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SHARED_GRID.replace("test_on: [synthetic, tumvi]\n", "");
+    let grid = write(dir.path(), "grid.yaml", &text);
+    let results = dir.path().join("results");
+    let cwd = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (grid, results_text) = (grid.display().to_string(), results.display().to_string());
+    let run = |extra: &[&str]| {
+        let report = results_text.clone() + "-report";
+        let base = [
+            "run",
+            grid.as_str(),
+            "--results",
+            results_text.as_str(),
+            "--report",
+            report.as_str(),
+        ];
+        let output = ctin_exp(cwd, &[base.as_slice(), extra].concat());
+        assert!(output.status.success(), "{}", stderr(&output));
+        output
+    };
+    run(&[]);
+    let store = ResultsDir::new(&results);
+    let plan = store.read_plan().unwrap();
+    let training = plan.runs[0].training.clone().unwrap();
+    let home = store.training_home(&training).unwrap();
+    let follower = plan.runs.iter().find(|r| r.id != home).unwrap();
+    let history = std::fs::read(store.history_path(&home)).unwrap();
+    let trained = std::fs::read(store.training_dir(&training).join("trained.json")).unwrap();
+    // One run of the two again: the other's result names the model, so it is evaluated again.
+    run(&["--force", &follower.id.0]);
+    assert!(follower_result_superseded(&store, &follower.id));
+    assert_eq!(std::fs::read(store.history_path(&home)).unwrap(), history);
+    let after = std::fs::read(store.training_dir(&training).join("trained.json")).unwrap();
+    assert_eq!(after, trained, "the training was kept");
+    // Both: trained again, the old training kept aside.
+    run(&["--force", "seed=1"]);
+    let superseded = store
+        .training_dir(&training)
+        .join("superseded/trained-1.json");
+    assert_eq!(std::fs::read(&superseded).unwrap(), trained);
+    assert!(
+        store.read_training(&training).unwrap().is_some(),
+        "trained afresh"
+    );
+    assert_eq!(run_files(&results, "result.json").len(), 2);
+}
+
+fn follower_result_superseded(store: &ResultsDir, id: &RunId) -> bool {
+    store.run_dir(id).join("superseded/result-1.json").exists()
+        && store.read_result(id).unwrap().is_some()
 }

@@ -137,6 +137,8 @@ fn every_grid_in_experiments_plans() {
         ("quick", (4, 0)),
         ("tumvi", (12, 0)),
         ("baselines", (4, 0)),
+        // 2 training datasets × 2 models × 2 test datasets: 4 trainings, 8 evaluations.
+        ("cross_dataset", (8, 0)),
         // 2 datasets × (8 models with MSE + CTIN × 4 losses) × 2 seeds.
         ("nightly", (48, 0)),
         ("paper_datasets", (5, 5)),

@@ -24,8 +24,8 @@ pub struct CalibrationRow {
 pub fn calibration_rows(records: &[RunRecord]) -> Vec<CalibrationRow> {
     // (dataset, group, method) → the runs and the calibrations of their sequences.
     let mut cells: BTreeMap<(String, String, String), (usize, Vec<&Calibration>)> = BTreeMap::new();
-    for record in records
-        .iter()
+    for record in super::cross_dataset::each_evaluation_once(records)
+        .into_iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
         .filter(|r| !super::cross_dataset::is_cross_dataset(r))
     {

@@ -24,6 +24,24 @@ pub fn is_cross_dataset(record: &RunRecord) -> bool {
     tested_on(record) != dataset_name(&record.spec.dataset)
 }
 
+/// The records, each evaluation once: a run that repeats an earlier one's evaluation (the same
+/// method, training dataset, test dataset and seed: `test_on` naming the dataset a run of the
+/// grid already tests on, say) is left out, so no seed is counted twice.
+pub fn each_evaluation_once(records: &[RunRecord]) -> Vec<&RunRecord> {
+    let mut seen = std::collections::HashSet::new();
+    records
+        .iter()
+        .filter(|r| {
+            seen.insert((
+                dataset_label(r),
+                tested_on(r),
+                method::MethodKey::of(r).label(),
+                r.seed,
+            ))
+        })
+        .collect()
+}
+
 /// A run's mean ATE and T-RTE over its test sequences; `None` for a run without any.
 fn run_means(record: &RunRecord) -> Option<(f64, f64)> {
     let n = record.sequences.len();
@@ -71,7 +89,7 @@ pub fn matrices(records: &[RunRecord]) -> Vec<MethodMatrix> {
     // method → (trained on, tested on) → (ATE sum, T-RTE sum, runs)
     type Sums = BTreeMap<(String, String), (f64, f64, usize)>;
     let mut methods: BTreeMap<String, Sums> = BTreeMap::new();
-    for record in records {
+    for record in each_evaluation_once(records) {
         let Some((ate, t_rte)) = run_means(record) else {
             continue;
         };
@@ -137,7 +155,10 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
         // (dataset, method) → perturbation value (as bits, to order exactly) → sums
         type Points = BTreeMap<u64, (f64, f64, f64, usize)>;
         let mut groups: BTreeMap<(String, String), Points> = BTreeMap::new();
-        for record in records.iter().filter(|r| !is_cross_dataset(r)) {
+        for record in each_evaluation_once(records)
+            .into_iter()
+            .filter(|r| !is_cross_dataset(r))
+        {
             // Read from the spec: a run without the axis (one `evaluate` perturbed) has the
             // default, no perturbation, and is the curve's first point.
             let (Some(value), Some((ate, t_rte))) = (spec_number(record, key), run_means(record))

@@ -75,8 +75,8 @@ pub(crate) struct TableRow<'a> {
 pub(crate) fn table_rows(records: &[RunRecord]) -> Vec<TableRow<'_>> {
     // Runs tested on another dataset than they trained on are the cross-dataset matrix's
     // (`analysis::cross_dataset`), not the tables': those compare methods on one dataset.
-    let evaluated: Vec<&RunRecord> = records
-        .iter()
+    let evaluated: Vec<&RunRecord> = cross_dataset::each_evaluation_once(records)
+        .into_iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
         .filter(|r| !cross_dataset::is_cross_dataset(r))
         .collect();

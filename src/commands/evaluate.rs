@@ -43,8 +43,8 @@ pub(super) fn evaluate(
     let added = evaluations(&plan, &store, overrides, &keys)?;
     if added.is_empty() {
         return Err(AppError::Usage(format!(
-            "{}: no committed run to evaluate (a network's training must have finished; run the \
-             sweep first)",
+            "{}: nothing new to evaluate (a run must be committed, a network's training finished, \
+             and the values must differ from the runs' own; run the sweep first)",
             results.display()
         )));
     }
@@ -125,9 +125,9 @@ fn evaluations(
         if let Some(training) = &original.training
             && store.read_training(training)?.is_none()
         {
-            // Committed by an older version, before trainings were shared: no model to share.
             eprintln!(
-                "note: run {} ({}) has no shared training to evaluate; left out",
+                "note: run {} ({}) has no finished shared training to evaluate (retired, or \
+                 committed by a version before trainings were shared); left out",
                 original.id, original.label
             );
             continue;
@@ -137,17 +137,30 @@ fn evaluations(
         grid.apply_overrides(overrides)?;
         let expanded = crate::plan::expand(&grid)?;
         for mut run in expanded.runs {
-            debug_assert_eq!(
-                run.training, original.training,
-                "only evaluation keys differ"
-            );
+            // Only evaluation keys changed, so the training is the same, unless the data the
+            // run trained on changed since (its fingerprint is part of the training's id).
+            if run.training != original.training {
+                return Err(AppError::Usage(format!(
+                    "run {} ({}): its training dataset has changed since it was trained, so \
+                     its model cannot be evaluated as the same training; run the grid to train \
+                     on the new data",
+                    original.id, original.label
+                )));
+            }
             let mut axes: BTreeMap<String, String> = original.axes.clone();
             for key in keys {
                 axes.insert(key.clone(), value_of(&run.spec, key));
             }
             run.label = format!("{} seed={}", variant_label(&axes), run.seed);
             run.axes = axes;
-            run.evaluation_of = Some(original.id.clone());
+            // An evaluation of an evaluation evaluates the grid's run too: the plan keeps it
+            // while that run is in the grid.
+            run.evaluation_of = Some(
+                original
+                    .evaluation_of
+                    .clone()
+                    .unwrap_or_else(|| original.id.clone()),
+            );
             // Two runs that differ only in a key the overrides set give one evaluation.
             if run.id != original.id && !added.iter().any(|a: &PlannedRun| a.id == run.id) {
                 added.push(run);

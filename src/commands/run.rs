@@ -133,6 +133,28 @@ pub(super) fn sweep_and_report(
     }
 }
 
+/// Run again means trained again, but only where nothing else refers to the training: a
+/// shared training of a retired run is retired (to be trained afresh) once every run of it in
+/// the plan is without a result. Retiring only some of them (a run that failed at evaluation,
+/// say) keeps the training, and they evaluate it again: the others' results name its model.
+fn retire_trainings_left_without_results(
+    plan: &Plan,
+    store: &ResultsDir,
+    retired: &std::collections::BTreeSet<crate::plan::RunId>,
+) -> Result<(), AppError> {
+    for training in retired {
+        let still_referred = plan
+            .runs
+            .iter()
+            .filter(|r| r.training.as_ref() == Some(training))
+            .any(|r| store.result_path(&r.id).exists());
+        if !still_referred {
+            store.retire_training(training)?;
+        }
+    }
+    Ok(())
+}
+
 /// The runs `evaluate` added to this folder's plan (`PlannedRun::evaluation_of`) stay in it
 /// while the runs they evaluate do: a `run` of the grid rewrites the plan, and their results
 /// would otherwise drop out of the report.
@@ -266,6 +288,7 @@ fn retire_selected(
         return Ok(());
     }
     let mut retired = 0;
+    let mut retired_trainings = std::collections::BTreeSet::new();
     for run in &plan.runs {
         let forced = overrides
             .force
@@ -285,13 +308,10 @@ fn retire_selected(
             overrides.rerun_stale && result.as_ref().is_some_and(|r| !r.made_by_this_code());
         if (forced || failed || stale) && store.retire_result(&run.id)? {
             retired += 1;
-            // Run again means trained again: its shared training is retired with it (the
-            // other results that evaluated it keep their records).
-            if let Some(training) = &run.training {
-                store.retire_training(training)?;
-            }
+            retired_trainings.extend(run.training.clone());
         }
     }
+    retire_trainings_left_without_results(plan, store, &retired_trainings)?;
     if let Some(filter) = &overrides.force
         && retired == 0
         && !overrides.rerun_failed

@@ -65,8 +65,8 @@ pub fn figures(
 ) -> Result<Vec<FigureSection>, ReportError> {
     // dataset → method label → method (runs tested on another dataset are the matrix's).
     let mut datasets: BTreeMap<String, BTreeMap<String, Method>> = BTreeMap::new();
-    for record in records
-        .iter()
+    for record in analysis::cross_dataset::each_evaluation_once(records)
+        .into_iter()
         .filter(|r| matches!(r.status, RunStatus::Completed | RunStatus::TimedOut))
         .filter(|r| !analysis::cross_dataset::is_cross_dataset(r))
     {
@@ -540,7 +540,8 @@ fn learning_curves(
         let Some(run) = method.runs.first() else {
             continue;
         };
-        let history = store.read_history(&run.run_id)?;
+        // A run that evaluated another run's training has its history there.
+        let history = store.read_history(run.trained_in.as_ref().unwrap_or(&run.run_id))?;
         let curve = |key: &str| -> Vec<(f64, f64)> {
             history
                 .iter()

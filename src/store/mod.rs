@@ -243,23 +243,8 @@ impl ResultsDir {
 
     /// Prepares a run's directory and takes its attempt lock; `None` if another attempt holds it.
     pub fn begin_attempt(&self, id: &RunId) -> Result<Option<AttemptLock>, StoreError> {
-        let dir = self.prepare_run_dir(id)?;
-        let path = dir.join("attempt.lock");
-        let file = modes::open_options()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .map_err(io_error("open the attempt lock", &path))?;
-        match file.try_lock() {
-            Ok(()) => Ok(Some(AttemptLock { _file: file })),
-            Err(fs::TryLockError::WouldBlock) => Ok(None),
-            Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
-                action: "lock",
-                path,
-                source: e,
-            }),
-        }
+        let path = self.prepare_run_dir(id)?.join("attempt.lock");
+        Ok(try_lock(&path, "open the attempt lock")?.map(|file| AttemptLock { _file: file }))
     }
 
     /// Creates a run's folder (and `runs/`) and returns it, refusing either if it is a symbolic
@@ -267,25 +252,8 @@ impl ResultsDir {
     /// land outside the results directory, where someone else may have pointed it. Every writer
     /// of a run folder (the attempt, the process executor's log) starts here.
     pub fn prepare_run_dir(&self, id: &RunId) -> Result<PathBuf, StoreError> {
-        let runs = self.root.join("runs");
         let dir = self.run_dir(id);
-        for path in [&runs, &dir] {
-            match fs::symlink_metadata(path) {
-                Ok(meta) if meta.is_dir() => {}
-                Ok(_) => {
-                    return Err(StoreError::Unsafe {
-                        path: path.clone(),
-                        message: "is a symbolic link (or not a folder); expected a folder inside \
-                                  the results directory"
-                            .into(),
-                    });
-                }
-                Err(e) if e.kind() == io::ErrorKind::NotFound => {
-                    modes::create_dir(path).map_err(io_error("create", path))?;
-                }
-                Err(e) => return Err(io_error("inspect", path)(e)),
-            }
-        }
+        create_own_folders(&[&self.root.join("runs"), &dir])?;
         Ok(dir)
     }
 
@@ -486,6 +454,50 @@ fn history_lines(text: &str) -> Vec<(&str, serde_json::Value)> {
         .filter(|line| !line.trim().is_empty())
         .map_while(|line| serde_json::from_str(line).ok().map(|value| (line, value)))
         .collect()
+}
+
+/// Creates each folder (in order, parents first) that is not there, refusing one that is a
+/// symbolic link or not a folder before anything is created through it: whatever is written
+/// there would land outside the results directory, where someone else may have pointed it.
+pub(crate) fn create_own_folders(folders: &[&Path]) -> Result<(), StoreError> {
+    for path in folders {
+        match fs::symlink_metadata(path) {
+            Ok(meta) if meta.is_dir() => {}
+            Ok(_) => {
+                return Err(StoreError::Unsafe {
+                    path: path.to_path_buf(),
+                    message: "is a symbolic link (or not a folder); expected a folder inside the \
+                              results directory"
+                        .into(),
+                });
+            }
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                modes::create_dir(path).map_err(io_error("create", path))?;
+            }
+            Err(e) => return Err(io_error("inspect", path)(e)),
+        }
+    }
+    Ok(())
+}
+
+/// Opens (creating) a lock file and takes its lock: the file, or `None` while another holds
+/// it. `what` names the file in errors ("open the attempt lock").
+pub(crate) fn try_lock(path: &Path, what: &'static str) -> Result<Option<File>, StoreError> {
+    let file = modes::open_options()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
+        .map_err(io_error(what, path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(fs::TryLockError::WouldBlock) => Ok(None),
+        Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
+            action: "lock",
+            path: path.to_path_buf(),
+            source: e,
+        }),
+    }
 }
 
 /// Moves a committed file aside into `folder` as `<stem>-N.json` (the first free N; a hard

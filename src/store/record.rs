@@ -169,6 +169,9 @@ pub struct TrainingRecord {
     pub training: RunId,
     /// The run whose folder holds the training's history, checkpoints and `model.bpk`.
     pub trained_in: RunId,
+    /// The run whose attempt finished the training (its `train_seconds` are that run's; the
+    /// home's own evaluation, if another run took the training over, trained nothing).
+    pub trained_by: RunId,
     /// `completed`, `timed_out` (the best weights so far) or `diverged` (no weights).
     pub status: RunStatus,
     pub message: Option<String>,

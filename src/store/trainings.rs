@@ -5,7 +5,7 @@
 //! it lives (`home`), and that it has finished (`trained.json`, written once).
 
 use super::atomic::write_new_atomic;
-use super::{ResultsDir, StoreError, TrainingRecord, io_error, modes, read_json_if_present};
+use super::{ResultsDir, StoreError, TrainingRecord, io_error, read_json_if_present};
 use crate::plan::RunId;
 use std::fs::{self, File};
 use std::io;
@@ -27,46 +27,16 @@ impl ResultsDir {
     /// Creates the training's folder (refusing a symbolic link where a folder belongs, as run
     /// folders do) and returns it.
     fn prepare_training_dir(&self, training: &RunId) -> Result<PathBuf, StoreError> {
-        let trainings = self.root().join("trainings");
         let dir = self.training_dir(training);
-        for path in [&trainings, &dir] {
-            match fs::symlink_metadata(path) {
-                Ok(meta) if meta.is_dir() => {}
-                Ok(_) => {
-                    return Err(StoreError::Unsafe {
-                        path: path.clone(),
-                        message: "is a symbolic link (or not a folder); expected a folder inside \
-                                  the results directory"
-                            .into(),
-                    });
-                }
-                Err(e) if e.kind() == io::ErrorKind::NotFound => {
-                    modes::create_dir(path).map_err(io_error("create", path))?;
-                }
-                Err(e) => return Err(io_error("inspect", path)(e)),
-            }
-        }
+        super::create_own_folders(&[&self.root().join("trainings"), &dir])?;
         Ok(dir)
     }
 
     /// Takes the training's lock, or `None` while another attempt holds it.
     pub fn try_lock_training(&self, training: &RunId) -> Result<Option<TrainingLock>, StoreError> {
         let path = self.prepare_training_dir(training)?.join("training.lock");
-        let file = modes::open_options()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&path)
-            .map_err(io_error("open the training lock", &path))?;
-        match file.try_lock() {
-            Ok(()) => Ok(Some(TrainingLock { _file: file })),
-            Err(fs::TryLockError::WouldBlock) => Ok(None),
-            Err(fs::TryLockError::Error(e)) => Err(StoreError::Io {
-                action: "lock",
-                path,
-                source: e,
-            }),
-        }
+        Ok(super::try_lock(&path, "open the training lock")?
+            .map(|file| TrainingLock { _file: file }))
     }
 
     /// The training's home run: the one recorded, else `candidate`, recorded now (the first
@@ -118,12 +88,22 @@ impl ResultsDir {
     /// Moves a finished training's record aside (`superseded/trained-N.json`), so the next run
     /// of it trains again (`run --force`, `--rerun-failed`, `--rerun-stale`). The results that
     /// evaluated it keep their own records. Returns false if it had none.
+    ///
+    /// Its home is let go too, with the home's checkpoints: the next training starts afresh,
+    /// in the folder of whichever run begins it.
     pub fn retire_training(&self, training: &RunId) -> Result<bool, StoreError> {
         let dir = self.training_dir(training);
-        super::retire_file(
+        let retired = super::retire_file(
             &dir.join("trained.json"),
             &dir.join("superseded"),
             "trained",
-        )
+        )?;
+        if retired {
+            if let Some(home) = self.training_home(training) {
+                self.remove_checkpoints(&home)?;
+            }
+            super::remove_if_present(&dir.join("home"))?;
+        }
+        Ok(retired)
     }
 }

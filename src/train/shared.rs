@@ -106,15 +106,21 @@ fn evaluate_trained(
     architecture: &'static Architecture,
 ) -> Result<Outcome, TrainError> {
     let spec = &run.spec;
-    let own = trained.trained_in == run.id;
+    // Seconds to the run that trained (an attempt that published, then died before its commit);
+    // the folder named where it is not this run's.
+    let trained_here = trained.trained_by == run.id;
     let record = RunRecord {
         message: trained.message.clone(),
         epochs: trained.epochs,
         best_epoch: trained.best_epoch,
         best_val_loss: trained.best_val_loss,
         trainable_params: trained.trainable_params,
-        train_seconds: if own { trained.train_seconds } else { 0.0 },
-        trained_in: (!own).then(|| trained.trained_in.clone()),
+        train_seconds: if trained_here {
+            trained.train_seconds
+        } else {
+            0.0
+        },
+        trained_in: (trained.trained_in != run.id).then(|| trained.trained_in.clone()),
         ..RunRecord::for_run(run, "local", trained.status)
     };
     if !trained.has_model() {

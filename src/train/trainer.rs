@@ -504,6 +504,7 @@ impl<'a> Session<'a> {
         let trained = TrainingRecord {
             training: run.training.clone().unwrap_or_else(|| run.id.clone()),
             trained_in: self.home.id.clone(),
+            trained_by: run.id.clone(),
             status,
             message: message.clone(),
             epochs: state.epochs_done,
@@ -558,6 +559,9 @@ impl<'a> Session<'a> {
             return Ok(());
         };
         self.context.store.commit_training(trained)?;
+        // The training is over: its checkpoints are of no further use to any run of it (and
+        // must not be resumed by a retraining after `--force`).
+        self.context.store.remove_checkpoints(&self.home.id)?;
         drop(lock);
         Ok(())
     }
@@ -578,6 +582,7 @@ impl<'a> Session<'a> {
             self.publish(&TrainingRecord {
                 training: training.clone(),
                 trained_in: self.home.id.clone(),
+                trained_by: self.run.id.clone(),
                 status: RunStatus::Diverged,
                 message: record.message.clone(),
                 epochs: epoch,
