@@ -220,6 +220,11 @@ fn a_grid_with_test_on_and_an_orientation_axis_trains_once_and_evaluates_four_ti
     let run_args: Vec<&str> = run_args.iter().map(String::as_str).collect();
     let ran = ctin_exp(cwd, &run_args);
     assert!(ran.status.success(), "{}", stderr(&ran));
+    // The local scheduler starts a run of a training once the run training it is done, so no
+    // attempt (and no per-run timeout) waits for another's training.
+    let events = std::fs::read_to_string(results.join("events.jsonl")).unwrap();
+    assert!(events.contains("\"sweep_finished\""));
+    assert!(!events.contains("waits for its training"), "{events}");
     // One training: one history, one model, one finished training; four results.
     assert_eq!(run_files(&results, "result.json").len(), 4);
     assert_eq!(

@@ -7,10 +7,10 @@
 
 use super::executor::failed_record;
 use super::{Executor, Outcome, Reporter, RunContext, RunEvent, StopFlag};
-use crate::plan::{Plan, PlannedRun};
+use crate::plan::{Plan, PlannedRun, RunId};
 use crate::spec::RunOrder;
 use crate::store::{ResultsDir, RunRecord, RunState, RunStatus, StoreError};
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -137,7 +137,10 @@ pub fn run_sweep(
     }
 
     let to_run = pending.len();
-    let queue = Mutex::new(pending);
+    let queue = Mutex::new(Queue {
+        pending,
+        in_flight: HashMap::new(),
+    });
     let stop = &options.stop;
     let fail_fast = options.fail_fast;
     // Fail-fast: set by the worker whose run failed or diverged; no new run starts after it.
@@ -150,9 +153,11 @@ pub fn run_sweep(
             scope.spawn(move || {
                 // No new run starts once a stop is requested.
                 while stop.requested().is_none() && !halted.load(Ordering::SeqCst) {
-                    let next = queue.lock().expect("queue lock").pop_front();
-                    let Some(run) = next else { break };
+                    let Some(run) = take_next(queue, store, stop, halted) else {
+                        break;
+                    };
                     let end = attempt(run, store, executor, &sender, stop);
+                    queue.lock().expect("queue lock").done(run);
                     // Set here, before this worker takes another run (the driver's thread would
                     // see the event too late).
                     if fail_fast
@@ -201,6 +206,70 @@ pub fn run_sweep(
     });
     reporter.report(&summary.finished_event());
     Ok(summary)
+}
+
+/// A local sweep's queue: the runs to start, and how many runs of each shared training are in
+/// flight in this sweep.
+struct Queue<'a> {
+    pending: VecDeque<&'a PlannedRun>,
+    in_flight: HashMap<RunId, usize>,
+}
+
+impl<'a> Queue<'a> {
+    /// The first pending run that can start without waiting: one whose shared training no run
+    /// in flight is carrying out, or whose training has finished.
+    fn take_ready(&mut self, store: &ResultsDir) -> Option<&'a PlannedRun> {
+        let in_flight = &self.in_flight;
+        let ready = self.pending.iter().position(|run| match &run.training {
+            None => true,
+            Some(training) => {
+                !in_flight.contains_key(training)
+                    || store.read_training(training).ok().flatten().is_some()
+            }
+        })?;
+        let run = self.pending.remove(ready)?;
+        if let Some(training) = &run.training {
+            *self.in_flight.entry(training.clone()).or_default() += 1;
+        }
+        Some(run)
+    }
+
+    /// `run`'s attempt has ended.
+    fn done(&mut self, run: &PlannedRun) {
+        if let Some(training) = &run.training
+            && let Some(count) = self.in_flight.get_mut(training)
+        {
+            *count -= 1;
+            if *count == 0 {
+                self.in_flight.remove(training);
+            }
+        }
+    }
+}
+
+/// The next run a worker starts, waiting (outside any attempt, so no per-run timeout is
+/// charged for it) while every pending run evaluates a training another worker is carrying
+/// out; `None` once the queue is empty or the sweep stops.
+fn take_next<'a>(
+    queue: &Mutex<Queue<'a>>,
+    store: &ResultsDir,
+    stop: &StopFlag,
+    halted: &AtomicBool,
+) -> Option<&'a PlannedRun> {
+    loop {
+        let mut queue = queue.lock().expect("queue lock");
+        if queue.pending.is_empty() {
+            return None;
+        }
+        if let Some(run) = queue.take_ready(store) {
+            return Some(run);
+        }
+        drop(queue);
+        if stop.requested().is_some() || halted.load(Ordering::SeqCst) {
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
 }
 
 /// The runs in order, but one run of each shared training before every other run of it (a
