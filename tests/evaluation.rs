@@ -53,13 +53,17 @@ fn finished_trainings(results: &Path) -> usize {
         .unwrap_or(0)
 }
 
+/// The run ids of a results folder's plan, in plan order (`sweep::planned_ids`).
 fn plan_ids(results: &Path) -> Vec<RunId> {
-    ResultsDir::new(results)
-        .read_plan()
-        .unwrap()
-        .runs
-        .into_iter()
-        .map(|r| r.id)
+    crate::sweep::planned_ids(&ResultsDir::new(results))
+}
+
+/// The committed result of every run of the plan, in plan order (each must have one).
+fn planned_records(results: &Path) -> Vec<ctin_exp::store::RunRecord> {
+    let store = ResultsDir::new(results);
+    plan_ids(results)
+        .iter()
+        .map(|id| store.read_result(id).unwrap().expect("a committed result"))
         .collect()
 }
 
@@ -234,11 +238,7 @@ fn a_grid_with_test_on_and_an_orientation_axis_trains_once_and_evaluates_four_ti
     );
     assert_eq!(run_files(&results, "model.bpk").len(), 1);
     assert_eq!(finished_trainings(&results), 1);
-    let store = ResultsDir::new(&results);
-    let records: Vec<_> = plan_ids(&results)
-        .iter()
-        .map(|id| store.read_result(id).unwrap().unwrap())
-        .collect();
+    let records = planned_records(&results);
     let trained_here: Vec<_> = records.iter().filter(|r| r.trained_in.is_none()).collect();
     assert_eq!(
         trained_here.len(),
@@ -448,10 +448,7 @@ fn evaluate_adds_results_without_training_and_a_kill_during_it_loses_nothing() {
         ],
     );
     assert!(same.status.success(), "{}", stderr(&same));
-    let records: Vec<_> = plan_ids(&results)
-        .iter()
-        .map(|id| store.read_result(id).unwrap().unwrap())
-        .collect();
+    let records = planned_records(&results);
     // Every run so far, the perturbed ones too, once more with `test_on`.
     assert_eq!(records.len(), 12);
     let once = ctin_exp::analysis::cross_dataset::each_evaluation_once(&records);

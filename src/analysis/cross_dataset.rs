@@ -42,16 +42,23 @@ pub fn each_evaluation_once(records: &[RunRecord]) -> Vec<&RunRecord> {
         .collect()
 }
 
-/// A run's mean ATE and T-RTE over its test sequences; `None` for a run without any.
-fn run_means(record: &RunRecord) -> Option<(f64, f64)> {
+/// A run's mean of every metric (`analysis::METRICS`, in their order and units) over its test
+/// sequences; `None` for a run without any.
+fn run_means(record: &RunRecord) -> Option<[f64; METRIC_COUNT]> {
     let n = record.sequences.len();
     (n > 0 && matches!(record.status, RunStatus::Completed | RunStatus::TimedOut)).then(|| {
-        let sum = record.sequences.iter().fold((0.0, 0.0), |(a, t), s| {
-            (a + s.metrics.ate, t + s.metrics.t_rte)
-        });
-        (sum.0 / n as f64, sum.1 / n as f64)
+        super::METRICS.map(|metric| {
+            record
+                .sequences
+                .iter()
+                .map(|s| s.metrics.value(metric))
+                .sum::<f64>()
+                / n as f64
+        })
     })
 }
+
+const METRIC_COUNT: usize = super::METRICS.len();
 
 /// One cell of the matrix.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,9 +97,10 @@ pub fn matrices(records: &[RunRecord]) -> Vec<MethodMatrix> {
     type Sums = BTreeMap<(String, String), (f64, f64, usize)>;
     let mut methods: BTreeMap<String, Sums> = BTreeMap::new();
     for record in each_evaluation_once(records) {
-        let Some((ate, t_rte)) = run_means(record) else {
+        let Some(means) = run_means(record) else {
             continue;
         };
+        let (ate, t_rte) = (means[0], means[1]);
         let cell = methods
             .entry(method::MethodKey::of(record).label())
             .or_default()
@@ -144,7 +152,8 @@ pub struct RobustnessCurve {
     pub dataset: String,
     /// The method without the perturbation's own setting.
     pub method: String,
-    pub points: Vec<(f64, f64, f64)>,
+    /// (perturbation, the mean of each of `analysis::METRICS`) per value, ascending.
+    pub points: Vec<(f64, [f64; METRIC_COUNT])>,
 }
 
 /// The curves of every `eval.perturb.*` axis of the sweep (same-dataset runs only), by key,
@@ -153,7 +162,7 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
     let mut curves = Vec::new();
     for key in axis_keys.iter().filter(|k| k.starts_with("eval.perturb.")) {
         // (dataset, method) → perturbation value (as bits, to order exactly) → sums
-        type Points = BTreeMap<u64, (f64, f64, f64, usize)>;
+        type Points = BTreeMap<u64, (f64, [f64; METRIC_COUNT], usize)>;
         let mut groups: BTreeMap<(String, String), Points> = BTreeMap::new();
         for record in each_evaluation_once(records)
             .into_iter()
@@ -161,8 +170,7 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
         {
             // Read from the spec: a run without the axis (one `evaluate` perturbed) has the
             // default, no perturbation, and is the curve's first point.
-            let (Some(value), Some((ate, t_rte))) = (spec_number(record, key), run_means(record))
-            else {
+            let (Some(value), Some(means)) = (spec_number(record, key), run_means(record)) else {
                 continue;
             };
             let mut method_key = method::MethodKey::of(record);
@@ -171,8 +179,11 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
                 .entry((dataset_label(record), method_key.label()))
                 .or_default()
                 .entry(ordered_bits(value))
-                .or_insert((value, 0.0, 0.0, 0));
-            *point = (value, point.1 + ate, point.2 + t_rte, point.3 + 1);
+                .or_insert((value, [0.0; METRIC_COUNT], 0));
+            for (sum, mean) in point.1.iter_mut().zip(means) {
+                *sum += mean;
+            }
+            point.2 += 1;
         }
         for ((dataset, method), points) in groups {
             curves.push(RobustnessCurve {
@@ -181,7 +192,7 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
                 method,
                 points: points
                     .into_values()
-                    .map(|(x, a, t, n)| (x, a / n as f64, t / n as f64))
+                    .map(|(x, sums, n)| (x, sums.map(|sum| sum / n as f64)))
                     .collect(),
             });
         }
@@ -189,17 +200,16 @@ pub fn robustness_curves(records: &[RunRecord], axis_keys: &[String]) -> Vec<Rob
     curves
 }
 
-/// A run's value of the perturbation `key` (`eval.perturb.<name>`); `None` for another key.
+/// A run's value of the perturbation `key` (`eval.perturb.<name>`), read through the key's
+/// one schema entry; `None` for another key.
 fn spec_number(record: &RunRecord, key: &str) -> Option<f64> {
-    let p = &record.spec.eval.perturb;
-    Some(match key.strip_prefix("eval.perturb.")? {
-        "gyro_bias_rad_s" => p.gyro_bias_rad_s,
-        "acc_bias_m_s2" => p.acc_bias_m_s2,
-        "gyro_noise_rad_s" => p.gyro_noise_rad_s,
-        "acc_noise_m_s2" => p.acc_noise_m_s2,
-        "dropped_share" => p.dropped_share,
-        _ => return None,
-    })
+    let entry = crate::spec::schema::RUN_KEYS
+        .iter()
+        .find(|entry| entry.path == key && key.starts_with("eval.perturb."))?;
+    match (entry.get)(&record.spec) {
+        crate::spec::schema::Value::Real(value) => value,
+        _ => None,
+    }
 }
 
 /// A key that orders non-negative finite reals as the reals are ordered (their bit patterns

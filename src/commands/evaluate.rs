@@ -115,6 +115,7 @@ fn evaluations(
     keys: &[String],
 ) -> Result<Vec<PlannedRun>, AppError> {
     let mut added = Vec::new();
+    let mut added_ids = std::collections::HashSet::new();
     for original in &plan.runs {
         let Some(record) = store.read_result(&original.id)? else {
             continue;
@@ -132,8 +133,7 @@ fn evaluations(
             );
             continue;
         }
-        let grid = base_grid(plan, original)?;
-        let mut grid = grid;
+        let mut grid = base_grid(plan, original)?;
         grid.apply_overrides(overrides)?;
         let expanded = crate::plan::expand(&grid)?;
         for mut run in expanded.runs {
@@ -162,7 +162,7 @@ fn evaluations(
                     .unwrap_or_else(|| original.id.clone()),
             );
             // Two runs that differ only in a key the overrides set give one evaluation.
-            if run.id != original.id && !added.iter().any(|a: &PlannedRun| a.id == run.id) {
+            if run.id != original.id && added_ids.insert(run.id.clone()) {
                 added.push(run);
             }
         }

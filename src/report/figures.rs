@@ -267,7 +267,7 @@ fn cross_dataset_section(records: &[RunRecord]) -> Result<Option<FigureSection>,
     }))
 }
 
-/// One figure per `eval.perturb.*` axis and dataset: mean ATE and T-RTE against the
+/// One figure per `eval.perturb.*` axis and dataset: each metric's mean against the
 /// perturbation, one line per method.
 fn robustness_sections(
     records: &[RunRecord],
@@ -286,26 +286,28 @@ fn robustness_sections(
     let mut sections = Vec::new();
     for ((key, dataset), curves) in figures {
         let shown = &curves[..curves.len().min(MAX_METHODS_PER_FIGURE)];
-        let panel = |label: &str, pick: fn(&(f64, f64, f64)) -> f64| plots::Panel {
-            label: label.to_string(),
-            series: shown
-                .iter()
-                .map(|c| {
-                    (
-                        c.method.clone(),
-                        c.points.iter().map(|p| (p.0, pick(p))).collect(),
-                    )
-                })
-                .collect(),
-        };
-        let panels = vec![panel("ATE (m)", |p| p.1), panel("T-RTE (m)", |p| p.2)];
+        // One panel per metric, in the tables' order and units.
+        let panels: Vec<plots::Panel<Vec<(f64, f64)>>> = analysis::METRICS
+            .iter()
+            .enumerate()
+            .map(|(m, metric)| plots::Panel {
+                label: metric.heading().to_string(),
+                series: shown
+                    .iter()
+                    .map(|c| {
+                        let line = c.points.iter().map(|(x, means)| (*x, means[m])).collect();
+                        (c.method.clone(), line)
+                    })
+                    .collect(),
+            })
+            .collect();
         let perturbation = key.trim_start_matches("eval.perturb.");
         let title = format!("{dataset}: errors against {perturbation}");
         let svg =
             plots::robustness_panels_svg(&title, key, &panels).map_err(figure_error(&title))?;
         sections.push(FigureSection {
             heading: format!("{dataset}: robustness to {perturbation}"),
-            note: format!("Mean ATE and T-RTE over every test sequence (seen and unseen pooled) and seed, per method, against `{key}`: the test IMU perturbed before the model reads it, the training data untouched (the conventions box says how)."),
+            note: format!("Each metric (ATE, T-RTE, D-RTE, PDE, velocity MSE), its mean over every test sequence (seen and unseen pooled) and seed, per method, against `{key}`: the test IMU perturbed before the model reads it, the training data untouched (the conventions box says how)."),
             figures: vec![Figure {
                 file: format!("{}_robustness_{}.svg", slug(dataset), slug(perturbation)),
                 title,

@@ -220,12 +220,14 @@ impl<'a> Queue<'a> {
     /// in flight is carrying out, or whose training has finished.
     fn take_ready(&mut self, store: &ResultsDir) -> Option<&'a PlannedRun> {
         let in_flight = &self.in_flight;
+        // Each training in flight is looked up once per call, however many runs wait for it.
+        let mut finished: HashMap<&RunId, bool> = HashMap::new();
         let ready = self.pending.iter().position(|run| match &run.training {
             None => true,
-            Some(training) => {
-                !in_flight.contains_key(training)
-                    || store.read_training(training).ok().flatten().is_some()
-            }
+            Some(training) if !in_flight.contains_key(training) => true,
+            Some(training) => *finished
+                .entry(training)
+                .or_insert_with(|| store.read_training(training).ok().flatten().is_some()),
         })?;
         let run = self.pending.remove(ready)?;
         if let Some(training) = &run.training {

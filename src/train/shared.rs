@@ -140,7 +140,14 @@ fn evaluate_trained(
     let splits = evaluation_splits(spec, cache)?;
     let null_models = null::beside(spec, &splits);
     let summary = DatasetSummary::of_splits(spec, &splits);
-    let data = prepare_splits(spec, splits)?;
+    // Only the test splits are read from here on: the training's were prepared (and checked)
+    // by the run that trained, and rotating them again would be the bulk of an evaluation.
+    let tests_only = crate::data::DatasetSplits {
+        train: Vec::new(),
+        val: Vec::new(),
+        test: splits.test,
+    };
+    let data = prepare_splits(spec, tests_only)?;
     let plain = Device::flex();
     let template = architecture.init(
         &spec.model,
