@@ -712,6 +712,26 @@ fn a_selector_matches_numbers_by_value_whether_written_as_integers_or_floats() {
 }
 
 #[test]
+fn a_negated_condition_holds_where_the_value_differs_and_a_key_left_out_is_null() {
+    use ctin_exp::spec::Selector;
+    // A warm-started run's config names its parent; a run from scratch leaves the key out.
+    let warm = serde_json::json!({ "train": { "lr": 0.001, "init_from": "1a2b3c4d5e6f7a8b" } });
+    let scratch = serde_json::json!({ "train": { "lr": 0.001 } });
+    let started = Selector::parse("train.init_from!=null").unwrap();
+    let fresh = Selector::parse("train.init_from=null train.lr=1e-3").unwrap();
+    assert!(started.matches(&warm) && !started.matches(&scratch));
+    assert!(fresh.matches(&scratch) && !fresh.matches(&warm));
+    assert!(Selector::parse("train.lr!=5e-4").unwrap().matches(&warm));
+    assert!(!Selector::parse("train.lr!=0.001").unwrap().matches(&warm));
+    assert_eq!(
+        started.to_string(),
+        "train.init_from!=null",
+        "written back as read"
+    );
+    assert!(Selector::parse("train.lr!=").is_err());
+}
+
+#[test]
 fn a_null_model_has_none_of_its_learned_runs_preprocessing_for_a_selector() {
     // `still` is run beside every learned run but reads no window: a selector on the window
     // picks the networks, never the null models (as their method keys and table columns say).

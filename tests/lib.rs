@@ -30,3 +30,4 @@ mod slurm;
 mod spec;
 mod sweep;
 mod train;
+mod warm_start;

@@ -139,6 +139,8 @@ fn every_grid_in_experiments_plans() {
         ("baselines", (4, 0)),
         // 2 training datasets × 2 models × 2 test datasets: 4 trainings, 8 evaluations.
         ("cross_dataset", (8, 0)),
+        // 2 models × (pre-training, from scratch, fine-tuned) × 3 seeds.
+        ("warm_start", (18, 0)),
         // 2 datasets × (8 models with MSE + CTIN × 4 losses) × 2 seeds.
         ("nightly", (48, 0)),
         ("paper_datasets", (5, 5)),

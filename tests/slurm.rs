@@ -11,7 +11,7 @@ static SLURM: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Slurm to this test alone if the Slurm tests are asked for (and then Slurm must answer);
 /// `None` skips them.
-fn slurm_asked_for() -> Option<std::sync::MutexGuard<'static, ()>> {
+pub(crate) fn slurm_asked_for() -> Option<std::sync::MutexGuard<'static, ()>> {
     if std::env::var("CTIN_EXP_SLURM_TESTS").as_deref() != Ok("1") {
         eprintln!("Slurm tests skipped: set CTIN_EXP_SLURM_TESTS=1 with a running Slurm");
         return None;

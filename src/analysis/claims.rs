@@ -111,6 +111,7 @@ impl Claim {
 fn model(kind: ModelKind) -> Selector {
     Selector {
         conditions: vec![("model.name".into(), kind.name().into())],
+        negated: Vec::new(),
     }
 }
 
@@ -201,6 +202,7 @@ pub fn paper_claims() -> Vec<Claim> {
             ("model.name".into(), "ctin".into()),
             ("loss".into(), loss.into()),
         ],
+        negated: Vec::new(),
     };
     for metric in [Metric::Ate, Metric::DRte] {
         claims.push(claim(
@@ -360,8 +362,10 @@ fn selector_words(selector: &Selector) -> String {
         .map(|(k, v)| {
             let model = ModelKind::ALL.into_iter().find(|m| m.name() == v);
             match model {
-                Some(model) if k == "model.name" => model.display_name().to_string(),
-                _ => format!("{k}={v}"),
+                Some(model) if k == "model.name" && !selector.negates(k) => {
+                    model.display_name().to_string()
+                }
+                _ => selector.condition_text(k, v),
             }
         })
         .collect::<Vec<_>>()
@@ -459,10 +463,9 @@ pub fn instances(claims: &[Claim], records: &[RunRecord], errors: &MethodErrors)
                 .conditions
                 .iter()
                 .filter(|(k, v)| {
-                    than_selector
-                        .conditions
-                        .iter()
-                        .any(|(k2, v2)| k2 == k && v2 != v)
+                    than_selector.conditions.iter().any(|(k2, v2)| {
+                        k2 == k && (v2 != v || than_selector.negates(k2) != claim.better.negates(k))
+                    })
                 })
                 .map(|(k, _)| k.as_str())
                 .collect();

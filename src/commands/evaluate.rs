@@ -137,6 +137,21 @@ fn evaluations(
         grid.apply_overrides(overrides)?;
         let expanded = crate::plan::expand(&grid)?;
         for mut run in expanded.runs {
+            // A warm start keeps the parent it was planned with (the one-run grid has no
+            // parent to find): its config, hence its ids, are the original's but for the
+            // evaluation keys.
+            if original.parent.is_some() {
+                run.spec.train.init_from = original.spec.train.init_from.clone();
+                run.parent = original.parent.clone();
+                run.id = crate::plan::RunId::of_run(
+                    &run.spec,
+                    run.data_fingerprint.as_deref(),
+                    run.test_fingerprint.as_deref(),
+                );
+                run.training = run.training.as_ref().map(|_| {
+                    crate::plan::RunId::of_training(&run.spec, run.data_fingerprint.as_deref())
+                });
+            }
             // Only evaluation keys changed, so the training is the same, unless the data the
             // run trained on changed since (its fingerprint is part of the training's id).
             if run.training != original.training {
@@ -184,6 +199,11 @@ fn base_grid(plan: &Plan, original: &PlannedRun) -> Result<Grid, AppError> {
             }
         }
         map.remove("seed");
+        // Resolved, it names the parent's id, which a grid of one run cannot find: the
+        // evaluations take the original's parent back after expansion.
+        if let Some(train) = map.get_mut("train").and_then(|t| t.as_mapping_mut()) {
+            train.remove("init_from");
+        }
     }
     let mut grid = serde_yaml::Mapping::new();
     grid.insert("name".into(), plan.grid_name.clone().into());

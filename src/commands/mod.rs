@@ -198,8 +198,49 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
     }
 }
 
-fn default_results_dir(grid_name: &str) -> PathBuf {
-    Path::new("results").join(grid_name)
+// Where `run` puts a grid's results unless told (`plan::warm_start` looks there too).
+use crate::plan::default_results_dir;
+
+/// A warm start from another sweep needs its parent committed, with weights, before the
+/// child is planned: a parent of another sweep is not run by this one, so a child of one that
+/// has no result would never start (`plan::warm_start` found the parent; the store says whether
+/// its weights are there).
+pub fn check_parents_committed(plan: &Plan, grid: &Grid) -> Result<(), SpecError> {
+    let at = crate::spec::KeyPath::keys(["train", "init_from"]);
+    let mut checked = std::collections::BTreeSet::new();
+    for run in &plan.runs {
+        let Some(parent) = &run.parent else {
+            continue;
+        };
+        let Some(folder) = &parent.results else {
+            continue;
+        };
+        if !checked.insert(&parent.id) {
+            continue;
+        }
+        let what = format!(
+            "run `{}` starts from run `{}` ({}) of the sweep in {}, which",
+            run.label,
+            parent.label,
+            parent.id,
+            folder.display()
+        );
+        let refusal = match ResultsDir::new(folder).committed_weights(&parent.id) {
+            Ok(crate::store::CommittedWeights::Ready { .. }) => continue,
+            Ok(crate::store::CommittedWeights::NoResult { running }) => format!(
+                "{what} has no result yet{}: a warm start from another sweep needs its parent \
+                 committed (finish that sweep first)",
+                if running { " (it is running)" } else { "" }
+            ),
+            Ok(crate::store::CommittedWeights::NoWeights(why)) => {
+                format!("{what} left no weights to start from: {why}")
+            }
+            Err(e) => format!("{what} could not be read: {e}"),
+        };
+        let position = crate::spec::locate::locate(&grid.source, &at);
+        return Err(SpecError::new(&grid.file, position, at, refusal));
+    }
+    Ok(())
 }
 
 fn default_report_dir(grid_name: &str) -> PathBuf {
@@ -212,6 +253,7 @@ pub fn load_plan(grid_file: &Path, overrides: &[String]) -> Result<Plan, SpecErr
     let mut grid = Grid::load(grid_file)?;
     grid.apply_overrides(overrides)?;
     let plan = crate::plan::expand(&grid)?;
+    check_parents_committed(&plan, &grid)?;
     warn_unused_roots(&grid, &plan);
     Ok(plan)
 }

@@ -27,6 +27,7 @@ pub(super) fn plan_grid(
     let mut grid = Grid::load(grid_file)?;
     grid.apply_overrides(grid_overrides)?;
     let (plan, missing) = plan::expand_listing_missing(&grid)?;
+    super::check_parents_committed(&plan, &grid)?;
     warn_unused_roots(&grid, &plan);
     let results = locations
         .results
@@ -106,6 +107,18 @@ pub(super) fn plan_grid(
             _ => String::new(),
         };
         writeln!(out, "  {id}  {state_text:<18} {time:>12}  {}", run.label)?;
+        if let Some(parent) = &run.parent {
+            let of = parent
+                .results
+                .as_ref()
+                .map(|folder| format!(" of {}", folder.display()))
+                .unwrap_or_default();
+            writeln!(
+                out,
+                "  {:16}  starts from the weights of {} `{}`{of}",
+                "", parent.id, parent.label
+            )?;
+        }
         if json {
             writeln!(out, "{}", plan::canonical_json(&run.spec))?;
         }
@@ -132,6 +145,14 @@ pub(super) fn plan_grid(
             "{networks} network runs share {} trainings (they differ only in evaluation keys): \
              {to_train} to train, {evaluate_only} to evaluate a training without training",
             trainings.len()
+        )?;
+    }
+    let warm = plan.runs.iter().filter(|r| r.parent.is_some()).count();
+    if warm > 0 {
+        writeln!(
+            out,
+            "{warm} runs start from another run's best weights (train.init_from); each starts \
+             once its parent has a result (parents are planned first)"
         )?;
     }
     if !missing.is_empty() {

@@ -289,7 +289,15 @@ fn retire_selected(
     }
     let mut retired = 0;
     let mut retired_trainings = std::collections::BTreeSet::new();
+    // A run that starts from a retired run's weights is retired with it (the plan lists
+    // parents first): its weights came from a model that is being trained again.
+    let mut retired_runs = std::collections::BTreeSet::new();
+    let mut descendants = 0;
     for run in &plan.runs {
+        let parent_retired = run
+            .parent
+            .as_ref()
+            .is_some_and(|parent| parent.results.is_none() && retired_runs.contains(&parent.id));
         let forced = overrides
             .force
             .as_deref()
@@ -306,10 +314,19 @@ fn retire_selected(
             );
         let stale =
             overrides.rerun_stale && result.as_ref().is_some_and(|r| !r.made_by_this_code());
-        if (forced || failed || stale) && store.retire_result(&run.id)? {
+        if (forced || failed || stale || parent_retired) && store.retire_result(&run.id)? {
             retired += 1;
             retired_trainings.extend(run.training.clone());
+            retired_runs.insert(run.id.clone());
+            if parent_retired && !(forced || failed || stale) {
+                descendants += 1;
+            }
         }
+    }
+    if descendants > 0 {
+        eprintln!(
+            "{descendants} of them start from the weights of a run moved aside (train.init_from)"
+        );
     }
     retire_trainings_left_without_results(plan, store, &retired_trainings)?;
     if let Some(filter) = &overrides.force

@@ -7,6 +7,8 @@
 //!   `0.0005`, or moving a value from `base` into an axis of one value changes no RunId;
 //! - RunIds within a plan are unique (two points that resolve to the same spec are refused).
 
+pub mod warm_start;
+
 use crate::spec::{Grid, RunSpec, SpecError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -109,6 +111,10 @@ pub struct PlannedRun {
     /// run does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub evaluation_of: Option<RunId>,
+    /// The run whose best weights this one starts from (`train.init_from`, resolved when
+    /// planned; see [`warm_start`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parent: Option<warm_start::ParentRun>,
 }
 
 impl PlannedRun {
@@ -169,6 +175,16 @@ impl Plan {
     }
 }
 
+/// The file a sweep's plan is frozen to, in its results folder (the store writes and reads it;
+/// a warm start reads another sweep's).
+pub const PLAN_FILE: &str = "plan.json";
+
+/// Where `run` puts a grid's sweep unless `--results` says otherwise: `results/<grid name>`,
+/// relative to the current folder (a warm start from another grid looks there too).
+pub fn default_results_dir(grid_name: &str) -> std::path::PathBuf {
+    std::path::Path::new("results").join(grid_name)
+}
+
 /// The cores this process may use.
 pub fn machine_cores() -> usize {
     std::thread::available_parallelism()
@@ -226,10 +242,14 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         ));
     }
     let mut runs = Vec::new();
+    // Where each run was written (its point of the axes, or its include entry), for the errors
+    // found once every run is known (`warm_start::link`).
+    let mut origins: Vec<Origin> = Vec::new();
     let mut seen: BTreeMap<RunId, String> = BTreeMap::new();
     let mut add = |axes: BTreeMap<String, String>,
                    seed: u64,
                    spec: crate::spec::RunSpec,
+                   origin: Origin,
                    error_at: &dyn Fn(crate::spec::KeyPath, String) -> SpecError|
      -> Result<(), SpecError> {
         // What needs the networks' resolved widths is checked here, above the spec layer.
@@ -304,7 +324,9 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
             test_fingerprint,
             training,
             evaluation_of: None,
+            parent: None,
         });
+        origins.push(origin);
         Ok(())
     };
 
@@ -325,7 +347,8 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
                 .collect();
             for &seed in &grid.seeds {
                 let spec = grid.resolve(&choice, seed)?;
-                add(axes.clone(), seed, spec, &|path, message| {
+                let origin = Origin::Point(choice.clone());
+                add(axes.clone(), seed, spec, origin, &|path, message| {
                     grid.error_at(&choice, path, message)
                 })?;
             }
@@ -342,11 +365,22 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
             .collect();
         for &seed in &grid.seeds {
             let spec = grid.resolve_include(index, seed)?;
-            add(axes.clone(), seed, spec, &|path, message| {
-                grid.include_error_at(index, path, message)
-            })?;
+            add(
+                axes.clone(),
+                seed,
+                spec,
+                Origin::Include(index),
+                &|path, message| grid.include_error_at(index, path, message),
+            )?;
         }
     }
+    warm_start::link(&mut runs, &grid.file, &|i, message| {
+        let at = crate::spec::KeyPath::keys(["train", "init_from"]);
+        match &origins[i] {
+            Origin::Point(choice) => grid.error_at(choice, at, message),
+            Origin::Include(index) => grid.include_error_at(*index, at, message),
+        }
+    })?;
     let mut axis_keys: Vec<String> = grid.axes.iter().map(|a| a.key.clone()).collect();
     for include in &grid.includes {
         for (key, ..) in &include.values {
@@ -365,6 +399,12 @@ fn expand_with(grid: &Grid, list_missing: bool) -> Result<(Plan, Vec<SpecError>)
         claims: grid.claims.clone(),
     };
     Ok((plan, missing))
+}
+
+/// Where the grid wrote a run: a point of its axes (the value chosen of each), or an include.
+enum Origin {
+    Point(Vec<usize>),
+    Include(usize),
 }
 
 /// Which part of a file dataset could not be read: its files or its split lists.

@@ -1142,6 +1142,23 @@ fn conventions(plan: &Plan, records: &[RunRecord]) -> Vec<(String, String)> {
                 .into(),
         )
     }))
+    .chain({
+        let warm = records
+            .iter()
+            .filter(|r| r.spec.train.init_from.is_some())
+            .count();
+        (warm > 0).then(|| {
+            (
+                "warm starts".into(),
+                format!(
+                    "{warm} run(s) start from another run's best weights (train.init_from; \
+                     their config names the parent's training id): a fresh Adam (moments from zero), \
+                     their own learning-rate schedule and early stopping; their epochs and \
+                     training time count the fine-tuning only, not the parent's"
+                ),
+            )
+        })
+    })
     .chain([("code version".into(), {
         let versions: BTreeSet<String> = records.iter().map(RunRecord::code_label).collect();
         format!(

@@ -62,6 +62,9 @@ pub enum RunEvent {
         job: String,
         name: String,
         tasks: usize,
+        /// The job this array waits for (the array of its runs' warm-start parents).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        after: Option<String>,
     },
     /// Stopped on request with its state checkpointed; the next `run` resumes it.
     Interrupted {
@@ -297,9 +300,18 @@ impl Reporter for ConsoleReporter {
             }
             RunEvent::Note { id, message } => writeln!(err, "  note  {id}  {message}"),
             RunEvent::SlurmController { message, .. } => writeln!(err, "  slurm  {message}"),
-            RunEvent::Submitted { job, name, tasks } if *tasks > 0 => writeln!(
+            RunEvent::Submitted {
+                job,
+                name,
+                tasks,
+                after,
+            } if *tasks > 0 => writeln!(
                 err,
-                "submitted Slurm job array {job} ({name}) of {tasks} task(s)"
+                "submitted Slurm job array {job} ({name}) of {tasks} task(s){}",
+                after
+                    .as_ref()
+                    .map(|job| format!(", to start after job {job} (their warm starts' parents)"))
+                    .unwrap_or_default()
             ),
             RunEvent::Submitted { job, name, .. } => writeln!(
                 err,

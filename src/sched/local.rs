@@ -10,7 +10,7 @@ use super::{Executor, Outcome, Reporter, RunContext, RunEvent, StopFlag};
 use crate::plan::{Plan, PlannedRun, RunId};
 use crate::spec::RunOrder;
 use crate::store::{ResultsDir, RunRecord, RunState, RunStatus, StoreError};
-use std::collections::{HashMap, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -137,10 +137,7 @@ pub fn run_sweep(
     }
 
     let to_run = pending.len();
-    let queue = Mutex::new(Queue {
-        pending,
-        in_flight: HashMap::new(),
-    });
+    let queue = Mutex::new(Queue::new(pending));
     let stop = &options.stop;
     let fail_fast = options.fail_fast;
     // Fail-fast: set by the worker whose run failed or diverged; no new run starts after it.
@@ -208,28 +205,64 @@ pub fn run_sweep(
     Ok(summary)
 }
 
-/// A local sweep's queue: the runs to start, and how many runs of each shared training are in
-/// flight in this sweep.
+/// A local sweep's queue: the runs to start, the runs in flight, and how many runs of each
+/// shared training are in flight in this sweep.
 struct Queue<'a> {
     pending: VecDeque<&'a PlannedRun>,
+    running: HashSet<RunId>,
     in_flight: HashMap<RunId, usize>,
 }
 
 impl<'a> Queue<'a> {
+    fn new(pending: VecDeque<&'a PlannedRun>) -> Self {
+        Queue {
+            pending,
+            running: HashSet::new(),
+            in_flight: HashMap::new(),
+        }
+    }
+
     /// The first pending run that can start without waiting: one whose shared training no run
-    /// in flight is carrying out, or whose training has finished.
+    /// in flight is carrying out (or that has finished), and whose warm-start parent of this
+    /// sweep has committed (or will not run in it: the run then ends at once, saying so).
     fn take_ready(&mut self, store: &ResultsDir) -> Option<&'a PlannedRun> {
-        let in_flight = &self.in_flight;
+        let (in_flight, running, pending) = (&self.in_flight, &self.running, &self.pending);
         // Each training in flight is looked up once per call, however many runs wait for it.
         let mut finished: HashMap<&RunId, bool> = HashMap::new();
-        let ready = self.pending.iter().position(|run| match &run.training {
-            None => true,
-            Some(training) if !in_flight.contains_key(training) => true,
-            Some(training) => *finished
-                .entry(training)
-                .or_insert_with(|| store.read_training(training).ok().flatten().is_some()),
+        let mut committed: HashMap<&RunId, bool> = HashMap::new();
+        // The pending runs that are some pending run's parent (none without warm starts).
+        let parents: HashSet<&RunId> = pending
+            .iter()
+            .filter_map(|run| run.parent.as_ref().map(|p| &p.id))
+            .collect();
+        let waiting: HashSet<&RunId> = pending
+            .iter()
+            .map(|run| &run.id)
+            .filter(|id| parents.contains(id))
+            .collect();
+        let ready = pending.iter().position(|run| {
+            let training_ready = match &run.training {
+                None => true,
+                Some(training) if !in_flight.contains_key(training) => true,
+                Some(training) => *finished
+                    .entry(training)
+                    .or_insert_with(|| store.read_training(training).ok().flatten().is_some()),
+            };
+            let parent_ready = match &run.parent {
+                // A parent of another sweep was committed when the plan was made.
+                Some(parent) if parent.results.is_none() => {
+                    let will_run = running.contains(&parent.id) || waiting.contains(&parent.id);
+                    !will_run
+                        || *committed.entry(&parent.id).or_insert_with(|| {
+                            store.read_result(&parent.id).ok().flatten().is_some()
+                        })
+                }
+                _ => true,
+            };
+            training_ready && parent_ready
         })?;
         let run = self.pending.remove(ready)?;
+        self.running.insert(run.id.clone());
         if let Some(training) = &run.training {
             *self.in_flight.entry(training.clone()).or_default() += 1;
         }
@@ -238,6 +271,7 @@ impl<'a> Queue<'a> {
 
     /// `run`'s attempt has ended.
     fn done(&mut self, run: &PlannedRun) {
+        self.running.remove(&run.id);
         if let Some(training) = &run.training
             && let Some(count) = self.in_flight.get_mut(training)
         {
@@ -251,7 +285,7 @@ impl<'a> Queue<'a> {
 
 /// The next run a worker starts, waiting (outside any attempt, so no per-run timeout is
 /// charged for it) while every pending run evaluates a training another worker is carrying
-/// out; `None` once the queue is empty or the sweep stops.
+/// out or starts from a parent not yet committed; `None` once the queue is empty or the sweep stops.
 fn take_next<'a>(
     queue: &Mutex<Queue<'a>>,
     store: &ResultsDir,
@@ -425,12 +459,25 @@ pub fn attempt(
         drop(finished);
         record
     });
-    let Some(record) = record else {
-        emit(RunEvent::Interrupted {
-            id: run.id.clone(),
-            label: run.label.clone(),
-        });
-        return AttemptEnd::Interrupted;
+    let record = match record {
+        Outcome::Ended(record) => record,
+        Outcome::Interrupted => {
+            emit(RunEvent::Interrupted {
+                id: run.id.clone(),
+                label: run.label.clone(),
+            });
+            return AttemptEnd::Interrupted;
+        }
+        // Nothing to commit, and the run stays pending (e.g. a warm start whose parent has no
+        // result yet): reported like a commit that failed, with its reason.
+        Outcome::Unfinished(error) => {
+            emit(RunEvent::CommitFailed {
+                id: run.id.clone(),
+                label: run.label.clone(),
+                error,
+            });
+            return AttemptEnd::CommitFailed;
+        }
     };
     commit(run, store, &record, started, &emit, &lock)
 }
@@ -516,14 +563,14 @@ fn execute_guarded(
     executor: &dyn Executor,
     context: &RunContext,
     started: Instant,
-) -> Option<RunRecord> {
+) -> Outcome {
     let pool = match rayon::ThreadPoolBuilder::new()
         .num_threads(run.spec.threads)
         .build()
     {
         Ok(pool) => pool,
         Err(e) => {
-            return Some(failed_record(
+            return Outcome::ended(failed_record(
                 run,
                 executor.name(),
                 RunStatus::Failed,
@@ -536,14 +583,14 @@ fn execute_guarded(
         pool.install(|| executor.execute(run, context))
     }));
     match outcome {
-        Ok(outcome) => outcome.record(),
+        Ok(outcome) => outcome,
         Err(panic) => {
             let message = panic
                 .downcast_ref::<String>()
                 .cloned()
                 .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "the run panicked".to_string());
-            Some(failed_record(
+            Outcome::ended(failed_record(
                 run,
                 executor.name(),
                 RunStatus::Failed,

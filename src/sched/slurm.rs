@@ -168,11 +168,15 @@ impl Outage {
 }
 
 /// Writes the task script and the list of run folders, and submits the array; returns the job id.
+/// `after`: the job (the array of their parents) these tasks wait for (`--dependency=afterany`:
+/// a parent that failed is a result its children report; one that left no result makes them
+/// end without one, for the driver to resubmit).
 fn submit(
     store: &ResultsDir,
     runs: &[&PlannedRun],
     threads: usize,
     name: &str,
+    after: Option<&str>,
     options: &SlurmOptions,
 ) -> Result<String, SlurmError> {
     let folder = store.root().join("slurm");
@@ -219,6 +223,7 @@ fn submit(
     let job = format!("--job-name={name}");
     // B: the batch shell alone, which `exec` made the run-one process.
     let warning = format!("--signal=B:USR1@{}", options.warning_s);
+    let dependency = after.map(|job| format!("--dependency=afterany:{job}"));
     let script_arg = script_path.display().to_string();
     let mut args: Vec<&str> = vec![
         "--parsable",
@@ -231,11 +236,36 @@ fn submit(
         "--requeue",
         &warning,
     ];
+    args.extend(dependency.as_deref());
     args.extend(options.sbatch_args.iter().map(String::as_str));
     args.push(&script_arg);
     let id = slurm("sbatch", &args)?;
     // `--parsable` prints `jobid` or `jobid;cluster`.
     Ok(id.trim().split(';').next().unwrap_or_default().to_string())
+}
+
+/// `runs` in generations: first those whose warm-start parent is not among them, then their
+/// children, and so on (each generation one array, dependent on the one before).
+fn generations<'a>(runs: &[&'a PlannedRun]) -> Vec<Vec<&'a PlannedRun>> {
+    let mut left: Vec<&PlannedRun> = runs.to_vec();
+    let mut generations = Vec::new();
+    while !left.is_empty() {
+        let waits = |run: &PlannedRun, among: &[&PlannedRun]| {
+            run.parent.as_ref().is_some_and(|parent| {
+                parent.results.is_none() && among.iter().any(|other| other.id == parent.id)
+            })
+        };
+        let (ready, rest): (Vec<&PlannedRun>, Vec<&PlannedRun>) =
+            left.iter().partition(|run| !waits(run, &left));
+        // Plans refuse cycles; should one slip through, its runs still go (in one array).
+        if ready.is_empty() {
+            generations.push(rest);
+            break;
+        }
+        generations.push(ready);
+        left = rest;
+    }
+    generations
 }
 
 /// Hands the plan's pending runs to Slurm and (unless detached) follows them to their end.
@@ -274,18 +304,31 @@ pub fn run_sweep(
     });
     let name = job_name(store.root());
     let mut jobs = live_jobs(&name)?;
-    // Submits `runs` as one more array of this sweep's job name, and says so.
+    // Submits `runs` as more arrays of this sweep's job name, one per generation of warm
+    // starts (each dependent on the one before), and says so.
     let submit_array = |runs: &[&PlannedRun],
                         jobs: &mut Vec<String>,
                         reporter: &mut dyn Reporter|
      -> Result<(), SlurmError> {
-        let id = submit(store, runs, threads, &name, options)?;
-        reporter.report(&RunEvent::Submitted {
-            job: id.clone(),
-            name: name.clone(),
-            tasks: runs.len(),
-        });
-        jobs.push(id);
+        let mut after: Option<String> = None;
+        for generation in generations(runs) {
+            let id = submit(
+                store,
+                &generation,
+                threads,
+                &name,
+                after.as_deref(),
+                options,
+            )?;
+            reporter.report(&RunEvent::Submitted {
+                job: id.clone(),
+                name: name.clone(),
+                tasks: generation.len(),
+                after: after.clone(),
+            });
+            jobs.push(id.clone());
+            after = Some(id);
+        }
         Ok(())
     };
     if !pending.is_empty() {
@@ -297,6 +340,7 @@ pub fn run_sweep(
                 job: jobs.join(","),
                 name: name.clone(),
                 tasks: 0,
+                after: None,
             });
         }
     }

@@ -41,6 +41,9 @@ impl ClaimGroup {
 pub struct Selector {
     /// (dotted key path, value as written), in the order written.
     pub conditions: Vec<(String, String)>,
+    /// The keys of the conditions written `key!=value`: they hold where the value differs
+    /// (`train.init_from!=null`: the warm-started runs).
+    pub negated: Vec<String>,
 }
 
 /// A selector that does not parse. A token is quoted cut short (a selector can be any text).
@@ -60,9 +63,16 @@ impl Selector {
     /// Parses `key=value key=value`.
     pub fn parse(text: &str) -> Result<Selector, SelectorError> {
         let mut conditions = Vec::new();
+        let mut negated = Vec::new();
         for token in text.split_whitespace() {
-            let Some((key, value)) = token.split_once('=') else {
-                return Err(SelectorError::NotKeyValue(token.to_string()));
+            let (key, value) = match token.split_once("!=") {
+                Some((key, value)) => {
+                    negated.push(key.to_string());
+                    (key, value)
+                }
+                None => token
+                    .split_once('=')
+                    .ok_or_else(|| SelectorError::NotKeyValue(token.to_string()))?,
             };
             if key.is_empty() || value.is_empty() {
                 return Err(SelectorError::EmptySide(token.to_string()));
@@ -75,7 +85,10 @@ impl Selector {
         if conditions.is_empty() {
             return Err(SelectorError::Empty);
         }
-        Ok(Selector { conditions })
+        Ok(Selector {
+            conditions,
+            negated,
+        })
     }
 
     /// The keys it conditions on.
@@ -85,13 +98,28 @@ impl Selector {
 
     /// Whether a run's resolved config (as JSON) has every condition. Values are compared as
     /// YAML reads them, so `lr=5e-4` matches `0.0005`.
+    /// A key the config leaves out (an optional setting not serialised when unset, such as
+    /// `train.init_from`) is null.
     pub fn matches(&self, config: &serde_json::Value) -> bool {
         self.conditions.iter().all(|(key, value)| {
-            let Some(found) = key.split('.').try_fold(config, |v, k| v.get(k)) else {
-                return false;
-            };
-            same_value(&written_value(value), found)
+            let found = key.split('.').try_fold(config, |v, k| v.get(k));
+            let equal = same_value(
+                &written_value(value),
+                found.unwrap_or(&serde_json::Value::Null),
+            );
+            equal != self.negates(key)
         })
+    }
+
+    /// True where `key`'s condition is written `key!=value`.
+    pub fn negates(&self, key: &str) -> bool {
+        self.negated.iter().any(|k| k == key)
+    }
+
+    /// A condition as written: `key=value` or `key!=value`.
+    pub fn condition_text(&self, key: &str, value: &str) -> String {
+        let op = if self.negates(key) { "!=" } else { "=" };
+        format!("{key}{op}{value}")
     }
 }
 
@@ -130,7 +158,7 @@ impl std::fmt::Display for Selector {
         let parts: Vec<String> = self
             .conditions
             .iter()
-            .map(|(k, v)| format!("{k}={v}"))
+            .map(|(k, v)| self.condition_text(k, v))
             .collect();
         f.write_str(&parts.join(" "))
     }

@@ -229,6 +229,12 @@ train:
   # the displacements over R-TCN's receptive field (RoNIN's R-TCN), `auto` pairs them as RoNIN
   # does (part for r_tcn, full for the others).
   global_pos: auto
+  # A warm start: the run whose best weights this one starts from, instead of its initialisation
+  # (same network: `model.*` and `preprocess.window` as that run's). A run of this grid named by
+  # its axis values (`dataset.manifest=synthetic model.name={model.name} seed={seed}`, `{KEY}`
+  # standing for this run's own value) or RunId; or a committed run of another sweep,
+  # `GRID.yaml#SELECTOR` or `RESULTS_DIR#SELECTOR`. null = from the initialisation.
+  init_from: null
 
 eval:
   # How position errors are reduced (REFERENCE.md §5): `rmse` = sqrt(mean ||e||^2) or

@@ -534,6 +534,13 @@ pub struct TrainSpec {
     pub max_wall_s: Option<f64>,
     pub select_on: SelectOn,
     pub global_pos: GlobalPosMode,
+    /// A warm start (`plan::warm_start`): as written, which run's best weights this run starts
+    /// from; once planned, the id of that run's training (so the parent's identity is part of
+    /// this run's RunId).
+    /// Absent (not serialised) for a run trained from its initialisation, so older runs keep
+    /// their RunIds.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<String>,
 }
 
 /// What early stopping, the plateau schedule and the best epoch are judged on.

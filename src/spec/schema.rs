@@ -451,6 +451,9 @@ pub const RUN_KEYS: &[Key<RunSpec>] = &[
         "epoch(s) (0: never)",
         |s| whole(s.train.checkpoint_every),
     ),
+    nullable(other("train.init_from", Kind::Text, |s| {
+        Value::Text(s.train.init_from.as_deref())
+    })),
     nullable(positive("train.max_wall_s", "s", |s| {
         Value::Real(s.train.max_wall_s)
     })),

@@ -30,6 +30,7 @@
 
 pub mod record;
 pub mod trainings;
+pub mod weights;
 
 // The file I/O the store is built on lives on the bottom floor (`crate::fsio`); these names
 // keep the store's own paths to it.
@@ -40,6 +41,7 @@ pub use record::{
     TrainingRecord, TrajectoryFile,
 };
 pub use trainings::TrainingLock;
+pub use weights::CommittedWeights;
 
 use crate::plan::{Plan, RunId};
 use atomic::{write_atomic, write_new_atomic};
@@ -159,7 +161,7 @@ impl ResultsDir {
     }
 
     pub fn plan_path(&self) -> PathBuf {
-        self.root.join("plan.json")
+        self.root.join(crate::plan::PLAN_FILE)
     }
 
     pub fn run_dir(&self, id: &RunId) -> PathBuf {

@@ -9,6 +9,7 @@ mod shared;
 mod state;
 pub mod throughput;
 pub mod trainer;
+mod warm_start;
 
 pub use early_stopping::{EarlyStopping, StopDecision};
 pub use trainer::TrainExecutor;

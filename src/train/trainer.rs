@@ -11,6 +11,7 @@ use super::evaluate::evaluate_sequence;
 use super::losses::{Objective, Terms, effective_log_variances};
 use super::schedule::LrSchedule;
 use super::state::{EpochStart, Training, resume};
+use super::warm_start::Start;
 use super::{EarlyStopping, StopDecision};
 use crate::baselines::BaselineError;
 use crate::data::cache::DatasetCache;
@@ -19,7 +20,9 @@ use crate::data::summary::DatasetSummary;
 use crate::data::windows::{self, Augmentation, CHANNELS, PreparedSequence, TargetKind, WindowRef};
 use crate::fsio::atomic::write_atomic;
 use crate::model::registry::Architecture;
-use crate::model::{Network, Noise, WeightsError, network_bytes, target_kind, trainable_params};
+use crate::model::{
+    Network, Noise, WeightsError, load_network, network_bytes, target_kind, trainable_params,
+};
 use crate::plan::PlannedRun;
 use crate::sched::executor::{Outcome, failed_record};
 use crate::sched::{Executor, RunContext, RunEvent};
@@ -54,6 +57,9 @@ pub enum TrainError {
     Unregistered(ModelKind),
     #[error("the train or validation split has no window of {0} samples")]
     NoWindow(usize),
+    /// A warm start whose parent committed without weights (`train::warm_start`).
+    #[error("{0}")]
+    NoParentWeights(String),
 }
 
 /// Trains for real, in this process. Runs share decoded datasets through `cache`.
@@ -264,7 +270,14 @@ impl<'a> Session<'a> {
     pub(super) fn train_and_evaluate(mut self) -> Result<Outcome, TrainError> {
         let spec = self.spec;
         let (stopper, schedule) = self.fresh_selection();
-        let network = self.template();
+        // A warm start begins from its parent's best weights (a resumed run from its checkpoint
+        // all the same: the checkpoint holds every weight).
+        let network = match super::warm_start::starting_weights(self.run, self.context)? {
+            Start::Initialisation => self.template(),
+            Start::Parent(bytes) => load_network(self.template(), &bytes)?,
+            Start::NotYet(why) => return Ok(Outcome::Unfinished(why)),
+            Start::Interrupted => return Ok(Outcome::Interrupted),
+        };
         // Counted on the newly built network (a resumed one has the same parameters).
         self.params = trainable_params(&network);
         let fresh = Training {
