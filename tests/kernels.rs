@@ -560,3 +560,80 @@ fn the_fast_exponential_is_within_two_ulp() {
     }
     assert_eq!(exp_non_positive(0.0), 1.0);
 }
+
+/// In a run of these tests forced onto one path (below), the kernels really run on it.
+#[test]
+fn the_vector_path_is_the_one_the_switch_asks_for() {
+    use ctin_exp::model::kernels::vector::{VectorPath, requested_path, vector_path};
+    let asked = requested_path().expect("the switch names a path this CPU has");
+    assert_eq!(vector_path(), asked.unwrap_or_else(VectorPath::widest));
+}
+
+/// The fused kernels' equivalence tests above, run again (in a child process of this test
+/// binary: the path is chosen once per process) on each vector path this CPU has, forced by
+/// `CTIN_EXP_SIMD`: the AVX-512, AVX2 and baseline copies of every kernel stay correct on any
+/// machine the suite runs on. A path the CPU lacks is reported, not run (it would die of an
+/// illegal instruction), and the switch naming it is refused by `ctin-exp` with exit 2.
+#[test]
+fn the_fused_kernels_match_burn_on_every_vector_path_this_cpu_has() {
+    use ctin_exp::model::kernels::vector::{VECTOR_SWITCH, VectorPath};
+    if std::env::var_os(VECTOR_SWITCH).is_some() {
+        return; // the child run itself
+    }
+    let mut ran = Vec::new();
+    for path in VectorPath::ALL {
+        if !path.available() {
+            eprintln!("{}: this CPU does not have it; not run here", path.name());
+            let refused = crate::common::ctin_exp_command(
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
+                &["data", "list"],
+            )
+            .env(VECTOR_SWITCH, path.name())
+            .output()
+            .unwrap();
+            assert_eq!(refused.status.code(), Some(2), "{}", path.name());
+            assert!(
+                crate::common::stderr(&refused).contains("this CPU does not have these units"),
+                "{}",
+                crate::common::stderr(&refused)
+            );
+            continue;
+        }
+        let output = std::process::Command::new(std::env::current_exe().unwrap())
+            .args([
+                "kernels::",
+                "--skip",
+                "freed_memory",
+                "--skip",
+                "every_vector_path",
+                "--test-threads",
+                "2",
+            ])
+            .env(VECTOR_SWITCH, path.name())
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success(),
+            "{VECTOR_SWITCH}={}: {said}{}",
+            path.name(),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert!(
+            said.contains("the_fused_attention_matches_burns_attention_and_gradients ... ok")
+                && said.contains("the_vector_path_is_the_one_the_switch_asks_for ... ok"),
+            "{said}"
+        );
+        ran.push(path.name());
+    }
+    assert!(ran.contains(&"baseline"), "{ran:?}");
+    let refused = crate::common::ctin_exp_command(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")),
+        &["data", "list"],
+    )
+    .env(VECTOR_SWITCH, "avx1024")
+    .output()
+    .unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(crate::common::stderr(&refused).contains("not a vector path"));
+}

@@ -1,6 +1,9 @@
 //! The benchmark suite (`cargo bench --bench suite`): figures measured on this machine, never
 //! asserted in tests (it is shared and noisy). Prints each table as it goes, and writes
 //! `BENCHMARKS.md` (the tables, the machine, the command) and `reports/bench/data.json`.
+//! `cargo bench --bench suite -- --quick`: each network's training and inference ratio to
+//! PyTorch at the `cpu` preset, 1 and 2 threads, one run per side, beside the last
+//! BENCHMARKS.md's ratios (a few minutes; writes nothing).
 //! `CTIN_EXP_BENCH=training,data,metrics,scale` runs only the sections named; a run of fewer than
 //! all four, or without the PyTorch anchor, writes `reports/bench/BENCHMARKS.partial.md` and
 //! leaves BENCHMARKS.md alone.
@@ -76,17 +79,22 @@ fn main() {
     // As `ctin-exp` itself does, so the children train as a user's runs do.
     ctin_exp::allocator::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
-    if let [_, flag, what, model, preset, threads, ..] = args.as_slice()
+    if let [_, flag, what, model, preset, threads, rest @ ..] = args.as_slice()
         && flag == "--child"
         && what == "train"
     {
-        training::child(model, preset, threads.parse().expect("threads"));
+        let quick = rest.first().is_some_and(|a| a == "quick");
+        training::child(model, preset, threads.parse().expect("threads"), quick);
     }
     if let [_, flag, what, threads, ..] = args.as_slice()
         && flag == "--child"
         && what == "gemm"
     {
         training::gemm_child(threads.parse().expect("threads"));
+    }
+    if args.iter().any(|a| a == "--quick") {
+        quick_mode();
+        return;
     }
     const ALL: [&str; 4] = ["training", "data", "metrics", "scale"];
     let sections = std::env::var("CTIN_EXP_BENCH").unwrap_or_else(|_| ALL.join(","));
@@ -136,6 +144,20 @@ fn main() {
     };
     std::fs::write(&markdown, bench.markdown()).expect("write the benchmark tables");
     println!("wrote {} and reports/bench/data.json", markdown.display());
+}
+
+/// `--quick`: the training ratios at the `cpu` preset beside the last BENCHMARKS.md's, printed,
+/// and the machine they were measured on; writes nothing.
+fn quick_mode() {
+    let started = Instant::now();
+    println!("quick mode: {}", markdown::machine_line());
+    let last = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("BENCHMARKS.md"))
+        .unwrap_or_default();
+    training::quick(&last);
+    println!(
+        "quick mode: {:.0} s; `last` is the ratio in BENCHMARKS.md (the full suite, its own machine and date)",
+        started.elapsed().as_secs_f64()
+    );
 }
 
 /// Every metric of a 1-hour trajectory at 200 Hz (720,000 samples): a drifting prediction

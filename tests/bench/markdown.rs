@@ -50,6 +50,93 @@ fn locked_version(name: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The x86-64 instruction sets the kernels care about that this CPU has.
+fn instruction_sets() -> String {
+    let mut sets = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            sets.push("AVX-512F");
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            sets.push("AVX2");
+        }
+        if std::arch::is_x86_feature_detected!("fma") {
+            sets.push("FMA");
+        }
+    }
+    if sets.is_empty() {
+        "none of AVX-512, AVX2, FMA".into()
+    } else {
+        sets.join(", ")
+    }
+}
+
+/// Which code ran: the fused kernels' vector path (`CTIN_EXP_SIMD` or the widest), and the
+/// micro-kernels gemm (burn's matrix products) picks for itself: AVX-512 where the CPU has
+/// AVX-512F (burn is built with `x86-v4`), else AVX2 + FMA, else its scalar ones.
+pub fn kernel_paths() -> String {
+    let fused = ctin_exp::model::kernels::vector::vector_path().name();
+    #[cfg(target_arch = "x86_64")]
+    let gemm = if std::arch::is_x86_feature_detected!("avx512f") {
+        "avx512"
+    } else if std::arch::is_x86_feature_detected!("fma") {
+        "avx2"
+    } else {
+        "scalar"
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let gemm = "its own";
+    format!("fused kernels {fused}, gemm {gemm}")
+}
+
+/// The machine in one line, for the quick mode's output.
+pub fn machine_line() -> String {
+    format!(
+        "{}, {} cores, {}; {}",
+        proc_field("/proc/cpuinfo", "model name"),
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        instruction_sets(),
+        kernel_paths()
+    )
+}
+
+/// The training and inference ratios (ctin-exp / PyTorch) of a BENCHMARKS.md, by (model,
+/// preset, threads): `[training, inference]`, NaN where one table lacks the row.
+pub fn training_ratios(
+    markdown: &str,
+) -> std::collections::BTreeMap<(String, String, usize), [f64; 2]> {
+    let mut ratios = std::collections::BTreeMap::new();
+    let mut section = "";
+    for line in markdown.lines() {
+        if let Some(heading) = line.strip_prefix("## ") {
+            section = heading;
+            continue;
+        }
+        let column = match section {
+            "Training throughput" => (0, 6),
+            "Inference" => (1, 5),
+            _ => continue,
+        };
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        let (Some(model), Some(preset), Some(threads), Some(ratio)) = (
+            cells.first(),
+            cells.get(1),
+            cells.get(2).and_then(|t| t.parse::<usize>().ok()),
+            cells
+                .get(column.1)
+                .and_then(|r| r.trim_matches('*').parse::<f64>().ok()),
+        ) else {
+            continue;
+        };
+        let entry = ratios
+            .entry((model.to_string(), preset.to_string(), threads))
+            .or_insert([f64::NAN; 2]);
+        entry[column.0] = ratio;
+    }
+    ratios
+}
+
 fn num(value: f64, digits: usize) -> String {
     if value.is_finite() {
         format!("{value:.digits$}")
@@ -117,6 +204,8 @@ impl Bench {
                 .unwrap_or_default()
                 .trim()
         );
+        let _ = writeln!(md, "| instruction sets | {} |", instruction_sets());
+        let _ = writeln!(md, "| code paths | {} |", kernel_paths());
         let _ = writeln!(md, "| Rust | {} |", command_line("rustc", &["-V"]));
         let _ = writeln!(
             md,

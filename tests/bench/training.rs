@@ -45,7 +45,14 @@ impl Measurement {
 }
 
 /// The networks, as `model.name`.
-pub const MODELS: [&str; 5] = ["ctin", "ctin_conv", "r_resnet", "r_tcn", "r_lstm"];
+pub const MODELS: [&str; 6] = [
+    "ctin",
+    "ctin_conv",
+    "r_resnet",
+    "r_resnet_atts",
+    "r_tcn",
+    "r_lstm",
+];
 pub const PRESETS: [&str; 2] = ["cpu", "paper"];
 pub const BATCH: usize = 64;
 pub const WINDOW: usize = 200;
@@ -67,11 +74,24 @@ fn spec_of(model: &str, preset: &str, threads: usize) -> ctin_exp::spec::RunSpec
         .expect("bench spec")
 }
 
+/// The quick mode's timing (`--quick`; models.py's `QUICK` is the same): two warm-up steps,
+/// then the median of 3 to 10 timed ones over 1.5 s.
+const QUICK: ctin_exp::train::throughput::Timing = ctin_exp::train::throughput::Timing {
+    warmup: 2,
+    min_steps: 3,
+    max_steps: 10,
+    measure_for: std::time::Duration::from_millis(1500),
+};
+
 /// The child process's side: measure, print one JSON line. Never returns.
-pub fn child(model: &str, preset: &str, threads: usize) -> ! {
+pub fn child(model: &str, preset: &str, threads: usize, quick: bool) -> ! {
     let baseline_rss_mib = peak_rss_mib();
     let spec = spec_of(model, preset, threads);
-    let timing = ctin_exp::train::throughput::Timing::THOROUGH;
+    let timing = if quick {
+        QUICK
+    } else {
+        ctin_exp::train::throughput::Timing::THOROUGH
+    };
     let speed = ctin_exp::train::throughput::measure_with(&spec, timing)
         .expect("measure")
         .expect("a network");
@@ -143,6 +163,12 @@ fn peak_rss_mib() -> f64 {
 fn ours_command(model: &str, preset: &str, threads: usize) -> Command {
     let mut command = Command::new(std::env::current_exe().expect("the bench binary"));
     command.args(["--child", "train", model, preset, &threads.to_string()]);
+    command
+}
+
+fn ours_quick(model: &str, threads: usize) -> Command {
+    let mut command = ours_command(model, "cpu", threads);
+    command.arg("quick");
     command
 }
 
@@ -371,4 +397,64 @@ pub fn step_flops(model: &str, preset: &str) -> f64 {
     let spec = spec_of(model, preset, 1);
     let forward = ctin_exp::model::Network::flops(&spec.model, WINDOW).expect("a network") as f64;
     3.0 * forward * BATCH as f64
+}
+
+/// The quick mode (`cargo bench --bench suite -- --quick`): each network at the `cpu` preset, 1
+/// and 2 threads, one run per side (ours, then PyTorch's) with fewer timed steps, the ratios
+/// printed beside the last BENCHMARKS.md's. A check that a change did not slow a network, in a
+/// few minutes; the full suite stays the source of BENCHMARKS.md.
+pub fn quick(last: &str) -> Vec<(Measurement, Option<Measurement>)> {
+    let python = torch_python();
+    if python.is_none() {
+        println!("quick: no Python with torch (sh tests/bench/reference/setup.sh): ctin-exp alone");
+    }
+    let last_ratios = crate::markdown::training_ratios(last);
+    println!(
+        "  {:<14} {:>3} {:>10} {:>10} {:>7} {:>9} {:>10} {:>10} {:>7} {:>9}",
+        "model",
+        "thr",
+        "train w/s",
+        "torch",
+        "ratio",
+        "last",
+        "infer w/s",
+        "torch",
+        "ratio",
+        "last"
+    );
+    let mut rows = Vec::new();
+    for model in MODELS {
+        for threads in [1, 2] {
+            let ours = run_one(ours_quick(model, threads));
+            let torch = python.as_ref().map(|p| {
+                let mut command = torch_command(p, model, "cpu", threads);
+                command.arg("--quick");
+                run_one(command)
+            });
+            let ratio =
+                |f: fn(&Measurement) -> f64| torch.as_ref().map_or(f64::NAN, |t| f(&ours) / f(t));
+            let last = |column: usize| {
+                last_ratios
+                    .get(&(model.to_string(), "cpu".to_string(), threads))
+                    .map_or("—".to_string(), |r| format!("{:.2}", r[column]))
+            };
+            println!(
+                "  {:<14} {:>3} {:>10.1} {:>10.1} {:>7.2} {:>9} {:>10.1} {:>10.1} {:>7.2} {:>9}",
+                model,
+                threads,
+                ours.train_windows_per_s,
+                torch.as_ref().map_or(f64::NAN, |t| t.train_windows_per_s),
+                ratio(|m| m.train_windows_per_s),
+                last(0),
+                ours.inference_windows_per_s,
+                torch
+                    .as_ref()
+                    .map_or(f64::NAN, |t| t.inference_windows_per_s),
+                ratio(|m| m.inference_windows_per_s),
+                last(1),
+            );
+            rows.push((ours, torch));
+        }
+    }
+    rows
 }

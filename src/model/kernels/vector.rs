@@ -3,15 +3,131 @@
 //!
 //! The crate is built for the baseline x86-64 (SSE2, 4 lanes, no FMA), so that one binary runs on
 //! every node of a cluster. [`with_vector_units`] runs a closure through pulp's runtime dispatch:
-//! the closure is compiled a second time for AVX2 + FMA (8 lanes) and that copy runs where the CPU
-//! has them. The kernels below are `#[inline(always)]` so they are compiled into that copy; loops
-//! written without a loop-carried dependency or a call then vectorise 8 wide.
+//! the closure is compiled again for AVX-512 (F, BW, CD, DQ, VL: pulp's `V4`) and for AVX2 + FMA
+//! (`V3`), and the copy for the widest units the CPU has runs. The kernels below are
+//! `#[inline(always)]` so they are compiled into each copy; loops written without a
+//! loop-carried dependency or a call then vectorise to the copy's width.
+//!
+//! `CTIN_EXP_SIMD=avx512|avx2|baseline` forces one copy ([`VECTOR_SWITCH`]): the tests run the
+//! fused kernels' equivalence checks under each path the CPU has (`tests/kernels.rs`), so every
+//! copy stays correct whichever machine the suite runs on. (burn's matrix products, gemm's, pick
+//! their own micro-kernels the same way, AVX-512 included; the switch does not reach them.)
 
-/// Runs `work` compiled for AVX2 + FMA where the CPU has them, else as built. Everything `work`
-/// calls must be `#[inline(always)]` (or small enough to be inlined) to share the wider code.
+use std::sync::OnceLock;
+
+/// The environment variable that forces the fused kernels' vector units.
+pub const VECTOR_SWITCH: &str = "CTIN_EXP_SIMD";
+
+/// The vector units a copy of the fused kernels is compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VectorPath {
+    /// AVX-512 F/BW/CD/DQ/VL (x86-64-v4): 16 lanes of f32.
+    Avx512,
+    /// AVX2 + FMA (x86-64-v3): 8 lanes.
+    Avx2,
+    /// The build's baseline (SSE2 on x86-64): 4 lanes, no FMA.
+    Baseline,
+}
+
+impl VectorPath {
+    pub const ALL: [VectorPath; 3] = [VectorPath::Avx512, VectorPath::Avx2, VectorPath::Baseline];
+
+    /// The name the switch takes and the benchmarks print.
+    pub fn name(self) -> &'static str {
+        match self {
+            VectorPath::Avx512 => "avx512",
+            VectorPath::Avx2 => "avx2",
+            VectorPath::Baseline => "baseline",
+        }
+    }
+
+    /// True where this CPU has these units.
+    pub fn available(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            VectorPath::Avx512 => pulp::x86::V4::try_new().is_some(),
+            #[cfg(target_arch = "x86_64")]
+            VectorPath::Avx2 => pulp::x86::V3::try_new().is_some(),
+            #[cfg(not(target_arch = "x86_64"))]
+            VectorPath::Avx512 | VectorPath::Avx2 => false,
+            VectorPath::Baseline => true,
+        }
+    }
+
+    /// The widest units this CPU has.
+    pub fn widest() -> VectorPath {
+        Self::ALL
+            .into_iter()
+            .find(|path| path.available())
+            .unwrap_or(VectorPath::Baseline)
+    }
+}
+
+/// A value of [`VECTOR_SWITCH`] that names no path, or one this CPU lacks.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{VECTOR_SWITCH}={value}: {why} (expected avx512, avx2 or baseline; this CPU's widest is {widest})"
+)]
+pub struct VectorSwitchError {
+    pub value: String,
+    pub why: &'static str,
+    pub widest: &'static str,
+}
+
+/// The path [`VECTOR_SWITCH`] asks for: `None` when it is unset (or empty), an error when it
+/// names no path or one this CPU lacks (which would die of an illegal instruction).
+pub fn requested_path() -> Result<Option<VectorPath>, VectorSwitchError> {
+    let Ok(value) = std::env::var(VECTOR_SWITCH) else {
+        return Ok(None);
+    };
+    if value.is_empty() {
+        return Ok(None);
+    }
+    let refuse = |why| VectorSwitchError {
+        value: value.clone(),
+        why,
+        widest: VectorPath::widest().name(),
+    };
+    let path = VectorPath::ALL
+        .into_iter()
+        .find(|path| path.name() == value)
+        .ok_or_else(|| refuse("not a vector path"))?;
+    if !path.available() {
+        return Err(refuse("this CPU does not have these units"));
+    }
+    Ok(Some(path))
+}
+
+/// The path the fused kernels run on in this process, chosen once: the switch's, else the
+/// widest this CPU has. (A switch that cannot be honoured is refused when `ctin-exp` starts,
+/// `main.rs`; a library caller that ignored that gets the widest path.)
+pub fn vector_path() -> VectorPath {
+    static PATH: OnceLock<VectorPath> = OnceLock::new();
+    *PATH.get_or_init(|| {
+        requested_path()
+            .ok()
+            .flatten()
+            .unwrap_or_else(VectorPath::widest)
+    })
+}
+
+/// Runs `work` compiled for the vector units of [`vector_path`]. Everything `work` calls must
+/// be `#[inline(always)]` (or small enough to be inlined) to share the wider code.
 #[inline(always)]
 pub fn with_vector_units<R>(work: impl FnOnce() -> R) -> R {
-    pulp::Arch::new().dispatch(work)
+    match vector_path() {
+        #[cfg(target_arch = "x86_64")]
+        VectorPath::Avx512 => match pulp::x86::V4::try_new() {
+            Some(simd) => simd.vectorize(work),
+            None => work(),
+        },
+        #[cfg(target_arch = "x86_64")]
+        VectorPath::Avx2 => match pulp::x86::V3::try_new() {
+            Some(simd) => simd.vectorize(work),
+            None => work(),
+        },
+        _ => work(),
+    }
 }
 
 /// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C

@@ -177,11 +177,22 @@ def plain_conv(cin, cout, kernel, stride, pad):
 
 
 class BasicBlock(nn.Module):
-    def __init__(self, cin, planes, stride):
+    """RoNIN's basic block; with `attention` (R-ResNet-Atts) its second convolution is CTIN's
+    local self-attention (softmax weights), batch norm + ReLU, then its global self-attention."""
+
+    def __init__(self, cin, planes, stride, attention=False, heads=4, groups=4):
         super().__init__()
         self.conv1 = plain_conv(cin, planes, 3, stride, 1)
         self.bn1 = nn.BatchNorm1d(planes)
-        self.conv2 = plain_conv(planes, planes, 3, 1, 1)
+        if attention:
+            self.conv2 = nn.Sequential(
+                LocalAttention(planes, 3, groups, softmax_weights=True),
+                nn.BatchNorm1d(planes),
+                nn.ReLU(),
+                GlobalAttention(planes, heads),
+            )
+        else:
+            self.conv2 = plain_conv(planes, planes, 3, 1, 1)
         self.bn2 = nn.BatchNorm1d(planes)
         self.downsample = None
         if stride != 1 or cin != planes:
@@ -196,7 +207,7 @@ class BasicBlock(nn.Module):
 class ResNet1d(nn.Module):
     PRESETS = {"paper": (64, 128, 512), "cpu": (32, 64, 256), "tiny": (8, 16, 64)}
 
-    def __init__(self, preset, window=200):
+    def __init__(self, preset, window=200, attention=False):
         super().__init__()
         base, transform, fc = self.PRESETS[preset]
         self.input = nn.Sequential(plain_conv(CHANNELS, base, 7, 2, 3), nn.BatchNorm1d(base), nn.ReLU(),
@@ -205,7 +216,7 @@ class ResNet1d(nn.Module):
         for i in range(4):
             planes = base << i
             for b in range(2):
-                blocks.append(BasicBlock(cin, planes, 2 if i > 0 and b == 0 else 1))
+                blocks.append(BasicBlock(cin, planes, 2 if i > 0 and b == 0 else 1, attention))
                 cin = planes
         self.blocks = nn.Sequential(*blocks)
         self.transform = nn.Sequential(plain_conv(cin, transform, 1, 1, 0), nn.BatchNorm1d(transform))
@@ -278,6 +289,8 @@ def build(model, preset, window=200):
         return Ctin(preset, window, attention=False)
     if model == "r_resnet":
         return ResNet1d(preset, window)
+    if model == "r_resnet_atts":
+        return ResNet1d(preset, window, attention=True)
     if model == "r_tcn":
         return Tcn(preset)
     if model == "r_lstm":
@@ -306,14 +319,19 @@ def peak_rss_mib():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def measure(model_name, preset, threads, batch=64, window=200, inference_batch=256):
+# The suite's quick mode (`cargo bench --bench suite -- --quick`): fewer timed steps.
+QUICK = {"warmup": 2, "min_steps": 3, "max_steps": 10, "measure_for": 1.5}
+
+
+def measure(model_name, preset, threads, batch=64, window=200, inference_batch=256, quick=False):
+    timing = QUICK if quick else {}
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     baseline_rss = peak_rss_mib()  # after `import torch`, before the network
     model = build(model_name, preset, window)
     params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-6)
-    per_window = model_name == "r_resnet"
+    per_window = model_name in ("r_resnet", "r_resnet_atts")
 
     def batch_of(size):
         x = torch.empty(size, CHANNELS, window).uniform_(-2, 2)
@@ -330,7 +348,7 @@ def measure(model_name, preset, threads, batch=64, window=200, inference_batch=2
         optimizer.step()
 
     model.train()
-    train_s = time_steps(train_step)
+    train_s = time_steps(train_step, **timing)
     model.eval()
 
     def infer_step():
@@ -338,7 +356,7 @@ def measure(model_name, preset, threads, batch=64, window=200, inference_batch=2
         with torch.no_grad():
             model(x)
 
-    infer_s = time_steps(infer_step)
+    infer_s = time_steps(infer_step, **timing)
     return {
         "model": model_name,
         "preset": preset,
@@ -363,7 +381,8 @@ def peak_gflops(threads, n=2048):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=["ctin", "ctin_conv", "r_resnet", "r_tcn", "r_lstm"])
+    parser.add_argument("--model", choices=["ctin", "ctin_conv", "r_resnet", "r_resnet_atts", "r_tcn", "r_lstm"])
+    parser.add_argument("--quick", action="store_true", help="fewer timed steps (the suite's --quick)")
     parser.add_argument("--preset", choices=["tiny", "cpu", "paper"], default="cpu")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch", type=int, default=64)
@@ -373,7 +392,7 @@ def main():
     if args.peak_gflops:
         print(json.dumps(peak_gflops(args.threads)))
     else:
-        print(json.dumps(measure(args.model, args.preset, args.threads, args.batch, args.window)))
+        print(json.dumps(measure(args.model, args.preset, args.threads, args.batch, args.window, quick=args.quick)))
 
 
 if __name__ == "__main__":
