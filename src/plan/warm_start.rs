@@ -20,6 +20,7 @@
 
 use super::{PLAN_FILE, PlannedRun, RunId};
 use crate::spec::SpecError;
+use crate::spec::claims::same_written_value;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -276,11 +277,11 @@ fn select<'a>(
         .iter()
         .filter(|(_, run)| {
             pairs.iter().all(|(key, value)| match key.as_str() {
-                "seed" => same_value(&run.seed.to_string(), value),
+                "seed" => same_written_value(&run.seed.to_string(), value),
                 _ => run
                     .axes
                     .get(key)
-                    .is_some_and(|axis| same_value(axis, value)),
+                    .is_some_and(|axis| same_written_value(axis, value)),
             })
         })
         .collect();
@@ -316,16 +317,6 @@ fn select<'a>(
             if many.len() > 3 { ", …" } else { "" }
         )),
     }
-}
-
-/// A selector's value against a label's: the same text, or the same number however written
-/// (`2.0e-3` names the axis value `0.002`).
-fn same_value(label: &str, written: &str) -> bool {
-    label == written
-        || matches!(
-            (label.parse::<f64>(), written.parse::<f64>()),
-            (Ok(a), Ok(b)) if a == b
-        )
 }
 
 /// `KEY=VALUE` pairs separated by spaces; a value may hold spaces (`[64, 64]`): a word that

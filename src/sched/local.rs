@@ -209,14 +209,21 @@ pub fn run_sweep(
 /// shared training are in flight in this sweep.
 struct Queue<'a> {
     pending: VecDeque<&'a PlannedRun>,
+    /// The runs of this sweep that a pending run starts from (warm starts; fixed by the plan).
+    parents: HashSet<&'a RunId>,
     running: HashSet<RunId>,
     in_flight: HashMap<RunId, usize>,
 }
 
 impl<'a> Queue<'a> {
     fn new(pending: VecDeque<&'a PlannedRun>) -> Self {
+        let parents = pending
+            .iter()
+            .filter_map(|run| run.parent.as_ref().map(|p| &p.id))
+            .collect();
         Queue {
             pending,
+            parents,
             running: HashSet::new(),
             in_flight: HashMap::new(),
         }
@@ -230,11 +237,8 @@ impl<'a> Queue<'a> {
         // Each training in flight is looked up once per call, however many runs wait for it.
         let mut finished: HashMap<&RunId, bool> = HashMap::new();
         let mut committed: HashMap<&RunId, bool> = HashMap::new();
-        // The pending runs that are some pending run's parent (none without warm starts).
-        let parents: HashSet<&RunId> = pending
-            .iter()
-            .filter_map(|run| run.parent.as_ref().map(|p| &p.id))
-            .collect();
+        // The parents still pending (none without warm starts).
+        let parents = &self.parents;
         let waiting: HashSet<&RunId> = pending
             .iter()
             .map(|run| &run.id)

@@ -132,6 +132,13 @@ fn same_value(written: &serde_json::Value, found: &serde_json::Value) -> bool {
     }
 }
 
+/// Whether two values written as text are the same value as YAML reads them (`2.0e-3` and
+/// `0.002`; `synthetic` and `synthetic`): for selectors of runs by their labels' values too
+/// (`plan::warm_start`).
+pub fn same_written_value(a: &str, b: &str) -> bool {
+    a == b || same_value(&written_value(a), &written_value(b))
+}
+
 /// A condition's value as YAML reads it, as JSON (numbers, booleans and null typed).
 fn written_value(text: &str) -> serde_json::Value {
     serde_yaml::from_str::<serde_yaml::Value>(text)
