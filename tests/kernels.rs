@@ -82,18 +82,25 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
             })
             .collect()
     };
-    for (d_in, h, t, reverse, bias) in [
-        (6, 16, 40, false, true),
-        (12, 8, 40, true, true),
-        (5, 4, 3, false, false),
-        (6, 8, 200, true, true),
+    // The batch is split over the pool's threads: 3 sequences over 2 threads, 5 over 3 and 2 over
+    // 4 (one thread without work) make uneven and empty shares.
+    for (d_in, h, t, reverse, bias, batch, threads) in [
+        (6, 16, 40, false, true, 3, 2),
+        (12, 8, 40, true, true, 5, 3),
+        (5, 4, 3, false, false, 2, 4),
+        (6, 8, 200, true, true, 3, 1),
+        (3, 5, 1, false, true, 4, 2),
     ] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         let lstm = LstmConfig::new(d_in, h, bias)
             .with_reverse(reverse)
             .init(&device);
-        let weights = tensor([3, t, h], 7);
+        let weights = tensor([batch, t, h], 7);
         let run = |fast: bool| {
-            let x = tensor([3, t, d_in], 1).require_grad();
+            let x = tensor([batch, t, d_in], 1).require_grad();
             let out = if fast {
                 recurrent::lstm_forward(&lstm, x.clone())
             } else {
@@ -103,8 +110,10 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
             let dx = flat(x.grad(&gradients).unwrap());
             (flat(out), dx, lstm_grads(&lstm, &gradients))
         };
-        let (ours, theirs) = (run(true), run(false));
-        let case = format!("d_in {d_in}, H {h}, T {t}, reverse {reverse}, bias {bias}");
+        let (ours, theirs) = (pool.install(|| run(true)), run(false));
+        let case = format!(
+            "d_in {d_in}, H {h}, T {t}, reverse {reverse}, bias {bias}, batch {batch} on {threads} threads"
+        );
         assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
         assert_close(&format!("{case}: input gradient"), &ours.1, &theirs.1);
         assert_close(&format!("{case}: parameter gradients"), &ours.2, &theirs.2);
@@ -127,6 +136,235 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
     assert_close("BiLSTM output", &ours.0, &theirs.0);
     assert_close("BiLSTM input gradient", &ours.1, &theirs.1);
     assert_close("BiLSTM parameter gradients", &ours.2, &theirs.2);
+
+    // A NaN in one sequence's input poisons that sequence from its step on, as in burn's, and
+    // no other sequence.
+    let lstm = LstmConfig::new(4, 6, true).init(&device);
+    let mut values = flat(tensor([2, 10, 4], 5));
+    values[(10 + 3) * 4 + 1] = f32::NAN; // sequence 1, step 3
+    let x = Tensor::<3>::from_data(TensorData::new(values, [2, 10, 4]), &device);
+    let nan_pattern =
+        |out: Tensor<3>| -> Vec<bool> { flat(out).iter().map(|v| v.is_nan()).collect() };
+    let ours = nan_pattern(recurrent::lstm_forward(&lstm, x.clone()));
+    let theirs = nan_pattern(lstm.forward(x, None).0);
+    assert_eq!(ours, theirs);
+    assert!(
+        ours[..10 * 6].iter().all(|&nan| !nan),
+        "sequence 0 stays finite"
+    );
+    assert!(
+        ours[(10 + 3) * 6..].iter().all(|&nan| nan),
+        "sequence 1 is NaN from step 3"
+    );
+}
+
+/// The strided matrix product (`model::kernels::product`, the fused LSTM's) against a plain
+/// triple loop, over shapes, offsets, padded and transposed views, with and without accumulating,
+/// on one thread and on the pool; nothing outside the destination view is written.
+#[test]
+fn the_strided_product_matches_a_plain_triple_loop() {
+    use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
+    let mut state = 12_345u64;
+    let mut next = move |bound: usize| {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((state >> 33) as usize) % bound
+    };
+    for case in 0..300 {
+        let (m, n, k) = (next(40), next(70) + 1, next(50));
+        let (lhs_t, rhs_t) = (next(2) == 1, next(2) == 1);
+        let (pad_lhs, pad_rhs, pad_dst) = (next(5), next(5), next(5));
+        let (off_lhs, off_rhs, off_dst) = (next(7), next(7), next(7));
+        let accumulate = next(2) == 1;
+        let threads = if next(2) == 1 {
+            Threads::Pool
+        } else {
+            Threads::One
+        };
+        // A matrix stored as `stored_rows × stored_cols` (+ padding), viewed as `rows × cols`.
+        let matrix =
+            |rows: usize, cols: usize, transposed: bool, pad: usize, offset: usize, seed: f32| {
+                let (stored_rows, stored_cols) = if transposed {
+                    (cols, rows)
+                } else {
+                    (rows, cols)
+                };
+                let stride = stored_cols + pad;
+                let values: Vec<f32> = (0..offset + stored_rows * stride)
+                    .map(|i| (i as f32 * 0.37 + seed).sin() * 2.0)
+                    .collect();
+                let (row_stride, col_stride) = if transposed { (1, stride) } else { (stride, 1) };
+                (values, row_stride, col_stride)
+            };
+        let (a, a_rs, a_cs) = matrix(m, k, lhs_t, pad_lhs, off_lhs, 1.0);
+        let (b, b_rs, b_cs) = matrix(k, n, rhs_t, pad_rhs, off_rhs, 2.0);
+        let dst_stride = n + pad_dst;
+        let before: Vec<f32> = (0..off_dst + m * dst_stride)
+            .map(|i| i as f32 * 0.01 - 1.0)
+            .collect();
+        let mut ours = before.clone();
+        let mut expected = before.clone();
+        for r in 0..m {
+            for c in 0..n {
+                let product: f32 = (0..k)
+                    .map(|j| a[off_lhs + r * a_rs + j * a_cs] * b[off_rhs + j * b_rs + c * b_cs])
+                    .sum();
+                let at = off_dst + r * dst_stride + c;
+                expected[at] = if accumulate {
+                    expected[at] + product
+                } else {
+                    product
+                };
+            }
+        }
+        multiply(
+            ViewMut {
+                values: &mut ours,
+                offset: off_dst,
+                rows: m,
+                cols: n,
+                row_stride: dst_stride,
+            },
+            View {
+                values: &a,
+                offset: off_lhs,
+                rows: m,
+                cols: k,
+                row_stride: a_rs,
+                col_stride: a_cs,
+            },
+            View {
+                values: &b,
+                offset: off_rhs,
+                rows: k,
+                cols: n,
+                row_stride: b_rs,
+                col_stride: b_cs,
+            },
+            accumulate,
+            threads,
+        );
+        for (i, (o, e)) in ours.iter().zip(&expected).enumerate() {
+            assert!(
+                (o - e).abs() <= 1e-4 * (1.0 + e.abs()),
+                "case {case} ({m}×{k} · {k}×{n}, accumulate {accumulate}): element {i} is {o}, expected {e}"
+            );
+        }
+    }
+}
+
+/// A view that does not fit its buffer, shapes that do not chain, or a destination whose rows
+/// overlap: refused with a panic before anything is read or written.
+#[test]
+fn the_strided_product_refuses_views_outside_their_buffers() {
+    use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
+    let a = vec![1.0f32; 12];
+    let b = vec![1.0f32; 12];
+    let attempt = |dst_len: usize, dst_stride: usize, lhs: View<'_>, rhs: View<'_>| {
+        let mut dst = vec![7.0f32; dst_len];
+        let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            multiply(
+                ViewMut {
+                    values: &mut dst,
+                    offset: 0,
+                    rows: lhs.rows,
+                    cols: rhs.cols,
+                    row_stride: dst_stride,
+                },
+                lhs,
+                rhs,
+                false,
+                Threads::One,
+            )
+        }));
+        (outcome.is_err(), dst.iter().all(|&v| v == 7.0))
+    };
+    let fits = View::row_major(&a, 3, 4);
+    let fits_rhs = View::row_major(&b, 4, 3);
+    assert_eq!(
+        attempt(9, 3, fits, fits_rhs),
+        (false, false),
+        "a product that fits is made"
+    );
+    let long = View { rows: 4, ..fits };
+    let long_rhs = View {
+        rows: 4,
+        cols: 3,
+        row_stride: 3,
+        col_stride: 1,
+        values: &b,
+        offset: 0,
+    };
+    assert_eq!(
+        attempt(12, 3, long, long_rhs),
+        (true, true),
+        "left factor past its buffer"
+    );
+    let shifted = View {
+        offset: 1,
+        ..fits_rhs
+    };
+    assert_eq!(
+        attempt(9, 3, fits, shifted),
+        (true, true),
+        "right factor past its buffer"
+    );
+    assert_eq!(
+        attempt(8, 3, fits, fits_rhs),
+        (true, true),
+        "destination past its buffer"
+    );
+    assert_eq!(
+        attempt(9, 2, fits, fits_rhs),
+        (true, true),
+        "destination rows overlapping"
+    );
+    let wrong = View::row_major(&b, 3, 4);
+    assert_eq!(
+        attempt(12, 4, fits, wrong),
+        (true, true),
+        "shapes that do not chain"
+    );
+}
+
+/// The fused LSTM's sigmoid and tanh against f64's: within a few units in the last place
+/// wherever the result is a normal f32 of some size, exact in sign and limits, NaN kept.
+#[test]
+fn the_fast_sigmoid_and_tanh_are_close_to_exact() {
+    use ctin_exp::model::vector::{sigmoid, tanh};
+    let ulps = |ours: f32, exact: f64| {
+        let ulp = f32::EPSILON as f64 * exact.abs().max(f32::MIN_POSITIVE as f64);
+        (ours as f64 - exact).abs() / ulp
+    };
+    let (mut worst_sigmoid, mut worst_tanh) = (0.0f64, 0.0f64);
+    for i in 0..=2_000_000u32 {
+        let x = -40.0f32 + 80.0 * i as f32 / 2_000_000.0;
+        let xd = x as f64;
+        worst_sigmoid = worst_sigmoid.max(ulps(sigmoid(x), 1.0 / (1.0 + (-xd).exp())));
+        worst_tanh = worst_tanh.max(ulps(tanh(x), xd.tanh()));
+    }
+    assert!(
+        worst_sigmoid <= 6.0,
+        "sigmoid: worst error {worst_sigmoid} ulp"
+    );
+    assert!(worst_tanh <= 12.0, "tanh: worst error {worst_tanh} ulp");
+    for tiny in [1e-30f32, -1e-30, 1e-8, -3e-5] {
+        assert!(
+            ulps(tanh(tiny), (tiny as f64).tanh()) <= 1.0,
+            "tanh({tiny})"
+        );
+    }
+    assert_eq!((tanh(0.0), tanh(50.0), tanh(-50.0)), (0.0, 1.0, -1.0));
+    assert_eq!((tanh(f32::INFINITY), tanh(f32::NEG_INFINITY)), (1.0, -1.0));
+    assert_eq!(
+        (sigmoid(0.0), sigmoid(100.0), sigmoid(f32::INFINITY)),
+        (0.5, 1.0, 1.0)
+    );
+    for x in [-100.0f32, f32::NEG_INFINITY] {
+        assert!((0.0..2e-38).contains(&sigmoid(x)), "sigmoid({x})");
+    }
+    assert!(sigmoid(f32::NAN).is_nan() && tanh(f32::NAN).is_nan());
 }
 
 /// The batched convolution (`model::batched_conv`) against burn's own, on the same module:

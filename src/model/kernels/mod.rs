@@ -8,5 +8,6 @@ pub mod batch_norm;
 pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
+pub mod product;
 pub mod recurrent;
 pub mod vector;

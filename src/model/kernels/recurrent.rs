@@ -1,20 +1,44 @@
-//! A faster forward pass for burn's `Lstm` and `BiLstm` modules, on their own parameters (so
+//! A fused LSTM layer for burn's `Lstm` and `BiLstm` modules, on their own parameters (so
 //! initialisation, checkpoints and weight files are unchanged).
 //!
 //! burn's `Lstm::forward` computes each gate with two matrix products per time step (8 small
-//! products a step) and writes each step's hidden state into the output with `slice_assign`,
-//! which under autodiff copies the whole `[B, T, H]` output at every step, forwards and
-//! backwards: quadratic in the window. Here each step is one `[B, d_in + H] × [d_in + H, 4H]`
-//! product for all four gates, the three sigmoid gates are one activation, the steps' inputs
-//! are sliced in blocks (see [`crate::model::lstm`]), and the hidden states are stacked once at the end.
-//! Same arithmetic (sigmoid gates, tanh candidate and output, no clipping, no coupled gates),
-//! summed in another order: results agree with burn's to float rounding (tested in
-//! `tests/kernels.rs`).
+//! products a step), each activation and product a node of the autodiff graph, and writes each
+//! step's hidden state into the output with `slice_assign`, which under autodiff copies the whole
+//! `[B, T, H]` output at every step: quadratic in the window. Here a layer is one autodiff node,
+//! as PyTorch's own CPU LSTM is one operation:
+//! - forwards, all steps' input products are one product over the batch and the window; then
+//!   each step adds one `[B, H] × [H, 4H]` product of the previous hidden states onto its gates,
+//!   in place ([`super::product`]), and one vectorised pass applies the sigmoids and tanhs and
+//!   updates the cell;
+//! - backwards through time, one pass per step makes the gates' gradients and one product
+//!   carries the gradient to the previous hidden state; the weights' and the input's gradients
+//!   are then three products over all steps at once;
+//! - the batch's sequences are independent, so they are split over the run's threads, each
+//!   thread walking its own sequences through the whole window with no wait between steps.
+//!
+//! Same arithmetic as burn's (sigmoid gates, tanh candidate and output, no clipping, no coupled
+//! gates), summed in another order and with the vectorised sigmoid and tanh of
+//! [`super::vector`]: results agree with burn's to float rounding, values and gradients (tested
+//! in `tests/kernels.rs`). On other backends or element types burn's own `forward` runs.
 
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::nn::activation::Activation;
 use burn::nn::{BiLstm, Lstm};
-use burn::tensor::Tensor;
-use burn::tensor::activation::{sigmoid, tanh};
+use burn::tensor::{DType, Tensor};
+use rayon::prelude::*;
+
+use super::flex_buffers::{contiguous, from_values, values};
+use super::product::{Threads, View, ViewMut, multiply};
+use super::vector::{sigmoid, tanh, with_vector_units};
+
+type Tracked = Autodiff<Flex>;
 
 /// Refuses a module this forward pass does not compute the way burn's would.
 fn check_supported(module: &Lstm) {
@@ -70,7 +94,10 @@ fn stacked_weights(module: &Lstm) -> (Tensor<2>, Tensor<2>, Option<Tensor<1>>) {
 /// module's own direction (`reverse` modules run from the last step to the first; the output
 /// stays in time order). As `module.forward(inputs, None).0`, faster.
 pub fn lstm_forward(module: &Lstm, inputs: Tensor<3>) -> Tensor<3> {
-    run(module, inputs, module.reverse)
+    match fused_run(module, inputs.clone(), module.reverse) {
+        Some(states) => states,
+        None => module.forward(inputs, None).0,
+    }
 }
 
 /// `inputs` `[B, T, d_in]` → `[B, T, 2H]`: the forward direction's states, then the reverse's,
@@ -81,76 +108,604 @@ pub fn bilstm_forward(module: &BiLstm, inputs: Tensor<3>) -> Tensor<3> {
         "model::recurrent computes batch-first LSTMs"
     );
     // burn's BiLstm runs its `reverse` module backwards in time whatever its own flag says.
-    let forward = run(&module.forward, inputs.clone(), false);
-    let backward = run(&module.reverse, inputs, true);
-    Tensor::cat(vec![forward, backward], 2)
+    let forward = fused_run(&module.forward, inputs.clone(), false);
+    let backward = fused_run(&module.reverse, inputs.clone(), true);
+    match (forward, backward) {
+        (Some(forward), Some(backward)) => Tensor::cat(vec![forward, backward], 2),
+        _ => module.forward(inputs, None).0,
+    }
 }
 
-/// One LSTM over `inputs`, forwards or backwards in time.
-///
-/// Under autodiff, taking a slice costs its whole source in the backward pass (the gradient is
-/// a zero tensor of the source's shape with the slice's gradient written in). Slicing each step
-/// straight from the `[B, T, d_in]` input would cost T times the input; slicing blocks of √T
-/// steps first, then steps from the block, costs about 2√T times.
-fn run(module: &Lstm, inputs: Tensor<3>, reverse: bool) -> Tensor<3> {
+/// One LSTM over `inputs`, forwards or backwards in time, as one fused node on burn's CPU
+/// tensors (f32, with or without autodiff); `None` on anything else.
+fn fused_run(module: &Lstm, inputs: Tensor<3>, reverse: bool) -> Option<Tensor<3>> {
     check_supported(module);
-    let [b, t, d_in] = inputs.dims();
-    assert!(t > 0, "an LSTM over an empty sequence");
-    let h = module.d_hidden;
+    let [_, steps, _] = inputs.dims();
+    assert!(steps > 0, "an LSTM over an empty sequence");
     let (w_input, w_hidden, bias) = stacked_weights(module);
-    // [x_t, h_{t-1}] × [W_input; W_hidden]: one product a step for all four gates.
-    let w_both = Tensor::cat(vec![w_input.clone(), w_hidden], 0); // [d_in + H, 4H]
-    let bias = bias.map(|bias| bias.reshape([1, 4 * h]));
-    let block = ((t as f64).sqrt().ceil() as usize).max(1);
-    let mut starts: Vec<usize> = (0..t).step_by(block).collect();
-    if reverse {
-        starts.reverse();
+    let bias = bias.unwrap_or_else(|| Tensor::zeros([4 * module.d_hidden], &inputs.device()));
+    let all_f32 = [
+        inputs.dtype(),
+        w_input.dtype(),
+        w_hidden.dtype(),
+        bias.dtype(),
+    ]
+    .iter()
+    .all(|&d| d == DType::F32);
+    if !all_f32 {
+        return None;
     }
-    let mut states: Vec<Tensor<2>> = Vec::with_capacity(t);
-    let mut cell: Option<Tensor<2>> = None;
-    let mut hidden: Option<Tensor<2>> = None;
-    for start in starts {
-        let end = (start + block).min(t);
-        let steps = inputs.clone().slice([0..b, start..end, 0..d_in]); // [B, ≤√T, d_in]
-        let mut offsets: Vec<usize> = (0..end - start).collect();
-        if reverse {
-            offsets.reverse();
-        }
-        for offset in offsets {
-            let x = steps
-                .clone()
-                .slice([0..b, offset..offset + 1, 0..d_in])
-                .reshape([b, d_in]);
-            let mut gates = match &hidden {
-                None => x.matmul(w_input.clone()),
-                Some(previous) => Tensor::cat(vec![x, previous.clone()], 1).matmul(w_both.clone()),
-            };
-            if let Some(bias) = &bias {
-                gates = gates + bias.clone();
-            }
-            let sigmoids = sigmoid(gates.clone().slice([0..b, 0..3 * h]));
-            let input_gate = sigmoid_part(&sigmoids, b, 0, h);
-            let forget_gate = sigmoid_part(&sigmoids, b, 1, h);
-            let output_gate = sigmoid_part(&sigmoids, b, 2, h);
-            let candidate = tanh(gates.slice([0..b, 3 * h..4 * h]));
-            let next_cell = match cell {
-                // A zero state: the forget gate multiplies zeros.
-                None => input_gate * candidate,
-                Some(c) => forget_gate * c + input_gate * candidate,
-            };
-            let next_hidden = output_gate * tanh(next_cell.clone());
-            states.push(next_hidden.clone());
-            cell = Some(next_cell);
-            hidden = Some(next_hidden);
-        }
+    if let (Ok(x), Ok(wi), Ok(wh), Ok(b)) = (
+        inputs.clone().try_into_primitive::<Tracked>(),
+        w_input.clone().try_into_primitive::<Tracked>(),
+        w_hidden.clone().try_into_primitive::<Tracked>(),
+        bias.clone().try_into_primitive::<Tracked>(),
+    ) {
+        return Some(Tensor::from_primitive::<Tracked>(tracked(
+            x, wi, wh, b, reverse,
+        )));
     }
-    if reverse {
-        states.reverse();
+    if let (Ok(x), Ok(wi), Ok(wh), Ok(b)) = (
+        inputs.try_into_primitive::<Flex>(),
+        w_input.try_into_primitive::<Flex>(),
+        w_hidden.try_into_primitive::<Flex>(),
+        bias.try_into_primitive::<Flex>(),
+    ) {
+        let geometry = Geometry::of(&x, &wh, reverse);
+        let (_, hidden) = forward(geometry, &x, &wi, &wh, &b);
+        return Some(Tensor::from_primitive::<Flex>(hidden));
     }
-    Tensor::stack(states, 1)
+    None
 }
 
-/// Gate `k` (0 input, 1 forget, 2 output) of the stacked sigmoids `[B, 3H]`.
-fn sigmoid_part(sigmoids: &Tensor<2>, b: usize, k: usize, h: usize) -> Tensor<2> {
-    sigmoids.clone().slice([0..b, k * h..(k + 1) * h])
+/// The shape of one LSTM layer's work.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    batch: usize,
+    steps: usize,
+    d_in: usize,
+    hidden: usize,
+    reverse: bool,
+}
+
+impl Geometry {
+    /// From the input `[B, T, d_in]` and the hidden weights `[H, 4H]`.
+    fn of(x: &FlexTensor, w_hidden: &FlexTensor, reverse: bool) -> Geometry {
+        let [batch, steps, d_in] = x.shape().dims::<3>();
+        let hidden = w_hidden.shape().dims::<2>()[0];
+        assert!(hidden > 0, "an LSTM with no hidden units");
+        Geometry {
+            batch,
+            steps,
+            d_in,
+            hidden,
+            reverse,
+        }
+    }
+
+    /// The time steps in the order the recurrence visits them.
+    fn order(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.steps).collect();
+        if self.reverse {
+            order.reverse();
+        }
+        order
+    }
+
+    /// The step whose state step `t` starts from, `None` for the first one visited.
+    fn previous(&self, t: usize) -> Option<usize> {
+        if self.reverse {
+            Some(t + 1).filter(|&p| p < self.steps)
+        } else {
+            t.checked_sub(1)
+        }
+    }
+
+    /// The batch split evenly over the pool's threads, as (first sequence, sequences) per share.
+    /// Each share runs its sequences' whole recurrence on one thread, so the threads never wait
+    /// for one another between steps (the sequences of a batch are independent).
+    fn shares(&self) -> Vec<(usize, usize)> {
+        let per_share = self.batch.div_ceil(rayon::current_num_threads()).max(1);
+        (0..self.batch)
+            .step_by(per_share)
+            .map(|first| (first, per_share.min(self.batch - first)))
+            .collect()
+    }
+}
+
+/// One thread's share of the batch, sequences `first..first + n`, in time-major buffers: row
+/// `t·n + s` is sequence `first + s` at step `t`, so each step's rows are one contiguous block
+/// (the step's product reads and writes it in place, and the passes over it stream through
+/// memory instead of jumping a whole window ahead per sequence).
+#[derive(Debug, Clone)]
+struct Share {
+    first: usize,
+    n: usize,
+    /// `[T, n, d_in]`: the input.
+    inputs: Vec<f32>,
+    /// `[T, n, 4H]`: the gates after their activations: input, forget, output, cell.
+    gates: Vec<f32>,
+    /// `[T, n, H]`: the cell states.
+    cells: Vec<f32>,
+    /// `[T, n, H]`: their tanh (kept rather than computed again backwards).
+    cell_tanhs: Vec<f32>,
+    /// `[T, n, H]`: the hidden states.
+    hidden: Vec<f32>,
+}
+
+/// Rows of a batch-first `[B, T, width]` buffer → the time-major `[T, n, width]` of sequences
+/// `first..first + n`.
+fn to_time_major(
+    batch_first: &[f32],
+    g: Geometry,
+    first: usize,
+    n: usize,
+    width: usize,
+) -> Vec<f32> {
+    let mut out = Vec::with_capacity(g.steps * n * width);
+    for t in 0..g.steps {
+        for s in first..first + n {
+            let at = (s * g.steps + t) * width;
+            out.extend_from_slice(&batch_first[at..at + width]);
+        }
+    }
+    out
+}
+
+/// A share's time-major `[T, n, width]` rows → its sequences' rows of a batch-first buffer, given
+/// as their `[n, T, width]` part.
+fn to_batch_first(time_major: &[f32], g: Geometry, n: usize, width: usize, out: &mut [f32]) {
+    for (s, sequence) in out.chunks_exact_mut(g.steps * width).take(n).enumerate() {
+        for (t, row) in sequence.chunks_exact_mut(width).enumerate() {
+            let at = (t * n + s) * width;
+            row.copy_from_slice(&time_major[at..at + width]);
+        }
+    }
+}
+
+/// The recurrence over every sequence of the batch, the shares in parallel: what the backward
+/// pass needs, and the hidden states `[B, T, H]`.
+fn forward(
+    g: Geometry,
+    x: &FlexTensor,
+    w_input: &FlexTensor,
+    w_hidden: &FlexTensor,
+    bias: &FlexTensor,
+) -> (Vec<Share>, FlexTensor) {
+    let (x, w_input, w_hidden, bias) = (values(x), values(w_input), values(w_hidden), values(bias));
+    let shares: Vec<Share> = g
+        .shares()
+        .into_par_iter()
+        .map(|(first, n)| share_forward(g, first, n, &x, &w_input, &w_hidden, &bias))
+        .collect();
+    let h = g.hidden;
+    let mut hidden = vec![0.0f32; g.batch * g.steps * h];
+    if let Some(first) = shares.first() {
+        hidden
+            .par_chunks_mut(first.n * g.steps * h)
+            .zip(shares.par_iter())
+            .for_each(|(out, share)| to_batch_first(&share.hidden, g, share.n, h, out));
+    }
+    (shares, from_values(hidden, [g.batch, g.steps, h]))
+}
+
+/// One share forwards. All steps' input products are one `[T·n, d_in] × [d_in, 4H]` product
+/// first (the input does not depend on the recurrence). Then, step by step, one `[n, H] × [H, 4H]`
+/// product adds the previous hidden states onto the step's gates, in place, and one pass per
+/// sequence applies the activations and updates the cell and hidden states.
+fn share_forward(
+    g: Geometry,
+    first: usize,
+    n: usize,
+    x: &[f32],
+    w_input: &[f32],
+    w_hidden: &[f32],
+    bias: &[f32],
+) -> Share {
+    let Geometry {
+        steps,
+        d_in,
+        hidden: h,
+        ..
+    } = g;
+    let rows = steps * n;
+    let inputs = to_time_major(x, g, first, n, d_in);
+    let mut gates: Vec<f32> = Vec::with_capacity(rows * 4 * h);
+    for _ in 0..rows {
+        gates.extend_from_slice(bias);
+    }
+    multiply(
+        ViewMut::row_major(&mut gates, rows, 4 * h),
+        View::row_major(&inputs, rows, d_in),
+        View::row_major(w_input, d_in, 4 * h),
+        true,
+        Threads::One,
+    );
+    let mut cells = vec![0.0f32; rows * h];
+    let mut cell_tanhs = vec![0.0f32; rows * h];
+    let mut hidden = vec![0.0f32; rows * h];
+    let mut cell = vec![0.0f32; n * h];
+    for t in g.order() {
+        let step_gates = &mut gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+        if let Some(p) = g.previous(t) {
+            // gates[t] += hidden[p] · W_hidden
+            multiply(
+                ViewMut::row_major(step_gates, n, 4 * h),
+                View::row_major(&hidden[p * n * h..(p + 1) * n * h], n, h),
+                View::row_major(w_hidden, h, 4 * h),
+                true,
+                Threads::One,
+            );
+        }
+        let step = t * n * h..(t + 1) * n * h;
+        let (cells, cell_tanhs) = (&mut cells[step.clone()], &mut cell_tanhs[step.clone()]);
+        let hidden = &mut hidden[step];
+        with_vector_units(
+            #[inline(always)]
+            || {
+                for s in 0..n {
+                    let row = s * h..(s + 1) * h;
+                    cell_forward(
+                        &mut step_gates[s * 4 * h..(s + 1) * 4 * h],
+                        &mut cell[row.clone()],
+                        &mut cells[row.clone()],
+                        &mut cell_tanhs[row.clone()],
+                        &mut hidden[row],
+                    );
+                }
+            },
+        );
+    }
+    Share {
+        first,
+        n,
+        inputs,
+        gates,
+        cells,
+        cell_tanhs,
+        hidden,
+    }
+}
+
+/// One step of one sequence: the pre-activation `gates` `[4H]` become the activated gates (kept
+/// for the backward pass), the running `cell` state is updated, and the new cell state, its tanh
+/// and the hidden state are written out. Indexed over slices cut to one length, so the compiler
+/// drops the bounds checks and vectorises the loop.
+#[inline(always)]
+fn cell_forward(
+    gates: &mut [f32],
+    cell: &mut [f32],
+    cell_out: &mut [f32],
+    cell_tanh_out: &mut [f32],
+    hidden_out: &mut [f32],
+) {
+    let h = cell.len();
+    let (input, rest) = gates.split_at_mut(h);
+    let (forget, rest) = rest.split_at_mut(h);
+    let (output, candidate) = rest.split_at_mut(h);
+    let (candidate, cell_out) = (&mut candidate[..h], &mut cell_out[..h]);
+    let (cell_tanh_out, hidden_out) = (&mut cell_tanh_out[..h], &mut hidden_out[..h]);
+    for j in 0..h {
+        let i = sigmoid(input[j]);
+        let f = sigmoid(forget[j]);
+        let o = sigmoid(output[j]);
+        let g = tanh(candidate[j]);
+        let c = f * cell[j] + i * g;
+        let tanh_c = tanh(c);
+        (input[j], forget[j], output[j], candidate[j]) = (i, f, o, g);
+        cell[j] = c;
+        cell_out[j] = c;
+        cell_tanh_out[j] = tanh_c;
+        hidden_out[j] = o * tanh_c;
+    }
+}
+
+/// One step of one sequence backwards. The gradient reaching this step's hidden state is what
+/// the output passes (`reaching`) plus what the next step visited passes back (`carried`); with
+/// the running gradient `d_cell` of the cell state (updated to the previous step's), it makes
+/// the gradient of the pre-activation gates, written to `d_gates` `[4H]`. `previous_cell` is the
+/// previous step's cell state (zeros at the first step visited).
+#[inline(always)]
+fn cell_backward(
+    gates: &[f32],
+    cell_tanh: &[f32],
+    previous_cell: &[f32],
+    reaching: &[f32],
+    carried: &[f32],
+    d_cell: &mut [f32],
+    d_gates: &mut [f32],
+) {
+    let h = d_cell.len();
+    let (input, rest) = gates.split_at(h);
+    let (forget, rest) = rest.split_at(h);
+    let (output, candidate) = rest.split_at(h);
+    let (d_input, rest) = d_gates.split_at_mut(h);
+    let (d_forget, rest) = rest.split_at_mut(h);
+    let (d_output, d_candidate) = rest.split_at_mut(h);
+    let (candidate, d_candidate) = (&candidate[..h], &mut d_candidate[..h]);
+    let (cell_tanh, previous_cell) = (&cell_tanh[..h], &previous_cell[..h]);
+    let (reaching, carried) = (&reaching[..h], &carried[..h]);
+    for j in 0..h {
+        let (i, f, o, g) = (input[j], forget[j], output[j], candidate[j]);
+        let tanh_c = cell_tanh[j];
+        let dh = reaching[j] + carried[j];
+        // h = o·tanh(c); c = f·c_prev + i·g
+        let dc = d_cell[j] + dh * o * (1.0 - tanh_c * tanh_c);
+        d_input[j] = dc * g * i * (1.0 - i);
+        d_forget[j] = dc * previous_cell[j] * f * (1.0 - f);
+        d_output[j] = dh * tanh_c * o * (1.0 - o);
+        d_candidate[j] = dc * i * (1.0 - g * g);
+        d_cell[j] = dc * f;
+    }
+}
+
+/// Which of the layer's four inputs need a gradient.
+#[derive(Debug, Clone, Copy)]
+struct Wanted {
+    input: bool,
+    w_input: bool,
+    w_hidden: bool,
+    bias: bool,
+}
+
+/// One share's part of the layer's gradients: its sequences' input gradient (time-major
+/// `[T, n, d_in]`), and its terms of the weights' and the bias's sums.
+struct ShareGradients {
+    input: Option<Vec<f32>>,
+    w_input: Option<Vec<f32>>,
+    w_hidden: Option<Vec<f32>>,
+    bias: Option<Vec<f32>>,
+}
+
+/// One share backwards through time: step by step (last visited first), one pass per sequence
+/// makes the gates' gradients and one `[n, 4H] × [4H, H]` product carries the gradient to the
+/// previous hidden states. Then the input's and the weights' gradients are one product each over
+/// all the share's steps, and the bias's a column sum.
+fn share_backward(
+    g: Geometry,
+    share: &Share,
+    d_out: &[f32],
+    w_input: &[f32],
+    w_hidden: &[f32],
+    wanted: Wanted,
+) -> ShareGradients {
+    let Geometry {
+        steps, hidden: h, ..
+    } = g;
+    let n = share.n;
+    let rows = steps * n;
+    let d_out = to_time_major(d_out, g, share.first, n, h);
+    let mut d_gates = vec![0.0f32; rows * 4 * h];
+    let mut d_cell = vec![0.0f32; n * h];
+    let mut d_recurrent = vec![0.0f32; n * h];
+    let zero_state = vec![0.0f32; n * h];
+    for t in g.order().into_iter().rev() {
+        let p = g.previous(t);
+        let step = t * n * h..(t + 1) * n * h;
+        let step_d_gates = &mut d_gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+        let step_gates = &share.gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+        let (cell_tanhs, d_out) = (&share.cell_tanhs[step.clone()], &d_out[step]);
+        let previous_cells = p.map_or(&zero_state[..], |p| {
+            &share.cells[p * n * h..(p + 1) * n * h]
+        });
+        with_vector_units(
+            #[inline(always)]
+            || {
+                for s in 0..n {
+                    let row = s * h..(s + 1) * h;
+                    cell_backward(
+                        &step_gates[s * 4 * h..(s + 1) * 4 * h],
+                        &cell_tanhs[row.clone()],
+                        &previous_cells[row.clone()],
+                        &d_out[row.clone()],
+                        &d_recurrent[row.clone()],
+                        &mut d_cell[row],
+                        &mut step_d_gates[s * 4 * h..(s + 1) * 4 * h],
+                    );
+                }
+            },
+        );
+        if p.is_some() {
+            // d_recurrent = d_gates[t] · W_hiddenᵀ
+            multiply(
+                ViewMut::row_major(&mut d_recurrent, n, h),
+                View::row_major(step_d_gates, n, 4 * h),
+                View::row_major(w_hidden, h, 4 * h).transposed(),
+                false,
+                Threads::One,
+            );
+        }
+    }
+    products_over_steps(g, share, &d_gates, w_input, wanted)
+}
+
+/// A share's input, weight and bias gradients from its gates' gradients `[T, n, 4H]`: one
+/// product each over all its steps (the weights are the same at every step), and a column sum.
+fn products_over_steps(
+    g: Geometry,
+    share: &Share,
+    d_gates: &[f32],
+    w_input: &[f32],
+    wanted: Wanted,
+) -> ShareGradients {
+    let Geometry {
+        steps,
+        d_in,
+        hidden: h,
+        ..
+    } = g;
+    let n = share.n;
+    let rows = steps * n;
+    let input = wanted.input.then(|| {
+        // d_inputs = d_gates · W_inputᵀ
+        let mut d_inputs = vec![0.0f32; rows * d_in];
+        multiply(
+            ViewMut::row_major(&mut d_inputs, rows, d_in),
+            View::row_major(d_gates, rows, 4 * h),
+            View::row_major(w_input, d_in, 4 * h).transposed(),
+            false,
+            Threads::One,
+        );
+        d_inputs
+    });
+    let w_input = wanted.w_input.then(|| {
+        // d_W_input = inputsᵀ · d_gates
+        let mut d_w = vec![0.0f32; d_in * 4 * h];
+        multiply(
+            ViewMut::row_major(&mut d_w, d_in, 4 * h),
+            View::row_major(&share.inputs, rows, d_in).transposed(),
+            View::row_major(d_gates, rows, 4 * h),
+            false,
+            Threads::One,
+        );
+        d_w
+    });
+    let w_hidden = wanted.w_hidden.then(|| {
+        // d_W_hidden = Σ_t hidden[previous(t)]ᵀ · d_gates[t]: time-major, the steps with a
+        // previous one are one block, and their previous steps' hidden states another.
+        let with_previous = (steps - 1) * n;
+        let (hidden_from, gates_from) = if g.reverse { (n, 0) } else { (0, n) };
+        let mut d_w = vec![0.0f32; h * 4 * h];
+        multiply(
+            ViewMut::row_major(&mut d_w, h, 4 * h),
+            View::row_major(&share.hidden[hidden_from * h..], with_previous, h).transposed(),
+            View::row_major(&d_gates[gates_from * 4 * h..], with_previous, 4 * h),
+            false,
+            Threads::One,
+        );
+        d_w
+    });
+    let bias = wanted.bias.then(|| {
+        let mut d_bias = vec![0.0f32; 4 * h];
+        for row in d_gates.chunks_exact(4 * h) {
+            d_bias.iter_mut().zip(row).for_each(|(b, &d)| *b += d);
+        }
+        d_bias
+    });
+    ShareGradients {
+        input,
+        w_input,
+        w_hidden,
+        bias,
+    }
+}
+
+/// Σ of the shares' terms, element by element (`None` when not wanted).
+fn sum_of(terms: impl Iterator<Item = Option<Vec<f32>>>) -> Option<Vec<f32>> {
+    terms.reduce(|total, term| {
+        let (mut total, term) = (total?, term?);
+        total.iter_mut().zip(&term).for_each(|(a, b)| *a += b);
+        Some(total)
+    })?
+}
+
+/// The layer as one node of burn's autodiff graph, its parents the input, the two stacked
+/// weights and the summed bias.
+fn tracked(
+    x: FloatTensor<Tracked>,
+    w_input: FloatTensor<Tracked>,
+    w_hidden: FloatTensor<Tracked>,
+    bias: FloatTensor<Tracked>,
+    reverse: bool,
+) -> FloatTensor<Tracked> {
+    let prepared = LstmStep
+        .prepare::<NoCheckpointing>([x.node(), w_input.node(), w_hidden.node(), bias.node()])
+        .compute_bound()
+        .stateful();
+    let (xp, wi, wh, b) = (
+        x.primitive().clone(),
+        w_input.primitive().clone(),
+        w_hidden.primitive().clone(),
+        bias.primitive().clone(),
+    );
+    let geometry = Geometry::of(&xp, &wh, reverse);
+    let (shares, hidden) = forward(geometry, &xp, &wi, &wh, &b);
+    match prepared {
+        OpsKind::Tracked(prep) => {
+            let state = LstmState {
+                geometry,
+                w_input: wi,
+                w_hidden: wh,
+                shares,
+            };
+            prep.finish(state, hidden)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(hidden),
+    }
+}
+
+#[derive(Debug)]
+struct LstmStep;
+
+/// What the backward pass reads: the weights and each share's buffers.
+#[derive(Debug, Clone)]
+struct LstmState {
+    geometry: Geometry,
+    w_input: FlexTensor,
+    w_hidden: FlexTensor,
+    shares: Vec<Share>,
+}
+
+impl Backward<Flex, 4> for LstmStep {
+    type State = LstmState;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 4>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let d_hidden = contiguous(grads.consume::<Flex>(&ops.node));
+        let d_hidden: &[f32] = d_hidden.as_slice().expect("`contiguous` made it one run");
+        let LstmState {
+            geometry: g,
+            w_input,
+            w_hidden,
+            shares,
+        } = ops.state;
+        let [x_node, w_input_node, w_hidden_node, bias_node] = ops.parents;
+        let wanted = Wanted {
+            input: x_node.is_some(),
+            w_input: w_input_node.is_some(),
+            w_hidden: w_hidden_node.is_some(),
+            bias: bias_node.is_some(),
+        };
+        let (w_input, w_hidden) = (values(&w_input), values(&w_hidden));
+        let parts: Vec<ShareGradients> = shares
+            .par_iter()
+            .map(|share| share_backward(g, share, d_hidden, &w_input, &w_hidden, wanted))
+            .collect();
+        let h = g.hidden;
+        if let Some(node) = x_node {
+            let mut d_x = vec![0.0f32; g.batch * g.steps * g.d_in];
+            let per_share = shares.first().map_or(1, |share| share.n);
+            d_x.par_chunks_mut(per_share * g.steps * g.d_in)
+                .zip(shares.par_iter().zip(&parts))
+                .for_each(|(out, (share, part))| {
+                    let d_inputs = part.input.as_ref().expect("wanted");
+                    to_batch_first(d_inputs, g, share.n, g.d_in, out)
+                });
+            let shape = [g.batch, g.steps, g.d_in];
+            grads.register::<Flex>(node.id, from_values(d_x, shape));
+        }
+        let mut parts = parts;
+        // An empty batch has no shares, and its weights a zero gradient.
+        let mut total = |pick: fn(&mut ShareGradients) -> Option<Vec<f32>>, wanted: bool, len| {
+            sum_of(parts.iter_mut().map(pick)).or_else(|| wanted.then(|| vec![0.0f32; len]))
+        };
+        let sums = (
+            total(|p| p.w_input.take(), wanted.w_input, g.d_in * 4 * h),
+            total(|p| p.w_hidden.take(), wanted.w_hidden, h * 4 * h),
+            total(|p| p.bias.take(), wanted.bias, 4 * h),
+        );
+        if let (Some(node), Some(d_w)) = (w_input_node, sums.0) {
+            grads.register::<Flex>(node.id, from_values(d_w, [g.d_in, 4 * h]));
+        }
+        if let (Some(node), Some(d_w)) = (w_hidden_node, sums.1) {
+            grads.register::<Flex>(node.id, from_values(d_w, [h, 4 * h]));
+        }
+        if let (Some(node), Some(d_b)) = (bias_node, sums.2) {
+            grads.register::<Flex>(node.id, from_values(d_b, [4 * h]));
+        }
+    }
 }

@@ -206,3 +206,28 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     }
     lanes.iter().sum::<f32>() + rest
 }
+
+/// The logistic function 1 / (1 + e⁻ˣ), from [`exp_non_positive`] of −|x| so that no exponent is
+/// positive (no overflow), within a few ulp; NaN stays NaN, as the C library's would.
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    let e = exp_non_positive(-x.abs());
+    let s = 1.0 / (1.0 + e);
+    // For x < 0, e·s = eˣ / (1 + eˣ) keeps its relative precision where 1 − s would not.
+    let y = if x >= 0.0 { s } else { e * s };
+    if x.is_nan() { x } else { y }
+}
+
+/// tanh x, from [`exp_non_positive`] of −2|x|, within a few ulp of the C library's; NaN stays
+/// NaN. Near 0, where 1 − e⁻²ˣ would cancel, its Taylor series to x⁷ (remainder < 10⁻¹¹ relative
+/// below 1/16).
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    let a = x.abs();
+    let e = exp_non_positive(-2.0 * a);
+    let far = (1.0 - e) / (1.0 + e);
+    let a2 = a * a;
+    let near = a * (1.0 + a2 * (-1.0 / 3.0 + a2 * (2.0 / 15.0 + a2 * (-17.0 / 315.0))));
+    let y = if a < 0.0625 { near } else { far };
+    if x.is_nan() { x } else { y.copysign(x) }
+}
