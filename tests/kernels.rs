@@ -115,6 +115,13 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
             "d_in {d_in}, H {h}, T {t}, reverse {reverse}, bias {bias}, batch {batch} on {threads} threads"
         );
         assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        // Evaluation (no autodiff: the pass that keeps only one step's state) agrees too.
+        let evaluation = {
+            use burn::module::Module;
+            let x = unstructured_tensor([batch, t, d_in], 1, &Device::flex());
+            pool.install(|| flat(recurrent::lstm_forward(&lstm.valid(), x)))
+        };
+        assert_close(&format!("{case}: evaluation"), &evaluation, &theirs.0);
         assert_close(&format!("{case}: input gradient"), &ours.1, &theirs.1);
         assert_close(&format!("{case}: parameter gradients"), &ours.2, &theirs.2);
     }
@@ -158,11 +165,13 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
     );
 }
 
-/// The strided matrix product (`model::kernels::product`, the fused LSTM's) against a plain
-/// triple loop, over shapes, offsets, padded and transposed views, with and without accumulating,
-/// on one thread and on the pool; nothing outside the destination view is written.
+/// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
+/// one, `packed_product`) against a plain triple loop, over shapes, offsets, padded and
+/// transposed views, with and without accumulating, on one thread and on the pool; nothing
+/// outside the destination view is written.
 #[test]
 fn the_strided_product_matches_a_plain_triple_loop() {
+    use ctin_exp::model::kernels::packed_product::multiply_packed_once;
     use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
     let mut state = 12_345u64;
     let mut next = move |bound: usize| {
@@ -245,11 +254,45 @@ fn the_strided_product_matches_a_plain_triple_loop() {
             accumulate,
             threads,
         );
-        for (i, (o, e)) in ours.iter().zip(&expected).enumerate() {
-            assert!(
-                (o - e).abs() <= 1e-4 * (1.0 + e.abs()),
-                "case {case} ({m}×{k} · {k}×{n}, accumulate {accumulate}): element {i} is {o}, expected {e}"
+        // The fused LSTM's packed product (its left factor's rows contiguous) on the same views.
+        let mut packed = before.clone();
+        if !lhs_t {
+            multiply_packed_once(
+                ViewMut {
+                    values: &mut packed,
+                    offset: off_dst,
+                    rows: m,
+                    cols: n,
+                    row_stride: dst_stride,
+                },
+                View {
+                    values: &a,
+                    offset: off_lhs,
+                    rows: m,
+                    cols: k,
+                    row_stride: a_rs,
+                    col_stride: a_cs,
+                },
+                View {
+                    values: &b,
+                    offset: off_rhs,
+                    rows: k,
+                    cols: n,
+                    row_stride: b_rs,
+                    col_stride: b_cs,
+                },
+                accumulate,
             );
+        } else {
+            packed.clone_from(&expected);
+        }
+        for (what, result) in [("gemm", &ours), ("packed", &packed)] {
+            for (i, (o, e)) in result.iter().zip(&expected).enumerate() {
+                assert!(
+                    (o - e).abs() <= 1e-4 * (1.0 + e.abs()),
+                    "case {case}, {what} ({m}×{k} · {k}×{n}, accumulate {accumulate}): element {i} is {o}, expected {e}"
+                );
+            }
         }
     }
 }

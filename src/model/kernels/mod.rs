@@ -8,6 +8,7 @@ pub mod batch_norm;
 pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
+pub mod packed_product;
 pub mod product;
 pub mod recurrent;
 pub mod vector;

@@ -35,6 +35,11 @@ impl<'a> View<'a> {
         }
     }
 
+    /// Element (r, c).
+    pub fn at(&self, r: usize, c: usize) -> f32 {
+        self.values[self.offset + r * self.row_stride + c * self.col_stride]
+    }
+
     /// The same elements as a `cols × rows` matrix.
     pub fn transposed(self) -> View<'a> {
         View {
@@ -47,7 +52,7 @@ impl<'a> View<'a> {
     }
 
     /// Panics unless every element lies inside `values`.
-    fn check(&self, what: &str) {
+    pub(super) fn check(&self, what: &str) {
         check_bounds(
             what,
             self.values.len(),
@@ -81,7 +86,7 @@ impl<'a> ViewMut<'a> {
         }
     }
 
-    fn check(&self) {
+    pub(super) fn check(&self) {
         assert!(
             self.rows <= 1 || self.row_stride >= self.cols,
             "matrix product: the destination's rows overlap (row stride {} < {} columns)",

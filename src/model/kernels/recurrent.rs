@@ -6,15 +6,22 @@
 //! step's hidden state into the output with `slice_assign`, which under autodiff copies the whole
 //! `[B, T, H]` output at every step: quadratic in the window. Here a layer is one autodiff node,
 //! as PyTorch's own CPU LSTM is one operation:
-//! - forwards, all steps' input products are one product over the batch and the window; then
-//!   each step adds one `[B, H] × [H, 4H]` product of the previous hidden states onto its gates,
-//!   in place ([`super::product`]), and one vectorised pass applies the sigmoids and tanhs and
+//! - forwards in training, all steps' input products are one product over the batch and the
+//!   window; then each step adds one `[n, H] × [H, 4H]` product of the previous hidden states
+//!   onto its gates, in place, with the weights packed once for the whole window
+//!   ([`super::packed_product`]), and one vectorised pass applies the sigmoids and tanhs and
 //!   updates the cell;
-//! - backwards through time, one pass per step makes the gates' gradients and one product
+//! - backwards through time, one pass per step makes the gates' gradients and one packed product
 //!   carries the gradient to the previous hidden state; the weights' and the input's gradients
-//!   are then three products over all steps at once;
+//!   are then three products over all steps at once ([`super::product`], gemm);
+//! - in evaluation (no backward pass to feed) only one step's state is kept, so a share's work
+//!   stays in cache, and each step is one packed product of `[x_t, h_{t-1}]` with the stacked
+//!   weights;
 //! - the batch's sequences are independent, so they are split over the run's threads, each
-//!   thread walking its own sequences through the whole window with no wait between steps.
+//!   thread walking its own share of sequences through the whole window with no wait between
+//!   steps, in time-major buffers of its own. The split follows the thread count, so the
+//!   weights' gradients are summed in another order at another thread count: runs with different
+//!   `threads` agree to float rounding, not bit for bit.
 //!
 //! Same arithmetic as burn's (sigmoid gates, tanh candidate and output, no clipping, no coupled
 //! gates), summed in another order and with the vectorised sigmoid and tanh of
@@ -35,8 +42,10 @@ use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
 use super::flex_buffers::{contiguous, from_values, values};
+use super::packed_product::{PackedRight, multiply_packed};
 use super::product::{Threads, View, ViewMut, multiply};
-use super::vector::{sigmoid, tanh, with_vector_units};
+use super::vector::{sigmoid, tanh, with_simd, with_vector_units};
+use pulp::{Simd, WithSimd};
 
 type Tracked = Autodiff<Flex>;
 
@@ -152,7 +161,7 @@ fn fused_run(module: &Lstm, inputs: Tensor<3>, reverse: bool) -> Option<Tensor<3
         bias.try_into_primitive::<Flex>(),
     ) {
         let geometry = Geometry::of(&x, &wh, reverse);
-        let (_, hidden) = forward(geometry, &x, &wi, &wh, &b);
+        let hidden = forward_only(geometry, &x, &wi, &wh, &b);
         return Some(Tensor::from_primitive::<Flex>(hidden));
     }
     None
@@ -289,6 +298,115 @@ fn forward(
     (shares, from_values(hidden, [g.batch, g.steps, h]))
 }
 
+/// The hidden states `[B, T, H]` alone, when no backward pass will follow (evaluation): each
+/// share keeps one step's state instead of the whole window's, so it stays in cache, and each
+/// step is one packed product of `[x_t, h_{t-1}]` with the input and hidden weights stacked.
+fn forward_only(
+    g: Geometry,
+    x: &FlexTensor,
+    w_input: &FlexTensor,
+    w_hidden: &FlexTensor,
+    bias: &FlexTensor,
+) -> FlexTensor {
+    let (x, w_input, w_hidden, bias) = (values(x), values(w_input), values(w_hidden), values(bias));
+    // [W_input; W_hidden]: `[d_in + H, 4H]`, both row-major with 4H columns.
+    let stacked: Vec<f32> = w_input.iter().chain(w_hidden.iter()).copied().collect();
+    let (steps, h) = (g.steps, g.hidden);
+    let mut hidden = vec![0.0f32; g.batch * steps * h];
+    let shares = g.shares();
+    let per_share = shares.first().map_or(1, |&(_, n)| n);
+    hidden
+        .par_chunks_mut(per_share * steps * h)
+        .zip(shares.into_par_iter())
+        .for_each(|(out, (first, n))| {
+            with_simd(StepsOnly {
+                g,
+                first,
+                n,
+                x: &x,
+                stacked: &stacked,
+                bias: &bias,
+                out,
+            })
+        });
+    from_values(hidden, [g.batch, steps, h])
+}
+
+/// One share's recurrence for [`forward_only`], on [`with_simd`]'s vector units; `out` is its
+/// sequences' part `[n, T, H]` of the batch-first output.
+struct StepsOnly<'a> {
+    g: Geometry,
+    first: usize,
+    n: usize,
+    x: &'a [f32],
+    stacked: &'a [f32],
+    bias: &'a [f32],
+    out: &'a mut [f32],
+}
+
+impl WithSimd for StepsOnly<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let StepsOnly {
+            g,
+            first,
+            n,
+            x,
+            stacked,
+            bias,
+            out,
+        } = self;
+        let (steps, d_in, h) = (g.steps, g.d_in, g.hidden);
+        let depth = d_in + h;
+        let weights = PackedRight::<S>::new(View::row_major(stacked, depth, 4 * h));
+        // Row s: sequence s's input at this step, then its previous hidden state (zeros first).
+        let mut joined = vec![0.0f32; n * depth];
+        let mut gates = vec![0.0f32; n * 4 * h];
+        let mut cell = vec![0.0f32; n * h];
+        let (mut cell_out, mut cell_tanh) = (vec![0.0f32; n * h], vec![0.0f32; n * h]);
+        let mut hidden = vec![0.0f32; n * h];
+        for t in g.order() {
+            for (s, row) in joined.chunks_exact_mut(depth).enumerate() {
+                let at = ((first + s) * steps + t) * d_in;
+                row[..d_in].copy_from_slice(&x[at..at + d_in]);
+            }
+            for row in gates.chunks_exact_mut(4 * h) {
+                row.copy_from_slice(bias);
+            }
+            multiply_packed(
+                simd,
+                ViewMut::row_major(&mut gates, n, 4 * h),
+                View::row_major(&joined, n, depth),
+                &weights,
+                true,
+            );
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    for s in 0..n {
+                        let row = s * h..(s + 1) * h;
+                        cell_forward(
+                            &mut gates[s * 4 * h..(s + 1) * 4 * h],
+                            &mut cell[row.clone()],
+                            &mut cell_out[row.clone()],
+                            &mut cell_tanh[row.clone()],
+                            &mut hidden[row],
+                        );
+                    }
+                },
+            );
+            for s in 0..n {
+                let state = &hidden[s * h..(s + 1) * h];
+                joined[s * depth + d_in..(s + 1) * depth].copy_from_slice(state);
+                let at = (s * steps + t) * h;
+                out[at..at + h].copy_from_slice(state);
+            }
+        }
+    }
+}
+
 /// One share forwards. All steps' input products are one `[T·n, d_in] × [d_in, 4H]` product
 /// first (the input does not depend on the recurrence). Then, step by step, one `[n, H] × [H, 4H]`
 /// product adds the previous hidden states onto the step's gates, in place, and one pass per
@@ -324,38 +442,15 @@ fn share_forward(
     let mut cells = vec![0.0f32; rows * h];
     let mut cell_tanhs = vec![0.0f32; rows * h];
     let mut hidden = vec![0.0f32; rows * h];
-    let mut cell = vec![0.0f32; n * h];
-    for t in g.order() {
-        let step_gates = &mut gates[t * n * 4 * h..(t + 1) * n * 4 * h];
-        if let Some(p) = g.previous(t) {
-            // gates[t] += hidden[p] · W_hidden
-            multiply(
-                ViewMut::row_major(step_gates, n, 4 * h),
-                View::row_major(&hidden[p * n * h..(p + 1) * n * h], n, h),
-                View::row_major(w_hidden, h, 4 * h),
-                true,
-                Threads::One,
-            );
-        }
-        let step = t * n * h..(t + 1) * n * h;
-        let (cells, cell_tanhs) = (&mut cells[step.clone()], &mut cell_tanhs[step.clone()]);
-        let hidden = &mut hidden[step];
-        with_vector_units(
-            #[inline(always)]
-            || {
-                for s in 0..n {
-                    let row = s * h..(s + 1) * h;
-                    cell_forward(
-                        &mut step_gates[s * 4 * h..(s + 1) * 4 * h],
-                        &mut cell[row.clone()],
-                        &mut cells[row.clone()],
-                        &mut cell_tanhs[row.clone()],
-                        &mut hidden[row],
-                    );
-                }
-            },
-        );
-    }
+    with_simd(ForwardSteps {
+        g,
+        n,
+        w_hidden,
+        gates: &mut gates,
+        cells: &mut cells,
+        cell_tanhs: &mut cell_tanhs,
+        hidden: &mut hidden,
+    });
     Share {
         first,
         n,
@@ -364,6 +459,142 @@ fn share_forward(
         cells,
         cell_tanhs,
         hidden,
+    }
+}
+
+/// A share's recurrence forwards, on [`with_simd`]'s vector units: its time-major buffers, the
+/// gates already holding the input products and the bias.
+struct ForwardSteps<'a> {
+    g: Geometry,
+    n: usize,
+    w_hidden: &'a [f32],
+    gates: &'a mut [f32],
+    cells: &'a mut [f32],
+    cell_tanhs: &'a mut [f32],
+    hidden: &'a mut [f32],
+}
+
+impl WithSimd for ForwardSteps<'_> {
+    type Output = ();
+
+    /// Step by step: the recurrent product (weights packed once for the whole window), then the
+    /// activations and the state updates, sequence by sequence.
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let ForwardSteps {
+            g,
+            n,
+            w_hidden,
+            gates,
+            cells,
+            cell_tanhs,
+            hidden,
+        } = self;
+        let h = g.hidden;
+        let w_hidden = PackedRight::<S>::new(View::row_major(w_hidden, h, 4 * h));
+        let mut cell = vec![0.0f32; n * h];
+        for t in g.order() {
+            let step_gates = &mut gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+            if let Some(p) = g.previous(t) {
+                // gates[t] += hidden[p] · W_hidden
+                multiply_packed(
+                    simd,
+                    ViewMut::row_major(step_gates, n, 4 * h),
+                    View::row_major(&hidden[p * n * h..(p + 1) * n * h], n, h),
+                    &w_hidden,
+                    true,
+                );
+            }
+            let step = t * n * h..(t + 1) * n * h;
+            let (cells, cell_tanhs) = (&mut cells[step.clone()], &mut cell_tanhs[step.clone()]);
+            let hidden = &mut hidden[step];
+            // A loop the compiler vectorises itself, which it does through `with_vector_units`
+            // (inline here, the packed product's generic code kept it scalar).
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    for s in 0..n {
+                        let row = s * h..(s + 1) * h;
+                        cell_forward(
+                            &mut step_gates[s * 4 * h..(s + 1) * 4 * h],
+                            &mut cell[row.clone()],
+                            &mut cells[row.clone()],
+                            &mut cell_tanhs[row.clone()],
+                            &mut hidden[row],
+                        );
+                    }
+                },
+            );
+        }
+    }
+}
+
+/// A share's recurrence backwards, on [`with_simd`]'s vector units: it fills `d_gates`
+/// `[T, n, 4H]` from the gradient of the share's hidden states (time-major `d_out`).
+struct BackwardSteps<'a> {
+    g: Geometry,
+    share: &'a Share,
+    d_out: &'a [f32],
+    w_hidden: &'a [f32],
+    d_gates: &'a mut [f32],
+}
+
+impl WithSimd for BackwardSteps<'_> {
+    type Output = ();
+
+    /// Step by step, last visited first: the gates' gradients sequence by sequence, then the
+    /// product (W_hiddenᵀ packed once) that carries the gradient to the previous hidden states.
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let BackwardSteps {
+            g,
+            share,
+            d_out,
+            w_hidden,
+            d_gates,
+        } = self;
+        let (n, h) = (share.n, g.hidden);
+        let w_hidden_t = PackedRight::<S>::new(View::row_major(w_hidden, h, 4 * h).transposed());
+        let mut d_cell = vec![0.0f32; n * h];
+        let mut d_recurrent = vec![0.0f32; n * h];
+        let zero_state = vec![0.0f32; n * h];
+        for t in g.order().into_iter().rev() {
+            let p = g.previous(t);
+            let step = t * n * h..(t + 1) * n * h;
+            let step_d_gates = &mut d_gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+            let step_gates = &share.gates[t * n * 4 * h..(t + 1) * n * 4 * h];
+            let (cell_tanhs, d_out) = (&share.cell_tanhs[step.clone()], &d_out[step]);
+            let previous_cells = p.map_or(&zero_state[..], |p| {
+                &share.cells[p * n * h..(p + 1) * n * h]
+            });
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    for s in 0..n {
+                        let row = s * h..(s + 1) * h;
+                        cell_backward(
+                            &step_gates[s * 4 * h..(s + 1) * 4 * h],
+                            &cell_tanhs[row.clone()],
+                            &previous_cells[row.clone()],
+                            &d_out[row.clone()],
+                            &d_recurrent[row.clone()],
+                            &mut d_cell[row],
+                            &mut step_d_gates[s * 4 * h..(s + 1) * 4 * h],
+                        );
+                    }
+                },
+            );
+            if p.is_some() {
+                // d_recurrent = d_gates[t] · W_hiddenᵀ
+                multiply_packed(
+                    simd,
+                    ViewMut::row_major(&mut d_recurrent, n, h),
+                    View::row_major(step_d_gates, n, 4 * h),
+                    &w_hidden_t,
+                    false,
+                );
+            }
+        }
     }
 }
 
@@ -476,46 +707,13 @@ fn share_backward(
     let rows = steps * n;
     let d_out = to_time_major(d_out, g, share.first, n, h);
     let mut d_gates = vec![0.0f32; rows * 4 * h];
-    let mut d_cell = vec![0.0f32; n * h];
-    let mut d_recurrent = vec![0.0f32; n * h];
-    let zero_state = vec![0.0f32; n * h];
-    for t in g.order().into_iter().rev() {
-        let p = g.previous(t);
-        let step = t * n * h..(t + 1) * n * h;
-        let step_d_gates = &mut d_gates[t * n * 4 * h..(t + 1) * n * 4 * h];
-        let step_gates = &share.gates[t * n * 4 * h..(t + 1) * n * 4 * h];
-        let (cell_tanhs, d_out) = (&share.cell_tanhs[step.clone()], &d_out[step]);
-        let previous_cells = p.map_or(&zero_state[..], |p| {
-            &share.cells[p * n * h..(p + 1) * n * h]
-        });
-        with_vector_units(
-            #[inline(always)]
-            || {
-                for s in 0..n {
-                    let row = s * h..(s + 1) * h;
-                    cell_backward(
-                        &step_gates[s * 4 * h..(s + 1) * 4 * h],
-                        &cell_tanhs[row.clone()],
-                        &previous_cells[row.clone()],
-                        &d_out[row.clone()],
-                        &d_recurrent[row.clone()],
-                        &mut d_cell[row],
-                        &mut step_d_gates[s * 4 * h..(s + 1) * 4 * h],
-                    );
-                }
-            },
-        );
-        if p.is_some() {
-            // d_recurrent = d_gates[t] · W_hiddenᵀ
-            multiply(
-                ViewMut::row_major(&mut d_recurrent, n, h),
-                View::row_major(step_d_gates, n, 4 * h),
-                View::row_major(w_hidden, h, 4 * h).transposed(),
-                false,
-                Threads::One,
-            );
-        }
-    }
+    with_simd(BackwardSteps {
+        g,
+        share,
+        d_out: &d_out,
+        w_hidden,
+        d_gates: &mut d_gates,
+    });
     products_over_steps(g, share, &d_gates, w_input, wanted)
 }
 
@@ -619,9 +817,9 @@ fn tracked(
         bias.primitive().clone(),
     );
     let geometry = Geometry::of(&xp, &wh, reverse);
-    let (shares, hidden) = forward(geometry, &xp, &wi, &wh, &b);
     match prepared {
         OpsKind::Tracked(prep) => {
+            let (shares, hidden) = forward(geometry, &xp, &wi, &wh, &b);
             let state = LstmState {
                 geometry,
                 w_input: wi,
@@ -630,7 +828,7 @@ fn tracked(
             };
             prep.finish(state, hidden)
         }
-        OpsKind::UnTracked(prep) => prep.finish(hidden),
+        OpsKind::UnTracked(prep) => prep.finish(forward_only(geometry, &xp, &wi, &wh, &b)),
     }
 }
 

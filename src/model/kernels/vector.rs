@@ -130,6 +130,27 @@ pub fn with_vector_units<R>(work: impl FnOnce() -> R) -> R {
     }
 }
 
+/// Runs `op` with the vector type of [`vector_path`]'s units: AVX-512's 16 lanes, AVX2's 8 (with
+/// FMA), or the baseline's emulated 4 (which the compiler maps onto SSE). For kernels that hold
+/// explicit vectors in registers ([`super::packed_product`]) rather than loops the compiler
+/// vectorises ([`with_vector_units`]); everything `op` calls must be `#[inline(always)]` too.
+pub fn with_simd<Op: pulp::WithSimd>(op: Op) -> Op::Output {
+    use pulp::Simd;
+    match vector_path() {
+        #[cfg(target_arch = "x86_64")]
+        VectorPath::Avx512 => match pulp::x86::V4::try_new() {
+            Some(simd) => Simd::vectorize(simd, op),
+            None => Simd::vectorize(pulp::Scalar128b, op),
+        },
+        #[cfg(target_arch = "x86_64")]
+        VectorPath::Avx2 => match pulp::x86::V3::try_new() {
+            Some(simd) => Simd::vectorize(simd, op),
+            None => Simd::vectorize(pulp::Scalar128b, op),
+        },
+        _ => Simd::vectorize(pulp::Scalar128b, op),
+    }
+}
+
 /// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C
 /// library's `expf` is a call per element: 14 % of a CTIN step in a profile, with the sigmoids').
 /// x = n·ln 2 + r with n the integer nearest x / ln 2, so |r| ≤ ln 2 / 2; eʳ by its Taylor series
