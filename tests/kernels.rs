@@ -165,6 +165,56 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
     );
 }
 
+/// The fused PReLU (`model::kernels::prelu`, R-TCN's) against burn's own on the same module:
+/// output, the input's gradient and the slope's, over several parallel chunks, with zeros (not
+/// scaled) and a NaN (passed through) in the input; in evaluation too.
+#[test]
+fn the_fused_prelu_matches_burns_forward_and_gradients() {
+    use burn::module::Module;
+    use burn::nn::PReluConfig;
+    use ctin_exp::model::kernels::prelu::prelu;
+    let device = Device::flex().autodiff();
+    let module = PReluConfig::new().with_alpha(0.3).init(&device);
+    let mut values = flat(unstructured_tensor([3, 50, 300], 4, &device));
+    values[7] = 0.0;
+    values[40_000] = -0.0;
+    let weights = unstructured_tensor([3, 50, 300], 8, &device);
+    let run = |fast: bool, values: Vec<f32>| {
+        let x =
+            Tensor::<3>::from_data(TensorData::new(values, [3, 50, 300]), &device).require_grad();
+        let y = if fast {
+            prelu(&module, x.clone())
+        } else {
+            module.forward(x.clone())
+        };
+        let gradients = (y.clone() * weights.clone()).sum().backward();
+        let slope = module
+            .alpha
+            .val()
+            .grad(&gradients)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        (flat(y), flat(x.grad(&gradients).unwrap()), slope)
+    };
+    let (ours, theirs) = (run(true, values.clone()), run(false, values.clone()));
+    assert_close_relative("PReLU output", &ours.0, &theirs.0, 1e-6);
+    assert_close_relative("PReLU input gradient", &ours.1, &theirs.1, 1e-6);
+    assert_close_relative("PReLU slope gradient", &ours.2, &theirs.2, 1e-4);
+    let evaluation = {
+        let x = Tensor::<3>::from_data(
+            TensorData::new(values.clone(), [3, 50, 300]),
+            &Device::flex(),
+        );
+        flat(prelu(&module.valid(), x))
+    };
+    assert_close_relative("PReLU evaluation", &evaluation, &theirs.0, 1e-6);
+    let mut with_nan = values;
+    with_nan[12_345] = f32::NAN;
+    assert!(run(true, with_nan).0[12_345].is_nan(), "NaN passes through");
+}
+
 /// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
 /// one, `packed_product`) against a plain triple loop, over shapes, offsets, padded and
 /// transposed views, with and without accumulating, on one thread and on the pool; nothing

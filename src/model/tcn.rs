@@ -10,7 +10,8 @@
 //! ([`WeightNormConv1d`]; `model.r_tcn.weight_norm: false` makes them plain convolutions).
 
 use super::Network;
-use super::batched_conv::conv1d;
+use super::batched_conv::conv1d_rows;
+use super::kernels::prelu::prelu;
 use super::registry::Architecture;
 use super::weight_norm::WeightNormConv1d;
 use super::{Noise, flops};
@@ -113,12 +114,21 @@ pub enum CausalConv {
 }
 
 impl CausalConv {
+    /// Channels-last `[B, L, in]` → `[B, L, out]` (causal padding keeps the length).
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         match self {
-            CausalConv::Normed(conv) => conv.forward(x),
-            CausalConv::Plain(conv) => conv1d(conv, x),
+            CausalConv::Normed(conv) => conv.forward_channels_last(x),
+            CausalConv::Plain(conv) => channels_last(conv, x),
         }
     }
+}
+
+/// `conv` on channels-last `x: [B, L, in]` → `[B, L_out, out]`, as one product over the batch.
+fn channels_last(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    let [batch, _, _] = x.dims();
+    let (rows, length_out) = conv1d_rows(conv, x);
+    let channels_out = rows.dims()[1];
+    rows.reshape([batch, length_out, channels_out])
 }
 
 #[derive(Module, Debug)]
@@ -164,15 +174,15 @@ impl TemporalBlock {
         }
     }
 
-    /// `[B, in, W]` → `[B, out, W]`, causal.
+    /// Channels-last `[B, W, in]` → `[B, W, out]`, causal.
     fn forward(&self, x: Tensor<3>, noise: &mut Noise, dropout: f64) -> Tensor<3> {
-        let out = noise.dropout(self.act1.forward(self.conv1.forward(x.clone())), dropout);
-        let out = noise.dropout(self.act2.forward(self.conv2.forward(out)), dropout);
+        let out = noise.dropout(prelu(&self.act1, self.conv1.forward(x.clone())), dropout);
+        let out = noise.dropout(prelu(&self.act2, self.conv2.forward(out)), dropout);
         let shortcut = match &self.residual {
-            Some(conv) => conv1d(conv, x),
+            Some(conv) => channels_last(conv, x),
             None => x,
         };
-        self.act_out.forward(out + shortcut)
+        prelu(&self.act_out, out + shortcut)
     }
 }
 
@@ -184,14 +194,17 @@ pub struct Tcn {
 }
 
 impl Tcn {
-    /// `[B, 6, W]` → `[B, 2, W]`
+    /// `[B, 6, W]` → `[B, 2, W]`. Channels-last inside: each convolution is one product over
+    /// the batch whose rows are samples (`batched_conv::conv1d_rows`), so activations go from one
+    /// to the next with no layout copy between them (channels-first, each convolution swapped
+    /// its input and its output, two copies of every activation).
     pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<3> {
-        let mut x = x;
+        let mut x = x.swap_dims(1, 2); // [B, W, 6]
         for block in &self.blocks {
-            x = block.forward(x, noise, self.dropout); // [B, c_i, W]
+            x = block.forward(x, noise, self.dropout); // [B, W, c_i]
         }
         // RoNIN drops out before its output layer too.
-        let x = noise.dropout(x, self.dropout).swap_dims(1, 2); // [B, W, c]
+        let x = noise.dropout(x, self.dropout);
         self.head.forward(x).swap_dims(1, 2) // [B, 2, W]
     }
 }

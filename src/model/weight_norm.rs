@@ -3,7 +3,7 @@
 //! output channel, with the direction v and the length g learned separately. As in PyTorch,
 //! g starts at ‖v‖, so the initial weight is burn's initialisation of v.
 
-use super::batched_conv::conv1d_with;
+use super::batched_conv::{conv1d_rows_with, conv1d_with};
 use burn::module::{Module, Param};
 use burn::nn::conv::Conv1d;
 use burn::tensor::Tensor;
@@ -37,6 +37,14 @@ impl WeightNormConv1d {
     /// `[B, in, L]` → `[B, out, L_out]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         conv1d_with(&self.conv, self.weight(), x)
+    }
+
+    /// Channels-last `[B, L, in]` → `[B, L_out, out]`, as one product over the batch.
+    pub fn forward_channels_last(&self, x: Tensor<3>) -> Tensor<3> {
+        let [batch, _, _] = x.dims();
+        let (rows, length_out) = conv1d_rows_with(&self.conv, self.weight(), x);
+        let channels_out = rows.dims()[1];
+        rows.reshape([batch, length_out, channels_out])
     }
 }
 

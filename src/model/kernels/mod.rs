@@ -9,6 +9,7 @@ pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
 pub mod packed_product;
+pub mod prelu;
 pub mod product;
 pub mod recurrent;
 pub mod vector;

@@ -1,0 +1,148 @@
+//! PReLU with one learned slope (R-TCN's, as RoNIN's `nn.PReLU()`), as one autodiff operation.
+//!
+//! burn computes PReLU as a comparison, a product and a masked select, each a full-size
+//! temporary and a graph node, and its backward pass walks them again: in an R-TCN profile the
+//! masked selects alone were 12 % of a training step at 2 threads, single-threaded below burn's
+//! parallel threshold. Here the forward pass is one vectorised pass, parallel over fixed chunks,
+//! and the backward pass one more that makes the input's gradient and the slope's partial sums
+//! (chunk by chunk in a fixed order, so the slope's gradient does not depend on the thread
+//! count). Same selection as burn's: y = a·x where x < 0, else x (so NaN passes as x, and 0 is
+//! not scaled). Other backends, element types and per-channel slopes take burn's own.
+
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::nn::PRelu;
+use burn::tensor::{DType, Tensor, TensorData};
+use rayon::prelude::*;
+
+use super::flex_buffers::{from_values, values};
+use super::vector::with_vector_units;
+
+type Tracked = Autodiff<Flex>;
+
+/// Elements per parallel task: large enough that a task is worth its scheduling, and fixed, so
+/// the slope gradient's sum has one order.
+const CHUNK: usize = 16 * 1024;
+
+/// `module.forward(x)`, fused where `module` has a single slope.
+pub fn prelu<const D: usize>(module: &PRelu, x: Tensor<D>) -> Tensor<D> {
+    let alpha = module.alpha.val();
+    if alpha.dims()[0] == 1 && x.dtype() == DType::F32 && alpha.dtype() == DType::F32 {
+        if let (Ok(xp), Ok(ap)) = (
+            x.clone().try_into_primitive::<Tracked>(),
+            alpha.clone().try_into_primitive::<Tracked>(),
+        ) {
+            let prepared = PreluStep
+                .prepare::<NoCheckpointing>([xp.node(), ap.node()])
+                .compute_bound()
+                .stateful();
+            let (x_values, slope) = (xp.primitive().clone(), slope_of(ap.primitive()));
+            let output = forward(&x_values, slope);
+            let output = match prepared {
+                OpsKind::Tracked(prep) => prep.finish((x_values, slope), output),
+                OpsKind::UnTracked(prep) => prep.finish(output),
+            };
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let (Ok(xp), Ok(ap)) = (
+            x.clone().try_into_primitive::<Flex>(),
+            alpha.try_into_primitive::<Flex>(),
+        ) {
+            return Tensor::from_primitive::<Flex>(forward(&xp, slope_of(&ap)));
+        }
+    }
+    module.forward(x)
+}
+
+/// The single slope's value.
+fn slope_of(alpha: &FlexTensor) -> f32 {
+    values(alpha)[0]
+}
+
+/// y = a·x where x < 0, else x.
+fn forward(x: &FlexTensor, slope: f32) -> FlexTensor {
+    let xs = values(x);
+    let mut out = vec![0.0f32; xs.len()];
+    out.par_chunks_mut(CHUNK)
+        .zip(xs.par_chunks(CHUNK))
+        .for_each(|(out, x)| {
+            // `move`: the slope copied into the closure, not read through a reference the
+            // compiler cannot tell apart from `out` (which kept the loop scalar).
+            with_vector_units(
+                #[inline(always)]
+                move || {
+                    for (y, &x) in out.iter_mut().zip(x) {
+                        let scaled = slope * x;
+                        *y = if x < 0.0 { scaled } else { x };
+                    }
+                },
+            )
+        });
+    FlexTensor::from_data(TensorData::new(out, x.shape()))
+}
+
+#[derive(Debug)]
+struct PreluStep;
+
+impl Backward<Flex, 2> for PreluStep {
+    /// The input and the slope.
+    type State = (FlexTensor, f32);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x, slope) = ops.state;
+        let [x_node, alpha_node] = ops.parents;
+        let (xs, dys) = (values(&x), values(&grad));
+        let mut dx = vec![0.0f32; xs.len()];
+        // dx = dy where x ≥ 0 (or NaN), a·dy where x < 0; da = Σ_{x<0} x·dy.
+        let partial: Vec<f32> = dx
+            .par_chunks_mut(CHUNK)
+            .zip(xs.par_chunks(CHUNK).zip(dys.par_chunks(CHUNK)))
+            .map(|(dx, (x, dy))| {
+                with_vector_units(
+                    #[inline(always)]
+                    move || {
+                        for ((d, &x), &dy) in dx.iter_mut().zip(x).zip(dy) {
+                            let scaled = slope * dy;
+                            *d = if x < 0.0 { scaled } else { dy };
+                        }
+                        // Eight running sums, as `vector::sum`, so the loop vectorises.
+                        let negative = |x: f32, dy: f32| if x < 0.0 { x * dy } else { 0.0 };
+                        let mut lanes = [0.0f32; 8];
+                        let (x8, dy8) = (x.chunks_exact(8), dy.chunks_exact(8));
+                        let rest: f32 = x8
+                            .remainder()
+                            .iter()
+                            .zip(dy8.remainder())
+                            .map(|(&x, &dy)| negative(x, dy))
+                            .sum();
+                        for (x, dy) in x8.zip(dy8) {
+                            for ((lane, &x), &dy) in lanes.iter_mut().zip(x).zip(dy) {
+                                *lane += negative(x, dy);
+                            }
+                        }
+                        lanes.iter().sum::<f32>() + rest
+                    },
+                )
+            })
+            .collect();
+        if let Some(node) = x_node {
+            let dx = FlexTensor::from_data(TensorData::new(dx, x.shape()));
+            grads.register::<Flex>(node.id, dx);
+        }
+        if let Some(node) = alpha_node {
+            let sum: f32 = partial.iter().sum();
+            grads.register::<Flex>(node.id, from_values(vec![sum], [1]));
+        }
+    }
+}
