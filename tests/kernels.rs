@@ -210,6 +210,13 @@ fn the_fused_prelu_matches_burns_forward_and_gradients() {
         flat(prelu(&module.valid(), x))
     };
     assert_close_relative("PReLU evaluation", &evaluation, &theirs.0, 1e-6);
+    // In place only when nothing else holds the input: a tensor the caller kept is unchanged.
+    let kept = Tensor::<3>::from_data(
+        TensorData::new(values.clone(), [3, 50, 300]),
+        &Device::flex(),
+    );
+    let _ = prelu(&module.valid(), kept.clone());
+    assert_eq!(flat(kept), values, "the caller's input is unchanged");
     let mut with_nan = values;
     with_nan[12_345] = f32::NAN;
     assert!(run(true, with_nan).0[12_345].is_nan(), "NaN passes through");

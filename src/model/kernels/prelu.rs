@@ -3,13 +3,12 @@
 //! burn computes PReLU as a comparison, a product and a masked select, each a full-size
 //! temporary and a graph node, and its backward pass walks them again: in an R-TCN profile the
 //! masked selects alone were 12 % of a training step at 2 threads, single-threaded below burn's
-//! parallel threshold. Here the forward pass is one vectorised pass, parallel over fixed chunks,
-//! and the backward pass one more that makes the input's gradient and the slope's partial sums
+//! parallel threshold. Here the forward pass is one vectorised pass, parallel over fixed chunks
+//! and in place where the buffer allows, and the backward pass one more, in the gradient's buffer, that makes the input's gradient and the slope's partial sums
 //! (chunk by chunk in a fixed order, so the slope's gradient does not depend on the thread
 //! count). Same selection as burn's: y = a·x where x < 0, else x (so NaN passes as x, and 0 is
 //! not scaled). Other backends, element types and per-channel slopes take burn's own.
 
-use burn::backend::TensorMetadata;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -17,10 +16,10 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::nn::PRelu;
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::{DType, Tensor};
 use rayon::prelude::*;
 
-use super::flex_buffers::{from_values, values};
+use super::flex_buffers::{contiguous, from_values, values};
 use super::vector::with_vector_units;
 
 type Tracked = Autodiff<Flex>;
@@ -42,10 +41,12 @@ pub fn prelu<const D: usize>(module: &PRelu, x: Tensor<D>) -> Tensor<D> {
                 .compute_bound()
                 .stateful();
             let (x_values, slope) = (xp.primitive().clone(), slope_of(ap.primitive()));
-            let output = forward(&x_values, slope);
             let output = match prepared {
-                OpsKind::Tracked(prep) => prep.finish((x_values, slope), output),
-                OpsKind::UnTracked(prep) => prep.finish(output),
+                OpsKind::Tracked(prep) => {
+                    let output = forward(x_values.clone(), slope);
+                    prep.finish((x_values, slope), output)
+                }
+                OpsKind::UnTracked(prep) => prep.finish(forward(x_values, slope)),
             };
             return Tensor::from_primitive::<Tracked>(output);
         }
@@ -53,7 +54,10 @@ pub fn prelu<const D: usize>(module: &PRelu, x: Tensor<D>) -> Tensor<D> {
             x.clone().try_into_primitive::<Flex>(),
             alpha.try_into_primitive::<Flex>(),
         ) {
-            return Tensor::from_primitive::<Flex>(forward(&xp, slope_of(&ap)));
+            let slope = slope_of(&ap);
+            // The caller's tensor let go, so the output can take its buffer.
+            drop(x);
+            return Tensor::from_primitive::<Flex>(forward(xp, slope));
         }
     }
     module.forward(x)
@@ -64,26 +68,26 @@ fn slope_of(alpha: &FlexTensor) -> f32 {
     values(alpha)[0]
 }
 
-/// y = a·x where x < 0, else x.
-fn forward(x: &FlexTensor, slope: f32) -> FlexTensor {
-    let xs = values(x);
-    let mut out = vec![0.0f32; xs.len()];
-    out.par_chunks_mut(CHUNK)
-        .zip(xs.par_chunks(CHUNK))
-        .for_each(|(out, x)| {
+/// y = a·x where x < 0, else x; in `x`'s own buffer when nothing else holds it (evaluation),
+/// else in a copy (training keeps `x` for the backward pass).
+fn forward(x: FlexTensor, slope: f32) -> FlexTensor {
+    let mut out = contiguous(x);
+    out.storage_mut::<f32>()
+        .par_chunks_mut(CHUNK)
+        .for_each(|values| {
             // `move`: the slope copied into the closure, not read through a reference the
-            // compiler cannot tell apart from `out` (which kept the loop scalar).
+            // compiler cannot tell apart from `values` (which kept the loop scalar).
             with_vector_units(
                 #[inline(always)]
                 move || {
-                    for (y, &x) in out.iter_mut().zip(x) {
-                        let scaled = slope * x;
-                        *y = if x < 0.0 { scaled } else { x };
+                    for value in values.iter_mut() {
+                        let scaled = slope * *value;
+                        *value = if *value < 0.0 { scaled } else { *value };
                     }
                 },
             )
         });
-    FlexTensor::from_data(TensorData::new(out, x.shape()))
+    out
 }
 
 #[derive(Debug)]
@@ -102,20 +106,18 @@ impl Backward<Flex, 2> for PreluStep {
         let grad = grads.consume::<Flex>(&ops.node);
         let (x, slope) = ops.state;
         let [x_node, alpha_node] = ops.parents;
-        let (xs, dys) = (values(&x), values(&grad));
-        let mut dx = vec![0.0f32; xs.len()];
-        // dx = dy where x ≥ 0 (or NaN), a·dy where x < 0; da = Σ_{x<0} x·dy.
+        let xs = values(&x);
+        // dx = dy where x ≥ 0 (or NaN), a·dy where x < 0, in the gradient's own buffer;
+        // da = Σ_{x<0} x·dy, taken before dy is overwritten.
+        let mut dx = contiguous(grad);
         let partial: Vec<f32> = dx
+            .storage_mut::<f32>()
             .par_chunks_mut(CHUNK)
-            .zip(xs.par_chunks(CHUNK).zip(dys.par_chunks(CHUNK)))
-            .map(|(dx, (x, dy))| {
+            .zip(xs.par_chunks(CHUNK))
+            .map(|(dy, x)| {
                 with_vector_units(
                     #[inline(always)]
                     move || {
-                        for ((d, &x), &dy) in dx.iter_mut().zip(x).zip(dy) {
-                            let scaled = slope * dy;
-                            *d = if x < 0.0 { scaled } else { dy };
-                        }
                         // Eight running sums, as `vector::sum`, so the loop vectorises.
                         let negative = |x: f32, dy: f32| if x < 0.0 { x * dy } else { 0.0 };
                         let mut lanes = [0.0f32; 8];
@@ -131,13 +133,16 @@ impl Backward<Flex, 2> for PreluStep {
                                 *lane += negative(x, dy);
                             }
                         }
+                        for (d, &x) in dy.iter_mut().zip(x) {
+                            let scaled = slope * *d;
+                            *d = if x < 0.0 { scaled } else { *d };
+                        }
                         lanes.iter().sum::<f32>() + rest
                     },
                 )
             })
             .collect();
         if let Some(node) = x_node {
-            let dx = FlexTensor::from_data(TensorData::new(dx, x.shape()));
             grads.register::<Flex>(node.id, dx);
         }
         if let Some(node) = alpha_node {
