@@ -403,5 +403,135 @@ impl Bench {
             );
         }
         let _ = writeln!(md);
+        goals(md, training);
     }
+}
+
+/// The sweep ratio of `model` (ctin-exp's better set-up on the cores against PyTorch's), as the
+/// sweep table computes it.
+fn sweep_ratio(training: &training::Results, model: &str) -> f64 {
+    let (_, ours_2x1, torch_2x1) = match training.parallel.iter().find(|(m, _, _)| m == model) {
+        Some(row) => row,
+        None => return f64::NAN,
+    };
+    let two_threads = training
+        .rows
+        .iter()
+        .find(|(o, _)| o.model == model && o.preset == "cpu" && o.threads == 2);
+    let ours = two_threads.map_or(f64::NAN, |(o, _)| o.train_windows_per_s);
+    let torch = two_threads
+        .and_then(|(_, t)| t.as_ref())
+        .map_or(f64::NAN, |t| t.train_windows_per_s);
+    ours.max(*ours_2x1) / torch.max(torch_2x1.unwrap_or(f64::NAN))
+}
+
+/// The performance goals (issue 25) against this run's figures: each met, or missed by how much.
+fn goals(md: &mut String, training: &training::Results) {
+    const RATIO: f64 = 1.5;
+    let _ = writeln!(
+        md,
+        "## Goals
+
+The performance goals (issue 25), from the tables above. A ratio goal missed says by how much: (goal − measured) / goal.
+"
+    );
+    let _ = writeln!(
+        md,
+        "| goal | met | missed |
+|---|---|---|"
+    );
+    let mut ratio_goal = |what: &str, cases: Vec<(String, f64)>| {
+        // A ratio that could not be measured (NaN) counts as missed.
+        let reached = |r: f64| r >= RATIO;
+        let met = cases.iter().filter(|(_, r)| reached(*r)).count();
+        let missed: Vec<String> = cases
+            .iter()
+            .filter(|(_, r)| !reached(*r))
+            .map(|(case, r)| {
+                format!(
+                    "{case} {} (−{} %)",
+                    num(*r, 2),
+                    num(100.0 * (RATIO - r) / RATIO, 0)
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            md,
+            "| {what} ≥ {RATIO}× PyTorch | {met} of {} | {} |",
+            cases.len(),
+            if missed.is_empty() {
+                "—".to_string()
+            } else {
+                missed.join("; ")
+            }
+        );
+    };
+    let per_row = |f: fn(&Measurement) -> f64| -> Vec<(String, f64)> {
+        training
+            .rows
+            .iter()
+            .map(|(ours, torch)| {
+                let ratio = torch.as_ref().map_or(f64::NAN, |t| f(ours) / f(t));
+                (
+                    format!("{} {} {} thr", ours.model, ours.preset, ours.threads),
+                    ratio,
+                )
+            })
+            .collect()
+    };
+    ratio_goal("training", per_row(|m| m.train_windows_per_s));
+    ratio_goal("inference", per_row(|m| m.inference_windows_per_s));
+    let models: Vec<String> = training
+        .parallel
+        .iter()
+        .map(|(m, _, _)| m.clone())
+        .collect();
+    ratio_goal(
+        "sweep on the cores",
+        models
+            .iter()
+            .map(|m| (m.clone(), sweep_ratio(training, m)))
+            .collect(),
+    );
+    let ctin = |threads: usize| {
+        training
+            .rows
+            .iter()
+            .find(|(o, _)| o.model == "ctin" && o.preset == "paper" && o.threads == threads)
+            .map(|(o, _)| o)
+    };
+    if let (Some(one), Some(two)) = (ctin(1), ctin(2)) {
+        let step_gflop = training::step_flops("ctin", "paper") / 1e9;
+        let achieved = step_gflop * two.train_windows_per_s / training::BATCH as f64;
+        let peak = training
+            .peak_gflops
+            .iter()
+            .find(|(t, _)| *t == 2)
+            .map_or(f64::NAN, |(_, g)| *g);
+        let share = 100.0 * achieved / peak;
+        let scaling = two.train_windows_per_s / one.train_windows_per_s;
+        let verdict = |met: bool, text: String| {
+            if met {
+                ("yes".to_string(), "—".to_string())
+            } else {
+                ("no".to_string(), text)
+            }
+        };
+        let (met, missed) = verdict(share >= 40.0, format!("{} % of MKL's sgemm", num(share, 1)));
+        let _ = writeln!(
+            md,
+            "| CTIN `paper`, 2 threads ≥ 40 % of the machine's sgemm rate | {met} ({} %) | {missed} |",
+            num(share, 1)
+        );
+        let (met, missed) = verdict(
+            scaling >= 1.7,
+            format!("{}× its 1-thread rate", num(scaling, 2)),
+        );
+        let _ = writeln!(
+            md,
+            "| CTIN `paper`, 2 threads ≥ 1.7× its 1-thread rate | {met} ({}×) | {missed} |",
+            num(scaling, 2)
+        );
+    }
+    let _ = writeln!(md);
 }
