@@ -82,14 +82,15 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
             })
             .collect()
     };
-    // The batch is split over the pool's threads: 3 sequences over 2 threads, 5 over 3 and 2 over
-    // 4 (one thread without work) make uneven and empty shares.
+    // The batch is split over the pool's threads: 3 sequences over 2 threads and 5 over 3 make
+    // uneven shares, 2 over 4 a share per sequence with threads left idle.
     for (d_in, h, t, reverse, bias, batch, threads) in [
         (6, 16, 40, false, true, 3, 2),
         (12, 8, 40, true, true, 5, 3),
         (5, 4, 3, false, false, 2, 4),
         (6, 8, 200, true, true, 3, 1),
         (3, 5, 1, false, true, 4, 2),
+        (3, 5, 1, true, true, 4, 2),
     ] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -219,7 +220,14 @@ fn the_fused_prelu_matches_burns_forward_and_gradients() {
     assert_eq!(flat(kept), values, "the caller's input is unchanged");
     let mut with_nan = values;
     with_nan[12_345] = f32::NAN;
-    assert!(run(true, with_nan).0[12_345].is_nan(), "NaN passes through");
+    let (ours, theirs) = (run(true, with_nan.clone()), run(false, with_nan));
+    assert!(ours.0[12_345].is_nan(), "NaN passes through");
+    assert!(
+        ours.2[0].is_nan() && theirs.2[0].is_nan(),
+        "a NaN input makes the slope's gradient NaN, as in burn's: {} and {}",
+        ours.2[0],
+        theirs.2[0]
+    );
 }
 
 /// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
@@ -419,6 +427,17 @@ fn the_strided_product_refuses_views_outside_their_buffers() {
         attempt(9, 2, fits, fits_rhs),
         (true, true),
         "destination rows overlapping"
+    );
+    // One row, so the stride multiplies nothing, but gemm would see it wrapped to −1.
+    let huge = View {
+        rows: 1,
+        row_stride: usize::MAX,
+        ..fits
+    };
+    assert_eq!(
+        attempt(9, 3, huge, fits_rhs),
+        (true, true),
+        "a stride past isize::MAX"
     );
     let wrong = View::row_major(&b, 3, 4);
     assert_eq!(

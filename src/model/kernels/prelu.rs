@@ -4,7 +4,7 @@
 //! temporary and a graph node, and its backward pass walks them again: in an R-TCN profile the
 //! masked selects alone were 12 % of a training step at 2 threads, single-threaded below burn's
 //! parallel threshold. Here the forward pass is one vectorised pass, parallel over fixed chunks
-//! and in place where the buffer allows, and the backward pass one more, in the gradient's buffer, that makes the input's gradient and the slope's partial sums
+//! and in place where nothing else holds the input's buffer (evaluation on the plain backend), and the backward pass one more, in the gradient's buffer, that makes the input's gradient and the slope's partial sums
 //! (chunk by chunk in a fixed order, so the slope's gradient does not depend on the thread
 //! count). Same selection as burn's: y = a·x where x < 0, else x (so NaN passes as x, and 0 is
 //! not scaled). Other backends, element types and per-channel slopes take burn's own.
@@ -119,7 +119,9 @@ impl Backward<Flex, 2> for PreluStep {
                     #[inline(always)]
                     move || {
                         // Eight running sums, as `vector::sum`, so the loop vectorises.
-                        let negative = |x: f32, dy: f32| if x < 0.0 { x * dy } else { 0.0 };
+                        // As burn's: the gradient masked to x < 0, times x, so a NaN or an
+                        // infinite input makes the slope's gradient NaN as it does there.
+                        let negative = |x: f32, dy: f32| x * if x < 0.0 { dy } else { 0.0 };
                         let mut lanes = [0.0f32; 8];
                         let (x8, dy8) = (x.chunks_exact(8), dy.chunks_exact(8));
                         let rest: f32 = x8

@@ -1,14 +1,14 @@
 //! Matrix products between strided views of plain `f32` buffers, written into a buffer the caller
 //! owns, through the same `gemm` crate burn's CPU backend multiplies with.
 //!
-//! The fused LSTM ([`super::recurrent`]) makes one small product per time step: the hidden state
-//! of every sequence times the recurrent weights, added onto that step's gates. Through burn's
-//! tensors each one would allocate its output, copy it once more to add it and slice it back
-//! out of the batch; here it reads the hidden states where the previous step wrote them and adds
-//! into the gates where they lie, with no allocation. The views are checked before the product
-//! is made, so a wrong stride is a panic naming the view, never a read or write outside a
-//! buffer (tested in `tests/kernels.rs` against a plain triple loop, and with views that do not
-//! fit their buffers).
+//! The fused LSTM ([`super::recurrent`]) makes its products over all steps of a window here: the
+//! input projection of every step, and backwards the input's and the weights' gradients, reading
+//! transposed and offset views of its own buffers where they lie and writing into (or adding
+//! onto) buffers it owns, with no tensor made for any of them. (Its per-step products go through
+//! [`super::packed_product`].) The views are checked before the product is made, so a wrong
+//! stride is a panic naming the view, never a read or write outside a buffer (tested in
+//! `tests/kernels.rs` against a plain triple loop, and with views that do not fit their
+//! buffers).
 
 /// A `rows × cols` matrix in a buffer: element (r, c) is `values[offset + r·row_stride +
 /// c·col_stride]`. A transposed view swaps the strides; nothing is copied.
@@ -109,6 +109,14 @@ fn check_bounds(what: &str, len: usize, offset: usize, dims: [usize; 2], strides
     if dims[0] == 0 || dims[1] == 0 {
         return;
     }
+    // gemm takes strides as isize (and negates negative ones): a stride past isize::MAX would
+    // wrap, even on a dimension of one where it multiplies nothing.
+    assert!(
+        strides.iter().all(|&s| isize::try_from(s).is_ok()),
+        "matrix product: the {what}'s strides {} and {} do not fit an isize",
+        strides[0],
+        strides[1]
+    );
     let last = (dims[0] - 1)
         .checked_mul(strides[0])
         .and_then(|a| (dims[1] - 1).checked_mul(strides[1]).map(|b| (a, b)))
@@ -174,7 +182,7 @@ pub fn multiply(
         Threads::One => gemm::Parallelism::None,
         Threads::Pool => gemm::Parallelism::Rayon(0),
     };
-    let stride = |s: usize| s as isize; // a buffer's length fits an isize, so do its strides
+    let stride = |s: usize| s as isize; // `check` proved every stride fits an isize
     // gemm computes dst := alpha·dst + beta·lhs·rhs, reading dst only when asked to.
     // SAFETY: `check` proved that every element (r, c) of the three views, at
     // offset + r·row_stride + c·col_stride, lies inside its slice, so each pointer below plus any

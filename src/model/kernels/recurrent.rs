@@ -6,8 +6,8 @@
 //! step's hidden state into the output with `slice_assign`, which under autodiff copies the whole
 //! `[B, T, H]` output at every step: quadratic in the window. Here a layer is one autodiff node,
 //! as PyTorch's own CPU LSTM is one operation:
-//! - forwards in training, all steps' input products are one product over the batch and the
-//!   window; then each step adds one `[n, H] × [H, 4H]` product of the previous hidden states
+//! - forwards in training, all steps' input products are one product per share of the batch
+//!   (below), over the whole window; then each step adds one `[n, H] × [H, 4H]` product of the previous hidden states
 //!   onto its gates, in place, with the weights packed once for the whole window
 //!   ([`super::packed_product`]), and one vectorised pass applies the sigmoids and tanhs and
 //!   updates the cell;
@@ -88,6 +88,13 @@ fn stacked_weights(module: &Lstm) -> (Tensor<2>, Tensor<2>, Option<Tensor<1>>) {
             .collect(),
         1,
     );
+    // burn gives either every transform a bias or none: a mix would be dropped here.
+    assert!(
+        gates
+            .iter()
+            .all(|g| g.input_transform.bias.is_some() == g.hidden_transform.bias.is_some()),
+        "model::recurrent computes LSTMs whose gates all have biases or none"
+    );
     let biases: Option<Vec<Tensor<1>>> = gates
         .iter()
         .map(|g| {
@@ -116,8 +123,9 @@ pub fn bilstm_forward(module: &BiLstm, inputs: Tensor<3>) -> Tensor<3> {
         module.batch_first,
         "model::recurrent computes batch-first LSTMs"
     );
-    // burn's BiLstm runs its `reverse` module backwards in time whatever its own flag says.
-    let forward = fused_run(&module.forward, inputs.clone(), false);
+    // burn's BiLstm runs its `forward` module in that module's own direction, and its `reverse`
+    // module backwards in time whatever its own flag says.
+    let forward = fused_run(&module.forward, inputs.clone(), module.forward.reverse);
     let backward = fused_run(&module.reverse, inputs.clone(), true);
     match (forward, backward) {
         (Some(forward), Some(backward)) => Tensor::cat(vec![forward, backward], 2),
@@ -182,7 +190,10 @@ impl Geometry {
     fn of(x: &FlexTensor, w_hidden: &FlexTensor, reverse: bool) -> Geometry {
         let [batch, steps, d_in] = x.shape().dims::<3>();
         let hidden = w_hidden.shape().dims::<2>()[0];
-        assert!(hidden > 0, "an LSTM with no hidden units");
+        assert!(
+            hidden > 0 && d_in > 0,
+            "an LSTM with no hidden units or no inputs"
+        );
         Geometry {
             batch,
             steps,

@@ -229,7 +229,9 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// The logistic function 1 / (1 + e⁻ˣ), from [`exp_non_positive`] of −|x| so that no exponent is
-/// positive (no overflow), within a few ulp; NaN stays NaN, as the C library's would.
+/// positive (no overflow), within a few ulp down to x = −87; below, where the exponential is
+/// clamped, it is e⁻⁸⁷ ≈ 1.6·10⁻³⁸ instead of a smaller subnormal or 0. NaN stays NaN, as the C
+/// library's would.
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
     let e = exp_non_positive(-x.abs());
