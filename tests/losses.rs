@@ -65,8 +65,11 @@ fn ivl_trains_a_per_sample_model_and_is_refused_for_a_per_window_one() {
         "{:?}",
         record.message
     );
-    let first = history[0]["val_loss"].as_f64().unwrap();
-    assert!(record.best_val_loss.unwrap() < first);
+    // Trains: its training loss falls under IVL. (Not its validation loss: at these sizes that
+    // can rise from the first epoch for a given dropout draw, and early stopping is the answer.)
+    let train_loss = |epoch: &serde_json::Value| epoch["train_loss"].as_f64().unwrap();
+    let (first, last) = (train_loss(&history[0]), train_loss(history.last().unwrap()));
+    assert!(history.len() >= 2 && last < first, "{history:?}");
     let text = crate::common::TINY_GRID.replace("base:\n", "base:\n  loss: ivl\n");
     let error = ctin_exp::plan::expand(&Grid::parse(Path::new("tiny.yaml"), text).unwrap())
         .unwrap_err()

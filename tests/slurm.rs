@@ -538,10 +538,11 @@ struct NodeFailure {
     report: Report,
 }
 
-/// 40 epochs of one run: 65 to 80 s here, well beyond the 40 s the controller takes to declare
-/// the node down (the killed slurmd's task trains on meanwhile).
+/// 80 epochs of one run, well beyond the 40 s the controller takes to declare the node down (the
+/// killed slurmd's task trains on meanwhile). 40 epochs took 65 to 80 s here until R-TCN went
+/// channels-last with a fused PReLU (2026-12-21); then the run finished before the node was down.
 fn node_failure_grid() -> String {
-    long_chaos_grid(40, "[1]", "")
+    long_chaos_grid(80, "[1]", "")
 }
 
 #[test]
