@@ -609,9 +609,10 @@ fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_c
         return;
     };
     // Warned 50 s before a 120 s limit: Slurm warns at its first check (every 30 s) with less
-    // than 80 s left, 40 to 70 s into each start; each run takes 100 s or more of training
-    // here, beside the other and the reference.
-    let grid = time_limit_grid(50, 50);
+    // than 80 s left, 40 to 70 s into each start; each run must train well past that, beside
+    // the other and the reference. 50 epochs took 100 s or more here until R-TCN went
+    // channels-last with a fused PReLU (2026-12-21), after which a run could finish unwarned.
+    let grid = time_limit_grid(100, 50);
     let (clean, (requeued, after)) = std::thread::scope(|scope| {
         let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
         let trial = time_limit_trial(&grid);
