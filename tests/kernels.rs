@@ -488,40 +488,66 @@ fn the_fast_sigmoid_and_tanh_are_close_to_exact() {
 
 /// The batched convolution (`model::batched_conv`) against burn's own, on the same module:
 /// outputs, the input's gradient and the weight's and bias's gradients agree to float rounding,
-/// for every kernel, stride, padding and dilation the networks use and some they do not.
+/// for every kernel, stride, padding, dilation and grouping the networks use and some they do
+/// not; grouped ones in evaluation (no autodiff) too, where they are batched as well.
 #[test]
 fn the_batched_convolution_matches_burns_forward_and_gradients() {
+    use burn::module::Module;
     use burn::nn::PaddingConfig1d;
     use burn::nn::conv::Conv1dConfig;
+    use burn::tensor::ops::PadMode;
     use ctin_exp::model::batched_conv;
     let device = Device::flex().autodiff();
     let tensor = |shape: [usize; 3], seed: u64| unstructured_tensor(shape, seed, &device);
     let assert_close =
         |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
-    // (in, out, kernel, stride, padding, dilation, bias, length): R-ResNet's input convolution,
-    // its k3 / stride 2 / 1×1 downsample shapes down to 7 samples, R-TCN's causal dilated one
-    // (left padding only), CTIN's same-padded ones, and odd lengths where a stride drops a sample.
-    for (cin, cout, kernel, stride, padding, dilation, bias, length) in [
-        (6, 8, 7, 2, (3, 3), 1, false, 200),
-        (8, 8, 3, 1, (1, 1), 1, false, 50),
-        (8, 16, 3, 2, (1, 1), 1, false, 13),
-        (8, 16, 1, 2, (0, 0), 1, false, 13),
-        (16, 12, 1, 1, (0, 0), 1, true, 7),
-        (6, 10, 3, 1, (8, 0), 4, true, 40),
-        (5, 7, 5, 3, (2, 1), 2, true, 31),
+    // (in, out, kernel, stride, padding, dilation, bias, length, groups): R-ResNet's input
+    // convolution, its k3 / stride 2 / 1×1 downsample shapes down to 7 samples, R-TCN's causal
+    // dilated one (left padding only), CTIN's same-padded ones, the local attention's grouped
+    // key convolution, and odd lengths where a stride drops a sample.
+    for (cin, cout, kernel, stride, padding, dilation, bias, length, groups) in [
+        (6, 8, 7, 2, (3, 3), 1, false, 200, 1),
+        (8, 8, 3, 1, (1, 1), 1, false, 50, 1),
+        (8, 16, 3, 2, (1, 1), 1, false, 13, 1),
+        (8, 16, 1, 2, (0, 0), 1, false, 13, 1),
+        (16, 12, 1, 1, (0, 0), 1, true, 7, 1),
+        (6, 10, 3, 1, (8, 0), 4, true, 40, 1),
+        (5, 7, 5, 3, (2, 1), 2, true, 31, 1),
+        (8, 8, 3, 1, (1, 1), 1, false, 50, 4),
+        (12, 6, 3, 2, (1, 1), 1, true, 25, 3),
+        (12, 6, 3, 2, (1, 2), 1, true, 25, 1),
+        (12, 6, 3, 2, (1, 2), 1, false, 25, 3),
+        (6, 4, 5, 1, (4, 0), 2, true, 17, 2),
     ] {
         let conv = Conv1dConfig::new(cin, cout, kernel)
             .with_stride(stride)
             .with_dilation(dilation)
             .with_padding(PaddingConfig1d::Explicit(padding.0, padding.1))
             .with_bias(bias)
+            .with_groups(groups)
             .init(&device);
+        // burn's reference: its convolution without padding, on the input padded by burn's pad
+        // and cut to the samples the taps read. (burn 0.22's grouped convolution gets the
+        // weight's gradient wrong where a stride leaves input samples unread, padded or not: this
+        // test's (1, 2) case, where its (1, 1) twin, the same convolution, agrees.)
+        let span = dilation * (kernel - 1) + 1;
+        let read = (length + padding.0 + padding.1 - span) / stride * stride + span;
+        let mut unpadded = Conv1dConfig::new(cin, cout, kernel)
+            .with_stride(stride)
+            .with_dilation(dilation)
+            .with_padding(PaddingConfig1d::Valid)
+            .with_bias(bias)
+            .with_groups(groups)
+            .init(&device);
+        unpadded.weight = conv.weight.clone();
+        unpadded.bias = conv.bias.clone();
         let run = |batched: bool| {
             let x = tensor([3, cin, length], 1).require_grad();
             let out = if batched {
                 batched_conv::conv1d(&conv, x.clone())
             } else {
-                conv.forward(x.clone())
+                let padded = x.clone().pad([(0, 0), padding], PadMode::Constant(0.0));
+                unpadded.forward(padded.slice([0..3, 0..cin, 0..read]))
             };
             let weights = tensor(out.dims(), 7);
             let gradients = (out.clone() * weights).sum().backward();
@@ -539,12 +565,17 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
         };
         let (ours, theirs) = (run(true), run(false));
         let case = format!(
-            "{cin}→{cout}, k {kernel}, stride {stride}, padding {padding:?}, dilation {dilation}, length {length}"
+            "{cin}→{cout}, k {kernel}, stride {stride}, padding {padding:?}, dilation {dilation}, length {length}, groups {groups}"
         );
         assert_eq!(ours.0, theirs.0, "{case}: shape");
         assert_close(&format!("{case}: output"), &ours.1, &theirs.1);
         assert_close(&format!("{case}: input gradient"), &ours.2, &theirs.2);
         assert_close(&format!("{case}: parameter gradients"), &ours.3, &theirs.3);
+        let evaluation = {
+            let x = unstructured_tensor([3, cin, length], 1, &Device::flex());
+            flat(batched_conv::conv1d(&conv.valid(), x))
+        };
+        assert_close(&format!("{case}: evaluation"), &evaluation, &theirs.1);
     }
 }
 

@@ -30,12 +30,14 @@ use super::flex_buffers::{contiguous, from_values};
 
 type Tracked = Autodiff<Flex>;
 
-/// `conv.forward(x)` for `x: [B, in, L]` → `[B, out, L_out]`, as one product.
+/// `conv.forward(x)` for `x: [B, in, L]` → `[B, out, L_out]`, as one product (one per group).
 pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
     // Without gradients to track (evaluation), burn's forward convolution needs no gathered
-    // copy, and batching showed no inference gain within the noise: the gain is in training.
+    // copy, and batching showed no inference gain within the noise for ungrouped convolutions:
+    // the gain is in training. burn's grouped convolution, though, is one narrow product per
+    // batch element and group, in evaluation too (a third of an R-ResNet-Atts step, profiled).
     let same = matches!(conv.padding, PaddingConfig1d::Same);
-    if conv.groups != 1 || same || !conv.weight.is_require_grad() {
+    if same || (conv.groups == 1 && !conv.weight.is_require_grad()) {
         return conv.forward(x);
     }
     let [batch, _, _] = x.dims();
@@ -46,8 +48,9 @@ pub fn conv1d(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
 }
 
 /// The convolution of channels-last `x: [B, L, in]`: the product `[B·L_out, out]` (row b·L_out + t
-/// is sample t of batch element b) and `L_out`. Ungrouped convolutions with explicit padding
-/// (or none), as R-ResNet's are; anything else panics.
+/// is sample t of batch element b) and `L_out`. Convolutions with explicit padding (or none), as
+/// R-ResNet's are; `Same` padding panics. A grouped convolution is one batched product over its
+/// groups.
 pub fn conv1d_rows(conv: &Conv1d, x: Tensor<3>) -> (Tensor<2>, usize) {
     conv1d_rows_with(conv, conv.weight.val(), x)
 }
@@ -64,10 +67,6 @@ pub fn conv1d_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> Tensor<3> 
 
 /// [`conv1d_rows`] with `weight` `[out, in, k]` in place of the module's own.
 pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tensor<2>, usize) {
-    assert_eq!(
-        conv.groups, 1,
-        "conv1d_rows computes ungrouped convolutions"
-    );
     let (left, right) = match conv.padding {
         PaddingConfig1d::Explicit(left, right) => (left, right),
         PaddingConfig1d::Valid => (0, 0),
@@ -75,6 +74,7 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
     };
     let [_, length, channels] = x.dims();
     let kernel = conv.kernel_size;
+    let groups = conv.groups;
     let span = conv.dilation * (kernel - 1) + 1;
     let padded = length + left + right;
     assert!(padded >= span, "convolution input shorter than its kernel");
@@ -84,16 +84,32 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         dilation: conv.dilation,
         left,
         length_out: (padded - span) / conv.stride + 1,
+        groups,
     };
-    let columns = taps(x, geometry); // [B·L_out, k·in], tap-major
+    let columns = taps(x, geometry); // [g·B·L_out, k·in/g]: per group, tap-major rows
+    let rows = columns.dims()[0] / groups;
 
-    // weight: [out, in, k]
-    let channels_out = weight.dims()[0];
-    // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
-    let weight = weight
-        .permute([2, 1, 0])
-        .reshape([kernel * channels, channels_out]);
-    let mut y = columns.matmul(weight);
+    // weight: [out, in/g, k]
+    let [channels_out, group_in, _] = weight.dims();
+    let group_out = channels_out / groups;
+    let mut y = if groups == 1 {
+        // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
+        let weight = weight
+            .permute([2, 1, 0])
+            .reshape([kernel * channels, channels_out]);
+        columns.matmul(weight)
+    } else {
+        // Group g's right side: row j·in/g + c is weight[g·out/g + o, c, j] in column o.
+        let weight = weight
+            .reshape([groups, group_out, group_in, kernel])
+            .permute([0, 3, 2, 1])
+            .reshape([groups, kernel * group_in, group_out]);
+        columns
+            .reshape([groups, rows, kernel * group_in])
+            .matmul(weight) // [g, B·L_out, out/g]
+            .swap_dims(0, 1)
+            .reshape([rows, channels_out])
+    };
     if let Some(bias) = &conv.bias {
         y = y + bias.val().unsqueeze_dim(0);
     }
@@ -101,7 +117,8 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
 }
 
 /// Where a convolution's taps read: output sample t's tap j is input sample
-/// t·stride + j·dilation − left (zero outside the input).
+/// t·stride + j·dilation − left (zero outside the input). `groups` splits the channels into
+/// that many equal groups, each gathered into a block of rows of its own.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Taps {
     pub kernel: usize,
@@ -109,6 +126,7 @@ pub struct Taps {
     pub dilation: usize,
     pub left: usize,
     pub length_out: usize,
+    pub groups: usize,
 }
 
 impl Taps {
@@ -121,8 +139,8 @@ impl Taps {
     }
 }
 
-/// The convolution's columns: `x: [B, L, C]` → `[B·L_out, k·C]`, row (b, t) holding tap j's
-/// C channels at j·C.
+/// The convolution's columns: `x: [B, L, C]` → `[g·B·L_out, k·C/g]` for g groups, row
+/// (i, b, t) holding tap j's C/g channels of group i at j·C/g. One group: `[B·L_out, k·C]`.
 pub fn taps(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
     if x.dtype() == DType::F32 {
         if let Ok(xp) = x.clone().try_into_primitive::<Tracked>() {
@@ -144,7 +162,8 @@ pub fn taps(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
     taps_reference(x, geometry)
 }
 
-/// [`taps`] in burn's operations: pad, one strided slice per tap, concatenation.
+/// [`taps`] in burn's operations: pad, one strided slice per tap, concatenation, and the groups
+/// moved outermost.
 pub fn taps_reference(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
     let [batch, length, channels] = x.dims();
     let Taps {
@@ -153,6 +172,7 @@ pub fn taps_reference(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
         dilation,
         left,
         length_out,
+        groups,
     } = geometry;
     // Enough on the right for the last tap of the last sample.
     let right =
@@ -164,32 +184,42 @@ pub fn taps_reference(x: Tensor<3>, geometry: Taps) -> Tensor<2> {
         let along_time = Slice::new(start as isize, Some(end as isize), stride as isize);
         x.clone().slice([Slice::full(), along_time, Slice::full()]) // [B, L_out, C]
     };
-    let columns = Tensor::cat((0..kernel).map(tap).collect(), 2);
-    columns.reshape([batch * length_out, kernel * channels])
+    let columns = Tensor::cat((0..kernel).map(tap).collect(), 2); // [B, L_out, k·C]
+    let group_channels = channels / groups;
+    columns
+        .reshape([batch * length_out, kernel, groups, group_channels])
+        .permute([2, 0, 1, 3])
+        .reshape([groups * batch * length_out, kernel * group_channels])
 }
 
-/// The forward gather, parallel over batch elements.
+/// The forward gather, parallel over groups and batch elements.
 fn gather(x: &FlexTensor, geometry: Taps) -> FlexTensor {
     let [batch, length, channels] = x.shape().dims::<3>();
     let x = contiguous(x.clone());
     let xs: &[f32] = x.as_slice().expect("`contiguous` made it one run");
-    let row = geometry.kernel * channels;
-    let mut columns = vec![0.0f32; batch * geometry.length_out * row];
+    let group_channels = channels / geometry.groups;
+    let row = geometry.kernel * group_channels;
+    let rows = geometry.groups * batch * geometry.length_out;
+    let mut columns = vec![0.0f32; rows * row];
     if !columns.is_empty() {
+        // Chunk g·B + b: group g's rows of batch element b.
         columns
             .par_chunks_mut(geometry.length_out * row)
-            .zip(xs.par_chunks(length * channels))
-            .for_each(|(out, x)| {
+            .enumerate()
+            .for_each(|(chunk, out)| {
+                let (group, element) = (chunk / batch, chunk % batch);
+                let x = &xs[element * length * channels..][..length * channels];
+                let first = group * group_channels;
                 for (t, out) in out.chunks_exact_mut(row).enumerate() {
-                    for (j, out) in out.chunks_exact_mut(channels).enumerate() {
+                    for (j, out) in out.chunks_exact_mut(group_channels).enumerate() {
                         if let Some(i) = geometry.source(t, j, length) {
-                            out.copy_from_slice(&x[i * channels..(i + 1) * channels]);
+                            out.copy_from_slice(&x[i * channels + first..][..group_channels]);
                         }
                     }
                 }
             });
     }
-    from_values(columns, [batch * geometry.length_out, row])
+    from_values(columns, [rows, row])
 }
 
 #[derive(Debug)]
@@ -218,18 +248,24 @@ impl Backward<Flex, 1> for TapStep {
         let dcols: &[f32] = grad_columns
             .as_slice()
             .expect("`contiguous` made it one run");
-        let row = geometry.kernel * channels;
+        let group_channels = channels / geometry.groups;
+        let row = geometry.kernel * group_channels;
+        let chunk = geometry.length_out * row; // one group's rows of one batch element
         let mut dx = vec![0.0f32; batch * length * channels];
         if !dx.is_empty() {
             dx.par_chunks_mut(length * channels)
-                .zip(dcols.par_chunks(geometry.length_out * row))
-                .for_each(|(dx, dcols)| {
-                    for (t, dcols) in dcols.chunks_exact(row).enumerate() {
-                        for (j, d) in dcols.chunks_exact(channels).enumerate() {
-                            if let Some(i) = geometry.source(t, j, length) {
-                                let target = &mut dx[i * channels..(i + 1) * channels];
-                                for (x, d) in target.iter_mut().zip(d) {
-                                    *x += d;
+                .enumerate()
+                .for_each(|(element, dx)| {
+                    for group in 0..geometry.groups {
+                        let dcols = &dcols[(group * batch + element) * chunk..][..chunk];
+                        let first = group * group_channels;
+                        for (t, dcols) in dcols.chunks_exact(row).enumerate() {
+                            for (j, d) in dcols.chunks_exact(group_channels).enumerate() {
+                                if let Some(i) = geometry.source(t, j, length) {
+                                    let target = &mut dx[i * channels + first..][..group_channels];
+                                    for (x, d) in target.iter_mut().zip(d) {
+                                        *x += d;
+                                    }
                                 }
                             }
                         }
