@@ -1025,3 +1025,117 @@ fn the_fused_kernels_match_burn_on_every_vector_path_this_cpu_has() {
     assert_eq!(refused.status.code(), Some(2));
     assert!(crate::common::stderr(&refused).contains("not a vector path"));
 }
+
+/// CTIN's attention modules channels-last (`forward_rows`, as CTIN and R-ResNet-Atts run them)
+/// against their channels-first `forward` composed of burn's layers, on one module: outputs, the
+/// input's gradient and every parameter's gradient agree to float rounding, for both ways the
+/// local attention weighs its neighbours, one group or several, k = 3 or 5; then in evaluation.
+#[test]
+fn the_attention_modules_channels_last_match_their_channels_first_forms() {
+    use burn::module::{Module, ModuleVisitor, Param};
+    use ctin_exp::model::attention::{GlobalAttention, LocalAttention};
+    use ctin_exp::spec::LocalWeights;
+    /// Every parameter's gradient, in the module's order.
+    struct Gradients<'a> {
+        grads: &'a burn::tensor::Gradients,
+        found: Vec<f32>,
+    }
+    impl ModuleVisitor for Gradients<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            // A tensor outside the graph (batch norm's running statistics) stands as one
+            // sentinel value, which the other form must match.
+            match param.val().grad(self.grads) {
+                Some(grad) => self
+                    .found
+                    .extend(grad.into_data().try_into_vec::<f32>().unwrap()),
+                None => self.found.push(-12345.0),
+            }
+        }
+    }
+    let device = Device::flex().autodiff();
+    let run = |forward: &dyn Fn(Tensor<3>, bool) -> Tensor<3>,
+               visit: &dyn Fn(&mut Gradients),
+               channels_last: bool,
+               [b, c, w]: [usize; 3]| {
+        let x = unstructured_tensor([b, c, w], 1, &device).require_grad();
+        let y = if channels_last {
+            forward(x.clone().swap_dims(1, 2), true).swap_dims(1, 2)
+        } else {
+            forward(x.clone(), false)
+        };
+        let weights = unstructured_tensor(y.dims(), 7, &device);
+        let grads = (y.clone() * weights).sum().backward();
+        let mut parameters = Gradients {
+            grads: &grads,
+            found: Vec::new(),
+        };
+        visit(&mut parameters);
+        (flat(y), flat(x.grad(&grads).unwrap()), parameters.found)
+    };
+    let compare = |case: &str,
+                   ours: (Vec<f32>, Vec<f32>, Vec<f32>),
+                   theirs: (Vec<f32>, Vec<f32>, Vec<f32>)| {
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-4);
+        assert_close_relative(&format!("{case}: input gradient"), &ours.1, &theirs.1, 1e-3);
+        assert_close_relative(
+            &format!("{case}: parameter gradients"),
+            &ours.2,
+            &theirs.2,
+            1e-3,
+        );
+    };
+    // (channels, kernel, groups, weights, length)
+    for (c, k, g, weighting, w) in [
+        (8, 3, 4, LocalWeights::Relu, 20),
+        (8, 3, 4, LocalWeights::Softmax, 20),
+        (6, 5, 1, LocalWeights::Softmax, 9),
+        (12, 5, 3, LocalWeights::Relu, 13),
+    ] {
+        let module = LocalAttention::new(c, k, g, weighting, &device);
+        let forward = |x: Tensor<3>, rows: bool| {
+            if rows {
+                module.forward_rows(x)
+            } else {
+                module.forward(x)
+            }
+        };
+        let visit = |v: &mut Gradients| module.visit(v);
+        let case = format!("local attention, {c} channels, k {k}, {g} groups, {weighting:?}");
+        compare(
+            &case,
+            run(&forward, &visit, true, [3, c, w]),
+            run(&forward, &visit, false, [3, c, w]),
+        );
+        // Evaluation: the running statistics, on the plain backend.
+        let plain = module.valid();
+        let x = unstructured_tensor([2, c, w], 5, &Device::flex());
+        let ours = flat(
+            plain
+                .forward_rows(x.clone().swap_dims(1, 2))
+                .swap_dims(1, 2),
+        );
+        assert_close_relative(
+            &format!("{case}: evaluation"),
+            &ours,
+            &flat(plain.forward(x)),
+            1e-4,
+        );
+    }
+    for (c, heads, w) in [(8, 4, 20), (6, 1, 7)] {
+        let module = GlobalAttention::new(c, heads, &device);
+        let forward = |x: Tensor<3>, rows: bool| {
+            if rows {
+                module.forward_rows(x)
+            } else {
+                module.forward(x)
+            }
+        };
+        let visit = |v: &mut Gradients| module.visit(v);
+        let case = format!("global attention, {c} channels, {heads} heads");
+        compare(
+            &case,
+            run(&forward, &visit, true, [3, c, w]),
+            run(&forward, &visit, false, [3, c, w]),
+        );
+    }
+}

@@ -1,8 +1,14 @@
 //! CTIN's two attention modules, shared by CTIN's spatial encoder and R-ResNet-Atts: the
-//! CoTNet-style local self-attention and the global multi-head self-attention, both mapping
-//! `[B, c, W]` to `[B, c, W]`.
+//! CoTNet-style local self-attention and the global multi-head self-attention.
+//!
+//! Each has two forwards on the same parameters: `forward_rows`, channels-last `[B, W, c]`
+//! → `[B, W, c]`, which the networks run (each 1×1 convolution is one product over the batch's
+//! samples, each batch norm one fused node, and no layout copy sits between them), and
+//! `forward`, channels-first `[B, c, W]` → `[B, c, W]` as CoTNet's and RoNIN's code read,
+//! composed of burn's layers: the reference the tests hold `forward_rows` to.
 
-use super::batched_conv::conv1d;
+use super::batch_norm::batch_norm_rows;
+use super::batched_conv::{conv1d, conv1d_rows};
 use super::fused_attention::attention;
 use super::same_conv as conv;
 use crate::spec::LocalWeights;
@@ -114,6 +120,55 @@ impl LocalAttention {
         let a2 = branch.slice([0..b, 1..2, 0..c, 0..1]).reshape([b, c, 1]);
         static_context * a1 + dynamic_context * a2
     }
+
+    /// [`LocalAttention::forward`] channels-last: `[B, W, c]` → `[B, W, c]`, the same
+    /// arithmetic in another memory order.
+    pub fn forward_rows(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, w, c] = x.dims();
+        let (k, g) = (self.kernel, self.groups);
+        let samples = b * w;
+        let (key, _) = conv1d_rows(&self.key, x.clone());
+        let static_context = batch_norm_rows(&self.key_bn, key, None, true); // C1 [B·W, c]
+        let (value, _) = conv1d_rows(&self.value, x.clone());
+        let value = batch_norm_rows(&self.value_bn, value, None, false); // [B·W, c]
+        let joint = Tensor::cat(vec![static_context.clone(), x.reshape([samples, c])], 1); // [B·W, 2c]
+        let (hidden, _) = conv1d_rows(&self.weight1, joint.reshape([b, w, 2 * c]));
+        let hidden = batch_norm_rows(&self.weight_bn, hidden, None, true);
+        let hidden_width = hidden.dims()[1];
+        let (weights, _) = conv1d_rows(&self.weight2, hidden.reshape([b, w, hidden_width]));
+        let weights = weights.reshape([b, w, g, k]); // neighbour i of group g at [.., g, i]
+        let weights = if self.softmax_weights {
+            softmax(weights, 3)
+        } else {
+            relu(weights)
+        };
+        // The values of each sample's k neighbours (zero beyond the window's ends).
+        let pad = Tensor::<3>::zeros([b, k / 2, c], &value.device());
+        let padded = Tensor::cat(vec![pad.clone(), value.reshape([b, w, c]), pad], 1);
+        let mut dynamic_context = Tensor::<4>::zeros([b, w, g, c / g], &padded.device());
+        for i in 0..k {
+            let neighbour = padded
+                .clone()
+                .slice([0..b, i..i + w, 0..c])
+                .reshape([b, w, g, c / g]);
+            let weight = weights.clone().slice([0..b, 0..w, 0..g, i..i + 1]); // [B, W, g, 1]
+            dynamic_context = dynamic_context + neighbour * weight;
+        }
+        let dynamic_context = dynamic_context.reshape([b, w, c]); // C2
+        let static_context = static_context.reshape([b, w, c]);
+        // Fusion: one weight per branch and channel, from the pooled sum of both.
+        let pooled = (static_context.clone() + dynamic_context.clone())
+            .mean_dim(1)
+            .reshape([b, c]);
+        let branch = self
+            .fuse2
+            .forward(relu(self.fuse1.forward(pooled)))
+            .reshape([b, 2, c]);
+        let branch = softmax(branch, 1);
+        let a1 = branch.clone().slice([0..b, 0..1, 0..c]); // [B, 1, c]
+        let a2 = branch.slice([0..b, 1..2, 0..c]);
+        static_context * a1 + dynamic_context * a2
+    }
 }
 
 /// Global multi-head self-attention over the window's samples, Q, K and V from three separate
@@ -151,5 +206,22 @@ impl GlobalAttention {
         let v = split(conv1d(&self.value, x));
         let context = attention(q, k, v, false); // [B, h, W, c/h]
         context.swap_dims(2, 3).reshape([b, c, w])
+    }
+
+    /// [`GlobalAttention::forward`] channels-last: `[B, W, c]` → `[B, W, c]`.
+    pub fn forward_rows(&self, x: Tensor<3>) -> Tensor<3> {
+        let [b, w, c] = x.dims();
+        let h = self.heads;
+        let split = |conv: &Conv1d| {
+            let (rows, _) = conv1d_rows(conv, x.clone()); // [B·W, c]
+            rows.reshape([b, w, h, c / h]).swap_dims(1, 2) // [B, h, W, c/h]
+        };
+        let context = attention(
+            split(&self.query),
+            split(&self.key),
+            split(&self.value),
+            false,
+        );
+        context.swap_dims(1, 2).reshape([b, w, c])
     }
 }

@@ -46,7 +46,8 @@
 
 use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
-use super::batched_conv::conv1d;
+use super::batch_norm::batch_norm_rows;
+use super::batched_conv::conv1d_rows;
 use super::fused_attention::multi_head_attention;
 use super::registry::{Architecture, knob_error};
 use super::{Noise, flops, same_conv as conv};
@@ -256,12 +257,17 @@ pub enum Mixer {
 }
 
 impl Mixer {
-    /// `[B, c, W]` → `[B, c, W]`
+    /// Channels-last `[B, W, c]` → `[B, W, c]`
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         match self {
-            Mixer::Local(m) => m.forward(x),
-            Mixer::Global(m) => m.forward(x),
-            Mixer::Conv(m) => conv1d(m, x),
+            Mixer::Local(m) => m.forward_rows(x),
+            Mixer::Global(m) => m.forward_rows(x),
+            Mixer::Conv(m) => {
+                let [b, w, _] = x.dims();
+                let (rows, _) = conv1d_rows(m, x);
+                let c = rows.dims()[1];
+                rows.reshape([b, w, c])
+            }
         }
     }
 }
@@ -310,13 +316,19 @@ impl Bottleneck {
         }
     }
 
-    /// `[B, d, W]` → `[B, d, W]`
+    /// Channels-last `[B, W, d]` → `[B, W, d]`: each batch norm (with the residual add and the
+    /// ReLU after it) one fused node over the samples' rows.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let out = relu(self.bn1.forward(conv1d(&self.reduce, x.clone())));
-        let out = relu(self.bn2.forward(self.local.forward(out)));
-        let out = self.global.forward(out);
-        let out = self.bn3.forward(conv1d(&self.expand, out));
-        relu(out + x)
+        let [b, w, d] = x.dims();
+        let (reduced, _) = conv1d_rows(&self.reduce, x.clone());
+        let out = batch_norm_rows(&self.bn1, reduced, None, true); // [B·W, c]
+        let c = out.dims()[1];
+        let out = self.local.forward(out.reshape([b, w, c]));
+        let out = batch_norm_rows(&self.bn2, out.reshape([b * w, c]), None, true);
+        let out = self.global.forward(out.reshape([b, w, c]));
+        let (expanded, _) = conv1d_rows(&self.expand, out);
+        let out = batch_norm_rows(&self.bn3, expanded, Some(x.reshape([b * w, d])), true);
+        out.reshape([b, w, d])
     }
 }
 
@@ -390,19 +402,23 @@ impl Ctin {
         x: Tensor<3>,
         noise: &mut Noise,
     ) -> (Tensor<3>, Tensor<3>) {
-        let [_, _, w] = x.dims();
-        let imu = self.temporal_reads_imu.then(|| x.clone().swap_dims(1, 2)); // [B, W, 6]
-        let embedded = self.embed_bn.forward(conv1d(&self.embed_conv, x)); // [B, d, W]
-        let embedded = self
-            .embed_linear
-            .forward(embedded.swap_dims(1, 2))
-            .swap_dims(1, 2); // [B, d, W]
+        let [b, _, w] = x.dims();
+        // Channels-last from here on: the encoder's rows are the window's samples.
+        let imu = x.swap_dims(1, 2); // [B, W, 6]
+        let (embedded, _) = conv1d_rows(&self.embed_conv, imu.clone());
+        let embedded = batch_norm_rows(&self.embed_bn, embedded, None, false); // [B·W, d]
+        let d = embedded.dims()[1];
+        let embedded = self.embed_linear.forward(embedded).reshape([b, w, d]); // [B, W, d]
         let mut memory = embedded.clone();
         for block in &self.encoder {
             memory = noise.dropout(block.forward(memory), self.encoder_dropout);
         }
-        let memory = memory.swap_dims(1, 2); // [B, W, d]
-        let temporal_input = imu.unwrap_or_else(|| embedded.swap_dims(1, 2)); // [B, W, 6 or d]
+        // [B, W, 6 or d]
+        let temporal_input = if self.temporal_reads_imu {
+            imu
+        } else {
+            embedded
+        };
         let temporal = super::recurrent::bilstm_forward(&self.temporal, temporal_input); // [B, W, d]
         let [_, d] = self.positions.dims();
         let positions = self.positions.val().reshape([1, w, d]);

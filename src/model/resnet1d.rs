@@ -220,11 +220,10 @@ impl SecondStage {
         match self {
             SecondStage::Conv(conv) => conv1d_rows(conv, x).0,
             SecondStage::Attention(pair) => {
-                // CTIN's attention modules take `[B, C, L]`.
-                let x = x.swap_dims(1, 2);
-                let x = relu(pair.bn.forward(pair.local.forward(x)));
-                let x = pair.global.forward(x);
-                x.swap_dims(1, 2).reshape([batch * length, planes])
+                let x = pair.local.forward_rows(x).reshape([batch * length, planes]);
+                let x = batch_norm_rows(&pair.bn, x, None, true);
+                let x = pair.global.forward_rows(x.reshape([batch, length, planes]));
+                x.reshape([batch * length, planes])
             }
         }
     }

@@ -448,11 +448,11 @@ The performance goals (issue 25), from the tables above. A ratio goal missed say
             .iter()
             .filter(|(_, r)| !reached(*r))
             .map(|(case, r)| {
-                format!(
-                    "{case} {} (−{} %)",
-                    num(*r, 2),
-                    num(100.0 * (RATIO - r) / RATIO, 0)
-                )
+                // Whole percents, but a shortfall under one percent keeps a decimal (a 1.49
+                // would read "−0 %").
+                let shortfall = 100.0 * (RATIO - r) / RATIO;
+                let digits = if shortfall < 1.0 { 1 } else { 0 };
+                format!("{case} {} (−{} %)", num(*r, 2), num(shortfall, digits))
             })
             .collect();
         let _ = writeln!(

@@ -327,7 +327,7 @@ pub fn run() -> Results {
     // against one 2-thread run (above). Both start together and warm up for two steps first;
     // each side's figure is the mean of two such pairs, in the order A B B A.
     let mut parallel = Vec::new();
-    for model in ["ctin", "r_resnet"] {
+    for model in MODELS {
         let together = |commands: Vec<Command>| -> f64 {
             run_together(commands)
                 .iter()

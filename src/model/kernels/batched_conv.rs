@@ -72,9 +72,19 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         PaddingConfig1d::Valid => (0, 0),
         PaddingConfig1d::Same => panic!("conv1d_rows needs explicit padding"),
     };
-    let [_, length, channels] = x.dims();
+    let [batch, length, channels] = x.dims();
     let kernel = conv.kernel_size;
     let groups = conv.groups;
+    if kernel == 1 && conv.stride == 1 && (left, right) == (0, 0) && groups == 1 {
+        // A 1×1 convolution's columns are its input's rows: no gather.
+        let channels_out = weight.dims()[0];
+        let weight = weight.reshape([channels_out, channels]).transpose();
+        let mut y = x.reshape([batch * length, channels]).matmul(weight);
+        if let Some(bias) = &conv.bias {
+            y = y + bias.val().unsqueeze_dim(0);
+        }
+        return (y, length);
+    }
     let span = conv.dilation * (kernel - 1) + 1;
     let padded = length + left + right;
     assert!(padded >= span, "convolution input shorter than its kernel");
