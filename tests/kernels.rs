@@ -1139,3 +1139,60 @@ fn the_attention_modules_channels_last_match_their_channels_first_forms() {
         );
     }
 }
+
+/// `flex_buffers::matmul4`, the attention's products into buffers of its own, against burn's
+/// matmul: contiguous factors, swapped (transposed) and sliced views read in place, a flipped
+/// view (negative strides), and empty dimensions.
+#[test]
+fn the_rank_four_product_matches_burns_matmul_on_every_kind_of_view() {
+    use burn::backend::Flex;
+    use burn::backend::flex::FlexTensor;
+    use ctin_exp::model::flex_buffers::matmul4;
+    let device = Device::flex();
+    let tensor4 = |shape: [usize; 4], seed: u64| {
+        unstructured_tensor([shape[0] * shape[1], shape[2], shape[3]], seed, &device).reshape(shape)
+    };
+    let ours = |a: Tensor<4>, b: Tensor<4>| {
+        let (a, b): (FlexTensor, FlexTensor) = (
+            a.try_into_primitive::<Flex>().unwrap(),
+            b.try_into_primitive::<Flex>().unwrap(),
+        );
+        Tensor::<4>::from_primitive::<Flex>(matmul4(&a, &b))
+    };
+    let check = |case: &str, a: Tensor<4>, b: Tensor<4>| {
+        let theirs = a.clone().matmul(b.clone());
+        let ours = ours(a, b);
+        assert_eq!(ours.dims(), theirs.dims(), "{case}: shape");
+        let values = |t: Tensor<4>| t.into_data().try_into_vec::<f32>().unwrap();
+        assert_close_relative(case, &values(ours), &values(theirs), 1e-5);
+    };
+    check(
+        "contiguous",
+        tensor4([2, 3, 5, 4], 1),
+        tensor4([2, 3, 4, 6], 2),
+    );
+    check(
+        "swapped right factor",
+        tensor4([2, 3, 5, 4], 1),
+        tensor4([2, 3, 6, 4], 2).swap_dims(2, 3),
+    );
+    check(
+        "heads swapped with samples",
+        tensor4([2, 7, 3, 4], 1).swap_dims(1, 2),
+        tensor4([2, 3, 4, 5], 2),
+    );
+    check(
+        "sliced",
+        tensor4([3, 3, 9, 4], 1).slice([1..3, 0..2, 2..7, 0..4]),
+        tensor4([2, 2, 4, 8], 2).slice([0..2, 0..2, 0..4, 3..8]),
+    );
+    check(
+        "flipped",
+        tensor4([2, 2, 5, 4], 1).flip([2, 3]),
+        tensor4([2, 2, 4, 3], 2),
+    );
+    // (burn cannot reshape an empty tensor to rank 4: zeros of the shape instead.)
+    let empty = |shape: [usize; 4]| Tensor::<4>::zeros(shape, &device);
+    check("no depth", empty([2, 2, 5, 0]), empty([2, 2, 0, 3]));
+    check("no rows", empty([2, 2, 0, 4]), tensor4([2, 2, 4, 3], 2));
+}

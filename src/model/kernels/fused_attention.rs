@@ -28,7 +28,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, DType, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::flex_buffers::contiguous;
+use super::flex_buffers::{contiguous, matmul4};
 use super::vector::{dot, exp_non_positive, max, sum, with_vector_units};
 
 type Tracked = Autodiff<Flex>;
@@ -131,13 +131,13 @@ fn forward(
     scale: f32,
     causal: bool,
 ) -> (FlexTensor, FlexTensor) {
-    let scores = Flex::float_matmul(q, Flex::float_swap_dims(k, 2, 3));
+    let scores = matmul4(&q, &Flex::float_swap_dims(k, 2, 3));
     let probabilities = map_rows(
         scores,
         #[inline(always)]
         |i, row| softmax_row(row, i, scale, causal),
     );
-    let output = Flex::float_matmul(probabilities.clone(), v);
+    let output = matmul4(&probabilities, &v);
     (output, probabilities)
 }
 
@@ -209,9 +209,9 @@ impl Backward<Flex, 3> for AttentionStep {
         } = ops.state;
         if let Some(node) = v_node {
             // dV = Pᵀ · dO
-            let grad_v = Flex::float_matmul(
-                Flex::float_swap_dims(probabilities.clone(), 2, 3),
-                grad_output.clone(),
+            let grad_v = matmul4(
+                &Flex::float_swap_dims(probabilities.clone(), 2, 3),
+                &grad_output,
             );
             grads.register::<Flex>(node.id, grad_v);
         }
@@ -219,15 +219,15 @@ impl Backward<Flex, 3> for AttentionStep {
             return;
         }
         // dP = dO · Vᵀ, then through the softmax and the scale: dS = P ⊙ (dP − rowsum(dP ⊙ P)) · s.
-        let grad_probabilities = Flex::float_matmul(grad_output, Flex::float_swap_dims(v, 2, 3));
+        let grad_probabilities = matmul4(&grad_output, &Flex::float_swap_dims(v, 2, 3));
         let grad_scores = softmax_backward(grad_probabilities, &probabilities, scale);
         if let Some(node) = q_node {
             // dQ = dS · K
-            grads.register::<Flex>(node.id, Flex::float_matmul(grad_scores.clone(), k));
+            grads.register::<Flex>(node.id, matmul4(&grad_scores, &k));
         }
         if let Some(node) = k_node {
             // dK = dSᵀ · Q
-            let grad_k = Flex::float_matmul(Flex::float_swap_dims(grad_scores, 2, 3), q);
+            let grad_k = matmul4(&Flex::float_swap_dims(grad_scores, 2, 3), &q);
             grads.register::<Flex>(node.id, grad_k);
         }
     }
