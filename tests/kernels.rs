@@ -1140,14 +1140,14 @@ fn the_attention_modules_channels_last_match_their_channels_first_forms() {
     }
 }
 
-/// `flex_buffers::matmul4`, the attention's products into buffers of its own, against burn's
+/// `kernels::matmul::matmul4`, the attention's products into buffers of its own, against burn's
 /// matmul: contiguous factors, swapped (transposed) and sliced views read in place, a flipped
 /// view (negative strides), and empty dimensions.
 #[test]
 fn the_rank_four_product_matches_burns_matmul_on_every_kind_of_view() {
     use burn::backend::Flex;
     use burn::backend::flex::FlexTensor;
-    use ctin_exp::model::flex_buffers::matmul4;
+    use ctin_exp::model::kernels::matmul::matmul4;
     let device = Device::flex();
     let tensor4 = |shape: [usize; 4], seed: u64| {
         unstructured_tensor([shape[0] * shape[1], shape[2], shape[3]], seed, &device).reshape(shape)
@@ -1195,4 +1195,119 @@ fn the_rank_four_product_matches_burns_matmul_on_every_kind_of_view() {
     let empty = |shape: [usize; 4]| Tensor::<4>::zeros(shape, &device);
     check("no depth", empty([2, 2, 5, 0]), empty([2, 2, 0, 3]));
     check("no rows", empty([2, 2, 0, 4]), tensor4([2, 2, 4, 3], 2));
+}
+
+/// `kernels::matmul::matmul_rows` (one autodiff node) and `linear` against burn's matmul and
+/// `Linear`: outputs and both factors' gradients (the weight's and bias's for `linear`), for
+/// contiguous factors, a transposed right factor and a swapped left one, and a flipped factor;
+/// on the plain backend too.
+#[test]
+fn the_product_node_matches_burns_matmul_and_linear_with_gradients() {
+    use burn::nn::LinearConfig;
+    use ctin_exp::model::kernels::matmul::{linear, matmul_rows};
+    let device = Device::flex().autodiff();
+    let matrix = |rows: usize, cols: usize, seed: u64, device: &Device| {
+        unstructured_tensor([1, rows, cols], seed, device).reshape([rows, cols])
+    };
+    let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+    type Orient = fn(Tensor<2>) -> Tensor<2>;
+    let plain: Orient = |t| t;
+    let transposed: Orient = |t| t.transpose();
+    let flipped: Orient = |t| t.flip([0]);
+    // (n, k, m, how the left factor is made from its stored form, the right one, and whether
+    // the left or right one is stored transposed)
+    for (n, k, m, lhs_form, rhs_form, stored_transposed, case) in [
+        (7, 5, 3, plain, plain, [false, false], "contiguous"),
+        (
+            64,
+            33,
+            17,
+            plain,
+            transposed,
+            [false, true],
+            "transposed right factor",
+        ),
+        (
+            9,
+            12,
+            20,
+            transposed,
+            plain,
+            [true, false],
+            "swapped left factor",
+        ),
+        (
+            6,
+            4,
+            5,
+            flipped,
+            plain,
+            [false, false],
+            "flipped left factor",
+        ),
+    ] {
+        let stored = |rows: usize, cols: usize, side: usize, seed: u64| {
+            // Stored so that its form gives [rows, cols].
+            if stored_transposed[side] {
+                matrix(cols, rows, seed, &device)
+            } else {
+                matrix(rows, cols, seed, &device)
+            }
+        };
+        let (a, b) = (
+            stored(n, k, 0, 1).require_grad(),
+            stored(k, m, 1, 2).require_grad(),
+        );
+        let weights = matrix(n, m, 3, &device);
+        let run = |ours: bool| {
+            let (l, r) = (lhs_form(a.clone()), rhs_form(b.clone()));
+            let y = if ours { matmul_rows(l, r) } else { l.matmul(r) };
+            let grads = (y.clone() * weights.clone()).sum().backward();
+            (
+                values(y),
+                values(a.grad(&grads).unwrap().reshape([n * k, 1])),
+                values(b.grad(&grads).unwrap().reshape([k * m, 1])),
+            )
+        };
+        let (ours, theirs) = (run(true), run(false));
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-5);
+        assert_close_relative(&format!("{case}: left gradient"), &ours.1, &theirs.1, 1e-5);
+        assert_close_relative(&format!("{case}: right gradient"), &ours.2, &theirs.2, 1e-5);
+        let evaluation = {
+            let (l, r) = (
+                lhs_form(stored(n, k, 0, 1).inner()),
+                rhs_form(stored(k, m, 1, 2).inner()),
+            );
+            values(matmul_rows(l, r))
+        };
+        assert_close_relative(&format!("{case}: evaluation"), &evaluation, &theirs.0, 1e-5);
+    }
+    for bias in [true, false] {
+        let module = LinearConfig::new(6, 4).with_bias(bias).init(&device);
+        let x = unstructured_tensor([3, 5, 6], 4, &device).require_grad();
+        let weights = unstructured_tensor([3, 5, 4], 5, &device);
+        let run = |ours: bool| {
+            let y = if ours {
+                linear(&module, x.clone())
+            } else {
+                module.forward(x.clone())
+            };
+            let grads = (y.clone() * weights.clone()).sum().backward();
+            let mut parameters = flat(module.weight.val().grad(&grads).unwrap().unsqueeze());
+            if let Some(b) = &module.bias {
+                parameters.extend(flat(b.val().grad(&grads).unwrap().unsqueeze()));
+            }
+            (flat(y), flat(x.grad(&grads).unwrap()), parameters)
+        };
+        let (ours, theirs) = (run(true), run(false));
+        let case = format!("linear, bias {bias}");
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-5);
+        assert_close_relative(&format!("{case}: input gradient"), &ours.1, &theirs.1, 1e-5);
+        assert_close_relative(
+            &format!("{case}: parameter gradients"),
+            &ours.2,
+            &theirs.2,
+            1e-5,
+        );
+    }
 }

@@ -49,6 +49,7 @@ use super::attention::{GlobalAttention, LocalAttention};
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
 use super::fused_attention::multi_head_attention;
+use super::kernels::matmul::linear;
 use super::registry::{Architecture, knob_error};
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
@@ -355,13 +356,13 @@ impl DecoderLayer {
         let x = self.norm1.forward(x + noise.dropout(attended, p));
         let crossed = multi_head_attention(&self.cross_attention, x.clone(), memory, false);
         let x = self.norm2.forward(x + noise.dropout(crossed, p));
-        let hidden = self.feed_forward_in.forward(x.clone());
+        let hidden = linear(&self.feed_forward_in, x.clone());
         let hidden = if self.gelu {
             gelu(hidden)
         } else {
             relu(hidden)
         };
-        let fed = self.feed_forward_out.forward(hidden);
+        let fed = linear(&self.feed_forward_out, hidden);
         self.norm3.forward(x + noise.dropout(fed, p))
     }
 }
@@ -408,7 +409,7 @@ impl Ctin {
         let (embedded, _) = conv1d_rows(&self.embed_conv, imu.clone());
         let embedded = batch_norm_rows(&self.embed_bn, embedded, None, false); // [B·W, d]
         let d = embedded.dims()[1];
-        let embedded = self.embed_linear.forward(embedded).reshape([b, w, d]); // [B, W, d]
+        let embedded = linear(&self.embed_linear, embedded).reshape([b, w, d]); // [B, W, d]
         let mut memory = embedded.clone();
         for block in &self.encoder {
             memory = noise.dropout(block.forward(memory), self.encoder_dropout);
@@ -426,11 +427,9 @@ impl Ctin {
         for layer in &self.decoder {
             x = layer.forward(x, memory.clone(), noise, self.decoder_dropout);
         }
-        let velocity = self
-            .velocity
-            .forward(self.velocity_norm.forward(x.clone()))
-            .swap_dims(1, 2);
-        let raw = self.sigma.forward(self.sigma_norm.forward(x));
+        let velocity =
+            linear(&self.velocity, self.velocity_norm.forward(x.clone())).swap_dims(1, 2);
+        let raw = linear(&self.sigma, self.sigma_norm.forward(x));
         let log_sigma = if self.log_variance_head {
             raw.clamp_min(2.0 * MIN_LOG_SIGMA) * 0.5
         } else {

@@ -7,6 +7,7 @@
 //! preset has PyTorch's parameter count: 205,832.
 
 use super::Network;
+use super::kernels::matmul::linear;
 use super::registry::Architecture;
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
@@ -101,7 +102,7 @@ impl RLstm {
             }
             x = super::recurrent::lstm_forward(layer, x); // [B, W, hidden]
         }
-        let x = self.linear2.forward(self.linear1.forward(x)); // [B, W, 2]
+        let x = linear(&self.linear2, linear(&self.linear1, x)); // [B, W, 2]
         x.swap_dims(1, 2) // [B, 2, W]
     }
 }

@@ -13,6 +13,7 @@ use super::Network;
 use super::attention::{GlobalAttention, LocalAttention};
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
+use super::kernels::matmul::linear;
 use super::registry::{Architecture, knob_error};
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
@@ -345,9 +346,9 @@ impl ResNet1d {
             .reshape([batch, length, channels])
             .swap_dims(1, 2)
             .reshape([batch, channels * length]); // [B, 896]
-        let x = noise.dropout(relu(self.fc1.forward(x)), self.dropout); // [B, 512]
-        let x = noise.dropout(relu(self.fc2.forward(x)), self.dropout); // [B, 512]
-        self.fc3.forward(x) // [B, 2]
+        let x = noise.dropout(relu(linear(&self.fc1, x)), self.dropout); // [B, 512]
+        let x = noise.dropout(relu(linear(&self.fc2, x)), self.dropout); // [B, 512]
+        linear(&self.fc3, x) // [B, 2]
     }
 
     /// [`ResNet1d::forward`] as burn's own layers compute it, channels first (`Conv1d::forward`,

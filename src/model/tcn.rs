@@ -11,6 +11,7 @@
 
 use super::Network;
 use super::batched_conv::conv1d_rows;
+use super::kernels::matmul::linear;
 use super::kernels::prelu::prelu;
 use super::registry::Architecture;
 use super::weight_norm::WeightNormConv1d;
@@ -205,7 +206,7 @@ impl Tcn {
         }
         // RoNIN drops out before its output layer too.
         let x = noise.dropout(x, self.dropout);
-        self.head.forward(x).swap_dims(1, 2) // [B, 2, W]
+        linear(&self.head, x).swap_dims(1, 2) // [B, 2, W]
     }
 }
 

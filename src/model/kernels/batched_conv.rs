@@ -27,6 +27,7 @@ use burn::tensor::{DType, Slice, Tensor, ops::PadMode};
 use rayon::prelude::*;
 
 use super::flex_buffers::{contiguous, from_values};
+use super::matmul::matmul_rows;
 
 type Tracked = Autodiff<Flex>;
 
@@ -79,7 +80,7 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         // A 1×1 convolution's columns are its input's rows: no gather.
         let channels_out = weight.dims()[0];
         let weight = weight.reshape([channels_out, channels]).transpose();
-        let mut y = x.reshape([batch * length, channels]).matmul(weight);
+        let mut y = matmul_rows(x.reshape([batch * length, channels]), weight);
         if let Some(bias) = &conv.bias {
             y = y + bias.val().unsqueeze_dim(0);
         }
@@ -107,7 +108,7 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         let weight = weight
             .permute([2, 1, 0])
             .reshape([kernel * channels, channels_out]);
-        columns.matmul(weight)
+        matmul_rows(columns, weight)
     } else {
         // Group g's right side: row j·in/g + c is weight[g·out/g + o, c, j] in column o.
         let weight = weight

@@ -28,7 +28,8 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Bool, DType, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, matmul4};
+use super::flex_buffers::contiguous;
+use super::matmul::{linear, matmul4};
 use super::vector::{dot, exp_non_positive, max, sum, with_vector_units};
 
 type Tracked = Autodiff<Flex>;
@@ -107,9 +108,8 @@ pub fn multi_head_attention(
     let [batch, queries, d_model] = query.dims();
     let keys = context.dims()[1];
     let (heads, width) = (mha.n_heads, mha.d_k);
-    let project = |x: Tensor<3>, linear: &Linear, length: usize| {
-        linear
-            .forward(x)
+    let project = |x: Tensor<3>, module: &Linear, length: usize| {
+        linear(module, x)
             .reshape([batch, length, heads, width])
             .swap_dims(1, 2) // [B, h, W, d_k]
     };
@@ -119,7 +119,7 @@ pub fn multi_head_attention(
     let attended = attention(q, k, v, causal)
         .swap_dims(1, 2)
         .reshape([batch, queries, d_model]);
-    mha.output.forward(attended)
+    linear(&mha.output, attended)
 }
 
 /// The forward pass on the backend's tensors: the output and the probabilities `[B, h, W_q,

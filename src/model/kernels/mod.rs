@@ -10,6 +10,7 @@ pub mod batch_norm;
 pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
+pub mod matmul;
 pub mod packed_product;
 pub mod prelu;
 pub mod product;

@@ -1,0 +1,195 @@
+//! Matrix products of burn's CPU tensors into buffers of our own, the factors read where they
+//! lie (transposed, swapped and sliced views included), through [`super::product`].
+//!
+//! burn's matmul makes its output with `FlexTensor::empty`, which zero-fills a byte vector and
+//! then copies it into an aligned one: two passes over the output before the product writes it
+//! (`memmove` and `memset` were a quarter of an R-TCN step and a tenth of a CTIN step in a
+//! profile). [`matmul4`] serves the fused attention's batched products; [`matmul_rows`] is the
+//! plain `[n, k] × [k, m]` product as one autodiff node (forward and both gradients through the
+//! same path), which the batched convolution and the linear layers of the networks run.
+
+use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::nn::Linear;
+use burn::tensor::{DType, Tensor};
+use rayon::prelude::*;
+use std::borrow::Cow;
+
+use super::flex_buffers::from_values;
+use super::product::{Threads, View, ViewMut, multiply};
+
+type Tracked = Autodiff<Flex>;
+
+/// The matrix in the last two dimensions of `tensor` at the leading indices `leading`, read where
+/// it lies; `None` where a stride is negative (a flipped view).
+fn matrix_view<'a>(tensor: &'a FlexTensor, leading: &[usize]) -> Option<View<'a>> {
+    let shape = tensor.shape();
+    let rank = shape.num_dims();
+    debug_assert_eq!(leading.len() + 2, rank);
+    let strides: Vec<usize> = tensor
+        .layout()
+        .strides()
+        .iter()
+        .map(|&s| usize::try_from(s).ok())
+        .collect::<Option<_>>()?;
+    let offset = leading
+        .iter()
+        .zip(&strides)
+        .map(|(i, s)| i * s)
+        .sum::<usize>();
+    Some(View {
+        values: tensor.storage::<f32>(),
+        offset: tensor.layout().start_offset() + offset,
+        rows: shape[rank - 2],
+        cols: shape[rank - 1],
+        row_stride: strides[rank - 2],
+        col_stride: strides[rank - 1],
+    })
+}
+
+/// `t`, or a contiguous copy of it where a stride is negative.
+fn readable(t: &FlexTensor) -> Cow<'_, FlexTensor> {
+    let leading = vec![0; t.shape().num_dims() - 2];
+    if matrix_view(t, &leading).is_some() {
+        Cow::Borrowed(t)
+    } else {
+        Cow::Owned(t.to_contiguous())
+    }
+}
+
+const NO_FLIP: &str = "`readable` left no negative stride";
+
+/// `lhs · rhs` for rank-4 f32 tensors, `[B, h, m, k] × [B, h, k, n]` → `[B, h, m, n]`, the
+/// `B·h` products in parallel on the run's pool.
+pub fn matmul4(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
+    let [batch, heads, m, k] = lhs.shape().dims::<4>();
+    let [rhs_batch, rhs_heads, rhs_k, n] = rhs.shape().dims::<4>();
+    assert!(
+        (batch, heads, k) == (rhs_batch, rhs_heads, rhs_k),
+        "matmul4: [{batch}, {heads}, {m}, {k}] times [{rhs_batch}, {rhs_heads}, {rhs_k}, {n}]"
+    );
+    let (lhs, rhs) = (readable(lhs), readable(rhs));
+    let mut out = vec![0.0f32; batch * heads * m * n];
+    if m > 0 && n > 0 {
+        out.par_chunks_mut(m * n)
+            .enumerate()
+            .for_each(|(index, dst)| {
+                let leading = [index / heads, index % heads];
+                multiply(
+                    ViewMut::row_major(dst, m, n),
+                    matrix_view(&lhs, &leading).expect(NO_FLIP),
+                    matrix_view(&rhs, &leading).expect(NO_FLIP),
+                    false,
+                    Threads::One,
+                );
+            });
+    }
+    from_values(out, [batch, heads, m, n])
+}
+
+/// `lhs · rhs` for rank-2 f32 tensors, `[n, k] × [k, m]` → `[n, m]`, one product on the pool.
+/// `transpose_*` multiplies by the factor's transpose instead (a view: nothing is copied).
+fn matmul2(
+    lhs: &FlexTensor,
+    rhs: &FlexTensor,
+    transpose_lhs: bool,
+    transpose_rhs: bool,
+) -> FlexTensor {
+    let (lhs, rhs) = (readable(lhs), readable(rhs));
+    fn oriented(view: View<'_>, transpose: bool) -> View<'_> {
+        if transpose { view.transposed() } else { view }
+    }
+    let lhs = oriented(matrix_view(&lhs, &[]).expect(NO_FLIP), transpose_lhs);
+    let rhs = oriented(matrix_view(&rhs, &[]).expect(NO_FLIP), transpose_rhs);
+    let (rows, cols) = (lhs.rows, rhs.cols);
+    let mut out = vec![0.0f32; rows * cols];
+    multiply(
+        ViewMut::row_major(&mut out, rows, cols),
+        lhs,
+        rhs,
+        false,
+        Threads::Pool,
+    );
+    from_values(out, [rows, cols])
+}
+
+/// `lhs.matmul(rhs)` for `[n, k] × [k, m]`, as one autodiff node on burn's CPU backend with f32
+/// tensors (its backward: dlhs = dy · rhsᵀ, drhs = lhsᵀ · dy, the same products); burn's own
+/// matmul elsewhere.
+pub fn matmul_rows(lhs: Tensor<2>, rhs: Tensor<2>) -> Tensor<2> {
+    if lhs.dtype() == DType::F32 && rhs.dtype() == DType::F32 {
+        if let (Ok(l), Ok(r)) = (
+            lhs.clone().try_into_primitive::<Tracked>(),
+            rhs.clone().try_into_primitive::<Tracked>(),
+        ) {
+            let prepared = ProductStep
+                .prepare::<NoCheckpointing>([l.node(), r.node()])
+                .compute_bound()
+                .stateful();
+            let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
+            let output = matmul2(&lp, &rp, false, false);
+            let output = match prepared {
+                OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
+                OpsKind::UnTracked(prep) => prep.finish(output),
+            };
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let (Ok(l), Ok(r)) = (
+            lhs.clone().try_into_primitive::<Flex>(),
+            rhs.clone().try_into_primitive::<Flex>(),
+        ) {
+            return Tensor::from_primitive::<Flex>(matmul2(&l, &r, false, false));
+        }
+    }
+    lhs.matmul(rhs)
+}
+
+#[derive(Debug)]
+struct ProductStep;
+
+impl Backward<Flex, 2> for ProductStep {
+    /// The two factors.
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [lhs_node, rhs_node] = ops.parents;
+        let (lhs, rhs) = ops.state;
+        if let Some(node) = lhs_node {
+            grads.register::<Flex>(node.id, matmul2(&grad, &rhs, false, true));
+        }
+        if let Some(node) = rhs_node {
+            grads.register::<Flex>(node.id, matmul2(&lhs, &grad, true, false));
+        }
+    }
+}
+
+/// `module.forward(x)` for `x: [.., d_in]` → `[.., d_out]`, its product through [`matmul_rows`]
+/// over the rows of all leading dimensions.
+pub fn linear<const D: usize>(module: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let mut dims = x.dims();
+    let weight = module.weight.val();
+    let [d_in, d_out] = weight.dims();
+    assert_eq!(
+        dims[D - 1],
+        d_in,
+        "linear layer of {d_in} inputs given {dims:?}"
+    );
+    let rows: usize = dims[..D - 1].iter().product();
+    let mut y = matmul_rows(x.reshape([rows, d_in]), weight);
+    if let Some(bias) = &module.bias {
+        y = y + bias.val().unsqueeze_dim(0);
+    }
+    dims[D - 1] = d_out;
+    y.reshape(dims)
+}
