@@ -1311,3 +1311,68 @@ fn the_product_node_matches_burns_matmul_and_linear_with_gradients() {
         );
     }
 }
+
+/// `kernels::max_pool::max_pool_rows` (channels-last, one autodiff node) against burn's
+/// `MaxPool1d` channels-first: outputs and the input's gradient, for R-ResNet's pooling and
+/// other kernels, strides, paddings and dilations, odd lengths; without autodiff too; and a NaN,
+/// which is its taps' output in both.
+#[test]
+fn the_channels_last_max_pool_matches_burns() {
+    use burn::nn::PaddingConfig1d;
+    use burn::nn::pool::MaxPool1dConfig;
+    use ctin_exp::model::kernels::max_pool::max_pool_rows;
+    let device = Device::flex().autodiff();
+    // (kernel, stride, padding, dilation, length)
+    for (kernel, stride, padding, dilation, length) in [
+        (3, 2, (1, 1), 1, 100),
+        (3, 2, (1, 1), 1, 13),
+        (2, 1, (0, 0), 1, 9),
+        (3, 3, (2, 1), 2, 20),
+        (5, 2, (2, 2), 1, 5),
+    ] {
+        let pool = MaxPool1dConfig::new(kernel)
+            .with_stride(stride)
+            .with_dilation(dilation)
+            .with_padding(PaddingConfig1d::Explicit(padding.0, padding.1))
+            .init();
+        let case = format!(
+            "k {kernel}, stride {stride}, padding {padding:?}, dilation {dilation}, length {length}"
+        );
+        let run = |ours: bool| {
+            let x = unstructured_tensor([3, 7, length], 1, &device).require_grad();
+            let y = if ours {
+                max_pool_rows(&pool, x.clone().swap_dims(1, 2)).swap_dims(1, 2)
+            } else {
+                pool.forward(x.clone())
+            };
+            let weights = unstructured_tensor(y.dims(), 2, &device);
+            let grads = (y.clone() * weights).sum().backward();
+            (y.dims(), flat(y), flat(x.grad(&grads).unwrap()))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        assert_eq!(ours.0, theirs.0, "{case}: shape");
+        assert_close_relative(&format!("{case}: output"), &ours.1, &theirs.1, 1e-6);
+        assert_close_relative(&format!("{case}: input gradient"), &ours.2, &theirs.2, 1e-6);
+        let x = unstructured_tensor([2, 7, length], 3, &Device::flex());
+        let evaluation = flat(max_pool_rows(&pool, x.clone().swap_dims(1, 2)).swap_dims(1, 2));
+        assert_close_relative(
+            &format!("{case}: evaluation"),
+            &evaluation,
+            &flat(pool.forward(x)),
+            1e-6,
+        );
+    }
+    // A NaN: its taps' output, in both.
+    let pool = MaxPool1dConfig::new(3)
+        .with_stride(2)
+        .with_padding(PaddingConfig1d::Explicit(1, 1))
+        .init();
+    let mut values = flat(unstructured_tensor([1, 2, 9], 4, &Device::flex()));
+    values[4] = f32::NAN;
+    let x = Tensor::<3>::from_data(TensorData::new(values, [1, 2, 9]), &Device::flex());
+    let ours = flat(max_pool_rows(&pool, x.clone().swap_dims(1, 2)).swap_dims(1, 2));
+    let theirs = flat(pool.forward(x));
+    let nan_at = |v: &[f32]| v.iter().map(|x| x.is_nan()).collect::<Vec<_>>();
+    assert!(nan_at(&ours).iter().any(|&n| n), "the NaN was lost");
+    assert_eq!(nan_at(&ours), nan_at(&theirs), "NaN positions");
+}

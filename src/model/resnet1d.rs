@@ -14,6 +14,7 @@ use super::attention::{GlobalAttention, LocalAttention};
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
 use super::kernels::matmul::linear;
+use super::kernels::max_pool::max_pool_rows;
 use super::registry::{Architecture, knob_error};
 use super::{Noise, flops};
 use crate::data::windows::CHANNELS;
@@ -326,15 +327,13 @@ pub struct ResNet1d {
 impl ResNet1d {
     /// `[B, 6, W]` → `[B, 2]`. Activations stay channels-last (`[B, L, C]`, or `[B·L, C]` rows
     /// as the products give them) from the input convolution to the output transform, so no
-    /// layout copy sits between a convolution and the next (see [`conv1d_rows`]); only burn's
-    /// max pool sees `[B, C, L]`.
+    /// layout copy sits between a convolution and the next (see [`conv1d_rows`]).
     pub fn forward(&self, x: Tensor<3>, noise: &mut Noise) -> Tensor<2> {
         let batch = x.dims()[0];
         let (x, length) = conv1d_rows(&self.input_conv, x.swap_dims(1, 2));
         let x = batch_norm_rows(&self.input_bn, x, None, true); // [B·W/2, w]
         let planes = x.dims()[1];
-        let x = x.reshape([batch, length, planes]).swap_dims(1, 2);
-        let mut x = self.pool.forward(x).swap_dims(1, 2); // [B, W/4, w]
+        let mut x = max_pool_rows(&self.pool, x.reshape([batch, length, planes])); // [B, W/4, w]
         for block in &self.blocks {
             x = block.forward(x); // … [B, W/32 + 1, 8w]
         }

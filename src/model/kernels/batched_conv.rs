@@ -143,7 +143,7 @@ pub struct Taps {
 impl Taps {
     /// The input sample tap `j` of output sample `t` reads, if inside `length`.
     #[inline]
-    fn source(&self, t: usize, j: usize, length: usize) -> Option<usize> {
+    pub(super) fn source(&self, t: usize, j: usize, length: usize) -> Option<usize> {
         (t * self.stride + j * self.dilation)
             .checked_sub(self.left)
             .filter(|&i| i < length)

@@ -11,6 +11,7 @@ pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
 pub mod matmul;
+pub mod max_pool;
 pub mod packed_product;
 pub mod prelu;
 pub mod product;
