@@ -27,7 +27,7 @@ use burn::tensor::{DType, Slice, Tensor, ops::PadMode};
 use rayon::prelude::*;
 
 use super::flex_buffers::{contiguous, from_values};
-use super::matmul::matmul_rows;
+use super::matmul::{grouped_matmul_rows, matmul_rows};
 
 type Tracked = Autodiff<Flex>;
 
@@ -115,11 +115,7 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
             .reshape([groups, group_out, group_in, kernel])
             .permute([0, 3, 2, 1])
             .reshape([groups, kernel * group_in, group_out]);
-        columns
-            .reshape([groups, rows, kernel * group_in])
-            .matmul(weight) // [g, B·L_out, out/g]
-            .swap_dims(0, 1)
-            .reshape([rows, channels_out])
+        grouped_matmul_rows(columns.reshape([groups, rows, kernel * group_in]), weight)
     };
     if let Some(bias) = &conv.bias {
         y = y + bias.val().unsqueeze_dim(0);

@@ -174,6 +174,125 @@ impl Backward<Flex, 2> for ProductStep {
     }
 }
 
+/// Columns `first..first + cols` of `view`.
+fn column_block(view: View<'_>, first: usize, cols: usize) -> View<'_> {
+    View {
+        offset: view.offset + first * view.col_stride,
+        cols,
+        ..view
+    }
+}
+
+/// A grouped product: `lhs: [g, n, k]` (group i's rows) times `rhs: [g, k, m]` → `[n, g·m]`,
+/// group i's product in columns `i·m..(i + 1)·m`: a grouped convolution's output rows, written
+/// where they belong instead of as `[g, n, m]` and then copied across. One autodiff node on
+/// burn's CPU backend with f32 tensors; burn's batched matmul and a copy elsewhere.
+pub fn grouped_matmul_rows(lhs: Tensor<3>, rhs: Tensor<3>) -> Tensor<2> {
+    let [groups, rows, depth] = lhs.dims();
+    let [rhs_groups, rhs_depth, cols] = rhs.dims();
+    assert!(
+        (groups, depth) == (rhs_groups, rhs_depth),
+        "grouped product: [{groups}, {rows}, {depth}] times [{rhs_groups}, {rhs_depth}, {cols}]"
+    );
+    if lhs.dtype() == DType::F32 && rhs.dtype() == DType::F32 {
+        if let (Ok(l), Ok(r)) = (
+            lhs.clone().try_into_primitive::<Tracked>(),
+            rhs.clone().try_into_primitive::<Tracked>(),
+        ) {
+            let prepared = GroupedProductStep
+                .prepare::<NoCheckpointing>([l.node(), r.node()])
+                .compute_bound()
+                .stateful();
+            let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
+            let output = grouped_forward(&lp, &rp);
+            let output = match prepared {
+                OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
+                OpsKind::UnTracked(prep) => prep.finish(output),
+            };
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let (Ok(l), Ok(r)) = (
+            lhs.clone().try_into_primitive::<Flex>(),
+            rhs.clone().try_into_primitive::<Flex>(),
+        ) {
+            return Tensor::from_primitive::<Flex>(grouped_forward(&l, &r));
+        }
+    }
+    lhs.matmul(rhs)
+        .swap_dims(0, 1)
+        .reshape([rows, groups * cols])
+}
+
+/// [`grouped_matmul_rows`]'s product: one product per group, each on the pool.
+fn grouped_forward(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
+    let [groups, rows, _] = lhs.shape().dims::<3>();
+    let cols = rhs.shape().dims::<3>()[2];
+    let (lhs, rhs) = (readable(lhs), readable(rhs));
+    let mut out = vec![0.0f32; rows * groups * cols];
+    for group in 0..groups {
+        let dst = ViewMut {
+            values: &mut out,
+            offset: group * cols,
+            rows,
+            cols,
+            row_stride: groups * cols,
+        };
+        multiply(
+            dst,
+            matrix_view(&lhs, &[group]).expect(NO_FLIP),
+            matrix_view(&rhs, &[group]).expect(NO_FLIP),
+            false,
+            Threads::Pool,
+        );
+    }
+    from_values(out, [rows, groups * cols])
+}
+
+#[derive(Debug)]
+struct GroupedProductStep;
+
+impl Backward<Flex, 2> for GroupedProductStep {
+    /// The two factors, `[g, n, k]` and `[g, k, m]`.
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 2>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node); // [n, g·m]
+        let [lhs_node, rhs_node] = ops.parents;
+        let (lhs, rhs) = ops.state;
+        let [groups, rows, depth] = lhs.shape().dims::<3>();
+        let cols = rhs.shape().dims::<3>()[2];
+        let (lhs, rhs, grad) = (readable(&lhs), readable(&rhs), readable(&grad));
+        let grad_view = matrix_view(&grad, &[]).expect(NO_FLIP);
+        // Group i's part of the output's gradient, `[n, m]`.
+        let grad_of = |group: usize| column_block(grad_view, group * cols, cols);
+        if let Some(node) = lhs_node {
+            // d lhs_i = dy_i · rhs_iᵀ
+            let mut d = vec![0.0f32; groups * rows * depth];
+            for (group, dst) in d.chunks_exact_mut(rows * depth).enumerate() {
+                let rhs_t = matrix_view(&rhs, &[group]).expect(NO_FLIP).transposed();
+                let dst = ViewMut::row_major(dst, rows, depth);
+                multiply(dst, grad_of(group), rhs_t, false, Threads::Pool);
+            }
+            grads.register::<Flex>(node.id, from_values(d, [groups, rows, depth]));
+        }
+        if let Some(node) = rhs_node {
+            // d rhs_i = lhs_iᵀ · dy_i
+            let mut d = vec![0.0f32; groups * depth * cols];
+            for (group, dst) in d.chunks_exact_mut(depth * cols).enumerate() {
+                let lhs_t = matrix_view(&lhs, &[group]).expect(NO_FLIP).transposed();
+                let dst = ViewMut::row_major(dst, depth, cols);
+                multiply(dst, lhs_t, grad_of(group), false, Threads::Pool);
+            }
+            grads.register::<Flex>(node.id, from_values(d, [groups, depth, cols]));
+        }
+    }
+}
+
 /// `module.forward(x)` for `x: [.., d_in]` → `[.., d_out]`, its product through [`matmul_rows`]
 /// over the rows of all leading dimensions.
 pub fn linear<const D: usize>(module: &Linear, x: Tensor<D>) -> Tensor<D> {
