@@ -5,7 +5,8 @@
 //! → `[B, W, c]`, which the networks run (each 1×1 convolution is one product over the batch's
 //! samples, each batch norm one fused node, and no layout copy sits between them), and
 //! `forward`, channels-first `[B, c, W]` → `[B, c, W]` as CoTNet's and RoNIN's code read,
-//! composed of burn's layers: the reference the tests hold `forward_rows` to.
+//! composed of burn's layers and the batched convolution: the reference the tests hold
+//! `forward_rows` to.
 
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::{conv1d, conv1d_rows};
