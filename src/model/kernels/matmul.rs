@@ -122,31 +122,48 @@ fn matmul2(
 /// tensors (its backward: dlhs = dy · rhsᵀ, drhs = lhsᵀ · dy, the same products); burn's own
 /// matmul elsewhere.
 pub fn matmul_rows(lhs: Tensor<2>, rhs: Tensor<2>) -> Tensor<2> {
-    if lhs.dtype() == DType::F32 && rhs.dtype() == DType::F32 {
-        if let (Ok(l), Ok(r)) = (
-            lhs.clone().try_into_primitive::<Tracked>(),
-            rhs.clone().try_into_primitive::<Tracked>(),
-        ) {
-            let prepared = ProductStep
-                .prepare::<NoCheckpointing>([l.node(), r.node()])
-                .compute_bound()
-                .stateful();
-            let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
-            let output = matmul2(&lp, &rp, false, false);
-            let output = match prepared {
-                OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
-                OpsKind::UnTracked(prep) => prep.finish(output),
-            };
-            return Tensor::from_primitive::<Tracked>(output);
-        }
-        if let (Ok(l), Ok(r)) = (
-            lhs.clone().try_into_primitive::<Flex>(),
-            rhs.clone().try_into_primitive::<Flex>(),
-        ) {
-            return Tensor::from_primitive::<Flex>(matmul2(&l, &r, false, false));
-        }
+    let plain = |l: &FlexTensor, r: &FlexTensor| matmul2(l, r, false, false);
+    product_node(ProductStep, &lhs, &rhs, plain).unwrap_or_else(|| lhs.matmul(rhs))
+}
+
+/// `forward` of two f32 factors on burn's CPU backend: as one autodiff node of `step`, whose
+/// state is the two factors, or on the plain backend without one. `None` elsewhere (another
+/// backend or element type), for the caller's own fallback.
+fn product_node<const L: usize, const R: usize, const O: usize, S>(
+    step: S,
+    lhs: &Tensor<L>,
+    rhs: &Tensor<R>,
+    forward: impl Fn(&FlexTensor, &FlexTensor) -> FlexTensor,
+) -> Option<Tensor<O>>
+where
+    S: Backward<Flex, 2, State = (FlexTensor, FlexTensor)>,
+{
+    if lhs.dtype() != DType::F32 || rhs.dtype() != DType::F32 {
+        return None;
     }
-    lhs.matmul(rhs)
+    if let (Ok(l), Ok(r)) = (
+        lhs.clone().try_into_primitive::<Tracked>(),
+        rhs.clone().try_into_primitive::<Tracked>(),
+    ) {
+        let prepared = step
+            .prepare::<NoCheckpointing>([l.node(), r.node()])
+            .compute_bound()
+            .stateful();
+        let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
+        let output = forward(&lp, &rp);
+        let output = match prepared {
+            OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
+            OpsKind::UnTracked(prep) => prep.finish(output),
+        };
+        return Some(Tensor::from_primitive::<Tracked>(output));
+    }
+    if let (Ok(l), Ok(r)) = (
+        lhs.clone().try_into_primitive::<Flex>(),
+        rhs.clone().try_into_primitive::<Flex>(),
+    ) {
+        return Some(Tensor::from_primitive::<Flex>(forward(&l, &r)));
+    }
+    None
 }
 
 #[derive(Debug)]
@@ -194,33 +211,11 @@ pub fn grouped_matmul_rows(lhs: Tensor<3>, rhs: Tensor<3>) -> Tensor<2> {
         (groups, depth) == (rhs_groups, rhs_depth),
         "grouped product: [{groups}, {rows}, {depth}] times [{rhs_groups}, {rhs_depth}, {cols}]"
     );
-    if lhs.dtype() == DType::F32 && rhs.dtype() == DType::F32 {
-        if let (Ok(l), Ok(r)) = (
-            lhs.clone().try_into_primitive::<Tracked>(),
-            rhs.clone().try_into_primitive::<Tracked>(),
-        ) {
-            let prepared = GroupedProductStep
-                .prepare::<NoCheckpointing>([l.node(), r.node()])
-                .compute_bound()
-                .stateful();
-            let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
-            let output = grouped_forward(&lp, &rp);
-            let output = match prepared {
-                OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
-                OpsKind::UnTracked(prep) => prep.finish(output),
-            };
-            return Tensor::from_primitive::<Tracked>(output);
-        }
-        if let (Ok(l), Ok(r)) = (
-            lhs.clone().try_into_primitive::<Flex>(),
-            rhs.clone().try_into_primitive::<Flex>(),
-        ) {
-            return Tensor::from_primitive::<Flex>(grouped_forward(&l, &r));
-        }
-    }
-    lhs.matmul(rhs)
-        .swap_dims(0, 1)
-        .reshape([rows, groups * cols])
+    product_node(GroupedProductStep, &lhs, &rhs, grouped_forward).unwrap_or_else(|| {
+        lhs.matmul(rhs)
+            .swap_dims(0, 1)
+            .reshape([rows, groups * cols])
+    })
 }
 
 /// [`grouped_matmul_rows`]'s product: one product per group, each on the pool.
