@@ -76,16 +76,6 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
     let [batch, length, channels] = x.dims();
     let kernel = conv.kernel_size;
     let groups = conv.groups;
-    if kernel == 1 && conv.stride == 1 && (left, right) == (0, 0) && groups == 1 {
-        // A 1×1 convolution's columns are its input's rows: no gather.
-        let channels_out = weight.dims()[0];
-        let weight = weight.reshape([channels_out, channels]).transpose();
-        let mut y = matmul_rows(x.reshape([batch * length, channels]), weight);
-        if let Some(bias) = &conv.bias {
-            y = y + bias.val().unsqueeze_dim(0);
-        }
-        return (y, length);
-    }
     let span = conv.dilation * (kernel - 1) + 1;
     let padded = length + left + right;
     assert!(padded >= span, "convolution input shorter than its kernel");
@@ -97,7 +87,13 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         length_out: (padded - span) / conv.stride + 1,
         groups,
     };
-    let columns = taps(x, geometry); // [g·B·L_out, k·in/g]: per group, tap-major rows
+    let pointwise = kernel == 1 && conv.stride == 1 && (left, right) == (0, 0) && groups == 1;
+    let columns = if pointwise {
+        // A 1×1 convolution's columns are its input's rows: no gather.
+        x.reshape([batch * length, channels])
+    } else {
+        taps(x, geometry) // [g·B·L_out, k·in/g]: per group, tap-major rows
+    };
     let rows = columns.dims()[0] / groups;
 
     // weight: [out, in/g, k]

@@ -25,37 +25,56 @@ use super::product::{Threads, View, ViewMut, multiply};
 
 type Tracked = Autodiff<Flex>;
 
-/// The matrix in the last two dimensions of `tensor` at the leading indices `leading`, read where
-/// it lies; `None` where a stride is negative (a flipped view).
-fn matrix_view<'a>(tensor: &'a FlexTensor, leading: &[usize]) -> Option<View<'a>> {
-    let shape = tensor.shape();
-    let rank = shape.num_dims();
-    debug_assert_eq!(leading.len() + 2, rank);
-    let strides: Vec<usize> = tensor
-        .layout()
-        .strides()
-        .iter()
-        .map(|&s| usize::try_from(s).ok())
-        .collect::<Option<_>>()?;
-    let offset = leading
-        .iter()
-        .zip(&strides)
-        .map(|(i, s)| i * s)
-        .sum::<usize>();
-    Some(View {
-        values: tensor.storage::<f32>(),
-        offset: tensor.layout().start_offset() + offset,
-        rows: shape[rank - 2],
-        cols: shape[rank - 1],
-        row_stride: strides[rank - 2],
-        col_stride: strides[rank - 1],
-    })
+/// The matrices in the last two dimensions of a tensor, read where they lie: the one at leading
+/// indices `[0, ..]` and the strides of the leading dimensions, found once per product rather
+/// than once per matrix.
+struct Matrices<'a> {
+    first: View<'a>,
+    leading_strides: Vec<usize>,
+}
+
+impl<'a> Matrices<'a> {
+    /// `None` where a stride is negative (a flipped view).
+    fn of(tensor: &'a FlexTensor) -> Option<Matrices<'a>> {
+        let shape = tensor.shape();
+        let rank = shape.num_dims();
+        let strides: Vec<usize> = tensor
+            .layout()
+            .strides()
+            .iter()
+            .map(|&s| usize::try_from(s).ok())
+            .collect::<Option<_>>()?;
+        Some(Matrices {
+            first: View {
+                values: tensor.storage::<f32>(),
+                offset: tensor.layout().start_offset(),
+                rows: shape[rank - 2],
+                cols: shape[rank - 1],
+                row_stride: strides[rank - 2],
+                col_stride: strides[rank - 1],
+            },
+            leading_strides: strides[..rank - 2].to_vec(),
+        })
+    }
+
+    /// The matrix at the leading indices `leading`.
+    fn at(&self, leading: &[usize]) -> View<'a> {
+        debug_assert_eq!(leading.len(), self.leading_strides.len());
+        let offset: usize = leading
+            .iter()
+            .zip(&self.leading_strides)
+            .map(|(i, s)| i * s)
+            .sum();
+        View {
+            offset: self.first.offset + offset,
+            ..self.first
+        }
+    }
 }
 
 /// `t`, or a contiguous copy of it where a stride is negative.
 fn readable(t: &FlexTensor) -> Cow<'_, FlexTensor> {
-    let leading = vec![0; t.shape().num_dims() - 2];
-    if matrix_view(t, &leading).is_some() {
+    if Matrices::of(t).is_some() {
         Cow::Borrowed(t)
     } else {
         Cow::Owned(t.to_contiguous())
@@ -74,6 +93,10 @@ pub fn matmul4(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
         "matmul4: [{batch}, {heads}, {m}, {k}] times [{rhs_batch}, {rhs_heads}, {rhs_k}, {n}]"
     );
     let (lhs, rhs) = (readable(lhs), readable(rhs));
+    let (lhs, rhs) = (
+        Matrices::of(&lhs).expect(NO_FLIP),
+        Matrices::of(&rhs).expect(NO_FLIP),
+    );
     let mut out = vec![0.0f32; batch * heads * m * n];
     if m > 0 && n > 0 {
         out.par_chunks_mut(m * n)
@@ -82,8 +105,8 @@ pub fn matmul4(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
                 let leading = [index / heads, index % heads];
                 multiply(
                     ViewMut::row_major(dst, m, n),
-                    matrix_view(&lhs, &leading).expect(NO_FLIP),
-                    matrix_view(&rhs, &leading).expect(NO_FLIP),
+                    lhs.at(&leading),
+                    rhs.at(&leading),
                     false,
                     Threads::One,
                 );
@@ -104,8 +127,8 @@ fn matmul2(
     fn oriented(view: View<'_>, transpose: bool) -> View<'_> {
         if transpose { view.transposed() } else { view }
     }
-    let lhs = oriented(matrix_view(&lhs, &[]).expect(NO_FLIP), transpose_lhs);
-    let rhs = oriented(matrix_view(&rhs, &[]).expect(NO_FLIP), transpose_rhs);
+    let lhs = oriented(Matrices::of(&lhs).expect(NO_FLIP).first, transpose_lhs);
+    let rhs = oriented(Matrices::of(&rhs).expect(NO_FLIP).first, transpose_rhs);
     let (rows, cols) = (lhs.rows, rhs.cols);
     let mut out = vec![0.0f32; rows * cols];
     multiply(
@@ -223,6 +246,10 @@ fn grouped_forward(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
     let [groups, rows, _] = lhs.shape().dims::<3>();
     let cols = rhs.shape().dims::<3>()[2];
     let (lhs, rhs) = (readable(lhs), readable(rhs));
+    let (lhs, rhs) = (
+        Matrices::of(&lhs).expect(NO_FLIP),
+        Matrices::of(&rhs).expect(NO_FLIP),
+    );
     let mut out = vec![0.0f32; rows * groups * cols];
     for group in 0..groups {
         let dst = ViewMut {
@@ -234,8 +261,8 @@ fn grouped_forward(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
         };
         multiply(
             dst,
-            matrix_view(&lhs, &[group]).expect(NO_FLIP),
-            matrix_view(&rhs, &[group]).expect(NO_FLIP),
+            lhs.at(&[group]),
+            rhs.at(&[group]),
             false,
             Threads::Pool,
         );
@@ -262,14 +289,18 @@ impl Backward<Flex, 2> for GroupedProductStep {
         let [groups, rows, depth] = lhs.shape().dims::<3>();
         let cols = rhs.shape().dims::<3>()[2];
         let (lhs, rhs, grad) = (readable(&lhs), readable(&rhs), readable(&grad));
-        let grad_view = matrix_view(&grad, &[]).expect(NO_FLIP);
+        let (lhs, rhs) = (
+            Matrices::of(&lhs).expect(NO_FLIP),
+            Matrices::of(&rhs).expect(NO_FLIP),
+        );
+        let grad_view = Matrices::of(&grad).expect(NO_FLIP).first;
         // Group i's part of the output's gradient, `[n, m]`.
         let grad_of = |group: usize| column_block(grad_view, group * cols, cols);
         if let Some(node) = lhs_node {
             // d lhs_i = dy_i · rhs_iᵀ
             let mut d = vec![0.0f32; groups * rows * depth];
             for (group, dst) in d.chunks_exact_mut(rows * depth).enumerate() {
-                let rhs_t = matrix_view(&rhs, &[group]).expect(NO_FLIP).transposed();
+                let rhs_t = rhs.at(&[group]).transposed();
                 let dst = ViewMut::row_major(dst, rows, depth);
                 multiply(dst, grad_of(group), rhs_t, false, Threads::Pool);
             }
@@ -279,7 +310,7 @@ impl Backward<Flex, 2> for GroupedProductStep {
             // d rhs_i = lhs_iᵀ · dy_i
             let mut d = vec![0.0f32; groups * depth * cols];
             for (group, dst) in d.chunks_exact_mut(depth * cols).enumerate() {
-                let lhs_t = matrix_view(&lhs, &[group]).expect(NO_FLIP).transposed();
+                let lhs_t = lhs.at(&[group]).transposed();
                 let dst = ViewMut::row_major(dst, depth, cols);
                 multiply(dst, lhs_t, grad_of(group), false, Threads::Pool);
             }
