@@ -4,6 +4,9 @@
 //! `cargo bench --bench suite -- --quick`: each network's training and inference ratio to
 //! PyTorch at the `cpu` preset, 1 and 2 threads, one run per side, beside the last
 //! BENCHMARKS.md's ratios (a few minutes; writes nothing).
+//! `cargo bench --bench suite -- --nightly`: `experiments/nightly.yaml` end to end, beside
+//! PyTorch's estimated time (`nightly.rs`; about an hour on 2 cores); writes its section of
+//! BENCHMARKS.md and `reports/bench/nightly.json`.
 //! `CTIN_EXP_BENCH=training,data,metrics,scale` runs only the sections named; a run of fewer than
 //! all four, or without the PyTorch anchor, writes `reports/bench/BENCHMARKS.partial.md` and
 //! leaves BENCHMARKS.md alone.
@@ -29,6 +32,7 @@ use std::path::Path;
 use std::time::Instant;
 
 mod markdown;
+mod nightly;
 mod training;
 
 /// Median wall time of `repeats` calls, in milliseconds.
@@ -78,6 +82,9 @@ fn write_dataset(root: &Path, format: DatasetFormat, walk: &Sequence) -> std::pa
 fn main() {
     // As `ctin-exp` itself does, so the children train as a user's runs do.
     ctin_exp::allocator::keep_freed_memory();
+    if std::env::var_os(nightly::AS_CLI).is_some() {
+        nightly::run_as_cli();
+    }
     let args: Vec<String> = std::env::args().collect();
     if let [_, flag, what, model, preset, threads, rest @ ..] = args.as_slice()
         && flag == "--child"
@@ -94,6 +101,10 @@ fn main() {
     }
     if args.iter().any(|a| a == "--quick") {
         quick_mode();
+        return;
+    }
+    if args.iter().any(|a| a == "--nightly") {
+        nightly::nightly_mode();
         return;
     }
     const ALL: [&str; 4] = ["training", "data", "metrics", "scale"];
@@ -125,6 +136,10 @@ fn main() {
     bench.seconds = started.elapsed().as_secs_f64();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = repo.join("reports/bench");
+    // The nightly sweep is measured apart (`--nightly`, over an hour); its last figure is kept.
+    bench.nightly = std::fs::read_to_string(out.join("nightly.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok());
     std::fs::create_dir_all(&out).expect("create reports/bench");
     std::fs::write(
         out.join("data.json"),

@@ -10,11 +10,18 @@ pub struct Bench {
     pub data: Option<serde_json::Value>,
     pub metrics: Option<serde_json::Value>,
     pub scale: Option<serde_json::Value>,
+    /// The last `--nightly` measurement (`reports/bench/nightly.json`), rendered last.
+    pub nightly: Option<serde_json::Value>,
     pub seconds: f64,
 }
 
 /// Evaluation windows of a 10-minute test sequence at 200 Hz, window 200, step 10.
 const SEQUENCE_WINDOWS: f64 = ((600 * 200 - 200) / 10 + 1) as f64;
+
+/// The date and time now, in UTC, as the tables' headers give it.
+pub fn utc_now() -> String {
+    command_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"])
+}
 
 fn command_line(program: &str, args: &[&str]) -> String {
     std::process::Command::new(program)
@@ -164,7 +171,7 @@ impl Bench {
 
     pub fn markdown(&self) -> String {
         let mut md = String::new();
-        let date = command_line("date", &["-u", "+%Y-%m-%d %H:%M UTC"]);
+        let date = utc_now();
         let _ = writeln!(md, "# Benchmarks\n");
         let _ = writeln!(
             md,
@@ -269,6 +276,16 @@ impl Bench {
                 scale["report_rows"],
                 num(f("report_s"), 2)
             );
+        }
+        match &self.nightly {
+            Some(nightly) => md.push_str(&crate::nightly::section(nightly)),
+            None => {
+                let _ = writeln!(
+                    md,
+                    "{}\n\nNot measured yet: `cargo bench --bench suite -- --nightly` (about an hour on 2 cores).\n",
+                    crate::nightly::HEADING
+                );
+            }
         }
         md
     }
