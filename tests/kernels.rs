@@ -230,6 +230,18 @@ fn the_fused_prelu_matches_burns_forward_and_gradients() {
     );
 }
 
+/// A reproducible stream of numbers below the bound each call names (a linear congruential
+/// generator: shapes and flags for the product tests, no crate needed).
+fn small_numbers(seed: u64) -> impl FnMut(usize) -> usize {
+    let mut state = seed;
+    move |bound: usize| {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        ((state >> 33) as usize) % bound
+    }
+}
+
 /// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
 /// one, `packed_product`) against a plain triple loop, over shapes, offsets, padded and
 /// transposed views, with and without accumulating, on one thread and on the pool; nothing
@@ -238,13 +250,7 @@ fn the_fused_prelu_matches_burns_forward_and_gradients() {
 fn the_strided_product_matches_a_plain_triple_loop() {
     use ctin_exp::model::kernels::packed_product::multiply_packed_once;
     use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
-    let mut state = 12_345u64;
-    let mut next = move |bound: usize| {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        ((state >> 33) as usize) % bound
-    };
+    let mut next = small_numbers(12_345u64);
     for case in 0..300 {
         let (m, n, k) = (next(40), next(70) + 1, next(50));
         let (lhs_t, rhs_t) = (next(2) == 1, next(2) == 1);
@@ -362,6 +368,154 @@ fn the_strided_product_matches_a_plain_triple_loop() {
     }
 }
 
+/// `new_products` writes every value of its buffer and reads none: against the zeroed buffer
+/// that `multiply` overwrites, in both layouts and both spreads, with empty products and a depth
+/// of 0 among them, and with the memory it is handed poisoned with NaN first (the block just freed
+/// is the one the allocator hands back), so a product that added onto its destination, or left a
+/// value unwritten, shows as NaN.
+#[test]
+fn products_into_new_buffers_write_every_value_and_read_none() {
+    use ctin_exp::model::kernels::product::{
+        Layout, Spread, Threads, View, ViewMut, multiply, new_products,
+    };
+    let mut next = small_numbers(99_991u64);
+    let mut poisoned = 0;
+    for case in 0..400 {
+        // The last cases are large enough for gemm to split a product over the pool.
+        let large = case >= 390;
+        let (count, rows, cols, depth) = if large {
+            (1 + next(3), 150 + next(100), 40 + next(40), 60 + next(60))
+        } else {
+            (next(4), next(12), next(12), next(10))
+        };
+        let layout = if next(2) == 1 {
+            Layout::Stacked
+        } else {
+            Layout::SideBySide
+        };
+        let spread = if next(2) == 1 {
+            Spread::AcrossMatrices
+        } else {
+            Spread::WithinProducts
+        };
+        let (lhs_t, rhs_t) = (next(2) == 1, next(2) == 1);
+        let values = |i: usize, n: usize, seed: f32| -> Vec<f32> {
+            (0..n)
+                .map(|j| ((i * 31 + j) as f32 * 0.37 + seed).sin())
+                .collect()
+        };
+        let lefts: Vec<Vec<f32>> = (0..count).map(|i| values(i, rows * depth, 1.0)).collect();
+        let rights: Vec<Vec<f32>> = (0..count).map(|i| values(i, depth * cols, 2.0)).collect();
+        // A stored transposed matrix, `cols × rows` row-major, viewed as `rows × cols`.
+        fn view(v: &[f32], r: usize, c: usize, transposed: bool) -> View<'_> {
+            if transposed {
+                View {
+                    values: v,
+                    offset: 0,
+                    rows: r,
+                    cols: c,
+                    row_stride: 1,
+                    col_stride: r,
+                }
+            } else {
+                View::row_major(v, r, c)
+            }
+        }
+        let factors = |i: usize| {
+            (
+                view(&lefts[i], rows, depth, lhs_t),
+                view(&rights[i], depth, cols, rhs_t),
+            )
+        };
+        let len = count * rows * cols;
+        let mut expected = vec![0.0f32; len];
+        for i in 0..count {
+            let (offset, row_stride) = match layout {
+                Layout::Stacked => (i * rows * cols, cols),
+                Layout::SideBySide => (i * cols, count * cols),
+            };
+            let (lhs, rhs) = factors(i);
+            let dst = ViewMut {
+                values: &mut expected,
+                offset,
+                rows,
+                cols,
+                row_stride,
+            };
+            multiply(dst, lhs, rhs, false, Threads::One);
+        }
+        // The block `new_products` allocates is the one this frees (same size, nothing between).
+        let poison = vec![f32::NAN; len];
+        let poison_at = poison.as_ptr() as usize;
+        drop(poison);
+        let ours = new_products(count, rows, cols, layout, spread, factors);
+        if len > 0 && ours.as_ptr() as usize == poison_at {
+            poisoned += 1;
+        }
+        assert_eq!(ours.len(), len, "case {case}: the buffer's length");
+        for (at, (o, e)) in ours.iter().zip(&expected).enumerate() {
+            assert!(
+                !o.is_nan(),
+                "case {case} ({count} × {rows} × {cols}, depth {depth}, {layout:?}, {spread:?}): \
+                 value {at} is NaN: the product read its destination, or left it unwritten"
+            );
+            assert!(
+                (o - e).abs() <= 1e-5 * (1.0 + e.abs()),
+                "case {case} ({layout:?}, {spread:?}): value {at} is {o}, the zeroed path's {e}"
+            );
+        }
+    }
+    // Without the poison landing the test would prove nothing about unwritten values.
+    assert!(
+        poisoned > 100,
+        "the allocator handed back the poisoned block in only {poisoned} cases"
+    );
+}
+
+/// `new_written` hands back exactly what its chunks wrote, on memory poisoned with NaN first, and
+/// refuses (panics) a chunk that writes fewer or more values than it holds.
+#[test]
+fn a_buffer_written_by_chunks_holds_what_they_wrote_and_refuses_a_short_one() {
+    use ctin_exp::model::kernels::flex_buffers::new_written;
+    for (len, chunk) in [
+        (0, 4),
+        (1, 1),
+        (7, 3),
+        (64, 8),
+        (100, 7),
+        (1000, 1000),
+        (1000, 33),
+    ] {
+        let pattern = |i: usize| if i.is_multiple_of(5) { 0.0 } else { i as f32 * 0.5 };
+        drop(vec![f32::NAN; len]);
+        let written = new_written(len, chunk, |c, out| {
+            let start = c * chunk;
+            let end = (start + chunk).min(len);
+            // Values and zeros in runs, as the convolution's gather writes them.
+            let mut at = start;
+            while at < end {
+                if pattern(at) == 0.0 {
+                    out.zeros(1);
+                    at += 1;
+                } else {
+                    let run = (at..end).take_while(|&i| pattern(i) != 0.0).count();
+                    let values: Vec<f32> = (at..at + run).map(pattern).collect();
+                    out.extend(&values);
+                    at += run;
+                }
+            }
+        });
+        let expected: Vec<f32> = (0..len).map(pattern).collect();
+        assert_eq!(written, expected, "{len} values in chunks of {chunk}");
+    }
+    for (what, count) in [("short", 2), ("long", 4)] {
+        let refused = std::panic::catch_unwind(|| {
+            new_written(9, 3, |c, out| out.zeros(if c == 1 { count } else { 3 }))
+        });
+        assert!(refused.is_err(), "a {what} chunk was accepted");
+    }
+}
+
 /// A view that does not fit its buffer, shapes that do not chain, or a destination whose rows
 /// overlap: refused with a panic before anything is read or written.
 #[test]
@@ -445,6 +599,21 @@ fn the_strided_product_refuses_views_outside_their_buffers() {
         (true, true),
         "shapes that do not chain"
     );
+    // A new buffer's products are refused the same way, on any matrix of them.
+    use ctin_exp::model::kernels::product::{Layout, Spread, new_products};
+    for spread in [Spread::AcrossMatrices, Spread::WithinProducts] {
+        for (what, bad) in [
+            ("shapes that do not chain", wrong),
+            ("past its buffer", shifted),
+        ] {
+            let refused = std::panic::catch_unwind(|| {
+                new_products(3, 3, 3, Layout::SideBySide, spread, |i| {
+                    (fits, if i == 2 { bad } else { fits_rhs })
+                })
+            });
+            assert!(refused.is_err(), "new_products: {what} ({spread:?})");
+        }
+    }
 }
 
 /// The fused LSTM's sigmoid and tanh against f64's: within a few units in the last place
@@ -678,7 +847,16 @@ fn the_fused_batch_norm_matches_burns_batch_norm_add_and_relu() {
     // that a run fed bad data is seen to diverge.
     let mut poisoned = vec![0.5f32; 40 * 4];
     poisoned[3 * 4 + 1] = f32::NAN;
-    let x = Tensor::<2>::from_data(TensorData::new(poisoned, [40, 4]), &device);
+    let x = Tensor::<2>::from_data(TensorData::new(poisoned.clone(), [40, 4]), &device);
+    // In evaluation too: the running statistics, on the plain device.
+    let plain = Device::flex();
+    let plain_x = Tensor::<2>::from_data(TensorData::new(poisoned, [40, 4]), &plain);
+    let plain_bn = BatchNormConfig::new(4).init(&plain);
+    let eval_mask = |y: Tensor<2>| values(y).iter().map(|v| v.is_nan()).collect::<Vec<_>>();
+    let ours = eval_mask(batch_norm_rows(&plain_bn, plain_x.clone(), None, true));
+    let theirs = eval_mask(batch_norm_rows_reference(&plain_bn, plain_x, None, true));
+    assert!(ours.iter().any(|&nan| nan), "evaluation lost the NaN");
+    assert_eq!(ours, theirs, "NaN positions in evaluation");
     let nan_mask = |fused: bool| {
         let bn = BatchNormConfig::new(4).init(&device);
         let y = if fused {

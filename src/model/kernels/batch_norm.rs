@@ -9,7 +9,9 @@
 //! per-thread profile: only gemm used it).
 //! Here the input is a convolution's product `[B·L, C]` as it comes (one row per sample, channels
 //! contiguous), the statistics are per-thread partial sums over row blocks, and normalisation,
-//! shortcut and ReLU are one pass; the backward pass is two more.
+//! shortcut and ReLU are one pass; the backward pass is two more. Evaluation (the running
+//! statistics, on the plain backend) is the same one pass, where burn's four element-wise
+//! operations each ran on one thread.
 //!
 //! The parameters and running statistics stay burn's `BatchNorm`'s, updated as burn updates them:
 //! batch mean and biased variance normalise, and running ← (1 − momentum)·running +
@@ -29,7 +31,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, from_values, values};
+use super::flex_buffers::{contiguous, from_values, new_written, values};
 use super::vector::with_vector_units;
 
 type Tracked = Autodiff<Flex>;
@@ -70,8 +72,70 @@ pub fn batch_norm_rows_reference(
     add_and_activate(bn.forward(x), shortcut, relu_after)
 }
 
-/// With the running statistics: one scale and shift per channel.
+/// With the running statistics: one scale and shift per channel, then one parallel pass over
+/// the rows on burn's CPU backend (whose element-wise operations run on one thread: four of them
+/// here, a serial tail of every evaluation at two threads); burn's operations elsewhere.
 fn inference(
+    bn: &BatchNorm,
+    x: Tensor<2>,
+    shortcut: Option<Tensor<2>>,
+    relu_after: bool,
+) -> Tensor<2> {
+    if x.dtype() == DType::F32
+        && let Some(fused) = inference_fused(bn, &x, shortcut.as_ref(), relu_after)
+    {
+        return fused;
+    }
+    inference_reference(bn, x, shortcut, relu_after)
+}
+
+/// [`inference`]'s pass on plain (not autodiff) f32 tensors of burn's CPU backend; `None` for
+/// any other.
+fn inference_fused(
+    bn: &BatchNorm,
+    x: &Tensor<2>,
+    shortcut: Option<&Tensor<2>>,
+    relu_after: bool,
+) -> Option<Tensor<2>> {
+    let xp = x.clone().try_into_primitive::<Flex>().ok()?;
+    let shortcut = match shortcut {
+        Some(s) => Some(s.clone().try_into_primitive::<Flex>().ok()?),
+        None => None,
+    };
+    let floats = |t: Tensor<1>| t.into_data().try_into_vec::<f32>().ok();
+    let mean = floats(bn.running_mean.value())?;
+    let variance = floats(bn.running_var.value())?;
+    let (gamma, beta) = (floats(bn.gamma.val())?, floats(bn.beta.val())?);
+    let epsilon = bn.epsilon as f32;
+    // As burn's tensors compute them: γ / √(σ² + ε), then β − μ·scale.
+    let scale: Vec<f32> = gamma
+        .iter()
+        .zip(&variance)
+        .map(|(g, v)| g / (v + epsilon).sqrt())
+        .collect();
+    let shift: Vec<f32> = beta
+        .iter()
+        .zip(mean.iter().zip(&scale))
+        .map(|(b, (m, s))| b - m * s)
+        .collect();
+    let [rows, channels] = xp.shape().dims::<2>();
+    let shortcut = shortcut.as_ref().map(values);
+    let output = normalise(
+        &values(&xp),
+        channels,
+        &scale,
+        &shift,
+        shortcut.as_deref(),
+        relu_after,
+    );
+    Some(Tensor::from_primitive::<Flex>(from_values(
+        output,
+        [rows, channels],
+    )))
+}
+
+/// [`inference`] in burn's operations.
+fn inference_reference(
     bn: &BatchNorm,
     x: Tensor<2>,
     shortcut: Option<Tensor<2>>,
@@ -178,6 +242,57 @@ fn update_running_statistics(bn: &BatchNorm, mean: &[f32], variance: &[f32]) {
     bn.running_var.update(running_var.detach());
 }
 
+/// `act(x·scale + shift + shortcut)` per channel over the rows `xs: [N, C]`, in parallel blocks of
+/// rows: the training pass's (with the batch statistics) and evaluation's (with the running
+/// ones). `x·scale + shift` is two roundings, as burn's multiply then add.
+fn normalise(
+    xs: &[f32],
+    channels: usize,
+    scale: &[f32],
+    shift: &[f32],
+    shortcut: Option<&[f32]>,
+    relu: bool,
+) -> Vec<f32> {
+    let rows = xs.len() / channels.max(1);
+    let block = ROWS_PER_BLOCK * channels;
+    // Each row is computed in a scratch row (in the cache) and appended, so the output is
+    // written once, never zeroed first.
+    new_written(rows * channels, block, |i, out| {
+        let x = &xs[i * block..(i * block + block).min(xs.len())];
+        let added = shortcut.map(|s| &s[i * block..i * block + x.len()]);
+        let mut scratch = vec![0.0f32; channels];
+        // A slice, not the Vec: through the Vec every element reloads its pointer, and the
+        // loops below stay scalar.
+        let row: &mut [f32] = &mut scratch;
+        with_vector_units(
+            #[inline(always)]
+            || {
+                for (r, x) in x.chunks_exact(channels).enumerate() {
+                    for ((v, x), (scale, shift)) in
+                        row.iter_mut().zip(x).zip(scale.iter().zip(shift))
+                    {
+                        *v = x * scale + shift;
+                    }
+                    if let Some(added) = added {
+                        let added = &added[r * channels..(r + 1) * channels];
+                        for (v, a) in row.iter_mut().zip(added) {
+                            *v += a;
+                        }
+                    }
+                    if relu {
+                        // Not `max(0.0)`, which turns NaN into 0: a NaN must reach the
+                        // loss, as through burn's ReLU, so that the run is seen to diverge.
+                        for v in row.iter_mut() {
+                            *v = if *v < 0.0 { 0.0 } else { *v };
+                        }
+                    }
+                    out.extend(row);
+                }
+            },
+        )
+    })
+}
+
 /// What the forward pass computed: the output and the batch statistics.
 struct Forward {
     output: FlexTensor,
@@ -220,44 +335,7 @@ fn forward(
         .map(|c| beta[c] - mean[c] * scale[c])
         .collect();
     let shortcut = shortcut.map(values);
-    let mut output = vec![0.0f32; rows * channels];
-    let block = ROWS_PER_BLOCK * channels;
-    output
-        .par_chunks_mut(block)
-        .zip(xs.par_chunks(block))
-        .enumerate()
-        .for_each(|(i, (out, x))| {
-            let added = shortcut
-                .as_ref()
-                .map(|s| &s[i * block..i * block + out.len()]);
-            with_vector_units(
-                #[inline(always)]
-                || {
-                    for (r, (out, x)) in out
-                        .chunks_exact_mut(channels)
-                        .zip(x.chunks_exact(channels))
-                        .enumerate()
-                    {
-                        for c in 0..channels {
-                            out[c] = x[c] * scale[c] + shift[c];
-                        }
-                        if let Some(added) = added {
-                            let added = &added[r * channels..(r + 1) * channels];
-                            for c in 0..channels {
-                                out[c] += added[c];
-                            }
-                        }
-                        if relu {
-                            // Not `max(0.0)`, which turns NaN into 0: a NaN must reach the
-                            // loss, as through burn's ReLU, so that the run is seen to diverge.
-                            for v in out.iter_mut() {
-                                *v = if *v < 0.0 { 0.0 } else { *v };
-                            }
-                        }
-                    }
-                },
-            )
-        });
+    let output = normalise(&xs, channels, &scale, &shift, shortcut.as_deref(), relu);
     Forward {
         output: from_values(output, [rows, channels]),
         mean,

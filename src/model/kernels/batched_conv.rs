@@ -26,8 +26,8 @@ use burn::nn::conv::Conv1d;
 use burn::tensor::{DType, Slice, Tensor, ops::PadMode};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, from_values};
-use super::matmul::{grouped_matmul_rows, matmul_rows};
+use super::flex_buffers::{contiguous, from_values, new_written};
+use super::matmul::{affine_rows, grouped_matmul_rows, matmul_rows};
 
 type Tracked = Autodiff<Flex>;
 
@@ -99,12 +99,21 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
     // weight: [out, in/g, k]
     let [channels_out, group_in, _] = weight.dims();
     let group_out = channels_out / groups;
-    let mut y = if groups == 1 {
+    let y = if groups == 1 {
         // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
         let weight = weight
             .permute([2, 1, 0])
             .reshape([kernel * channels, channels_out]);
-        matmul_rows(columns, weight)
+        match &conv.bias {
+            // The bias added in the product's node, not by a broadcast add after it.
+            Some(bias) => {
+                return (
+                    affine_rows(columns, weight, bias.val()),
+                    geometry.length_out,
+                );
+            }
+            None => matmul_rows(columns, weight),
+        }
     } else {
         // Group g's right side: row j·in/g + c is weight[g·out/g + o, c, j] in column o.
         let weight = weight
@@ -113,9 +122,10 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
             .reshape([groups, kernel * group_in, group_out]);
         grouped_matmul_rows(columns.reshape([groups, rows, kernel * group_in]), weight)
     };
-    if let Some(bias) = &conv.bias {
-        y = y + bias.val().unsqueeze_dim(0);
-    }
+    let y = match &conv.bias {
+        Some(bias) => y + bias.val().unsqueeze_dim(0),
+        None => y,
+    };
     (y, geometry.length_out)
 }
 
@@ -203,25 +213,21 @@ fn gather(x: &FlexTensor, geometry: Taps) -> FlexTensor {
     let group_channels = channels / geometry.groups;
     let row = geometry.kernel * group_channels;
     let rows = geometry.groups * batch * geometry.length_out;
-    let mut columns = vec![0.0f32; rows * row];
-    if !columns.is_empty() {
-        // Chunk g·B + b: group g's rows of batch element b.
-        columns
-            .par_chunks_mut(geometry.length_out * row)
-            .enumerate()
-            .for_each(|(chunk, out)| {
-                let (group, element) = (chunk / batch, chunk % batch);
-                let x = &xs[element * length * channels..][..length * channels];
-                let first = group * group_channels;
-                for (t, out) in out.chunks_exact_mut(row).enumerate() {
-                    for (j, out) in out.chunks_exact_mut(group_channels).enumerate() {
-                        if let Some(i) = geometry.source(t, j, length) {
-                            out.copy_from_slice(&x[i * channels + first..][..group_channels]);
-                        }
-                    }
+    // Chunk g·B + b: group g's rows of batch element b, every value written once (a padding
+    // tap's as zeros), so the buffer is never zeroed first.
+    let columns = new_written(rows * row, geometry.length_out * row, |chunk, out| {
+        let (group, element) = (chunk / batch, chunk % batch);
+        let x = &xs[element * length * channels..][..length * channels];
+        let first = group * group_channels;
+        for t in 0..geometry.length_out {
+            for j in 0..geometry.kernel {
+                match geometry.source(t, j, length) {
+                    Some(i) => out.extend(&x[i * channels + first..][..group_channels]),
+                    None => out.zeros(group_channels),
                 }
-            });
-    }
+            }
+        }
+    });
     from_values(columns, [rows, row])
 }
 

@@ -35,3 +35,71 @@ pub fn values(tensor: &FlexTensor) -> Cow<'_, [f32]> {
 pub fn from_values<const D: usize>(values: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
+
+/// A new buffer of `len` values, written whole and once: chunk `i` (`chunk` values; the last may
+/// be shorter) by `fill(i, writer)`, the chunks in parallel. A zeroed buffer that is then
+/// overwritten is written twice, the zeroing on one thread.
+///
+/// Panics (with nothing returned) if a chunk's `fill` writes fewer or more values than the chunk
+/// holds: the buffer takes its length only once every value has been written.
+#[allow(unsafe_code)]
+pub fn new_written(
+    len: usize,
+    chunk: usize,
+    fill: impl Fn(usize, &mut Writer<'_>) + Sync,
+) -> Vec<f32> {
+    use rayon::prelude::*;
+    let mut out = Vec::<f32>::with_capacity(len);
+    if len > 0 {
+        out.spare_capacity_mut()[..len]
+            .par_chunks_mut(chunk.max(1))
+            .enumerate()
+            .for_each(|(i, part)| {
+                let mut writer = Writer { part, written: 0 };
+                fill(i, &mut writer);
+                assert_eq!(
+                    writer.written,
+                    writer.part.len(),
+                    "new_written: chunk {i} wrote {} of its {} values",
+                    writer.written,
+                    writer.part.len()
+                );
+            });
+    }
+    // SAFETY: the chunks cover 0..len, and each was asserted written whole by its writer, which
+    // writes its values in order from the chunk's start and never past its end; a panic in any
+    // chunk unwinds past this line and drops the buffer at length 0.
+    unsafe { out.set_len(len) };
+    out
+}
+
+/// Writes one chunk of [`new_written`]'s buffer from its start, in order.
+pub struct Writer<'a> {
+    part: &'a mut [std::mem::MaybeUninit<f32>],
+    written: usize,
+}
+
+impl Writer<'_> {
+    /// The chunk's length in values (the last chunk's may be shorter than the others').
+    pub fn len(&self) -> usize {
+        self.part.len()
+    }
+
+    /// True for a chunk of no values.
+    pub fn is_empty(&self) -> bool {
+        self.part.is_empty()
+    }
+
+    /// Appends `values`. Panics past the chunk's end.
+    pub fn extend(&mut self, values: &[f32]) {
+        // One copy (a memcpy), where a loop of `write`s stayed a scalar loop.
+        self.part[self.written..self.written + values.len()].write_copy_of_slice(values);
+        self.written += values.len();
+    }
+
+    /// Appends `count` zeros. Panics past the chunk's end.
+    pub fn zeros(&mut self, count: usize) {
+        self.part[self.written..self.written + count].fill(std::mem::MaybeUninit::new(0.0));
+        self.written += count;
+    }
+}

@@ -4,11 +4,14 @@
 //! burn's matmul makes its output with `FlexTensor::empty`, which zero-fills a byte vector and
 //! then copies it into an aligned one: two passes over the output before the product writes it
 //! (`memmove` and `memset` were a quarter of an R-TCN step and a tenth of a CTIN step in a
-//! profile). [`matmul4`] serves the fused attention's batched products; [`matmul_rows`] is the
-//! plain `[n, k] × [k, m]` product as one autodiff node (forward and both gradients through the
-//! same path), which the batched convolution and the linear layers of the networks run.
+//! profile). Ours are made by [`super::product::new_products`], which writes each output once
+//! and never zeroes it. [`matmul4`] serves the fused attention's batched products;
+//! [`matmul_rows`] is the plain `[n, k] × [k, m]` product as one autodiff node (forward and both
+//! gradients through the same path), which the batched convolution and the linear layers of the
+//! networks run, and [`affine_rows`] the same with a bias added in the node (a layer with a bias).
 
 use burn::backend::TensorMetadata;
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -17,11 +20,12 @@ use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::nn::Linear;
 use burn::tensor::{DType, Tensor};
-use rayon::prelude::*;
 use std::borrow::Cow;
 
 use super::flex_buffers::from_values;
-use super::product::{Threads, View, ViewMut, multiply};
+use super::flex_buffers::{new_written, values};
+use super::product::{Layout, Spread, Threads, View, ViewMut, multiply, new_products};
+use rayon::prelude::*;
 
 type Tracked = Autodiff<Flex>;
 
@@ -97,21 +101,17 @@ pub fn matmul4(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
         Matrices::of(&lhs).expect(NO_FLIP),
         Matrices::of(&rhs).expect(NO_FLIP),
     );
-    let mut out = vec![0.0f32; batch * heads * m * n];
-    if m > 0 && n > 0 {
-        out.par_chunks_mut(m * n)
-            .enumerate()
-            .for_each(|(index, dst)| {
-                let leading = [index / heads, index % heads];
-                multiply(
-                    ViewMut::row_major(dst, m, n),
-                    lhs.at(&leading),
-                    rhs.at(&leading),
-                    false,
-                    Threads::One,
-                );
-            });
-    }
+    let out = new_products(
+        batch * heads,
+        m,
+        n,
+        Layout::Stacked,
+        Spread::AcrossMatrices,
+        |index| {
+            let leading = [index / heads, index % heads];
+            (lhs.at(&leading), rhs.at(&leading))
+        },
+    );
     from_values(out, [batch, heads, m, n])
 }
 
@@ -130,13 +130,13 @@ fn matmul2(
     let lhs = oriented(Matrices::of(&lhs).expect(NO_FLIP).first, transpose_lhs);
     let rhs = oriented(Matrices::of(&rhs).expect(NO_FLIP).first, transpose_rhs);
     let (rows, cols) = (lhs.rows, rhs.cols);
-    let mut out = vec![0.0f32; rows * cols];
-    multiply(
-        ViewMut::row_major(&mut out, rows, cols),
-        lhs,
-        rhs,
-        false,
-        Threads::Pool,
+    let out = new_products(
+        1,
+        rows,
+        cols,
+        Layout::Stacked,
+        Spread::WithinProducts,
+        |_| (lhs, rhs),
     );
     from_values(out, [rows, cols])
 }
@@ -147,6 +147,140 @@ fn matmul2(
 pub fn matmul_rows(lhs: Tensor<2>, rhs: Tensor<2>) -> Tensor<2> {
     let plain = |l: &FlexTensor, r: &FlexTensor| matmul2(l, r, false, false);
     product_node(ProductStep, &lhs, &rhs, plain).unwrap_or_else(|| lhs.matmul(rhs))
+}
+
+/// `lhs · rhs + bias` for `[n, k] × [k, m]` and a bias `[m]` added to every row, as one autodiff
+/// node on burn's CPU backend with f32 tensors: the output starts as the bias's rows (written in
+/// parallel) and the product is added onto it, where a product and then burn's broadcast add
+/// (on one thread, into another buffer) made two more passes over it. Its backward: the
+/// product's two gradients, and dbias = the column sums of dy. burn's operations elsewhere.
+pub fn affine_rows(lhs: Tensor<2>, rhs: Tensor<2>, bias: Tensor<1>) -> Tensor<2> {
+    let floats = [lhs.dtype(), rhs.dtype(), bias.dtype()];
+    if floats.iter().all(|&d| d == DType::F32) {
+        if let (Ok(l), Ok(r), Ok(b)) = (
+            lhs.clone().try_into_primitive::<Tracked>(),
+            rhs.clone().try_into_primitive::<Tracked>(),
+            bias.clone().try_into_primitive::<Tracked>(),
+        ) {
+            let prepared = AffineStep
+                .prepare::<NoCheckpointing>([l.node(), r.node(), b.node()])
+                .compute_bound()
+                .stateful();
+            let (lp, rp) = (l.primitive().clone(), r.primitive().clone());
+            let output = affine_forward(&lp, &rp, b.primitive());
+            let output = match prepared {
+                OpsKind::Tracked(prep) => prep.finish((lp, rp), output),
+                OpsKind::UnTracked(prep) => prep.finish(output),
+            };
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let (Ok(l), Ok(r), Ok(b)) = (
+            lhs.clone().try_into_primitive::<Flex>(),
+            rhs.clone().try_into_primitive::<Flex>(),
+            bias.clone().try_into_primitive::<Flex>(),
+        ) {
+            return Tensor::from_primitive::<Flex>(affine_forward(&l, &r, &b));
+        }
+    }
+    lhs.matmul(rhs) + bias.unsqueeze_dim(0)
+}
+
+/// Rows per parallel task where the bias is written and where its gradient is summed.
+const AFFINE_ROWS_PER_TASK: usize = 256;
+
+/// [`affine_rows`]' forward: the bias's rows, then the product added onto them on the pool.
+fn affine_forward(lhs: &FlexTensor, rhs: &FlexTensor, bias: &FlexTensor) -> FlexTensor {
+    let (lhs, rhs) = (readable(lhs), readable(rhs));
+    let lhs = Matrices::of(&lhs).expect(NO_FLIP).first;
+    let rhs = Matrices::of(&rhs).expect(NO_FLIP).first;
+    let bias = values(bias);
+    let (rows, cols) = (lhs.rows, rhs.cols);
+    assert_eq!(
+        bias.len(),
+        cols,
+        "affine_rows: a bias of {} for {cols} columns",
+        bias.len()
+    );
+    let mut out = new_written(rows * cols, AFFINE_ROWS_PER_TASK * cols, |_, out| {
+        for _ in 0..out.len() / cols {
+            out.extend(&bias);
+        }
+    });
+    multiply(
+        ViewMut::row_major(&mut out, rows, cols),
+        lhs,
+        rhs,
+        true,
+        Threads::Pool,
+    );
+    from_values(out, [rows, cols])
+}
+
+#[derive(Debug)]
+struct AffineStep;
+
+impl Backward<Flex, 3> for AffineStep {
+    /// The product's two factors (the bias's gradient needs only dy).
+    type State = (FlexTensor, FlexTensor);
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [lhs_node, rhs_node, bias_node] = ops.parents;
+        let (lhs, rhs) = ops.state;
+        if let Some(node) = bias_node {
+            grads.register::<Flex>(node.id, column_sums(&grad));
+        }
+        let ids = [lhs_node, rhs_node].map(|node| node.map(|n| n.id));
+        product_gradients(grads, ids, (&lhs, &rhs), &grad);
+    }
+}
+
+/// The column sums of `grad: [n, m]` → `[m]`: per block of rows in parallel, the blocks' sums
+/// then added in order (so the result does not depend on the threads).
+fn column_sums(grad: &FlexTensor) -> FlexTensor {
+    let [rows, cols] = grad.shape().dims::<2>();
+    let grad = values(grad);
+    let block = (AFFINE_ROWS_PER_TASK * cols).max(1);
+    let partials: Vec<Vec<f32>> = grad
+        .par_chunks(block)
+        .map(|rows| {
+            let mut sums = vec![0.0f32; cols];
+            for row in rows.chunks_exact(cols.max(1)) {
+                for (sum, v) in sums.iter_mut().zip(row) {
+                    *sum += v;
+                }
+            }
+            sums
+        })
+        .collect();
+    let mut sums = vec![0.0f32; cols];
+    for partial in &partials {
+        for (sum, v) in sums.iter_mut().zip(partial) {
+            *sum += v;
+        }
+    }
+    debug_assert!(rows == 0 || cols == 0 || !partials.is_empty());
+    from_values(sums, [cols])
+}
+
+/// The gradients of `lhs · rhs` for the factors that want one: dlhs = dy · rhsᵀ, drhs = lhsᵀ · dy.
+fn product_gradients(
+    grads: &mut Gradients,
+    [lhs_node, rhs_node]: [Option<NodeId>; 2],
+    (lhs, rhs): (&FlexTensor, &FlexTensor),
+    grad: &FlexTensor,
+) {
+    if let Some(id) = lhs_node {
+        grads.register::<Flex>(id, matmul2(grad, rhs, false, true));
+    }
+    if let Some(id) = rhs_node {
+        grads.register::<Flex>(id, matmul2(lhs, grad, true, false));
+    }
 }
 
 /// `forward` of two f32 factors on burn's CPU backend: as one autodiff node of `step`, whose
@@ -203,14 +337,9 @@ impl Backward<Flex, 2> for ProductStep {
         _checkpointer: &mut Checkpointer,
     ) {
         let grad = grads.consume::<Flex>(&ops.node);
-        let [lhs_node, rhs_node] = ops.parents;
         let (lhs, rhs) = ops.state;
-        if let Some(node) = lhs_node {
-            grads.register::<Flex>(node.id, matmul2(&grad, &rhs, false, true));
-        }
-        if let Some(node) = rhs_node {
-            grads.register::<Flex>(node.id, matmul2(&lhs, &grad, true, false));
-        }
+        let ids = ops.parents.map(|node| node.map(|n| n.id));
+        product_gradients(grads, ids, (&lhs, &rhs), &grad);
     }
 }
 
@@ -250,23 +379,14 @@ fn grouped_forward(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
         Matrices::of(&lhs).expect(NO_FLIP),
         Matrices::of(&rhs).expect(NO_FLIP),
     );
-    let mut out = vec![0.0f32; rows * groups * cols];
-    for group in 0..groups {
-        let dst = ViewMut {
-            values: &mut out,
-            offset: group * cols,
-            rows,
-            cols,
-            row_stride: groups * cols,
-        };
-        multiply(
-            dst,
-            lhs.at(&[group]),
-            rhs.at(&[group]),
-            false,
-            Threads::Pool,
-        );
-    }
+    let out = new_products(
+        groups,
+        rows,
+        cols,
+        Layout::SideBySide,
+        Spread::WithinProducts,
+        |group| (lhs.at(&[group]), rhs.at(&[group])),
+    );
     from_values(out, [rows, groups * cols])
 }
 
@@ -298,22 +418,26 @@ impl Backward<Flex, 2> for GroupedProductStep {
         let grad_of = |group: usize| column_block(grad_view, group * cols, cols);
         if let Some(node) = lhs_node {
             // d lhs_i = dy_i · rhs_iᵀ
-            let mut d = vec![0.0f32; groups * rows * depth];
-            for (group, dst) in d.chunks_exact_mut(rows * depth).enumerate() {
-                let rhs_t = rhs.at(&[group]).transposed();
-                let dst = ViewMut::row_major(dst, rows, depth);
-                multiply(dst, grad_of(group), rhs_t, false, Threads::Pool);
-            }
+            let d = new_products(
+                groups,
+                rows,
+                depth,
+                Layout::Stacked,
+                Spread::WithinProducts,
+                |group| (grad_of(group), rhs.at(&[group]).transposed()),
+            );
             grads.register::<Flex>(node.id, from_values(d, [groups, rows, depth]));
         }
         if let Some(node) = rhs_node {
             // d rhs_i = lhs_iᵀ · dy_i
-            let mut d = vec![0.0f32; groups * depth * cols];
-            for (group, dst) in d.chunks_exact_mut(depth * cols).enumerate() {
-                let lhs_t = lhs.at(&[group]).transposed();
-                let dst = ViewMut::row_major(dst, depth, cols);
-                multiply(dst, lhs_t, grad_of(group), false, Threads::Pool);
-            }
+            let d = new_products(
+                groups,
+                depth,
+                cols,
+                Layout::Stacked,
+                Spread::WithinProducts,
+                |group| (lhs.at(&[group]).transposed(), grad_of(group)),
+            );
             grads.register::<Flex>(node.id, from_values(d, [groups, depth, cols]));
         }
     }
@@ -331,10 +455,11 @@ pub fn linear<const D: usize>(module: &Linear, x: Tensor<D>) -> Tensor<D> {
         "linear layer of {d_in} inputs given {dims:?}"
     );
     let rows: usize = dims[..D - 1].iter().product();
-    let mut y = matmul_rows(x.reshape([rows, d_in]), weight);
-    if let Some(bias) = &module.bias {
-        y = y + bias.val().unsqueeze_dim(0);
-    }
+    let x = x.reshape([rows, d_in]);
+    let y = match &module.bias {
+        Some(bias) => affine_rows(x, weight, bias.val()),
+        None => matmul_rows(x, weight),
+    };
     dims[D - 1] = d_out;
     y.reshape(dims)
 }

@@ -1,5 +1,6 @@
 //! Matrix products between strided views of plain `f32` buffers, written into a buffer the caller
-//! owns, through the same `gemm` crate burn's CPU backend multiplies with.
+//! owns ([`multiply`]) or into a new one that is never zeroed first ([`new_products`]), through
+//! the same `gemm` crate burn's CPU backend multiplies with.
 //!
 //! The fused LSTM ([`super::recurrent`]) makes its products over all steps of a window here: the
 //! input projection of every step, and backwards the input's and the weights' gradients, reading
@@ -144,7 +145,7 @@ pub enum Threads {
 
 /// `dst = lhs · rhs`, or `dst += lhs · rhs` when `accumulate`. Panics (before touching anything)
 /// when the shapes do not chain or a view does not fit its buffer.
-#[allow(unsafe_code)] // the one call of gemm's unsafe entry point, behind the checks above it
+#[allow(unsafe_code)] // gemm's unsafe entry point, behind the checks above it
 pub fn multiply(
     dst: ViewMut<'_>,
     lhs: View<'_>,
@@ -152,28 +153,71 @@ pub fn multiply(
     accumulate: bool,
     threads: Threads,
 ) {
+    check_chain(dst.rows, dst.cols, &lhs, &rhs);
+    dst.check();
+    let start = dst.offset.min(dst.values.len());
+    // SAFETY: `check` proved that every element (r, c) of the destination, at
+    // offset + r·row_stride + c, lies inside its slice (and, where there is one, that the offset
+    // does), and that its rows do not overlap. It is borrowed mutably, so no factor aliases it.
+    // An initialised slice may be read, so `accumulate` is sound.
+    unsafe {
+        gemm_into(
+            dst.values.as_mut_ptr().add(start),
+            dst.row_stride,
+            lhs,
+            rhs,
+            accumulate,
+            threads,
+        )
+    }
+}
+
+/// Panics unless `lhs · rhs` is a `rows × cols` matrix and both factors fit their buffers.
+fn check_chain(rows: usize, cols: usize, lhs: &View<'_>, rhs: &View<'_>) {
     assert!(
-        lhs.cols == rhs.rows && dst.rows == lhs.rows && dst.cols == rhs.cols,
+        lhs.cols == rhs.rows && rows == lhs.rows && cols == rhs.cols,
         "matrix product: {} × {} times {} × {} into {} × {}",
         lhs.rows,
         lhs.cols,
         rhs.rows,
         rhs.cols,
-        dst.rows,
-        dst.cols
+        rows,
+        cols
     );
-    dst.check();
     lhs.check("left factor");
     rhs.check("right factor");
-    let (m, n, k) = (dst.rows, dst.cols, lhs.cols);
+}
+
+/// `lhs · rhs` (`rows × cols`, `rows = lhs.rows`, `cols = rhs.cols`) into the row-major matrix at
+/// `dst` with `row_stride`, or added onto it when `accumulate`.
+///
+/// # Safety
+/// The factors were checked (`check_chain`). Unless the product is empty, every `dst +
+/// r·row_stride + c` (r < rows, c < cols) is a valid place for an f32 write that no other
+/// thread touches meanwhile, `row_stride ≥ cols` where there are two rows or more, and
+/// `row_stride` fits an isize. With `accumulate` those places are initialised; without it they
+/// may be uninitialised: they are written, never read (gemm reads its destination only when
+/// asked to add onto it, as BLAS does with β = 0, so no garbage NaN leaks through a 0·dst).
+#[allow(unsafe_code)]
+unsafe fn gemm_into(
+    dst: *mut f32,
+    row_stride: usize,
+    lhs: View<'_>,
+    rhs: View<'_>,
+    accumulate: bool,
+    threads: Threads,
+) {
+    let (m, n, k) = (lhs.rows, rhs.cols, lhs.cols);
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
         if !accumulate {
             for r in 0..m {
-                let start = dst.offset + r * dst.row_stride;
-                dst.values[start..start + n].fill(0.0);
+                for c in 0..n {
+                    // SAFETY: a place of the destination (the caller's contract).
+                    unsafe { dst.add(r * row_stride + c).write(0.0) };
+                }
             }
         }
         return;
@@ -184,19 +228,20 @@ pub fn multiply(
     };
     let stride = |s: usize| s as isize; // `check` proved every stride fits an isize
     // gemm computes dst := alpha·dst + beta·lhs·rhs, reading dst only when asked to.
-    // SAFETY: `check` proved that every element (r, c) of the three views, at
+    // SAFETY: `check` proved that every element (r, c) of both factors, at
     // offset + r·row_stride + c·col_stride, lies inside its slice, so each pointer below plus any
-    // offset gemm forms from these dimensions and strides stays inside its allocation. The
-    // destination is borrowed mutably, so neither factor aliases it, and its rows do not overlap
-    // (checked), so gemm's threads write disjoint elements. f32 is one of gemm's element types.
+    // offset gemm forms from these dimensions and strides stays inside its allocation; the
+    // caller vouches for the destination's places, which neither factor aliases (they are
+    // shared borrows, it is written). Its rows do not overlap, so gemm's threads write disjoint
+    // elements. f32 is one of gemm's element types.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.values.as_mut_ptr().add(dst.offset),
+            dst,
             1,
-            stride(dst.row_stride),
+            stride(row_stride),
             accumulate,
             lhs.values.as_ptr().add(lhs.offset),
             stride(lhs.col_stride),
@@ -211,5 +256,111 @@ pub fn multiply(
             false,
             parallelism,
         );
+    }
+}
+
+/// Where the matrices of [`new_products`] lie in the buffer it returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// `[count, rows, cols]`: one matrix after the other (a batch of products).
+    Stacked,
+    /// `[rows, count · cols]`: matrix i is columns `i·cols..(i+1)·cols` of every row (the
+    /// groups of a grouped product side by side, as the next layer reads them).
+    SideBySide,
+}
+
+/// How [`new_products`] uses the run's thread pool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Spread {
+    /// The matrices in parallel, each product on one thread: many small products.
+    AcrossMatrices,
+    /// One matrix after the other, each product on the whole pool: few large ones.
+    WithinProducts,
+}
+
+/// A new buffer of `count` products of `rows × cols` each, laid out as `layout`: matrix `i` is
+/// `lhs · rhs` for `(lhs, rhs) = factors(i)`.
+///
+/// Where a zeroed buffer that [`multiply`] then overwrites is written twice (the zeroing is
+/// 3–6 % of a training step in a profile, all of it on one thread), this one is written once:
+/// the products write every value of it, and only then does the buffer take its length, so no
+/// value is ever read before it is written. Panics (with nothing returned) when a product's
+/// factors do not chain to `rows × cols` or do not fit their buffers.
+#[allow(unsafe_code)]
+pub fn new_products<'a>(
+    count: usize,
+    rows: usize,
+    cols: usize,
+    layout: Layout,
+    spread: Spread,
+    factors: impl Fn(usize) -> (View<'a>, View<'a>) + Sync,
+) -> Vec<f32> {
+    let len = count
+        .checked_mul(rows)
+        .and_then(|n| n.checked_mul(cols))
+        .expect("new_products: count × rows × cols overflows");
+    if len == 0 {
+        return Vec::new();
+    }
+    let (matrix_stride, row_stride) = match layout {
+        Layout::Stacked => (rows * cols, cols),
+        Layout::SideBySide => (cols, count * cols),
+    };
+    // The product of `len` ≤ isize::MAX values' worth of bytes was allocated, so the stride fits.
+    let mut out = Vec::<f32>::with_capacity(len);
+    let base = Destination(out.as_mut_ptr());
+    let write = |i: usize, threads: Threads| {
+        let (lhs, rhs) = factors(i);
+        check_chain(rows, cols, &lhs, &rhs);
+        // SAFETY: matrix i's (r, c) is out[i·matrix_stride + r·row_stride + c]. Stacked, that
+        // is i·rows·cols + r·cols + c; side by side, i·cols + r·count·cols + c. Either way the
+        // map from (i, r, c) to the index is one-to-one onto 0..len, so every place is inside
+        // the capacity, and no two products (on whichever threads) write the same one. The
+        // buffer is not read until `set_len` below, after every product has returned.
+        unsafe {
+            gemm_into(
+                base.at(i * matrix_stride),
+                row_stride,
+                lhs,
+                rhs,
+                false,
+                threads,
+            )
+        }
+    };
+    match spread {
+        Spread::AcrossMatrices => {
+            use rayon::prelude::*;
+            (0..count)
+                .into_par_iter()
+                .for_each(|i| write(i, Threads::One));
+        }
+        Spread::WithinProducts => (0..count).for_each(|i| write(i, Threads::Pool)),
+    }
+    // SAFETY: the products above wrote all `len` values (the map onto 0..len is one-to-one and
+    // there are count·rows·cols = len of them), each an f32. A panic in any of them unwinds past
+    // this line, and the Vec is dropped with length 0, never read.
+    unsafe { out.set_len(len) };
+    out
+}
+
+/// The base pointer of [`new_products`]' buffer, shared by the threads that write disjoint parts
+/// of it.
+struct Destination(*mut f32);
+
+// SAFETY: the pointer is only offset and written through by `new_products`, whose products write
+// disjoint places (see there); the buffer outlives every thread's use of it.
+#[allow(unsafe_code)]
+unsafe impl Sync for Destination {}
+
+impl Destination {
+    /// The place `offset` values from the base.
+    ///
+    /// # Safety
+    /// `offset` lies within the buffer's capacity.
+    #[allow(unsafe_code)]
+    unsafe fn at(&self, offset: usize) -> *mut f32 {
+        // SAFETY: the caller's contract.
+        unsafe { self.0.add(offset) }
     }
 }
