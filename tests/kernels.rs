@@ -486,7 +486,13 @@ fn a_buffer_written_by_chunks_holds_what_they_wrote_and_refuses_a_short_one() {
         (1000, 1000),
         (1000, 33),
     ] {
-        let pattern = |i: usize| if i.is_multiple_of(5) { 0.0 } else { i as f32 * 0.5 };
+        let pattern = |i: usize| {
+            if i.is_multiple_of(5) {
+                0.0
+            } else {
+                i as f32 * 0.5
+            }
+        };
         drop(vec![f32::NAN; len]);
         let written = new_written(len, chunk, |c, out| {
             let start = c * chunk;

@@ -278,7 +278,15 @@ impl Bench {
             );
         }
         match &self.nightly {
-            Some(nightly) => md.push_str(&crate::nightly::section(nightly)),
+            Some(nightly) => {
+                // The estimate with this run's ratios (none without its training section).
+                let ratios = self
+                    .training
+                    .as_ref()
+                    .map(|t| crate::nightly::ratios_of(&t.parallel))
+                    .unwrap_or_default();
+                md.push_str(&crate::nightly::section(nightly, &ratios));
+            }
             None => {
                 let _ = writeln!(
                     md,

@@ -14,8 +14,9 @@
 //! PyTorch's wall time is ours plus the sum of the differences divided by the slots. It assumes
 //! PyTorch would stop each run at the same epoch.
 //!
-//! Writes `reports/bench/nightly.json` and the "nightly sweep" section of BENCHMARKS.md (the
-//! rest of it untouched); the full suite renders that section from the same file.
+//! Writes `reports/bench/nightly.json` (the measurement) and the "nightly sweep" section of
+//! BENCHMARKS.md (the rest of it untouched); the full suite renders that section from the same
+//! file, the estimate made again with the ratios it has just measured.
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -104,19 +105,19 @@ pub fn nightly_mode() {
     );
     let runs = run_times(&results);
     let slots = slots(&results);
-    let nightly = estimate(&grid, &runs, &ratios, wall_s, slots);
+    let nightly = measurement(&grid, &runs, wall_s, slots);
     let out = repo.join("reports/bench/nightly.json");
     std::fs::write(&out, serde_json::to_string_pretty(&nightly).expect("json"))
         .expect("write reports/bench/nightly.json");
     let benchmarks = repo.join("BENCHMARKS.md");
     let old = std::fs::read_to_string(&benchmarks).unwrap_or_default();
     let kept = old.find(HEADING).map_or(old.as_str(), |at| &old[..at]);
-    let new = format!("{}\n{}", kept.trim_end(), section(&nightly));
+    let new = format!("{}\n{}", kept.trim_end(), section(&nightly, &ratios));
     // Written beside and renamed, so an interrupted write leaves the old file whole.
     let temporary = repo.join("BENCHMARKS.md.tmp");
     std::fs::write(&temporary, new).expect("write BENCHMARKS.md.tmp");
     std::fs::rename(&temporary, &benchmarks).expect("replace BENCHMARKS.md");
-    print!("{}", section(&nightly));
+    print!("{}", section(&nightly, &ratios));
     println!(
         "wrote {} and the nightly section of {}",
         out.display(),
@@ -207,23 +208,17 @@ fn run_times(results: &Path) -> Vec<RunTime> {
         .collect()
 }
 
-/// The measured sweep and PyTorch's estimated one (see the module), per model and in all.
-fn estimate(
-    grid: &str,
-    runs: &[RunTime],
-    ratios: &BTreeMap<String, f64>,
-    wall_s: f64,
-    slots: usize,
-) -> serde_json::Value {
+/// The measured sweep, per model and in all (the estimate is made when it is rendered, from the
+/// ratios of the suite that renders it: see [`section`]).
+fn measurement(grid: &str, runs: &[RunTime], wall_s: f64, slots: usize) -> serde_json::Value {
     #[derive(Default)]
     struct Model {
+        network: bool,
         runs: usize,
         not_completed: usize,
         epochs: usize,
         train_s: f64,
         run_s: f64,
-        torch_run_s: f64,
-        ratio: Option<f64>,
     }
     let mut models: BTreeMap<&str, Model> = BTreeMap::new();
     let suite_setup = format!(
@@ -241,28 +236,13 @@ fn estimate(
     other_setups.dedup();
     for run in runs {
         let model = models.entry(&run.model).or_default();
+        model.network = run.network;
         model.runs += 1;
         model.not_completed += usize::from(run.status != "completed");
         model.epochs += run.epochs;
         model.train_s += run.train_seconds;
         model.run_s += run.run_seconds;
-        // A network's run needs its model's ratio; a baseline's time counts the same on both
-        // sides (RIDI's fit and the others' tracking are no network training).
-        let ratio = run.network.then(|| {
-            *ratios.get(&run.model).unwrap_or_else(|| {
-                panic!(
-                    "reports/bench/data.json has no sweep ratio for {}: rerun the full suite",
-                    run.model
-                )
-            })
-        });
-        model.ratio = model.ratio.or(ratio);
-        // ratio = ours / PyTorch in windows per second, so PyTorch's time is ours × ratio.
-        model.torch_run_s += run.run_seconds + run.train_seconds * (ratio.unwrap_or(1.0) - 1.0);
     }
-    let run_s: f64 = models.values().map(|m| m.run_s).sum();
-    let torch_run_s: f64 = models.values().map(|m| m.torch_run_s).sum();
-    let torch_wall_s = wall_s + (torch_run_s - run_s) / slots as f64;
     let git = |args: &[&str]| {
         std::process::Command::new("git")
             .args(args)
@@ -282,36 +262,52 @@ fn estimate(
         "suite_setup": suite_setup,
         "other_setups": other_setups,
         "wall_s": wall_s,
-        "run_s": run_s,
-        "torch_run_s": torch_run_s,
-        "torch_wall_s": torch_wall_s,
         "models": models.iter().map(|(name, m)| serde_json::json!({
-            "model": name, "runs": m.runs, "not_completed": m.not_completed,
-            "epochs": m.epochs, "train_s": m.train_s, "run_s": m.run_s,
-            "torch_run_s": m.torch_run_s, "ratio": m.ratio,
+            "model": name, "network": m.network, "runs": m.runs,
+            "not_completed": m.not_completed, "epochs": m.epochs, "train_s": m.train_s,
+            "run_s": m.run_s,
         })).collect::<Vec<_>>(),
     })
 }
 
-fn minutes(seconds: f64) -> String {
-    if seconds.is_finite() {
-        format!(
-            "{:.0} min {:02.0} s",
-            (seconds / 60.0).floor(),
-            seconds % 60.0
-        )
+/// Each model's sweep ratio from the suite's two-at-once rows: (model, ours, PyTorch's), both
+/// two 1-thread runs at once.
+pub fn ratios_of(parallel: &[(String, f64, Option<f64>)]) -> BTreeMap<String, f64> {
+    parallel
+        .iter()
+        .filter_map(|(model, ours, torch)| {
+            let ratio = ours / (*torch)?;
+            ratio.is_finite().then(|| (model.clone(), ratio))
+        })
+        .collect()
+}
+
+fn num(value: f64, digits: usize) -> String {
+    if value.is_finite() {
+        format!("{value:.digits$}")
     } else {
         "—".into()
     }
 }
 
-/// BENCHMARKS.md's section of `nightly` (the JSON [`nightly_mode`] writes).
-pub fn section(nightly: &serde_json::Value) -> String {
+fn minutes(seconds: f64) -> String {
+    if seconds.is_finite() {
+        let whole = seconds.round() as u64;
+        format!("{} min {:02} s", whole / 60, whole % 60)
+    } else {
+        "—".into()
+    }
+}
+
+/// BENCHMARKS.md's section of `nightly` (the JSON [`nightly_mode`] writes), PyTorch's time
+/// estimated with `ratios` (see the module): a network run's training time × its model's ratio,
+/// the rest of its time as it is, and the differences spread over the sweep's slots.
+pub fn section(nightly: &serde_json::Value, ratios: &BTreeMap<String, f64>) -> String {
     let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "{HEADING}\n\n`{}` trained and reported end to end by `cargo bench --bench suite -- --nightly` on {} (commit {}{}), separately from the rest of this file; machine: {}. {} runs at a time, 1 thread each (the grid's set-up). PyTorch's time is an estimate, not a measurement: each network run's training time (its epochs, validation included) × its model's sweep ratio in `reports/bench/data.json` (two 1-thread runs at once on each side, the set-up of this grid), everything else (decoding, test evaluation, the non-learned baselines, the report) counted as the same on both sides, and each run stopping at the same epoch.\n",
+        "{HEADING}\n\n`{}` trained and reported end to end by `cargo bench --bench suite -- --nightly` on {} (commit {}{}), separately from the rest of this file; machine: {}. {} runs at a time, 1 thread each (the grid's set-up). PyTorch's time is an estimate, not a measurement: each network run's training time (its epochs, validation included) × its model's sweep ratio in this file's \"Sweep throughput\" table, 2 × 1 thread on each side (the set-up of this grid; from `reports/bench/data.json`), everything else (decoding, test evaluation, the non-learned baselines, the report) counted as the same on both sides, and each run stopping at the same epoch.\n",
         nightly["grid"].as_str().unwrap_or("?"),
         nightly["date"].as_str().unwrap_or("?"),
         nightly["commit"].as_str().unwrap_or("?"),
@@ -327,12 +323,29 @@ pub fn section(nightly: &serde_json::Value) -> String {
         md,
         "| model | runs | epochs (all runs) | training s | run s | ratio used | PyTorch run s (estimate) |\n|---|---|---|---|---|---|---|"
     );
+    let (mut run_s, mut torch_run_s) = (0.0, 0.0);
+    let mut missing = Vec::new();
     for m in nightly["models"].as_array().into_iter().flatten() {
+        let model = m["model"].as_str().unwrap_or("?");
+        let (train, run) = (f(&m["train_s"]), f(&m["run_s"]));
+        // A network's training time scales by its ratio (ours / PyTorch's windows per second,
+        // so PyTorch's time is ours × ratio); a baseline's time is the same on both sides.
+        let ratio = if m["network"].as_bool() == Some(true) {
+            let ratio = ratios.get(model).copied();
+            if ratio.is_none() {
+                missing.push(model);
+            }
+            ratio.unwrap_or(f64::NAN)
+        } else {
+            1.0
+        };
+        let torch = run + train * (ratio - 1.0);
+        run_s += run;
+        torch_run_s += torch;
         let not_completed = m["not_completed"].as_u64().unwrap_or(0);
         let _ = writeln!(
             md,
-            "| {} | {}{} | {} | {:.0} | {:.0} | {} | {:.0} |",
-            m["model"].as_str().unwrap_or("?"),
+            "| {model} | {}{} | {} | {train:.0} | {run:.0} | {} | {} |",
             m["runs"],
             if not_completed > 0 {
                 format!(" ({not_completed} not completed)")
@@ -340,12 +353,19 @@ pub fn section(nightly: &serde_json::Value) -> String {
                 String::new()
             },
             m["epochs"],
-            f(&m["train_s"]),
-            f(&m["run_s"]),
-            m["ratio"]
-                .as_f64()
-                .map_or("— (not learned)".into(), |r| format!("{r:.2}")),
-            f(&m["torch_run_s"])
+            if m["network"].as_bool() == Some(true) {
+                num(ratio, 2)
+            } else {
+                "— (not learned)".into()
+            },
+            num(torch, 0)
+        );
+    }
+    if !missing.is_empty() {
+        let _ = writeln!(
+            md,
+            "\nNo sweep ratio was measured for {}: no estimate.",
+            missing.join(", ")
         );
     }
     let other: Vec<&str> = nightly["other_setups"]
@@ -363,7 +383,8 @@ pub fn section(nightly: &serde_json::Value) -> String {
         );
     }
     let wall = f(&nightly["wall_s"]);
-    let torch_wall = f(&nightly["torch_wall_s"]);
+    let slots = nightly["slots"].as_f64().unwrap_or(f64::NAN);
+    let torch_wall = wall + (torch_run_s - run_s) / slots;
     let _ = writeln!(
         md,
         "\nWall time: ctin-exp **{}** (measured); PyTorch **{}** (estimated) for the same grid: **{:.2}×**.\n",
