@@ -144,7 +144,7 @@ pub fn training_ratios(
     ratios
 }
 
-fn num(value: f64, digits: usize) -> String {
+pub fn num(value: f64, digits: usize) -> String {
     if value.is_finite() {
         format!("{value:.digits$}")
     } else {

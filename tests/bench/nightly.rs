@@ -103,8 +103,9 @@ pub fn nightly_mode() {
         matches!(status.code(), Some(0 | 3)),
         "the nightly sweep ended with {status}; nothing written"
     );
-    let runs = run_times(&results);
-    let slots = slots(&results);
+    let events = events(&results);
+    let runs = run_times(&results, &events);
+    let slots = slots(&events);
     let nightly = measurement(&grid, &runs, wall_s, slots);
     let out = repo.join("reports/bench/nightly.json");
     std::fs::write(&out, serde_json::to_string_pretty(&nightly).expect("json"))
@@ -112,12 +113,13 @@ pub fn nightly_mode() {
     let benchmarks = repo.join("BENCHMARKS.md");
     let old = std::fs::read_to_string(&benchmarks).unwrap_or_default();
     let kept = old.find(HEADING).map_or(old.as_str(), |at| &old[..at]);
-    let new = format!("{}\n{}", kept.trim_end(), section(&nightly, &ratios));
+    let rendered = section(&nightly, &ratios);
+    let new = format!("{}\n{rendered}", kept.trim_end());
     // Written beside and renamed, so an interrupted write leaves the old file whole.
     let temporary = repo.join("BENCHMARKS.md.tmp");
     std::fs::write(&temporary, new).expect("write BENCHMARKS.md.tmp");
     std::fs::rename(&temporary, &benchmarks).expect("replace BENCHMARKS.md");
-    print!("{}", section(&nightly, &ratios));
+    print!("{rendered}");
     println!(
         "wrote {} and the nightly section of {}",
         out.display(),
@@ -144,18 +146,20 @@ fn sweep_ratios(data_path: &Path) -> BTreeMap<String, f64> {
                 data_path.display()
             )
         });
-    rows.iter()
+    // The same rows the suite keeps in memory, so the one `ratios_of` computes the ratio.
+    let parallel: Vec<(String, f64, Option<f64>)> = rows
+        .iter()
         .filter_map(|row| {
-            let model = row["model"].as_str()?;
-            let ratio = row["ours"].as_f64()? / row["torch"].as_f64()?;
-            ratio.is_finite().then(|| (model.to_string(), ratio))
+            let model = row["model"].as_str()?.to_string();
+            Some((model, row["ours"].as_f64()?, row["torch"].as_f64()))
         })
-        .collect()
+        .collect();
+    ratios_of(&parallel)
 }
 
 /// How many runs the sweep ran at once (the `sweep_started` event's `slots`).
-fn slots(results: &Path) -> usize {
-    events(results)
+fn slots(events: &[serde_json::Value]) -> usize {
+    events
         .iter()
         .find(|e| e["event"] == "sweep_started")
         .and_then(|e| e["slots"].as_u64())
@@ -176,8 +180,8 @@ fn events(results: &Path) -> Vec<serde_json::Value> {
 }
 
 /// Every finished run: its time from the events log, its model and training from its result.
-fn run_times(results: &Path) -> Vec<RunTime> {
-    events(results)
+fn run_times(results: &Path, events: &[serde_json::Value]) -> Vec<RunTime> {
+    events
         .iter()
         .filter(|e| e["event"] == "finished")
         .map(|event| {
@@ -282,14 +286,6 @@ pub fn ratios_of(parallel: &[(String, f64, Option<f64>)]) -> BTreeMap<String, f6
         .collect()
 }
 
-fn num(value: f64, digits: usize) -> String {
-    if value.is_finite() {
-        format!("{value:.digits$}")
-    } else {
-        "—".into()
-    }
-}
-
 fn minutes(seconds: f64) -> String {
     if seconds.is_finite() {
         let whole = seconds.round() as u64;
@@ -354,11 +350,11 @@ pub fn section(nightly: &serde_json::Value, ratios: &BTreeMap<String, f64>) -> S
             },
             m["epochs"],
             if m["network"].as_bool() == Some(true) {
-                num(ratio, 2)
+                crate::markdown::num(ratio, 2)
             } else {
                 "— (not learned)".into()
             },
-            num(torch, 0)
+            crate::markdown::num(torch, 0)
         );
     }
     if !missing.is_empty() {
