@@ -91,6 +91,9 @@ fn the_fast_lstm_matches_burns_forward_and_gradients() {
         (6, 8, 200, true, true, 3, 1),
         (3, 5, 1, false, true, 4, 2),
         (3, 5, 1, true, true, 4, 2),
+        // Widths past one block of the cell's passes (`vector::BLOCK`), with and without a tail.
+        (6, 37, 20, false, true, 3, 2),
+        (4, 64, 12, true, true, 2, 2),
     ] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

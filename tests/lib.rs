@@ -1,6 +1,7 @@
 //! The one integration-test binary (one link for the whole suite). Each module tests one area.
 
 mod baselines;
+mod bench_machines;
 mod browser;
 mod claims;
 mod cli;

@@ -9,7 +9,8 @@
 //! BENCHMARKS.md and `reports/bench/nightly.json`.
 //! `CTIN_EXP_BENCH=training,data,metrics,scale` runs only the sections named; a run of fewer than
 //! all four, or without the PyTorch anchor, writes `reports/bench/BENCHMARKS.partial.md` and
-//! leaves BENCHMARKS.md alone.
+//! leaves BENCHMARKS.md alone. BENCHMARKS.md replaced by a run on another machine is kept in
+//! `reports/benchmarks/` and compared with the new run (`machines.rs`).
 //!
 //! `training` (`training.rs`): every network's training and inference throughput beside
 //! PyTorch's, measured in the same run of the suite, one process after the other.
@@ -31,6 +32,7 @@ use ctin_exp::spec::{DatasetFormat, FrameRotation, Grid, OrientationSource};
 use std::path::Path;
 use std::time::Instant;
 
+mod machines;
 mod markdown;
 mod nightly;
 mod training;
@@ -157,7 +159,25 @@ fn main() {
     } else {
         out.join("BENCHMARKS.partial.md")
     };
-    std::fs::write(&markdown, bench.markdown()).expect("write the benchmark tables");
+    let mut text = bench.markdown();
+    if complete {
+        // The file replaced may be another machine's: it is kept, and compared with this run.
+        let old = std::fs::read_to_string(&markdown).unwrap_or_default();
+        let this = machines::machine_of(&text).expect("the tables name their machine");
+        let archived = machines::archive_before_replacing(repo, &old, &this).unwrap_or_else(|e| {
+            panic!(
+                "keep the other machines' tables in {}: {e}",
+                machines::ARCHIVE
+            )
+        });
+        let section = machines::section(&text, &machines::read_all(&archived));
+        // Before the nightly section, which `--nightly` replaces to the end of the file.
+        let at = text.find(nightly::HEADING).unwrap_or(text.len());
+        text.insert_str(at, &section);
+    }
+    let partial = markdown.with_extension("md.partial");
+    std::fs::write(&partial, &text).expect("write the benchmark tables");
+    std::fs::rename(&partial, &markdown).expect("replace the benchmark tables");
     println!("wrote {} and reports/bench/data.json", markdown.display());
 }
 

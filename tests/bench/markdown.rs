@@ -108,42 +108,6 @@ pub fn machine_line() -> String {
     )
 }
 
-/// The training and inference ratios (ctin-exp / PyTorch) of a BENCHMARKS.md, by (model,
-/// preset, threads): `[training, inference]`, NaN where one table lacks the row.
-pub fn training_ratios(
-    markdown: &str,
-) -> std::collections::BTreeMap<(String, String, usize), [f64; 2]> {
-    let mut ratios = std::collections::BTreeMap::new();
-    let mut section = "";
-    for line in markdown.lines() {
-        if let Some(heading) = line.strip_prefix("## ") {
-            section = heading;
-            continue;
-        }
-        let column = match section {
-            "Training throughput" => (0, 6),
-            "Inference" => (1, 5),
-            _ => continue,
-        };
-        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
-        let (Some(model), Some(preset), Some(threads), Some(ratio)) = (
-            cells.first(),
-            cells.get(1),
-            cells.get(2).and_then(|t| t.parse::<usize>().ok()),
-            cells
-                .get(column.1)
-                .and_then(|r| r.trim_matches('*').parse::<f64>().ok()),
-        ) else {
-            continue;
-        };
-        let entry = ratios
-            .entry((model.to_string(), preset.to_string(), threads))
-            .or_insert([f64::NAN; 2]);
-        entry[column.0] = ratio;
-    }
-    ratios
-}
-
 pub fn num(value: f64, digits: usize) -> String {
     if value.is_finite() {
         format!("{value:.digits$}")
@@ -290,7 +254,7 @@ impl Bench {
             None => {
                 let _ = writeln!(
                     md,
-                    "{}\n\nNot measured yet: `cargo bench --bench suite -- --nightly` (about an hour on 2 cores).\n",
+                    "{}\n\nNot measured on this machine yet: `cargo bench --bench suite -- --nightly` (about an hour on 2 cores). Another machine's figure, where one was measured, is in its tables in `reports/benchmarks/`.\n",
                     crate::nightly::HEADING
                 );
             }

@@ -408,7 +408,7 @@ pub fn quick(last: &str) -> Vec<(Measurement, Option<Measurement>)> {
     if python.is_none() {
         println!("quick: no Python with torch (sh tests/bench/reference/setup.sh): ctin-exp alone");
     }
-    let last_ratios = crate::markdown::training_ratios(last);
+    let last_ratios = crate::machines::training_ratios(last);
     println!(
         "  {:<14} {:>3} {:>10} {:>10} {:>7} {:>9} {:>10} {:>10} {:>7} {:>9}",
         "model",

@@ -317,8 +317,10 @@ fn forward(
         .into_iter()
         .map(|s| (s / rows as f64) as f32)
         .collect::<Vec<_>>();
+    // A slice inside the vectorised loop, not the `Vec` (see `backward`).
+    let centre: &[f32] = &mean[..channels];
     let variance = column_sums(&xs, &xs, channels, |c, x, _| {
-        let d = x - mean[c];
+        let d = x - centre[c];
         d * d
     })
     .into_iter()
@@ -361,9 +363,11 @@ fn column_sums(
                 #[inline(always)]
                 || {
                     let mut sums = vec![0.0f32; channels];
+                    let sums_of_block = &mut sums[..channels];
                     for (a, b) in a.chunks_exact(channels).zip(b.chunks_exact(channels)) {
+                        let (a, b) = (&a[..channels], &b[..channels]);
                         for c in 0..channels {
-                            sums[c] += term(c, a[c], b[c]);
+                            sums_of_block[c] += term(c, a[c], b[c]);
                         }
                     }
                     sums
@@ -432,6 +436,10 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
     let (mean, inverse_std) = (&state.mean, &state.inverse_std);
     let beta_grad = column_sums(dz, dz, channels, |_, d, _| d);
     // Centred before the product, so that a large mean cancels nothing.
+    // Slices, not `&Vec`s, inside the vectorised loops: through a `&Vec` each iteration reloads
+    // the buffer's address (a store might have changed it), and the loop stays scalar (the AVX-512
+    // copy of this pass did, on an Ice Lake Xeon).
+    let mean: &[f32] = &mean[..channels];
     let dz_centred_x = column_sums(dz, &xs, channels, |c, d, x| d * (x - mean[c]));
     let gamma_grad: Vec<f64> = (0..channels)
         .map(|c| dz_centred_x[c] * inverse_std[c] as f64)
@@ -445,6 +453,12 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
         .zip(inverse_std)
         .map(|(g, s)| g * s)
         .collect();
+    let inverse_std: &[f32] = &inverse_std[..channels];
+    let (scale, mean_dz, mean_dz_xhat) = (
+        &scale[..channels],
+        &mean_dz[..channels],
+        &mean_dz_xhat[..channels],
+    );
     let mut dx = vec![0.0f32; rows * channels];
     let block = ROWS_PER_BLOCK * channels;
     dx.par_chunks_mut(block)
@@ -459,6 +473,7 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
                         .zip(dz.chunks_exact(channels))
                         .zip(x.chunks_exact(channels))
                     {
+                        let (dx, dz, x) = (&mut dx[..channels], &dz[..channels], &x[..channels]);
                         for c in 0..channels {
                             let x_hat = (x[c] - mean[c]) * inverse_std[c];
                             dx[c] = scale[c] * (dz[c] - mean_dz[c] - x_hat * mean_dz_xhat[c]);

@@ -44,7 +44,9 @@ use rayon::prelude::*;
 use super::flex_buffers::{contiguous, from_values, values};
 use super::packed_product::{PackedRight, multiply_packed};
 use super::product::{Threads, View, ViewMut, multiply};
-use super::vector::{sigmoid, tanh, with_simd, with_vector_units};
+use super::vector::{
+    self, BLOCK, blocks, load_block, sigmoid, store_block, tanh, with_simd, with_vector_units,
+};
 use pulp::{Simd, WithSimd};
 
 type Tracked = Autodiff<Flex>;
@@ -378,6 +380,7 @@ impl WithSimd for StepsOnly<'_> {
         let mut cell = vec![0.0f32; n * h];
         let (mut cell_out, mut cell_tanh) = (vec![0.0f32; n * h], vec![0.0f32; n * h]);
         let mut hidden = vec![0.0f32; n * h];
+        let blocked = vector::copies_into_blocks();
         for t in g.order() {
             for (s, row) in joined.chunks_exact_mut(depth).enumerate() {
                 let at = ((first + s) * steps + t) * d_in;
@@ -399,6 +402,7 @@ impl WithSimd for StepsOnly<'_> {
                     for s in 0..n {
                         let row = s * h..(s + 1) * h;
                         cell_forward(
+                            blocked,
                             &mut gates[s * 4 * h..(s + 1) * 4 * h],
                             &mut cell[row.clone()],
                             &mut cell_out[row.clone()],
@@ -504,6 +508,7 @@ impl WithSimd for ForwardSteps<'_> {
         let h = g.hidden;
         let w_hidden = PackedRight::<S>::new(View::row_major(w_hidden, h, 4 * h));
         let mut cell = vec![0.0f32; n * h];
+        let blocked = vector::copies_into_blocks();
         for t in g.order() {
             let step_gates = &mut gates[t * n * 4 * h..(t + 1) * n * 4 * h];
             if let Some(p) = g.previous(t) {
@@ -527,6 +532,7 @@ impl WithSimd for ForwardSteps<'_> {
                     for s in 0..n {
                         let row = s * h..(s + 1) * h;
                         cell_forward(
+                            blocked,
                             &mut step_gates[s * 4 * h..(s + 1) * 4 * h],
                             &mut cell[row.clone()],
                             &mut cells[row.clone()],
@@ -569,6 +575,7 @@ impl WithSimd for BackwardSteps<'_> {
         let mut d_cell = vec![0.0f32; n * h];
         let mut d_recurrent = vec![0.0f32; n * h];
         let zero_state = vec![0.0f32; n * h];
+        let blocked = vector::copies_into_blocks();
         for t in g.order().into_iter().rev() {
             let p = g.previous(t);
             let step = t * n * h..(t + 1) * n * h;
@@ -584,6 +591,7 @@ impl WithSimd for BackwardSteps<'_> {
                     for s in 0..n {
                         let row = s * h..(s + 1) * h;
                         cell_backward(
+                            blocked,
                             &step_gates[s * 4 * h..(s + 1) * 4 * h],
                             &cell_tanhs[row.clone()],
                             &previous_cells[row.clone()],
@@ -609,12 +617,41 @@ impl WithSimd for BackwardSteps<'_> {
     }
 }
 
+/// One unit of the cell forwards, from its four pre-activation gates and the previous cell
+/// state: the activated gates (kept for the backward pass), the new cell state, its tanh and the
+/// hidden state.
+#[inline(always)]
+fn unit_forward(i: f32, f: f32, o: f32, g: f32, previous_c: f32) -> [f32; 7] {
+    let (i, f, o, g) = (sigmoid(i), sigmoid(f), sigmoid(o), tanh(g));
+    let c = f * previous_c + i * g;
+    let tanh_c = tanh(c);
+    [i, f, o, g, c, tanh_c, o * tanh_c]
+}
+
+/// One unit of the cell backwards: from the activated gates, the cell state's tanh, the previous
+/// cell state, the gradient reaching the hidden state and the running gradient of the cell
+/// state, the gradients of the four pre-activation gates and of the previous cell state.
+#[inline(always)]
+fn unit_backward(gates: [f32; 4], tanh_c: f32, previous_c: f32, dh: f32, d_c: f32) -> [f32; 5] {
+    let [i, f, o, g] = gates;
+    // h = o·tanh(c); c = f·c_prev + i·g
+    let dc = d_c + dh * o * (1.0 - tanh_c * tanh_c);
+    [
+        dc * g * i * (1.0 - i),
+        dc * previous_c * f * (1.0 - f),
+        dh * tanh_c * o * (1.0 - o),
+        dc * i * (1.0 - g * g),
+        dc * f,
+    ]
+}
+
 /// One step of one sequence: the pre-activation `gates` `[4H]` become the activated gates (kept
 /// for the backward pass), the running `cell` state is updated, and the new cell state, its tanh
-/// and the hidden state are written out. Indexed over slices cut to one length, so the compiler
-/// drops the bounds checks and vectorises the loop.
+/// and the hidden state are written out. Over the slices where they vectorise (AVX2), block by
+/// block through the stack where they do not (AVX-512: [`vector::copies_into_blocks`]).
 #[inline(always)]
 fn cell_forward(
+    blocked: bool,
     gates: &mut [f32],
     cell: &mut [f32],
     cell_out: &mut [f32],
@@ -625,20 +662,39 @@ fn cell_forward(
     let (input, rest) = gates.split_at_mut(h);
     let (forget, rest) = rest.split_at_mut(h);
     let (output, candidate) = rest.split_at_mut(h);
-    let (candidate, cell_out) = (&mut candidate[..h], &mut cell_out[..h]);
-    let (cell_tanh_out, hidden_out) = (&mut cell_tanh_out[..h], &mut hidden_out[..h]);
-    for j in 0..h {
-        let i = sigmoid(input[j]);
-        let f = sigmoid(forget[j]);
-        let o = sigmoid(output[j]);
-        let g = tanh(candidate[j]);
-        let c = f * cell[j] + i * g;
-        let tanh_c = tanh(c);
-        (input[j], forget[j], output[j], candidate[j]) = (i, f, o, g);
-        cell[j] = c;
-        cell_out[j] = c;
-        cell_tanh_out[j] = tanh_c;
-        hidden_out[j] = o * tanh_c;
+    if !blocked {
+        // Slices cut to one length, so the compiler drops the bounds checks.
+        let (candidate, cell_out) = (&mut candidate[..h], &mut cell_out[..h]);
+        let (cell_tanh_out, hidden_out) = (&mut cell_tanh_out[..h], &mut hidden_out[..h]);
+        for j in 0..h {
+            let [i, f, o, g, c, tanh_c, hidden] =
+                unit_forward(input[j], forget[j], output[j], candidate[j], cell[j]);
+            (input[j], forget[j], output[j], candidate[j]) = (i, f, o, g);
+            (cell[j], cell_out[j], cell_tanh_out[j], hidden_out[j]) = (c, c, tanh_c, hidden);
+        }
+        return;
+    }
+    for span in blocks(h) {
+        // Each block loaded on its own: `[slices].map(load_block)` is a call to `array::map`,
+        // not inlined into the vector units' copy, and copies the blocks through `memcpy`.
+        let mut i = load_block(&input[span.clone()]);
+        let mut f = load_block(&forget[span.clone()]);
+        let mut o = load_block(&output[span.clone()]);
+        let mut g = load_block(&candidate[span.clone()]);
+        let mut c = load_block(&cell[span.clone()]);
+        let (mut tanh_c, mut hidden) = ([0.0; BLOCK], [0.0; BLOCK]);
+        for k in 0..BLOCK {
+            [i[k], f[k], o[k], g[k], c[k], tanh_c[k], hidden[k]] =
+                unit_forward(i[k], f[k], o[k], g[k], c[k]);
+        }
+        store_block(&mut input[span.clone()], &i);
+        store_block(&mut forget[span.clone()], &f);
+        store_block(&mut output[span.clone()], &o);
+        store_block(&mut candidate[span.clone()], &g);
+        store_block(&mut cell[span.clone()], &c);
+        store_block(&mut cell_out[span.clone()], &c);
+        store_block(&mut cell_tanh_out[span.clone()], &tanh_c);
+        store_block(&mut hidden_out[span], &hidden);
     }
 }
 
@@ -646,9 +702,12 @@ fn cell_forward(
 /// the output passes (`reaching`) plus what the next step visited passes back (`carried`); with
 /// the running gradient `d_cell` of the cell state (updated to the previous step's), it makes
 /// the gradient of the pre-activation gates, written to `d_gates` `[4H]`. `previous_cell` is the
-/// previous step's cell state (zeros at the first step visited).
+/// previous step's cell state (zeros at the first step visited). Over the slices or block by
+/// block, as [`cell_forward`].
+#[allow(clippy::too_many_arguments)] // the step's seven buffers, and how to loop over them
 #[inline(always)]
 fn cell_backward(
+    blocked: bool,
     gates: &[f32],
     cell_tanh: &[f32],
     previous_cell: &[f32],
@@ -664,20 +723,46 @@ fn cell_backward(
     let (d_input, rest) = d_gates.split_at_mut(h);
     let (d_forget, rest) = rest.split_at_mut(h);
     let (d_output, d_candidate) = rest.split_at_mut(h);
-    let (candidate, d_candidate) = (&candidate[..h], &mut d_candidate[..h]);
-    let (cell_tanh, previous_cell) = (&cell_tanh[..h], &previous_cell[..h]);
-    let (reaching, carried) = (&reaching[..h], &carried[..h]);
-    for j in 0..h {
-        let (i, f, o, g) = (input[j], forget[j], output[j], candidate[j]);
-        let tanh_c = cell_tanh[j];
-        let dh = reaching[j] + carried[j];
-        // h = o·tanh(c); c = f·c_prev + i·g
-        let dc = d_cell[j] + dh * o * (1.0 - tanh_c * tanh_c);
-        d_input[j] = dc * g * i * (1.0 - i);
-        d_forget[j] = dc * previous_cell[j] * f * (1.0 - f);
-        d_output[j] = dh * tanh_c * o * (1.0 - o);
-        d_candidate[j] = dc * i * (1.0 - g * g);
-        d_cell[j] = dc * f;
+    if !blocked {
+        let (candidate, d_candidate) = (&candidate[..h], &mut d_candidate[..h]);
+        let (cell_tanh, previous_cell) = (&cell_tanh[..h], &previous_cell[..h]);
+        let (reaching, carried) = (&reaching[..h], &carried[..h]);
+        for j in 0..h {
+            let gates = [input[j], forget[j], output[j], candidate[j]];
+            let dh = reaching[j] + carried[j];
+            let [d_i, d_f, d_o, d_g, d_c] =
+                unit_backward(gates, cell_tanh[j], previous_cell[j], dh, d_cell[j]);
+            (d_input[j], d_forget[j], d_output[j], d_candidate[j]) = (d_i, d_f, d_o, d_g);
+            d_cell[j] = d_c;
+        }
+        return;
+    }
+    for span in blocks(h) {
+        let (i, f) = (
+            load_block(&input[span.clone()]),
+            load_block(&forget[span.clone()]),
+        );
+        let (o, g) = (
+            load_block(&output[span.clone()]),
+            load_block(&candidate[span.clone()]),
+        );
+        let tanh_c = load_block(&cell_tanh[span.clone()]);
+        let previous_c = load_block(&previous_cell[span.clone()]);
+        let reaching = load_block(&reaching[span.clone()]);
+        let carried = load_block(&carried[span.clone()]);
+        let mut d_c = load_block(&d_cell[span.clone()]);
+        let [mut d_i, mut d_f, mut d_o, mut d_g] = [[0.0; BLOCK]; 4];
+        for k in 0..BLOCK {
+            let gates = [i[k], f[k], o[k], g[k]];
+            let dh = reaching[k] + carried[k];
+            [d_i[k], d_f[k], d_o[k], d_g[k], d_c[k]] =
+                unit_backward(gates, tanh_c[k], previous_c[k], dh, d_c[k]);
+        }
+        store_block(&mut d_input[span.clone()], &d_i);
+        store_block(&mut d_forget[span.clone()], &d_f);
+        store_block(&mut d_output[span.clone()], &d_o);
+        store_block(&mut d_candidate[span.clone()], &d_g);
+        store_block(&mut d_cell[span], &d_c);
     }
 }
 

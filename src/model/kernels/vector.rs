@@ -151,6 +151,57 @@ pub fn with_simd<Op: pulp::WithSimd>(op: Op) -> Op::Output {
     }
 }
 
+/// Elements per block of the element-wise passes that read and write several slices of one
+/// buffer (the LSTM cell's gates), where [`copies_into_blocks`]. Such a loop over the slices is
+/// vectorised only behind run-time checks that the slices do not overlap and that the trip
+/// count is long enough for the vectorised body; on AVX-512 (16 lanes) the LSTM cell ran its
+/// scalar copy, a third of the AVX2 copy's speed on an Ice Lake Xeon. A block copied into arrays
+/// on the stack has neither check: the arrays cannot overlap and their length is a constant, so
+/// the block's loop is vectorised at every width.
+pub const BLOCK: usize = 16;
+
+/// Whether the passes over several slices of one buffer go block by block through the stack
+/// ([`BLOCK`]): on AVX-512, where the loops over the slices stayed scalar. On AVX2 those loops
+/// vectorise, and the copies would cost 5–10 % of an R-LSTM step (measured on the same Xeon
+/// with `CTIN_EXP_SIMD=avx2`). The baseline path (SSE2, kept for old CPUs, not for speed) goes
+/// block by block too, so that the block code is tested on every CPU: the tests force each path
+/// this CPU has, and every x86-64 CPU has the baseline.
+pub fn copies_into_blocks() -> bool {
+    matches!(vector_path(), VectorPath::Avx512 | VectorPath::Baseline)
+}
+
+/// `values` (at most [`BLOCK`] of them) as a block, zeros past their end; a whole block is one
+/// fixed-size copy.
+#[inline(always)]
+pub fn load_block(values: &[f32]) -> [f32; BLOCK] {
+    match <&[f32; BLOCK]>::try_from(values) {
+        Ok(whole) => *whole,
+        Err(_) => {
+            let mut block = [0.0; BLOCK];
+            block[..values.len()].copy_from_slice(values);
+            block
+        }
+    }
+}
+
+/// The first `dst.len()` values of `block` into `dst`, as [`load_block`] reads them.
+#[inline(always)]
+pub fn store_block(dst: &mut [f32], block: &[f32; BLOCK]) {
+    let len = dst.len();
+    match <&mut [f32; BLOCK]>::try_from(&mut *dst) {
+        Ok(whole) => *whole = *block,
+        Err(_) => dst.copy_from_slice(&block[..len]),
+    }
+}
+
+/// The spans `0..BLOCK, BLOCK..2·BLOCK, …` of `0..len`, the last one shorter.
+#[inline(always)]
+pub fn blocks(len: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    (0..len)
+        .step_by(BLOCK)
+        .map(move |start| start..(start + BLOCK).min(len))
+}
+
 /// eˣ for x ≤ 0, within 2 ulp, as straight-line arithmetic the compiler vectorises (the C
 /// library's `expf` is a call per element: 14 % of a CTIN step in a profile, with the sigmoids').
 /// x = n·ln 2 + r with n the integer nearest x / ln 2, so |r| ≤ ln 2 / 2; eʳ by its Taylor series
