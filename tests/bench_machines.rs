@@ -4,7 +4,7 @@
 #[path = "bench/machines.rs"]
 mod machines;
 
-use machines::{MachineOf, archive_before_replacing, machine_of, section};
+use machines::{MachineOf, archive_before_replacing, last_run_of, machine_of, section};
 
 /// A BENCHMARKS.md as the suite writes it, reduced to what is read back.
 fn generated(cpu: &str, paths: &str, date: &str, ctin_train: &str, goals: &str) -> String {
@@ -130,4 +130,29 @@ fn a_run_on_the_same_machine_archives_nothing_and_a_row_one_machine_lacks_is_a_d
         text.contains("| r_lstm | paper | 2 | — | 1.25 / 1.50 |"),
         "{text}"
     );
+}
+
+#[test]
+fn the_quick_mode_compares_with_this_machines_own_last_run() {
+    let repo = tempfile::tempdir().unwrap();
+    let (amd_machine, intel_machine) = (machine_of(&amd()).unwrap(), machine_of(&intel()).unwrap());
+    std::fs::write(repo.path().join("BENCHMARKS.md"), amd()).unwrap();
+    let dir = repo.path().join(machines::ARCHIVE);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join(intel_machine.file_name()), intel()).unwrap();
+
+    let (file, text, own) = last_run_of(repo.path(), &amd_machine);
+    assert_eq!((file, own), (repo.path().join("BENCHMARKS.md"), true));
+    assert_eq!(text, amd());
+    let (file, text, own) = last_run_of(repo.path(), &intel_machine);
+    assert_eq!((file, own), (dir.join(intel_machine.file_name()), true));
+    assert_eq!(text, intel());
+    // A third machine has no run of its own: BENCHMARKS.md, said to be another machine's.
+    let other = MachineOf {
+        cpu: "AMD EPYC".into(),
+        paths: "fused kernels avx512, gemm avx512".into(),
+        date: String::new(),
+    };
+    let (file, _, own) = last_run_of(repo.path(), &other);
+    assert_eq!((file, own), (repo.path().join("BENCHMARKS.md"), false));
 }

@@ -96,6 +96,22 @@ pub fn archive_before_replacing(
     Ok(files)
 }
 
+/// The last full run of `this` machine, for the quick mode to compare with: BENCHMARKS.md when
+/// it is this machine's, else this machine's archived copy, else BENCHMARKS.md all the same
+/// (another machine's, or none). Returns the file, its text, and whether it is this machine's.
+pub fn last_run_of(repo: &Path, this: &MachineOf) -> (PathBuf, String, bool) {
+    let current = repo.join("BENCHMARKS.md");
+    let text = std::fs::read_to_string(&current).unwrap_or_default();
+    if machine_of(&text).is_some_and(|m| m.same_machine(this)) {
+        return (current, text, true);
+    }
+    let archived = repo.join(ARCHIVE).join(this.file_name());
+    match std::fs::read_to_string(&archived) {
+        Ok(own) if machine_of(&own).is_some_and(|m| m.same_machine(this)) => (archived, own, true),
+        _ => (current, text, false),
+    }
+}
+
 /// The "Other machines" section: every archived machine's training and inference ratios beside
 /// this run's, row by row, and its goals as it measured them. Empty when there is none.
 pub fn section(this_markdown: &str, archived: &[(PathBuf, String)]) -> String {

@@ -2,8 +2,8 @@
 //! asserted in tests (it is shared and noisy). Prints each table as it goes, and writes
 //! `BENCHMARKS.md` (the tables, the machine, the command) and `reports/bench/data.json`.
 //! `cargo bench --bench suite -- --quick`: each network's training and inference ratio to
-//! PyTorch at the `cpu` preset, 1 and 2 threads, one run per side, beside the last
-//! BENCHMARKS.md's ratios (a few minutes; writes nothing).
+//! PyTorch at the `cpu` preset, 1 and 2 threads, one run per side, beside the ratios of this
+//! machine's last full run (a few minutes; writes nothing).
 //! `cargo bench --bench suite -- --nightly`: `experiments/nightly.yaml` end to end, beside
 //! PyTorch's estimated time (`nightly.rs`; about an hour on 2 cores); writes its section of
 //! BENCHMARKS.md and `reports/bench/nightly.json`.
@@ -181,17 +181,33 @@ fn main() {
     println!("wrote {} and reports/bench/data.json", markdown.display());
 }
 
-/// `--quick`: the training ratios at the `cpu` preset beside the last BENCHMARKS.md's, printed,
-/// and the machine they were measured on; writes nothing.
+/// `--quick`: the training ratios at the `cpu` preset, printed beside this machine's last full
+/// run's, and the machine they were measured on; writes nothing.
 fn quick_mode() {
     let started = Instant::now();
     println!("quick mode: {}", markdown::machine_line());
-    let last = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("BENCHMARKS.md"))
-        .unwrap_or_default();
+    // Compared with this machine's own last full run where there is one (ratios differ more
+    // between CPUs than between changes).
+    let this = machines::MachineOf {
+        cpu: markdown::proc_field("/proc/cpuinfo", "model name"),
+        paths: markdown::kernel_paths(),
+        date: String::new(),
+    };
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (file, last, own) = machines::last_run_of(repo, &this);
     training::quick(&last);
+    let whose = match machines::machine_of(&last) {
+        Some(m) if own => format!("this machine's last full suite, {}", m.date),
+        Some(m) => format!(
+            "another machine's ({}, {}; none of this machine's was found)",
+            m.cpu, m.paths
+        ),
+        None => "no full suite yet".into(),
+    };
     println!(
-        "quick mode: {:.0} s; `last` is the ratio in BENCHMARKS.md (the full suite, its own machine and date)",
-        started.elapsed().as_secs_f64()
+        "quick mode: {:.0} s; `last` is the ratio in {} ({whose})",
+        started.elapsed().as_secs_f64(),
+        file.strip_prefix(repo).unwrap_or(&file).display()
     );
 }
 
