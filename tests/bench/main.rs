@@ -163,7 +163,7 @@ fn main() {
     if complete {
         // The file replaced may be another machine's: it is kept, and compared with this run.
         let old = std::fs::read_to_string(&markdown).unwrap_or_default();
-        let this = machines::machine_of(&text).expect("the tables name their machine");
+        let this = markdown::this_machine();
         let archived = machines::archive_before_replacing(repo, &old, &this).unwrap_or_else(|e| {
             panic!(
                 "keep the other machines' tables in {}: {e}",
@@ -188,11 +188,7 @@ fn quick_mode() {
     println!("quick mode: {}", markdown::machine_line());
     // Compared with this machine's own last full run where there is one (ratios differ more
     // between CPUs than between changes).
-    let this = machines::MachineOf {
-        cpu: markdown::proc_field("/proc/cpuinfo", "model name"),
-        paths: markdown::kernel_paths(),
-        date: String::new(),
-    };
+    let this = markdown::this_machine();
     let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
     let (file, last, own) = machines::last_run_of(repo, &this);
     training::quick(&last);

@@ -97,14 +97,25 @@ pub fn kernel_paths() -> String {
     format!("fused kernels {fused}, gemm {gemm}")
 }
 
+/// This machine as the "Machine" table names it (its `CPU` and `code paths` rows): what the
+/// other machines' tables are told apart by (`machines.rs`).
+pub fn this_machine() -> crate::machines::MachineOf {
+    crate::machines::MachineOf {
+        cpu: proc_field("/proc/cpuinfo", "model name"),
+        paths: kernel_paths(),
+        date: utc_now(),
+    }
+}
+
 /// The machine in one line, for the quick mode's output.
 pub fn machine_line() -> String {
+    let machine = this_machine();
     format!(
         "{}, {} cores, {}; {}",
-        proc_field("/proc/cpuinfo", "model name"),
+        machine.cpu,
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         instruction_sets(),
-        kernel_paths()
+        machine.paths
     )
 }
 
@@ -153,11 +164,8 @@ impl Bench {
         );
         let _ = writeln!(md, "## Machine\n");
         let _ = writeln!(md, "| | |\n|---|---|");
-        let _ = writeln!(
-            md,
-            "| CPU | {} |",
-            proc_field("/proc/cpuinfo", "model name")
-        );
+        let machine = this_machine();
+        let _ = writeln!(md, "| CPU | {} |", machine.cpu);
         let _ = writeln!(
             md,
             "| cores | {} |",
@@ -176,7 +184,7 @@ impl Bench {
                 .trim()
         );
         let _ = writeln!(md, "| instruction sets | {} |", instruction_sets());
-        let _ = writeln!(md, "| code paths | {} |", kernel_paths());
+        let _ = writeln!(md, "| code paths | {} |", machine.paths);
         let _ = writeln!(md, "| Rust | {} |", command_line("rustc", &["-V"]));
         let _ = writeln!(
             md,

@@ -433,13 +433,12 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
         .as_slice::<f32>()
         .expect("`contiguous` made it one run");
     let xs = values(&state.x);
-    let (mean, inverse_std) = (&state.mean, &state.inverse_std);
-    let beta_grad = column_sums(dz, dz, channels, |_, d, _| d);
-    // Centred before the product, so that a large mean cancels nothing.
     // Slices, not `&Vec`s, inside the vectorised loops: through a `&Vec` each iteration reloads
     // the buffer's address (a store might have changed it), and the loop stays scalar (the AVX-512
     // copy of this pass did, on an Ice Lake Xeon).
-    let mean: &[f32] = &mean[..channels];
+    let (mean, inverse_std) = (&state.mean[..channels], &state.inverse_std[..channels]);
+    let beta_grad = column_sums(dz, dz, channels, |_, d, _| d);
+    // Centred before the product, so that a large mean cancels nothing.
     let dz_centred_x = column_sums(dz, &xs, channels, |c, d, x| d * (x - mean[c]));
     let gamma_grad: Vec<f64> = (0..channels)
         .map(|c| dz_centred_x[c] * inverse_std[c] as f64)
@@ -453,7 +452,6 @@ fn backward(state: &NormState, grad_output: FlexTensor) -> Gradient {
         .zip(inverse_std)
         .map(|(g, s)| g * s)
         .collect();
-    let inverse_std: &[f32] = &inverse_std[..channels];
     let (scale, mean_dz, mean_dz_xhat) = (
         &scale[..channels],
         &mean_dz[..channels],
