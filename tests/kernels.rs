@@ -246,16 +246,22 @@ fn small_numbers(seed: u64) -> impl FnMut(usize) -> usize {
 }
 
 /// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
-/// one, `packed_product`) against a plain triple loop, over shapes, offsets, padded and
-/// transposed views, with and without accumulating, on one thread and on the pool; nothing
-/// outside the destination view is written.
+/// one, `packed_product`) against a plain triple loop, over shapes (narrow ones among them),
+/// offsets, padded and transposed views, with and without accumulating, on one thread and on
+/// the pool; nothing outside the destination view is written.
 #[test]
 fn the_strided_product_matches_a_plain_triple_loop() {
     use ctin_exp::model::kernels::packed_product::multiply_packed_once;
     use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
     let mut next = small_numbers(12_345u64);
     for case in 0..300 {
-        let (m, n, k) = (next(40), next(70) + 1, next(50));
+        // Every fourth product narrow (≤ 8 columns, many rows: the attention's head width),
+        // which gemm makes column-major when the left factor is transposed.
+        let (m, n, k) = if case % 4 == 0 {
+            (next(60) + 32, next(8) + 1, next(50))
+        } else {
+            (next(40), next(70) + 1, next(50))
+        };
         let (lhs_t, rhs_t) = (next(2) == 1, next(2) == 1);
         let (pad_lhs, pad_rhs, pad_dst) = (next(5), next(5), next(5));
         let (off_lhs, off_rhs, off_dst) = (next(7), next(7), next(7));
@@ -629,23 +635,34 @@ fn the_strided_product_refuses_views_outside_their_buffers() {
 /// wherever the result is a normal f32 of some size, exact in sign and limits, NaN kept.
 #[test]
 fn the_fast_sigmoid_and_tanh_are_close_to_exact() {
-    use ctin_exp::model::vector::{sigmoid, tanh};
+    use ctin_exp::model::vector::{
+        MulAdd, sigmoid, sigmoid_with, tanh, tanh_with, with_vector_units_and_fma,
+    };
     let ulps = |ours: f32, exact: f64| {
         let ulp = f32::EPSILON as f64 * exact.abs().max(f32::MIN_POSITIVE as f64);
         (ours as f64 - exact).abs() / ulp
     };
-    let (mut worst_sigmoid, mut worst_tanh) = (0.0f64, 0.0f64);
-    for i in 0..=2_000_000u32 {
-        let x = -40.0f32 + 80.0 * i as f32 / 2_000_000.0;
-        let xd = x as f64;
-        worst_sigmoid = worst_sigmoid.max(ulps(sigmoid(x), 1.0 / (1.0 + (-xd).exp())));
-        worst_tanh = worst_tanh.max(ulps(tanh(x), xd.tanh()));
+    // Separate multiply-adds, and this process's copy's own (fused where it has FMA), as the
+    // LSTM cell calls them.
+    let this_copy = with_vector_units_and_fma(|mul_add| mul_add);
+    for mul_add in [MulAdd::SEPARATE, this_copy] {
+        let (mut worst_sigmoid, mut worst_tanh) = (0.0f64, 0.0f64);
+        for i in 0..=2_000_000u32 {
+            let x = -40.0f32 + 80.0 * i as f32 / 2_000_000.0;
+            let xd = x as f64;
+            let exact = 1.0 / (1.0 + (-xd).exp());
+            worst_sigmoid = worst_sigmoid.max(ulps(sigmoid_with(x, mul_add), exact));
+            worst_tanh = worst_tanh.max(ulps(tanh_with(x, mul_add), xd.tanh()));
+        }
+        assert!(
+            worst_sigmoid <= 6.0,
+            "sigmoid ({mul_add:?}): worst error {worst_sigmoid} ulp"
+        );
+        assert!(
+            worst_tanh <= 12.0,
+            "tanh ({mul_add:?}): worst error {worst_tanh} ulp"
+        );
     }
-    assert!(
-        worst_sigmoid <= 6.0,
-        "sigmoid: worst error {worst_sigmoid} ulp"
-    );
-    assert!(worst_tanh <= 12.0, "tanh: worst error {worst_tanh} ulp");
     for tiny in [1e-30f32, -1e-30, 1e-8, -3e-5] {
         assert!(
             ulps(tanh(tiny), (tiny as f64).tanh()) <= 1.0,
@@ -878,6 +895,123 @@ fn the_fused_batch_norm_matches_burns_batch_norm_add_and_relu() {
     let (ours, theirs) = (nan_mask(true), nan_mask(false));
     assert!(ours.iter().any(|&nan| nan), "the NaN was lost");
     assert_eq!(ours, theirs, "NaN positions");
+}
+
+/// The fused layer norm (`model::layer_norm`) against burn's multiply (the dropout mask), add
+/// and `LayerNorm`, as CTIN's decoder ran them: outputs and the gradients of the input, the
+/// branch, γ and β agree to float rounding, with and without a branch and a mask, on rows
+/// spanning several parallel blocks; then in evaluation (no autodiff); and a NaN in a dropped
+/// element of the branch still reaches the output, as through burn's multiply.
+#[test]
+fn the_fused_layer_norm_matches_burns_add_dropout_and_layer_norm() {
+    use burn::module::Module;
+    use ctin_exp::model::layer_norm::{
+        Branch, new_layer_norm, residual_layer_norm, residual_layer_norm_reference,
+    };
+    use rand::SeedableRng;
+    let assert_close =
+        |what: &str, ours: &[f32], theirs: &[f32]| assert_close_relative(what, ours, theirs, 1e-4);
+    let device = Device::flex().autodiff();
+    let values = |t: Tensor<3>| t.into_data().try_into_vec::<f32>().unwrap();
+    let vector = |t: Tensor<1>| t.into_data().try_into_vec::<f32>().unwrap();
+    // (batch, samples, width, branch, dropout): one row block, several, CTIN's widths.
+    for (batch, samples, width, with_branch, p) in [
+        (1, 5, 3, false, 0.0),
+        (2, 150, 32, true, 0.3),
+        (3, 100, 64, true, 0.0),
+        (1, 7, 16, true, 0.5),
+        (2, 300, 64, false, 0.0),
+    ] {
+        let case = format!("[{batch}, {samples}, {width}], branch {with_branch}, p {p}");
+        let shape = [batch, samples, width];
+        let mut norm = new_layer_norm(width, &device);
+        // γ and β away from 1 and 0, so that their use is tested.
+        norm.gamma = norm.gamma.map(|_| {
+            (unstructured_tensor([1, 1, width], 11, &device).reshape([width]) + 1.0).require_grad()
+        });
+        norm.beta = norm.beta.map(|b| {
+            b.map(|_| {
+                unstructured_tensor([1, 1, width], 13, &device)
+                    .reshape([width])
+                    .require_grad()
+            })
+        });
+        let mask = {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+            Noise::Train(&mut rng).mask(batch * samples * width, p)
+        };
+        let run = |fused: bool, norm: &burn::nn::LayerNorm, device: &Device| {
+            // An offset and a spread, so that centring and scaling are tested.
+            let tracked = |t: Tensor<3>| {
+                if device.is_autodiff() {
+                    t.require_grad()
+                } else {
+                    t
+                }
+            };
+            let x = tracked(unstructured_tensor(shape, 3, device) * 4.0 + 20.0);
+            let added = tracked(unstructured_tensor(shape, 5, device));
+            let branch = with_branch.then(|| Branch {
+                values: added.clone(),
+                mask: mask.clone(),
+            });
+            let y = if fused {
+                residual_layer_norm(norm, x.clone(), branch)
+            } else {
+                residual_layer_norm_reference(norm, x.clone(), branch)
+            };
+            (x, added, y)
+        };
+        let training = |fused: bool| {
+            let (x, added, y) = run(fused, &norm, &device);
+            let weights = unstructured_tensor(shape, 7, &device);
+            let grads = (y.clone() * weights).sum().backward();
+            let mut gradients = values(x.grad(&grads).unwrap());
+            if with_branch {
+                gradients.extend(values(added.grad(&grads).unwrap()));
+            }
+            gradients.extend(vector(norm.gamma.val().grad(&grads).unwrap()));
+            let beta = norm.beta.as_ref().unwrap().val();
+            gradients.extend(vector(beta.grad(&grads).unwrap()));
+            (values(y), gradients)
+        };
+        let (ours, theirs) = (training(true), training(false));
+        assert_close(&format!("{case}: output"), &ours.0, &theirs.0);
+        assert_close(&format!("{case}: gradients"), &ours.1, &theirs.1);
+
+        let plain = Device::flex();
+        let plain_norm = norm.valid();
+        let ours = values(run(true, &plain_norm, &plain).2);
+        let theirs = values(run(false, &plain_norm, &plain).2);
+        assert_close(&format!("{case}: evaluation"), &ours, &theirs);
+    }
+    // A NaN in the branch where the mask drops it: 0 · NaN is NaN, in training and evaluation.
+    for device in [Device::flex().autodiff(), Device::flex()] {
+        let norm = new_layer_norm(4, &device);
+        let mut poisoned = vec![0.5f32; 3 * 4];
+        poisoned[4 + 1] = f32::NAN;
+        let mut mask = vec![2.0f32; 3 * 4];
+        mask[4 + 1] = 0.0;
+        let nan_rows = |fused: bool| {
+            let x = unstructured_tensor([1, 3, 4], 3, &device);
+            let branch = Some(Branch {
+                values: Tensor::<3>::from_data(
+                    TensorData::new(poisoned.clone(), [1, 3, 4]),
+                    &device,
+                ),
+                mask: Some(mask.clone()),
+            });
+            let y = if fused {
+                residual_layer_norm(&norm, x, branch)
+            } else {
+                residual_layer_norm_reference(&norm, x, branch)
+            };
+            values(y).iter().map(|v| v.is_nan()).collect::<Vec<_>>()
+        };
+        let (ours, theirs) = (nan_rows(true), nan_rows(false));
+        assert!(ours[4..8].iter().all(|&nan| nan), "the NaN was lost");
+        assert_eq!(ours, theirs, "NaN positions");
+    }
 }
 
 /// R-ResNet as it runs (channels-last, the batched convolution, the fused batch norm) against
@@ -1119,16 +1253,46 @@ fn thread_minor_faults() -> u64 {
 /// units in the last place wherever e^x is a normal f32, and tiny (never NaN) below.
 #[test]
 fn the_fast_exponential_is_within_two_ulp() {
-    use ctin_exp::model::vector::exp_non_positive;
-    let mut worst = 0.0f64;
-    for i in 0..=2_000_000u32 {
-        let x = -87.0f32 * i as f32 / 2_000_000.0;
-        let ours = exp_non_positive(x) as f64;
-        let exact = (x as f64).exp();
-        let ulp = f32::EPSILON as f64 * exact;
-        worst = worst.max((ours - exact).abs() / ulp);
+    use ctin_exp::model::vector::{
+        MulAdd, exp_non_positive, exp_non_positive_with, with_vector_units_and_fma,
+    };
+    let inputs: Vec<f32> = (0..=2_000_000u32)
+        .map(|i| -87.0f32 * i as f32 / 2_000_000.0)
+        .collect();
+    // As the kernels call it: in the copy for this process's vector units, with its FMA where it
+    // has one (AVX-512, AVX2), and with separate multiplies and adds.
+    let (fused, separate, path_fuses) = with_vector_units_and_fma(|mul_add| {
+        let of = |m: MulAdd| -> Vec<f32> {
+            inputs
+                .iter()
+                .map(|&x| exp_non_positive_with(x, m))
+                .collect()
+        };
+        (
+            of(mul_add),
+            of(MulAdd::SEPARATE),
+            mul_add != MulAdd::SEPARATE,
+        )
+    });
+    let widest = ctin_exp::model::vector::vector_path();
+    assert_eq!(
+        path_fuses,
+        widest != ctin_exp::model::vector::VectorPath::Baseline,
+        "{widest:?}"
+    );
+    for (what, values) in [("fused", &fused), ("separate", &separate)] {
+        let mut worst = 0.0f64;
+        for (&x, &ours) in inputs.iter().zip(values.iter()) {
+            let exact = (x as f64).exp();
+            let ulp = f32::EPSILON as f64 * exact;
+            worst = worst.max((ours as f64 - exact).abs() / ulp);
+        }
+        assert!(worst <= 2.0, "{what}: worst error {worst} ulp");
     }
-    assert!(worst <= 2.0, "worst error {worst} ulp");
+    // The separate form is the plain one, bit for bit.
+    for (&x, &y) in inputs.iter().zip(&separate).step_by(997) {
+        assert_eq!(exp_non_positive(x).to_bits(), y.to_bits(), "e^{x}");
+    }
     for x in [-87.5f32, -100.0, -1e30, f32::NEG_INFINITY] {
         let y = exp_non_positive(x);
         assert!((0.0..2e-38).contains(&y), "e^{x} → {y}");

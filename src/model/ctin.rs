@@ -50,6 +50,7 @@ use super::batch_norm::batch_norm_rows;
 use super::batched_conv::conv1d_rows;
 use super::fused_attention::multi_head_attention;
 use super::kernels::matmul::linear;
+use super::layer_norm::{Branch, new_layer_norm, residual_layer_norm};
 use super::registry::{Architecture, knob_error};
 use super::{Noise, flops, same_conv as conv};
 use crate::data::windows::CHANNELS;
@@ -61,8 +62,7 @@ use burn::module::{Module, Param};
 use burn::nn::attention::{MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::conv::Conv1d;
 use burn::nn::{
-    BatchNorm, BatchNormConfig, BiLstm, BiLstmConfig, Initializer, LayerNorm, LayerNormConfig,
-    Linear, LinearConfig,
+    BatchNorm, BatchNormConfig, BiLstm, BiLstmConfig, Initializer, LayerNorm, Linear, LinearConfig,
 };
 use burn::tensor::activation::{gelu, relu};
 use burn::tensor::{Device, Tensor};
@@ -226,15 +226,15 @@ impl CtinConfig {
                     cross_attention: attention(d),
                     feed_forward_in: LinearConfig::new(d, self.feed_forward).init(device),
                     feed_forward_out: LinearConfig::new(self.feed_forward, d).init(device),
-                    norm1: LayerNormConfig::new(d).init(device),
-                    norm2: LayerNormConfig::new(d).init(device),
-                    norm3: LayerNormConfig::new(d).init(device),
+                    norm1: new_layer_norm(d, device),
+                    norm2: new_layer_norm(d, device),
+                    norm3: new_layer_norm(d, device),
                     gelu: self.feed_forward_activation == FeedForwardActivation::Gelu,
                 })
                 .collect(),
-            velocity_norm: LayerNormConfig::new(d).init(device),
+            velocity_norm: new_layer_norm(d, device),
             velocity: LinearConfig::new(d, 2).init(device),
-            sigma_norm: LayerNormConfig::new(d).init(device),
+            sigma_norm: new_layer_norm(d, device),
             sigma: LinearConfig::new(d, 2).init(device),
             loss_log_variances: Initializer::Zeros.init([2], device),
             encoder_dropout: self.encoder_dropout,
@@ -334,7 +334,8 @@ impl Bottleneck {
 }
 
 /// One decoder layer: masked self-attention, cross-attention over the encoder's output, and a
-/// position-wise feed-forward network, each with a residual connection and layer norm.
+/// position-wise feed-forward network, each with a residual connection and layer norm (the
+/// branch's dropout, the add and the norm one fused node: `kernels::layer_norm`).
 #[derive(Module, Debug)]
 pub struct DecoderLayer {
     self_attention: MultiHeadAttention,
@@ -353,9 +354,9 @@ impl DecoderLayer {
     fn forward(&self, x: Tensor<3>, memory: Tensor<3>, noise: &mut Noise, p: f64) -> Tensor<3> {
         // Masked (causal) self-attention: sample i attends to samples 0..=i.
         let attended = multi_head_attention(&self.self_attention, x.clone(), x.clone(), true);
-        let x = self.norm1.forward(x + noise.dropout(attended, p));
+        let x = residual_layer_norm(&self.norm1, x, Some(dropped(attended, noise, p)));
         let crossed = multi_head_attention(&self.cross_attention, x.clone(), memory, false);
-        let x = self.norm2.forward(x + noise.dropout(crossed, p));
+        let x = residual_layer_norm(&self.norm2, x, Some(dropped(crossed, noise, p)));
         let hidden = linear(&self.feed_forward_in, x.clone());
         let hidden = if self.gelu {
             gelu(hidden)
@@ -363,7 +364,17 @@ impl DecoderLayer {
             relu(hidden)
         };
         let fed = linear(&self.feed_forward_out, hidden);
-        self.norm3.forward(x + noise.dropout(fed, p))
+        residual_layer_norm(&self.norm3, x, Some(dropped(fed, noise, p)))
+    }
+}
+
+/// A residual branch with its dropout, applied inside the layer norm's pass that follows: the
+/// mask is drawn here, where `noise.dropout(branch, p)` drew it, so the draws are unchanged.
+fn dropped(branch: Tensor<3>, noise: &mut Noise, p: f64) -> Branch {
+    let mask = noise.mask(branch.shape().num_elements(), p);
+    Branch {
+        values: branch,
+        mask,
     }
 }
 
@@ -427,9 +438,9 @@ impl Ctin {
         for layer in &self.decoder {
             x = layer.forward(x, memory.clone(), noise, self.decoder_dropout);
         }
-        let velocity =
-            linear(&self.velocity, self.velocity_norm.forward(x.clone())).swap_dims(1, 2);
-        let raw = linear(&self.sigma, self.sigma_norm.forward(x));
+        let velocity_features = residual_layer_norm(&self.velocity_norm, x.clone(), None);
+        let velocity = linear(&self.velocity, velocity_features).swap_dims(1, 2);
+        let raw = linear(&self.sigma, residual_layer_norm(&self.sigma_norm, x, None));
         let log_sigma = if self.log_variance_head {
             raw.clamp_min(2.0 * MIN_LOG_SIGMA) * 0.5
         } else {

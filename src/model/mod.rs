@@ -13,7 +13,11 @@
 //! Attention goes through [`fused_attention`] (`attention`, or `multi_head_attention` for burn's
 //! `MultiHeadAttention`), not burn's forward: one autodiff node with its own backward pass in
 //! place of burn's chain of full-size element-wise nodes over the scores.
-//! Their element-wise loops use [`vector`]'s kernels, run through its AVX2 + FMA dispatch.
+//! CTIN's residual adds, with the dropout of their branch, and the layer norms after them are
+//! one node each ([`layer_norm`]), parallel over the rows, where burn's autodiff ran nine
+//! element-wise nodes per norm on one thread.
+//! Their element-wise loops use [`vector`]'s kernels, run through its AVX-512 / AVX2 + FMA
+//! dispatch.
 //! Training processes also set the C allocator up with `crate::allocator` (kept freed memory).
 
 pub mod attention;
@@ -22,7 +26,9 @@ pub mod ctin;
 // The fused operations the architectures are built from, apart from the architectures; their
 // old paths (`model::batched_conv`, …) stay valid.
 pub mod kernels;
-pub use kernels::{batch_norm, batched_conv, flex_buffers, fused_attention, recurrent, vector};
+pub use kernels::{
+    batch_norm, batched_conv, flex_buffers, fused_attention, layer_norm, recurrent, vector,
+};
 pub mod dropout;
 pub mod flops;
 pub mod lstm;

@@ -34,6 +34,16 @@ use rayon::prelude::*;
 use super::flex_buffers::{contiguous, from_values, new_written, values};
 use super::vector::with_vector_units;
 
+/// Per-column sums over the rows, in parallel blocks of [`ROWS_PER_BLOCK`] rows.
+fn column_sums(
+    a: &[f32],
+    b: &[f32],
+    channels: usize,
+    term: impl Fn(usize, f32, f32) -> f32 + Sync,
+) -> Vec<f64> {
+    super::vector::column_sums(a, b, channels, ROWS_PER_BLOCK, term)
+}
+
 type Tracked = Autodiff<Flex>;
 
 /// Rows per parallel block: enough work per task (≥ 8 K values at 32 channels) that rayon's
@@ -344,44 +354,6 @@ fn forward(
         variance,
         inverse_std,
     }
-}
-
-/// Σ over rows of `term(column, a, b)` for two `[N, C]` buffers read side by side, per column:
-/// f32 partial sums per block of rows (in parallel), added up in f64.
-fn column_sums(
-    a: &[f32],
-    b: &[f32],
-    channels: usize,
-    term: impl Fn(usize, f32, f32) -> f32 + Sync,
-) -> Vec<f64> {
-    let block = ROWS_PER_BLOCK * channels;
-    let partials: Vec<Vec<f32>> = a
-        .par_chunks(block)
-        .zip(b.par_chunks(block))
-        .map(|(a, b)| {
-            with_vector_units(
-                #[inline(always)]
-                || {
-                    let mut sums = vec![0.0f32; channels];
-                    let sums_of_block = &mut sums[..channels];
-                    for (a, b) in a.chunks_exact(channels).zip(b.chunks_exact(channels)) {
-                        let (a, b) = (&a[..channels], &b[..channels]);
-                        for c in 0..channels {
-                            sums_of_block[c] += term(c, a[c], b[c]);
-                        }
-                    }
-                    sums
-                },
-            )
-        })
-        .collect();
-    let mut total = vec![0.0f64; channels];
-    for partial in partials {
-        for (t, p) in total.iter_mut().zip(partial) {
-            *t += p as f64;
-        }
-    }
-    total
 }
 
 #[derive(Debug)]

@@ -30,7 +30,9 @@ use rayon::prelude::*;
 
 use super::flex_buffers::contiguous;
 use super::matmul::{linear, matmul4};
-use super::vector::{dot, exp_non_positive, max, sum, with_vector_units};
+use super::vector::{
+    MulAdd, dot, exp_non_positive_with, max, sum, with_vector_units, with_vector_units_and_fma,
+};
 
 type Tracked = Autodiff<Flex>;
 
@@ -135,7 +137,7 @@ fn forward(
     let probabilities = map_rows(
         scores,
         #[inline(always)]
-        |i, row| softmax_row(row, i, scale, causal),
+        |i, row, mul_add| softmax_row(row, i, scale, causal, mul_add),
     );
     let output = matmul4(&probabilities, &v);
     (output, probabilities)
@@ -233,20 +235,29 @@ impl Backward<Flex, 3> for AttentionStep {
     }
 }
 
-/// Applies `row_op(query index, row)` to every row (last dimension) of a rank-4 tensor, rows in
-/// parallel on the run's thread pool.
-fn map_rows(tensor: FlexTensor, row_op: impl Fn(usize, &mut [f32]) + Sync) -> FlexTensor {
+/// Rows (of the scores and their gradients) per parallel task and per dispatch to the vector
+/// units: one row of 200 keys per task spent a tenth of the softmax's time in the dispatch and
+/// the task's bookkeeping.
+const ROWS_PER_TASK: usize = 16;
+
+/// Applies `row_op(query index, row, mul_add)` to every row (last dimension) of a rank-4
+/// tensor, blocks of rows in parallel on the run's thread pool.
+fn map_rows(tensor: FlexTensor, row_op: impl Fn(usize, &mut [f32], MulAdd) + Sync) -> FlexTensor {
     let mut tensor = contiguous(tensor);
     let [_, _, queries, keys] = tensor.shape().dims::<4>();
     if keys > 0 {
         tensor
             .storage_mut::<f32>()
-            .par_chunks_mut(keys)
+            .par_chunks_mut(keys * ROWS_PER_TASK)
             .enumerate()
-            .for_each(|(row, values)| {
-                with_vector_units(
+            .for_each(|(block, values)| {
+                with_vector_units_and_fma(
                     #[inline(always)]
-                    || row_op(row % queries, values),
+                    |mul_add| {
+                        for (r, row) in values.chunks_exact_mut(keys).enumerate() {
+                            row_op((block * ROWS_PER_TASK + r) % queries, row, mul_add);
+                        }
+                    },
                 )
             });
     }
@@ -256,14 +267,16 @@ fn map_rows(tensor: FlexTensor, row_op: impl Fn(usize, &mut [f32]) + Sync) -> Fl
 /// Scores of query `i` → its attention probabilities, in place: scaled, keys after `i` zeroed
 /// when causal, softmax over the rest (shifted by their maximum, so every exponent is ≤ 0).
 #[inline(always)]
-fn softmax_row(row: &mut [f32], i: usize, scale: f32, causal: bool) {
+fn softmax_row(row: &mut [f32], i: usize, scale: f32, causal: bool, mul_add: MulAdd) {
     let visible = if causal { i + 1 } else { row.len() };
     let (seen, future) = row.split_at_mut(visible.min(row.len()));
     // The scale is positive, so the maximum of the scaled scores is the scaled maximum.
     let max = max(seen) * scale;
-    // Three loops without a loop-carried dependency or a call, so each vectorises.
+    // Three loops without a loop-carried dependency or a call, so each vectorises. Fused, the
+    // maximum's own exponent is its product's rounding error (|·| < 10⁻⁷ of it) rather than 0,
+    // which the exponential takes as it would 0.
     seen.iter_mut()
-        .for_each(|x| *x = exp_non_positive(*x * scale - max));
+        .for_each(|x| *x = exp_non_positive_with(mul_add.apply(*x, scale, -max), mul_add));
     let inverse = 1.0 / sum(seen);
     seen.iter_mut().for_each(|x| *x *= inverse);
     future.fill(0.0);
@@ -282,16 +295,19 @@ fn softmax_backward(
     let mut grad = contiguous(grad_probabilities);
     let keys = grad.shape().dims::<4>()[3];
     if keys > 0 {
+        let block = keys * ROWS_PER_TASK;
         grad.storage_mut::<f32>()
-            .par_chunks_mut(keys)
-            .zip(p.par_chunks(keys))
+            .par_chunks_mut(block)
+            .zip(p.par_chunks(block))
             .for_each(|(dp, p)| {
                 with_vector_units(
                     #[inline(always)]
                     || {
-                        let dot = dot(dp, p);
-                        for (d, &p) in dp.iter_mut().zip(p) {
-                            *d = p * (*d - dot) * scale;
+                        for (dp, p) in dp.chunks_exact_mut(keys).zip(p.chunks_exact(keys)) {
+                            let dot = dot(dp, p);
+                            for (d, &p) in dp.iter_mut().zip(p) {
+                                *d = p * (*d - dot) * scale;
+                            }
                         }
                     },
                 )

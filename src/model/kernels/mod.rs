@@ -1,5 +1,6 @@
 //! The fused operations the networks are built from, each one autodiff operation with its own
-//! backward pass over burn's CPU buffers: batch norm with its residual and ReLU, the batched 1-D
+//! backward pass over burn's CPU buffers: batch norm with its residual and ReLU, layer norm with
+//! the residual add and dropout before it, the batched 1-D
 //! convolution (grouped too), max pooling channels-last, scaled dot-product attention, the LSTM
 //! layer, PReLU, the matrix products of tensors into buffers of their own (`matmul`: plain,
 //! grouped and rank-4, and linear layers through them) and of plain buffers (strided over gemm,
@@ -11,6 +12,7 @@ pub mod batch_norm;
 pub mod batched_conv;
 pub mod flex_buffers;
 pub mod fused_attention;
+pub mod layer_norm;
 pub mod matmul;
 pub mod max_pool;
 pub mod packed_product;

@@ -45,7 +45,8 @@ use super::flex_buffers::{contiguous, from_values, values};
 use super::packed_product::{PackedRight, multiply_packed};
 use super::product::{Threads, View, ViewMut, multiply};
 use super::vector::{
-    self, BLOCK, blocks, load_block, sigmoid, store_block, tanh, with_simd, with_vector_units,
+    self, BLOCK, MulAdd, blocks, load_block, sigmoid_with, store_block, tanh_with, with_simd,
+    with_vector_units, with_vector_units_and_fma,
 };
 use pulp::{Simd, WithSimd};
 
@@ -396,9 +397,9 @@ impl WithSimd for StepsOnly<'_> {
                 &weights,
                 true,
             );
-            with_vector_units(
+            with_vector_units_and_fma(
                 #[inline(always)]
-                || {
+                |mul_add| {
                     for s in 0..n {
                         let row = s * h..(s + 1) * h;
                         cell_forward(
@@ -408,6 +409,7 @@ impl WithSimd for StepsOnly<'_> {
                             &mut cell_out[row.clone()],
                             &mut cell_tanh[row.clone()],
                             &mut hidden[row],
+                            mul_add,
                         );
                     }
                 },
@@ -526,9 +528,9 @@ impl WithSimd for ForwardSteps<'_> {
             let hidden = &mut hidden[step];
             // A loop the compiler vectorises itself, which it does through `with_vector_units`
             // (inline here, the packed product's generic code kept it scalar).
-            with_vector_units(
+            with_vector_units_and_fma(
                 #[inline(always)]
-                || {
+                |mul_add| {
                     for s in 0..n {
                         let row = s * h..(s + 1) * h;
                         cell_forward(
@@ -538,6 +540,7 @@ impl WithSimd for ForwardSteps<'_> {
                             &mut cells[row.clone()],
                             &mut cell_tanhs[row.clone()],
                             &mut hidden[row],
+                            mul_add,
                         );
                     }
                 },
@@ -620,8 +623,10 @@ impl WithSimd for BackwardSteps<'_> {
 /// One unit of the cell forwards, from its four pre-activation gates and the previous cell
 /// state: the activated gates (kept for the backward pass), the new cell state, its tanh and the
 /// hidden state.
+/// `mul_add`: the exponentials' polynomials fused where the copy has FMA.
 #[inline(always)]
-fn unit_forward(i: f32, f: f32, o: f32, g: f32, previous_c: f32) -> [f32; 7] {
+fn unit_forward(i: f32, f: f32, o: f32, g: f32, previous_c: f32, mul_add: MulAdd) -> [f32; 7] {
+    let (sigmoid, tanh) = (|x| sigmoid_with(x, mul_add), |x| tanh_with(x, mul_add));
     let (i, f, o, g) = (sigmoid(i), sigmoid(f), sigmoid(o), tanh(g));
     let c = f * previous_c + i * g;
     let tanh_c = tanh(c);
@@ -657,6 +662,7 @@ fn cell_forward(
     cell_out: &mut [f32],
     cell_tanh_out: &mut [f32],
     hidden_out: &mut [f32],
+    mul_add: MulAdd,
 ) {
     let h = cell.len();
     let (input, rest) = gates.split_at_mut(h);
@@ -667,8 +673,14 @@ fn cell_forward(
         let (candidate, cell_out) = (&mut candidate[..h], &mut cell_out[..h]);
         let (cell_tanh_out, hidden_out) = (&mut cell_tanh_out[..h], &mut hidden_out[..h]);
         for j in 0..h {
-            let [i, f, o, g, c, tanh_c, hidden] =
-                unit_forward(input[j], forget[j], output[j], candidate[j], cell[j]);
+            let [i, f, o, g, c, tanh_c, hidden] = unit_forward(
+                input[j],
+                forget[j],
+                output[j],
+                candidate[j],
+                cell[j],
+                mul_add,
+            );
             (input[j], forget[j], output[j], candidate[j]) = (i, f, o, g);
             (cell[j], cell_out[j], cell_tanh_out[j], hidden_out[j]) = (c, c, tanh_c, hidden);
         }
@@ -685,7 +697,7 @@ fn cell_forward(
         let (mut tanh_c, mut hidden) = ([0.0; BLOCK], [0.0; BLOCK]);
         for k in 0..BLOCK {
             [i[k], f[k], o[k], g[k], c[k], tanh_c[k], hidden[k]] =
-                unit_forward(i[k], f[k], o[k], g[k], c[k]);
+                unit_forward(i[k], f[k], o[k], g[k], c[k], mul_add);
         }
         store_block(&mut input[span.clone()], &i);
         store_block(&mut forget[span.clone()], &f);

@@ -115,18 +115,60 @@ pub fn vector_path() -> VectorPath {
 /// be `#[inline(always)]` (or small enough to be inlined) to share the wider code.
 #[inline(always)]
 pub fn with_vector_units<R>(work: impl FnOnce() -> R) -> R {
+    with_vector_units_and_fma(
+        #[inline(always)]
+        |_| work(),
+    )
+}
+
+/// How a kernel's polynomials multiply and add: fused (one instruction, one rounding) in the
+/// AVX-512 and AVX2 + FMA copies, separate in the baseline's, where SSE2 has no FMA and
+/// `f32::mul_add` would be a call to the C library per element. The compiler cannot fuse
+/// `a * b + c` on its own (it would change the rounding), and stable Rust has no "fuse where
+/// the target can" operation, so the copy says which it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MulAdd {
+    fused: bool,
+}
+
+impl MulAdd {
+    /// `a * b + c` with two roundings, as written.
+    pub const SEPARATE: MulAdd = MulAdd { fused: false };
+
+    /// a·b + c: one `vfmadd` where fused (the flag is a constant in each copy, so the branch
+    /// folds away).
+    #[inline(always)]
+    pub fn apply(self, a: f32, b: f32, c: f32) -> f32 {
+        if self.fused {
+            a.mul_add(b, c)
+        } else {
+            a * b + c
+        }
+    }
+}
+
+/// [`with_vector_units`], `work` told whether its copy has FMA.
+#[inline(always)]
+pub fn with_vector_units_and_fma<R>(work: impl FnOnce(MulAdd) -> R) -> R {
+    const FUSED: MulAdd = MulAdd { fused: true };
     match vector_path() {
         #[cfg(target_arch = "x86_64")]
         VectorPath::Avx512 => match pulp::x86::V4::try_new() {
-            Some(simd) => simd.vectorize(work),
-            None => work(),
+            Some(simd) => simd.vectorize(
+                #[inline(always)]
+                || work(FUSED),
+            ),
+            None => work(MulAdd::SEPARATE),
         },
         #[cfg(target_arch = "x86_64")]
         VectorPath::Avx2 => match pulp::x86::V3::try_new() {
-            Some(simd) => simd.vectorize(work),
-            None => work(),
+            Some(simd) => simd.vectorize(
+                #[inline(always)]
+                || work(FUSED),
+            ),
+            None => work(MulAdd::SEPARATE),
         },
-        _ => work(),
+        _ => work(MulAdd::SEPARATE),
     }
 }
 
@@ -209,21 +251,35 @@ pub fn blocks(len: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
 /// e⁻⁸⁷ ≈ 1.6·10⁻³⁸ (2ⁿ must stay normal), which is 0 beside the row maximum's e⁰ = 1.
 #[inline(always)]
 pub fn exp_non_positive(x: f32) -> f32 {
+    exp_non_positive_with(x, MulAdd::SEPARATE)
+}
+
+/// [`exp_non_positive`] with its multiply-adds done as `mul_add` says: fused, the polynomial is
+/// half the instructions (the attention's softmax spends most of its pass here).
+#[inline(always)]
+pub fn exp_non_positive_with(x: f32, mul_add: MulAdd) -> f32 {
     const LN2_HI: f32 = 0.693_145_75; // ln 2 split so n·LN2_HI is exact
     const LN2_LO: f32 = 1.428_606_8e-6;
     // Adding 1.5·2²³ rounds x·log₂e to the nearest integer n in the low bits of the sum, with no
     // float-to-integer conversion (Rust's saturating `as` does not vectorise).
     const SHIFTER: f32 = 12_582_912.0;
+    let m = |a: f32, b: f32, c: f32| mul_add.apply(a, b, c);
     let x = x.max(-87.0);
-    let shifted = x * std::f32::consts::LOG2_E + SHIFTER;
+    let shifted = m(x, std::f32::consts::LOG2_E, SHIFTER);
     let nf = shifted - SHIFTER;
-    let r = x - nf * LN2_HI - nf * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0
-                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let r = m(-nf, LN2_LO, m(-nf, LN2_HI, x));
+    let mut p = 1.0 / 5040.0;
+    for c in [
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = m(r, p, c);
+    }
     // The sum's low 23 bits are 2²² + n; shifted into the exponent field, only n + 127 remains.
     p * f32::from_bits(shifted.to_bits().wrapping_add(127) << 23)
 }
@@ -285,7 +341,13 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// library's would.
 #[inline(always)]
 pub fn sigmoid(x: f32) -> f32 {
-    let e = exp_non_positive(-x.abs());
+    sigmoid_with(x, MulAdd::SEPARATE)
+}
+
+/// [`sigmoid`], its exponential's multiply-adds as `mul_add` says.
+#[inline(always)]
+pub fn sigmoid_with(x: f32, mul_add: MulAdd) -> f32 {
+    let e = exp_non_positive_with(-x.abs(), mul_add);
     let s = 1.0 / (1.0 + e);
     // For x < 0, e·s = eˣ / (1 + eˣ) keeps its relative precision where 1 − s would not.
     let y = if x >= 0.0 { s } else { e * s };
@@ -297,11 +359,58 @@ pub fn sigmoid(x: f32) -> f32 {
 /// below 1/16).
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
+    tanh_with(x, MulAdd::SEPARATE)
+}
+
+/// [`tanh`], its exponential's multiply-adds as `mul_add` says.
+#[inline(always)]
+pub fn tanh_with(x: f32, mul_add: MulAdd) -> f32 {
     let a = x.abs();
-    let e = exp_non_positive(-2.0 * a);
+    let e = exp_non_positive_with(-2.0 * a, mul_add);
     let far = (1.0 - e) / (1.0 + e);
     let a2 = a * a;
     let near = a * (1.0 + a2 * (-1.0 / 3.0 + a2 * (2.0 / 15.0 + a2 * (-17.0 / 315.0))));
     let y = if a < 0.0625 { near } else { far };
     if x.is_nan() { x } else { y.copysign(x) }
+}
+
+/// Σ over rows of `term(column, a, b)` for two `[N, C]` buffers read side by side, per column:
+/// f32 partial sums per block of `rows_per_block` rows (in parallel), added up in f64: the
+/// parameter gradients of the norms (`batch_norm`, `layer_norm`) and batch norm's statistics.
+pub fn column_sums(
+    a: &[f32],
+    b: &[f32],
+    channels: usize,
+    rows_per_block: usize,
+    term: impl Fn(usize, f32, f32) -> f32 + Sync,
+) -> Vec<f64> {
+    use rayon::prelude::*;
+    let block = rows_per_block.max(1) * channels;
+    let partials: Vec<Vec<f32>> = a
+        .par_chunks(block)
+        .zip(b.par_chunks(block))
+        .map(|(a, b)| {
+            with_vector_units(
+                #[inline(always)]
+                || {
+                    let mut sums = vec![0.0f32; channels];
+                    let sums_of_block = &mut sums[..channels];
+                    for (a, b) in a.chunks_exact(channels).zip(b.chunks_exact(channels)) {
+                        let (a, b) = (&a[..channels], &b[..channels]);
+                        for c in 0..channels {
+                            sums_of_block[c] += term(c, a[c], b[c]);
+                        }
+                    }
+                    sums
+                },
+            )
+        })
+        .collect();
+    let mut total = vec![0.0f64; channels];
+    for partial in partials {
+        for (t, p) in total.iter_mut().zip(partial) {
+            *t += p as f64;
+        }
+    }
+    total
 }
