@@ -774,6 +774,35 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
     }
 }
 
+/// The convolution's weight reordered for its product in evaluation
+/// (`batched_conv::reorder_taps_major`) against burn's permute of the same weight, grouped and
+/// not, with more output channels than one 16-column block and a partial last block.
+#[test]
+fn the_evaluation_weight_reorder_matches_burns_permute() {
+    use ctin_exp::model::batched_conv::{reorder_taps_major, taps_major};
+    for (channels_out, group_in, kernel, groups) in [(33, 5, 3, 1), (38, 4, 3, 2), (7, 9, 1, 1)] {
+        let device = Device::flex();
+        let weight = unstructured_tensor([channels_out, group_in, kernel], 5, &device);
+        let group_out = channels_out / groups;
+        let burns = weight
+            .clone()
+            .reshape([groups, group_out, group_in, kernel])
+            .permute([0, 3, 2, 1])
+            .reshape([groups, kernel * group_in, group_out]);
+        let ours = reorder_taps_major(
+            &flat(weight.clone()),
+            [channels_out, group_in, kernel],
+            groups,
+        );
+        let case = format!("{channels_out} × {group_in} × {kernel}, {groups} groups");
+        assert_eq!(ours, flat(burns.clone()), "{case}");
+        // The dispatching entry point: untracked, so the reorder; its shape as burn's.
+        let dispatched = taps_major(weight, groups);
+        assert_eq!(dispatched.dims(), burns.dims(), "{case}: shape");
+        assert_eq!(flat(dispatched), ours, "{case}: through taps_major");
+    }
+}
+
 /// The fused batch norm (`model::batch_norm`) against burn's `BatchNorm` followed by burn's add
 /// and ReLU, on rows spanning several parallel blocks: outputs, the gradients of the input, the
 /// shortcut, γ and β, and the running statistics after two training steps agree to float

@@ -26,7 +26,7 @@ use burn::nn::conv::Conv1d;
 use burn::tensor::{DType, Slice, Tensor, ops::PadMode};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, from_values, new_written};
+use super::flex_buffers::{contiguous, from_values, new_written, values};
 use super::matmul::{affine_rows, grouped_matmul_rows, matmul_rows};
 
 type Tracked = Autodiff<Flex>;
@@ -98,12 +98,9 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
 
     // weight: [out, in/g, k]
     let [channels_out, group_in, _] = weight.dims();
-    let group_out = channels_out / groups;
     let y = if groups == 1 {
         // Row j·in + c of the product's right side is weight[:, c, j], matching the columns.
-        let weight = weight
-            .permute([2, 1, 0])
-            .reshape([kernel * channels, channels_out]);
+        let weight = taps_major(weight, 1).reshape([kernel * channels, channels_out]);
         match &conv.bias {
             // The bias added in the product's node, not by a broadcast add after it.
             Some(bias) => {
@@ -115,11 +112,7 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
             None => matmul_rows(columns, weight),
         }
     } else {
-        // Group g's right side: row j·in/g + c is weight[g·out/g + o, c, j] in column o.
-        let weight = weight
-            .reshape([groups, group_out, group_in, kernel])
-            .permute([0, 3, 2, 1])
-            .reshape([groups, kernel * group_in, group_out]);
+        let weight = taps_major(weight, groups);
         grouped_matmul_rows(columns.reshape([groups, rows, kernel * group_in]), weight)
     };
     let y = match &conv.bias {
@@ -127,6 +120,66 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
         None => y,
     };
     (y, geometry.length_out)
+}
+
+/// The right factors of a convolution's products: `weight` `[out, in/g, k]` → `[g, k·in/g, out/g]`,
+/// group i's row j·in/g + c holding weight[i·out/g + o, c, j] in column o (the columns' order,
+/// tap-major). In evaluation (an untracked f32 weight) one pass of [`reorder_taps_major`]; burn's
+/// permute and reshape copied it element by element through a strided iterator, a sixth of an
+/// R-ResNet evaluation on a Zen 5 EPYC, for every batch. In training, burn's, whose backward
+/// pass autodiff knows (a node of its own gained about 1 % there).
+pub fn taps_major(weight: Tensor<3>, groups: usize) -> Tensor<3> {
+    let [channels_out, group_in, kernel] = weight.dims();
+    let group_out = channels_out / groups;
+    if weight.dtype() == DType::F32 && !weight.is_require_grad() {
+        if let Ok(w) = weight.clone().try_into_primitive::<Flex>() {
+            let reordered =
+                reorder_taps_major(&values(&w), [channels_out, group_in, kernel], groups);
+            let shape = [groups, kernel * group_in, group_out];
+            return Tensor::from_primitive::<Flex>(from_values(reordered, shape));
+        }
+    }
+    weight
+        .reshape([groups, group_out, group_in, kernel])
+        .permute([0, 3, 2, 1])
+        .reshape([groups, kernel * group_in, group_out])
+}
+
+/// [`taps_major`]'s reordering of a row-major `[out, in/g, k]` buffer (`dims`), in parallel over
+/// the output's (group, tap) blocks. Each block `[in/g, out/g]` is written row by row, 16
+/// columns at a time, reading those 16 output channels' weights along their rows.
+pub fn reorder_taps_major(weight: &[f32], dims: [usize; 3], groups: usize) -> Vec<f32> {
+    let [channels_out, group_in, kernel] = dims;
+    assert_eq!(
+        weight.len(),
+        channels_out * group_in * kernel,
+        "weight of {dims:?}"
+    );
+    assert!(
+        groups > 0 && channels_out.is_multiple_of(groups),
+        "{groups} groups of {channels_out}"
+    );
+    let group_out = channels_out / groups;
+    let mut reordered = vec![0.0f32; weight.len()];
+    if reordered.is_empty() {
+        return reordered;
+    }
+    const COLUMNS: usize = 16;
+    reordered
+        .par_chunks_mut(group_in * group_out)
+        .enumerate()
+        .for_each(|(block, out)| {
+            let (group, tap) = (block / kernel, block % kernel);
+            for first in (0..group_out).step_by(COLUMNS) {
+                let columns = first..(first + COLUMNS).min(group_out);
+                for (c, row) in out.chunks_exact_mut(group_out).enumerate() {
+                    for o in columns.clone() {
+                        row[o] = weight[((group * group_out + o) * group_in + c) * kernel + tap];
+                    }
+                }
+            }
+        });
+    reordered
 }
 
 /// Where a convolution's taps read: output sample t's tap j is input sample
