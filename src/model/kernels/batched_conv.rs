@@ -131,13 +131,13 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
 pub fn taps_major(weight: Tensor<3>, groups: usize) -> Tensor<3> {
     let [channels_out, group_in, kernel] = weight.dims();
     let group_out = channels_out / groups;
-    if weight.dtype() == DType::F32 && !weight.is_require_grad() {
-        if let Ok(w) = weight.clone().try_into_primitive::<Flex>() {
-            let reordered =
-                reorder_taps_major(&values(&w), [channels_out, group_in, kernel], groups);
-            let shape = [groups, kernel * group_in, group_out];
-            return Tensor::from_primitive::<Flex>(from_values(reordered, shape));
-        }
+    if weight.dtype() == DType::F32
+        && !weight.is_require_grad()
+        && let Ok(w) = weight.clone().try_into_primitive::<Flex>()
+    {
+        let reordered = reorder_taps_major(&values(&w), [channels_out, group_in, kernel], groups);
+        let shape = [groups, kernel * group_in, group_out];
+        return Tensor::from_primitive::<Flex>(from_values(reordered, shape));
     }
     weight
         .reshape([groups, group_out, group_in, kernel])
