@@ -302,10 +302,15 @@ fn a_nan_in_the_data_diverges_the_run_and_the_sweep_goes_on() {
 #[test]
 fn a_wall_time_budget_ends_the_run_as_timed_out_with_its_best_epoch_evaluated() {
     let dir = tempfile::tempdir().unwrap();
-    let text = resumable_grid("budget", "r_tcn").replace(
-        "train: { epochs: 5,",
-        "train: { max_wall_s: 4.0, epochs: 1000,",
-    );
+    // Patience as long as the epochs: the budget, not early stopping, must end the run however
+    // fast the machine trains (at patience 5 a Zen 5 EPYC stopped early, at epoch 7, in 3.8 s).
+    let text = resumable_grid("budget", "r_tcn")
+        .replace(
+            "train: { epochs: 5,",
+            "train: { max_wall_s: 4.0, epochs: 1000,",
+        )
+        .replace(", patience: 5,", ", patience: 1000,");
+    assert!(text.contains("patience: 1000,"), "{text}");
     let grid = write(dir.path(), "budget.yaml", &text);
     let output = ctin_exp(dir.path(), &["run", grid.to_str().unwrap()]);
     assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));

@@ -538,11 +538,13 @@ struct NodeFailure {
     report: Report,
 }
 
-/// 80 epochs of one run, well beyond the 40 s the controller takes to declare the node down (the
-/// killed slurmd's task trains on meanwhile). 40 epochs took 65 to 80 s here until R-TCN went
-/// channels-last with a fused PReLU (2026-12-21); then the run finished before the node was down.
+/// 160 epochs of one run, well beyond the 40 s the controller takes to declare the node down
+/// (the killed slurmd's task trains on meanwhile). 40 epochs took 65 to 80 s here until R-TCN went
+/// channels-last with a fused PReLU (2026-12-21); then the run finished before the node was down,
+/// and 80 did on a Zen 5 EPYC once evaluation stopped copying R-TCN's weights through burn's
+/// permute (2026-12-25).
 fn node_failure_grid() -> String {
-    long_chaos_grid(80, "[1]", "")
+    long_chaos_grid(160, "[1]", "")
 }
 
 #[test]
@@ -611,8 +613,10 @@ fn slurm_a_task_stopped_by_its_time_limit_requeues_itself_and_resumes_from_its_c
     // Warned 50 s before a 120 s limit: Slurm warns at its first check (every 30 s) with less
     // than 80 s left, 40 to 70 s into each start; each run must train well past that, beside
     // the other and the reference. 50 epochs took 100 s or more here until R-TCN went
-    // channels-last with a fused PReLU (2026-12-21), after which a run could finish unwarned.
-    let grid = time_limit_grid(100, 50);
+    // channels-last with a fused PReLU (2026-12-21), after which a run could finish unwarned;
+    // 100 epochs could too on a Zen 5 EPYC once evaluation stopped copying R-TCN's weights
+    // through burn's permute (2026-12-25).
+    let grid = time_limit_grid(200, 50);
     let (clean, (requeued, after)) = std::thread::scope(|scope| {
         let reference = scope.spawn(|| crate::sweep::reference_report(&grid));
         let trial = time_limit_trial(&grid);
