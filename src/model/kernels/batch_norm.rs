@@ -22,16 +22,15 @@ use burn::backend::TensorMetadata;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
-use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::nn::BatchNorm;
 use burn::tensor::activation::relu;
 use burn::tensor::{DType, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, from_values, new_written, values};
+use super::flex_buffers::{contiguous, from_values, new_written, record, values};
 use super::vector::with_vector_units;
 
 /// Per-column sums over the rows, in parallel blocks of [`ROWS_PER_BLOCK`] rows.
@@ -201,7 +200,7 @@ fn tracked(
     };
     // The node's parents: the shortcut is a fourth when there is one.
     let output = match &shortcut {
-        None => finish(
+        None => record(
             NormStep::<3>
                 .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node()])
                 .compute_bound()
@@ -209,7 +208,7 @@ fn tracked(
             state,
             forward.output.clone(),
         ),
-        Some(s) => finish(
+        Some(s) => record(
             NormStep::<4>
                 .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node(), s.node()])
                 .compute_bound()
@@ -219,18 +218,6 @@ fn tracked(
         ),
     };
     Some(Tensor::from_primitive::<Tracked>(output))
-}
-
-/// Records the node (with its state, when a parent needs gradients) and returns its output.
-fn finish<const N: usize>(
-    prepared: OpsKind<NormStep<N>, Flex, NormState, NoCheckpointing, N>,
-    state: impl FnOnce() -> NormState,
-    output: FlexTensor,
-) -> FloatTensor<Tracked> {
-    match prepared {
-        OpsKind::Tracked(prep) => prep.finish(state(), output),
-        OpsKind::UnTracked(prep) => prep.finish(output),
-    }
 }
 
 /// running ← (1 − momentum)·running + momentum·batch, in burn's operations as burn does it.

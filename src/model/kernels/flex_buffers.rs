@@ -1,9 +1,14 @@
 //! The buffers of burn's CPU tensors (`FlexTensor`, f32), as the fused operations
 //! ([`super::fused_attention`], [`super::batch_norm`], [`super::batched_conv`]) read and write
-//! them: in place where the buffer allows, copied only where it must be.
+//! them: in place where the buffer allows, copied only where it must be; and [`record`], which
+//! makes a fused operation's output a node of the autodiff graph.
 
 use burn::backend::TensorMetadata;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::ops::{Backward, OpsKind};
 use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::tensor::TensorData;
 use std::borrow::Cow;
 
@@ -101,5 +106,22 @@ impl Writer<'_> {
     pub fn zeros(&mut self, count: usize) {
         self.part[self.written..self.written + count].fill(std::mem::MaybeUninit::new(0.0));
         self.written += count;
+    }
+}
+
+/// A fused operation's `output` recorded in the autodiff graph: with the backward pass's state
+/// (made by `state`, only when a parent needs gradients) where the operation is tracked, without
+/// it where it is not.
+pub fn record<Step, const N: usize>(
+    prepared: OpsKind<Step, Flex, Step::State, NoCheckpointing, N>,
+    state: impl FnOnce() -> Step::State,
+    output: FlexTensor,
+) -> FloatTensor<Autodiff<Flex>>
+where
+    Step: Backward<Flex, N>,
+{
+    match prepared {
+        OpsKind::Tracked(prep) => prep.finish(state(), output),
+        OpsKind::UnTracked(prep) => prep.finish(output),
     }
 }

@@ -19,15 +19,14 @@ use burn::backend::TensorMetadata;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
-use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::tensor::{DType, Device, Tensor, TensorData};
 use rayon::prelude::*;
 
-use super::flex_buffers::{contiguous, from_values, new_written, values};
+use super::flex_buffers::{contiguous, from_values, new_written, record, values};
 use super::vector::{column_sums, dot, sum, with_vector_units};
 
 type Tracked = Autodiff<Flex>;
@@ -310,7 +309,7 @@ fn tracked(norm: &LayerNorm, x: &Tensor<3>, branch: Option<&mut Branch>) -> Opti
         mask,
     };
     let output = match &branch_values {
-        None => finish(
+        None => record(
             NormStep::<3>
                 .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node()])
                 .compute_bound()
@@ -318,7 +317,7 @@ fn tracked(norm: &LayerNorm, x: &Tensor<3>, branch: Option<&mut Branch>) -> Opti
             state,
             output,
         ),
-        Some(b) => finish(
+        Some(b) => record(
             NormStep::<4>
                 .prepare::<NoCheckpointing>([x.node(), gamma.node(), beta.node(), b.node()])
                 .compute_bound()
@@ -328,18 +327,6 @@ fn tracked(norm: &LayerNorm, x: &Tensor<3>, branch: Option<&mut Branch>) -> Opti
         ),
     };
     Some(Tensor::from_primitive::<Tracked>(output))
-}
-
-/// Records the node (with its state, when a parent needs gradients) and returns its output.
-fn finish<const N: usize>(
-    prepared: OpsKind<NormStep<N>, Flex, NormState, NoCheckpointing, N>,
-    state: impl FnOnce() -> NormState,
-    output: FlexTensor,
-) -> FloatTensor<Tracked> {
-    match prepared {
-        OpsKind::Tracked(prep) => prep.finish(state(), output),
-        OpsKind::UnTracked(prep) => prep.finish(output),
-    }
 }
 
 #[derive(Debug)]
