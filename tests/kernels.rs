@@ -248,29 +248,44 @@ fn small_numbers(seed: u64) -> impl FnMut(usize) -> usize {
 /// The strided matrix products (`model::kernels::product` over gemm, and the fused LSTM's packed
 /// one, `packed_product`) against a plain triple loop, over shapes (narrow ones among them),
 /// offsets, padded and transposed views, with and without accumulating, on one thread and on
-/// the pool; nothing outside the destination view is written.
+/// the pool; nothing outside the destination view is written. The last cases are large enough
+/// for a product on the pool to be split into one band per thread (tall ones by rows, wide
+/// ones by columns, narrow ones through the column-major path), on pools of 2 and 3 threads,
+/// so a band that missed its rows, overlapped its neighbour's or ran past the last shows.
 #[test]
 fn the_strided_product_matches_a_plain_triple_loop() {
     use ctin_exp::model::kernels::packed_product::multiply_packed_once;
     use ctin_exp::model::kernels::product::{Threads, View, ViewMut, multiply};
+    let pools = [2, 3].map(|threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+    });
     let mut next = small_numbers(12_345u64);
-    for case in 0..300 {
+    for case in 0..336 {
         // Every fourth product narrow (≤ 8 columns, many rows: the attention's head width),
         // which gemm makes column-major when the left factor is transposed.
-        let (m, n, k) = if case % 4 == 0 {
-            (next(60) + 32, next(8) + 1, next(50))
-        } else {
-            (next(40), next(70) + 1, next(50))
+        let (m, n, k) = match case {
+            // Above three times gemm's threading threshold (48·48·256): split into bands.
+            300.. => match case % 3 {
+                0 => (next(400) + 800, next(40) + 30, next(40) + 80),
+                1 => (next(40) + 30, next(400) + 800, next(40) + 80),
+                _ => (next(3000) + 3000, next(4) + 5, next(40) + 120),
+            },
+            _ if case % 4 == 0 => (next(60) + 32, next(8) + 1, next(50)),
+            _ => (next(40), next(70) + 1, next(50)),
         };
         let (lhs_t, rhs_t) = (next(2) == 1, next(2) == 1);
         let (pad_lhs, pad_rhs, pad_dst) = (next(5), next(5), next(5));
         let (off_lhs, off_rhs, off_dst) = (next(7), next(7), next(7));
         let accumulate = next(2) == 1;
-        let threads = if next(2) == 1 {
+        let threads = if case >= 300 || next(2) == 1 {
             Threads::Pool
         } else {
             Threads::One
         };
+        let lhs_t = lhs_t || (case >= 300 && case % 3 == 2);
         // A matrix stored as `stored_rows × stored_cols` (+ padding), viewed as `rows × cols`.
         let matrix =
             |rows: usize, cols: usize, transposed: bool, pad: usize, offset: usize, seed: f32| {
@@ -307,33 +322,35 @@ fn the_strided_product_matches_a_plain_triple_loop() {
                 };
             }
         }
-        multiply(
-            ViewMut {
-                values: &mut ours,
-                offset: off_dst,
-                rows: m,
-                cols: n,
-                row_stride: dst_stride,
-            },
-            View {
-                values: &a,
-                offset: off_lhs,
-                rows: m,
-                cols: k,
-                row_stride: a_rs,
-                col_stride: a_cs,
-            },
-            View {
-                values: &b,
-                offset: off_rhs,
-                rows: k,
-                cols: n,
-                row_stride: b_rs,
-                col_stride: b_cs,
-            },
-            accumulate,
-            threads,
-        );
+        pools[case % 2].install(|| {
+            multiply(
+                ViewMut {
+                    values: &mut ours,
+                    offset: off_dst,
+                    rows: m,
+                    cols: n,
+                    row_stride: dst_stride,
+                },
+                View {
+                    values: &a,
+                    offset: off_lhs,
+                    rows: m,
+                    cols: k,
+                    row_stride: a_rs,
+                    col_stride: a_cs,
+                },
+                View {
+                    values: &b,
+                    offset: off_rhs,
+                    rows: k,
+                    cols: n,
+                    row_stride: b_rs,
+                    col_stride: b_cs,
+                },
+                accumulate,
+                threads,
+            )
+        });
         // The fused LSTM's packed product (its left factor's rows contiguous) on the same views.
         let mut packed = before.clone();
         if !lhs_t {
@@ -774,12 +791,15 @@ fn the_batched_convolution_matches_burns_forward_and_gradients() {
     }
 }
 
-/// The convolution's weight reordered for its product in evaluation
-/// (`batched_conv::reorder_taps_major`) against burn's permute of the same weight, grouped and
-/// not, with more output channels than one 16-column block and a partial last block.
+/// The convolution's weight reordered for its product (`batched_conv::reorder_taps_major`)
+/// against burn's permute of the same weight, grouped and not, with more output channels than
+/// one 16-column block and a partial last block; its inverse (`reorder_from_taps_major`) undoes
+/// it; and in training the reorder's autodiff node gives the weight the gradient burn's permute
+/// gives it, through a loss that weighs every element differently (so a gradient reordered the
+/// wrong way round shows).
 #[test]
-fn the_evaluation_weight_reorder_matches_burns_permute() {
-    use ctin_exp::model::batched_conv::{reorder_taps_major, taps_major};
+fn the_convolution_weight_reorder_matches_burns_permute() {
+    use ctin_exp::model::batched_conv::{reorder_from_taps_major, reorder_taps_major, taps_major};
     for (channels_out, group_in, kernel, groups) in [(33, 5, 3, 1), (38, 4, 3, 2), (7, 9, 1, 1)] {
         let device = Device::flex();
         let weight = unstructured_tensor([channels_out, group_in, kernel], 5, &device);
@@ -796,10 +816,39 @@ fn the_evaluation_weight_reorder_matches_burns_permute() {
         );
         let case = format!("{channels_out} × {group_in} × {kernel}, {groups} groups");
         assert_eq!(ours, flat(burns.clone()), "{case}");
+        let dims = [channels_out, group_in, kernel];
+        assert_eq!(
+            reorder_from_taps_major(&ours, dims, groups),
+            flat(weight.clone()),
+            "{case}: the inverse"
+        );
         // The dispatching entry point: untracked, so the reorder; its shape as burn's.
-        let dispatched = taps_major(weight, groups);
+        let dispatched = taps_major(weight.clone(), groups);
         assert_eq!(dispatched.dims(), burns.dims(), "{case}: shape");
         assert_eq!(flat(dispatched), ours, "{case}: through taps_major");
+        // Tracked: the same values, and the gradient of Σ w·reordered back to burn's.
+        let tracked = Device::flex().autodiff();
+        let weights = unstructured_tensor([groups, kernel * group_in, group_out], 9, &tracked);
+        let gradient = |reorder: &dyn Fn(Tensor<3>) -> Tensor<3>| {
+            let weight = Tensor::<3>::from_data(weight.to_data(), &tracked).require_grad();
+            let reordered = reorder(weight.clone());
+            let values = flat(reordered.clone());
+            let grads = (reordered * weights.clone()).sum().backward();
+            (
+                values,
+                flat(weight.grad(&grads).expect("a weight gradient")),
+            )
+        };
+        let (ours, burns) = (
+            gradient(&|w| taps_major(w, groups)),
+            gradient(&|w| {
+                w.reshape([groups, group_out, group_in, kernel])
+                    .permute([0, 3, 2, 1])
+                    .reshape([groups, kernel * group_in, group_out])
+            }),
+        );
+        assert_eq!(ours.0, burns.0, "{case}: tracked values");
+        assert_eq!(ours.1, burns.1, "{case}: the weight's gradient");
     }
 }
 

@@ -124,20 +124,34 @@ pub fn conv1d_rows_with(conv: &Conv1d, weight: Tensor<3>, x: Tensor<3>) -> (Tens
 
 /// The right factors of a convolution's products: `weight` `[out, in/g, k]` → `[g, k·in/g, out/g]`,
 /// group i's row j·in/g + c holding weight[i·out/g + o, c, j] in column o (the columns' order,
-/// tap-major). In evaluation (an untracked f32 weight) one pass of [`reorder_taps_major`]; burn's
-/// permute and reshape copied it element by element through a strided iterator, a sixth of an
-/// R-ResNet evaluation on a Zen 5 EPYC, for every batch. In training, burn's, whose backward
-/// pass autodiff knows (a node of its own gained about 1 % there).
+/// tap-major), as one parallel pass of [`reorder_taps_major`]. In training it is an autodiff node
+/// whose backward pass is the inverse reorder ([`reorder_from_taps_major`]), also one parallel
+/// pass. burn's permute and reshape copied the weight element by element through a strided
+/// iterator, on one thread, and their backward pass copied its gradient back the same way: a
+/// sixth of an R-ResNet evaluation, and a quarter of the training thread's samples in an R-ResNet
+/// step at 2 threads, on a Zen 5 EPYC. burn's permute elsewhere (another backend or element type).
 pub fn taps_major(weight: Tensor<3>, groups: usize) -> Tensor<3> {
     let [channels_out, group_in, kernel] = weight.dims();
     let group_out = channels_out / groups;
-    if weight.dtype() == DType::F32
-        && !weight.is_require_grad()
-        && let Ok(w) = weight.clone().try_into_primitive::<Flex>()
-    {
-        let reordered = reorder_taps_major(&values(&w), [channels_out, group_in, kernel], groups);
-        let shape = [groups, kernel * group_in, group_out];
-        return Tensor::from_primitive::<Flex>(from_values(reordered, shape));
+    let dims = [channels_out, group_in, kernel];
+    let shape = [groups, kernel * group_in, group_out];
+    if weight.dtype() == DType::F32 {
+        if let Ok(w) = weight.clone().try_into_primitive::<Tracked>() {
+            let reordered = from_values(
+                reorder_taps_major(&values(w.primitive()), dims, groups),
+                shape,
+            );
+            // Its backward pass needs no state: the gradient is reordered by `dims` alone.
+            let output = TapsMajorStep { dims, groups }
+                .prepare::<NoCheckpointing>([w.node()])
+                .compute_bound()
+                .stateless(reordered);
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let Ok(w) = weight.clone().try_into_primitive::<Flex>() {
+            let reordered = reorder_taps_major(&values(&w), dims, groups);
+            return Tensor::from_primitive::<Flex>(from_values(reordered, shape));
+        }
     }
     weight
         .reshape([groups, group_out, group_in, kernel])
@@ -149,17 +163,8 @@ pub fn taps_major(weight: Tensor<3>, groups: usize) -> Tensor<3> {
 /// the output's (group, tap) blocks. Each block `[in/g, out/g]` is written row by row, 16
 /// columns at a time, reading those 16 output channels' weights along their rows.
 pub fn reorder_taps_major(weight: &[f32], dims: [usize; 3], groups: usize) -> Vec<f32> {
-    let [channels_out, group_in, kernel] = dims;
-    assert_eq!(
-        weight.len(),
-        channels_out * group_in * kernel,
-        "weight of {dims:?}"
-    );
-    assert!(
-        groups > 0 && channels_out.is_multiple_of(groups),
-        "{groups} groups of {channels_out}"
-    );
-    let group_out = channels_out / groups;
+    let group_out = check_weight_dims(weight.len(), dims, groups);
+    let [_, group_in, kernel] = dims;
     let mut reordered = vec![0.0f32; weight.len()];
     if reordered.is_empty() {
         return reordered;
@@ -180,6 +185,69 @@ pub fn reorder_taps_major(weight: &[f32], dims: [usize; 3], groups: usize) -> Ve
             }
         });
     reordered
+}
+
+/// The inverse of [`reorder_taps_major`]: a `[g, k·in/g, out/g]` buffer (the weight's gradient
+/// as the products leave it) back to the weight's `[out, in/g, k]` (`dims`), in parallel over
+/// output channels. Each output channel's row `[in/g, k]` gathers its column of every tap's block.
+pub fn reorder_from_taps_major(reordered: &[f32], dims: [usize; 3], groups: usize) -> Vec<f32> {
+    let group_out = check_weight_dims(reordered.len(), dims, groups);
+    let [_, group_in, kernel] = dims;
+    let mut weight = vec![0.0f32; reordered.len()];
+    if weight.is_empty() {
+        return weight;
+    }
+    weight
+        .par_chunks_mut(group_in * kernel)
+        .enumerate()
+        .for_each(|(channel, row)| {
+            let (group, o) = (channel / group_out, channel % group_out);
+            let group_block = &reordered[group * kernel * group_in * group_out..];
+            for (c, taps) in row.chunks_exact_mut(kernel).enumerate() {
+                for (tap, value) in taps.iter_mut().enumerate() {
+                    *value = group_block[(tap * group_in + c) * group_out + o];
+                }
+            }
+        });
+    weight
+}
+
+/// Panics unless `len` values make a weight of `dims` `[out, in/g, k]` in `groups` equal groups;
+/// returns out/g.
+fn check_weight_dims(len: usize, dims: [usize; 3], groups: usize) -> usize {
+    let [channels_out, group_in, kernel] = dims;
+    assert_eq!(len, channels_out * group_in * kernel, "weight of {dims:?}");
+    assert!(
+        groups > 0 && channels_out.is_multiple_of(groups),
+        "{groups} groups of {channels_out}"
+    );
+    channels_out / groups
+}
+
+/// [`taps_major`] as an autodiff node: its backward pass reorders the gradient back.
+#[derive(Debug)]
+struct TapsMajorStep {
+    /// The weight's `[out, in/g, k]`.
+    dims: [usize; 3],
+    groups: usize,
+}
+
+impl Backward<Flex, 1> for TapsMajorStep {
+    type State = ();
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [Some(node)] = ops.parents else {
+            return;
+        };
+        let weight_grad = reorder_from_taps_major(&values(&grad), self.dims, self.groups);
+        grads.register::<Flex>(node.id, from_values(weight_grad, self.dims));
+    }
 }
 
 /// Where a convolution's taps read: output sample t's tap j is input sample

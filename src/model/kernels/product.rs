@@ -293,6 +293,14 @@ unsafe fn gemm_strided(
     accumulate: bool,
     threads: Threads,
 ) {
+    if threads == Threads::Pool
+        && let Some(split) = Bands::of(&lhs, &rhs, rayon::current_num_threads())
+    {
+        // SAFETY: the bands cover disjoint rows (or columns) of the destination, each a part of
+        // the caller's places, with the factors' matching rows (or columns).
+        unsafe { split.run(dst, strides, lhs, rhs, accumulate) };
+        return;
+    }
     let (m, n, k) = (lhs.rows, rhs.cols, lhs.cols);
     let parallelism = match threads {
         Threads::One => gemm::Parallelism::None,
@@ -328,6 +336,90 @@ unsafe fn gemm_strided(
             false,
             parallelism,
         );
+    }
+}
+
+/// A product on the pool split into one band of the destination per thread, each band a
+/// single-threaded gemm call: its rows when the product is taller than wide, else its columns.
+///
+/// gemm's own threading splits each `kc`-deep slice of the product into micro-tile jobs, with
+/// two rayon rounds (packing, then the jobs) per slice. At the sizes of the networks' products
+/// (R-ResNet's `[B·L, k·in] × [k·in, out]`, a few million multiply-adds per slice) those rounds'
+/// wake-ups and waits were as long as the work: R-ResNet trained no faster on 2 threads than on
+/// 1 on a Zen 5 EPYC. One band per thread waits once per product. Each band packs the whole of
+/// the other factor, a cost of (other side)·k against its (band)·(other side)·k of work. Each
+/// element is still one gemm call's sum over the whole depth, so results agree with a single
+/// thread's to float rounding (bit for bit wherever gemm picks the same depth blocks).
+#[derive(Debug, Clone, Copy)]
+struct Bands {
+    /// Along the destination's rows (else its columns).
+    rows: bool,
+    /// Rows (or columns) per band, a multiple of [`Bands::ALIGN`] except the last band's.
+    width: usize,
+    count: usize,
+}
+
+impl Bands {
+    /// Band widths are multiples of this (AVX-512's vector of f32), so a band boundary splits
+    /// at most one of gemm's micro-tiles: finer than a tile height, for bands of equal work.
+    const ALIGN: usize = 16;
+
+    /// The split of `lhs · rhs` over `threads`, or `None` where gemm's own is left to decide:
+    /// one thread, a product below gemm's own threading threshold (too small to share), or
+    /// too few rows and columns for one aligned band per thread.
+    fn of(lhs: &View<'_>, rhs: &View<'_>, threads: usize) -> Option<Bands> {
+        let (m, n, k) = (lhs.rows, rhs.cols, lhs.cols);
+        let work = m.saturating_mul(n).saturating_mul(k);
+        if threads < 2 || work < threads.saturating_mul(gemm::get_threading_threshold()) {
+            return None;
+        }
+        let rows = m >= n;
+        let length = if rows { m } else { n };
+        let width = length.div_ceil(threads).div_ceil(Self::ALIGN) * Self::ALIGN;
+        let count = length.div_ceil(width);
+        (count >= 2).then_some(Bands { rows, width, count })
+    }
+
+    /// The bands' products in parallel on the pool, each on one thread.
+    ///
+    /// # Safety
+    /// As [`gemm_strided`]'s.
+    #[allow(unsafe_code)]
+    unsafe fn run(
+        self,
+        dst: *mut f32,
+        strides: [usize; 2],
+        lhs: View<'_>,
+        rhs: View<'_>,
+        accumulate: bool,
+    ) {
+        use rayon::prelude::*;
+        let length = if self.rows { lhs.rows } else { rhs.cols };
+        let base = Destination(dst);
+        (0..self.count).into_par_iter().for_each(|band| {
+            let first = band * self.width;
+            let width = self.width.min(length - first);
+            let (lhs, rhs, offset) = if self.rows {
+                let lhs = View {
+                    offset: lhs.offset + first * lhs.row_stride,
+                    rows: width,
+                    ..lhs
+                };
+                (lhs, rhs, first * strides[0])
+            } else {
+                let rhs = View {
+                    offset: rhs.offset + first * rhs.col_stride,
+                    cols: width,
+                    ..rhs
+                };
+                (lhs, rhs, first * strides[1])
+            };
+            // SAFETY: band `band` is the destination's rows (or columns) first..first + width,
+            // the places dst + r·strides[0] + c·strides[1] with r (or c) in that range: places
+            // of the caller's, which no other band shares, at `offset` from `dst`. Its factor is
+            // the same rows (or columns) of the caller's, inside the checked view.
+            unsafe { gemm_strided(base.at(offset), strides, lhs, rhs, accumulate, Threads::One) };
+        });
     }
 }
 
@@ -416,12 +508,12 @@ pub fn new_products<'a>(
     out
 }
 
-/// The base pointer of [`new_products`]' buffer, shared by the threads that write disjoint parts
-/// of it.
+/// The base pointer of [`new_products`]' buffer (or of a destination split into [`Bands`]),
+/// shared by the threads that write disjoint parts of it.
 struct Destination(*mut f32);
 
-// SAFETY: the pointer is only offset and written through by `new_products`, whose products write
-// disjoint places (see there); the buffer outlives every thread's use of it.
+// SAFETY: the pointer is only offset and written through by `new_products` and `Bands::run`, whose
+// products write disjoint places (see there); the buffer outlives every thread's use of it.
 #[allow(unsafe_code)]
 unsafe impl Sync for Destination {}
 
