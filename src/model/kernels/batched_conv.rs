@@ -189,7 +189,9 @@ pub fn reorder_taps_major(weight: &[f32], dims: [usize; 3], groups: usize) -> Ve
 
 /// The inverse of [`reorder_taps_major`]: a `[g, k·in/g, out/g]` buffer (the weight's gradient
 /// as the products leave it) back to the weight's `[out, in/g, k]` (`dims`), in parallel over
-/// output channels. Each output channel's row `[in/g, k]` gathers its column of every tap's block.
+/// blocks of 16 output channels. A block reads its 16 adjacent values from each row of the
+/// buffer and writes them down its 16 rows: reading one channel's column at a time instead
+/// missed the cache on every value once a layer's buffer outgrew L2.
 pub fn reorder_from_taps_major(reordered: &[f32], dims: [usize; 3], groups: usize) -> Vec<f32> {
     let group_out = check_weight_dims(reordered.len(), dims, groups);
     let [_, group_in, kernel] = dims;
@@ -197,17 +199,28 @@ pub fn reorder_from_taps_major(reordered: &[f32], dims: [usize; 3], groups: usiz
     if weight.is_empty() {
         return weight;
     }
+    const CHANNELS: usize = 16;
+    let row = group_in * kernel; // one output channel's weights
     weight
-        .par_chunks_mut(group_in * kernel)
+        .par_chunks_mut(group_out * row)
         .enumerate()
-        .for_each(|(channel, row)| {
-            let (group, o) = (channel / group_out, channel % group_out);
-            let group_block = &reordered[group * kernel * group_in * group_out..];
-            for (c, taps) in row.chunks_exact_mut(kernel).enumerate() {
-                for (tap, value) in taps.iter_mut().enumerate() {
-                    *value = group_block[(tap * group_in + c) * group_out + o];
-                }
-            }
+        .for_each(|(group, group_weight)| {
+            let block = &reordered[group * group_out * row..][..group_out * row];
+            group_weight
+                .par_chunks_mut(CHANNELS * row)
+                .enumerate()
+                .for_each(|(part, rows)| {
+                    let first = part * CHANNELS;
+                    let channels = rows.len() / row;
+                    for tap in 0..kernel {
+                        for c in 0..group_in {
+                            let from = &block[(tap * group_in + c) * group_out + first..];
+                            for (o, &value) in from[..channels].iter().enumerate() {
+                                rows[o * row + c * kernel + tap] = value;
+                            }
+                        }
+                    }
+                });
         });
     weight
 }
