@@ -1092,6 +1092,129 @@ fn the_fused_layer_norm_matches_burns_add_dropout_and_layer_norm() {
     }
 }
 
+/// The attention heads' split and merge (`kernels::layout::swap_middle`) against burn's
+/// `swap_dims(1, 2)`: the same values bit for bit, and the same gradient through a loss that
+/// weighs every element differently, tracked and not, down to one head and one sample.
+#[test]
+fn the_heads_swap_matches_burns_swap_dims() {
+    use ctin_exp::model::kernels::layout::swap_middle;
+    let device = Device::flex().autodiff();
+    for dims in [[2, 7, 3, 5], [1, 1, 4, 8], [3, 5, 1, 2]] {
+        let [a, x, y, d] = dims;
+        let input = || unstructured_tensor([a, x * y, d], 3, &device).reshape(dims);
+        let loss_weights = unstructured_tensor([a, y * x, d], 8, &device).reshape([a, y, x, d]);
+        let run = |ours: bool| {
+            let input = input().require_grad();
+            let swapped = if ours {
+                swap_middle(input.clone())
+            } else {
+                input.clone().swap_dims(1, 2)
+            };
+            let value = flat(swapped.clone().reshape([a, y * x, d]));
+            let grads = (swapped * loss_weights.clone()).sum().backward();
+            let gradient = flat(input.grad(&grads).unwrap().reshape([a, x * y, d]));
+            (value, gradient)
+        };
+        let (ours, burns) = (run(true), run(false));
+        assert_eq!(ours.0, burns.0, "{dims:?}: values");
+        assert_eq!(ours.1, burns.1, "{dims:?}: gradient");
+        let plain = Tensor::<4>::from_data(input().into_data(), &Device::flex());
+        assert_eq!(
+            flat(swap_middle(plain).reshape([a, y * x, d])),
+            burns.0,
+            "{dims:?}: plain"
+        );
+    }
+}
+
+/// The local attention's fused neighbourhood sum (`kernels::neighbourhood`) against burn's own
+/// operations (`neighbourhood_sum_reference`): outputs, and the gradients of the values and the
+/// weights through a loss that weighs every output differently, for odd and even kernels, one
+/// group and several, and a window narrower than the kernel (every neighbour near an end); on
+/// the plain backend (evaluation) too; and a NaN weight for a neighbour beyond the window's end
+/// makes its output NaN, as burn's zero padding does.
+#[test]
+fn the_fused_neighbourhood_sum_matches_burns_operations() {
+    use ctin_exp::model::kernels::neighbourhood::{neighbourhood_sum, neighbourhood_sum_reference};
+    let device = Device::flex().autodiff();
+    // (batch, width, channels, groups, kernel)
+    for (batch, width, channels, groups, kernel) in [
+        (3, 17, 8, 1, 3),
+        (2, 12, 12, 4, 5),
+        (4, 9, 6, 2, 4),
+        (2, 2, 4, 2, 5),
+    ] {
+        let case = format!("[{batch}, {width}, {channels}], {groups} groups, kernel {kernel}");
+        let values_of = |seed| unstructured_tensor([batch, width, channels], seed, &device);
+        let weights_of = |seed| {
+            unstructured_tensor([batch, width, groups * kernel], seed, &device)
+                .reshape([batch, width, groups, kernel])
+        };
+        let loss_weights = values_of(11);
+        let run = |fused: bool| {
+            let (values, weights) = (values_of(3).require_grad(), weights_of(5).require_grad());
+            let y = if fused {
+                neighbourhood_sum(values.clone(), weights.clone())
+            } else {
+                neighbourhood_sum_reference(values.clone(), weights.clone())
+            };
+            let grads = (y.clone() * loss_weights.clone()).sum().backward();
+            let dweights = weights
+                .grad(&grads)
+                .unwrap()
+                .reshape([batch, width, groups * kernel]);
+            (flat(y), flat(values.grad(&grads).unwrap()), flat(dweights))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        assert_close_relative(&format!("{case}: output"), &ours.0, &theirs.0, 1e-6);
+        assert_close_relative(
+            &format!("{case}: values' gradient"),
+            &ours.1,
+            &theirs.1,
+            1e-5,
+        );
+        assert_close_relative(
+            &format!("{case}: weights' gradient"),
+            &ours.2,
+            &theirs.2,
+            1e-5,
+        );
+        let plain = Device::flex();
+        let evaluation = neighbourhood_sum(
+            Tensor::<3>::from_data(values_of(3).into_data(), &plain),
+            Tensor::<4>::from_data(weights_of(5).into_data(), &plain),
+        );
+        assert_close_relative(
+            &format!("{case}: evaluation"),
+            &flat(evaluation),
+            &theirs.0,
+            1e-6,
+        );
+    }
+    // Sample 0's neighbour 0 lies before the window: burn multiplies its weight by a zero pad.
+    let (batch, width, channels, groups, kernel) = (1, 6, 4, 2, 3);
+    let values = unstructured_tensor([batch, width, channels], 3, &device);
+    let mut weights: Vec<f32> = flat(unstructured_tensor([1, width, groups * kernel], 5, &device));
+    weights[0] = f32::NAN; // sample 0, group 0, neighbour 0
+    let weights = Tensor::<4>::from_data(
+        TensorData::new(weights, [batch, width, groups, kernel]),
+        &device,
+    );
+    let ours = flat(neighbourhood_sum(values.clone(), weights.clone()));
+    let theirs = flat(neighbourhood_sum_reference(values, weights));
+    for (i, (o, t)) in ours.iter().zip(&theirs).enumerate() {
+        assert_eq!(
+            o.is_nan(),
+            t.is_nan(),
+            "element {i}: {o} against burn's {t}"
+        );
+    }
+    assert!(
+        ours[0].is_nan() && !ours[2].is_nan(),
+        "group 0 of sample 0 only: {ours:?}"
+    );
+}
+
 /// R-ResNet as it runs (channels-last, the batched convolution, the fused batch norm) against
 /// `forward_reference`, burn's own layers channels first as RoNIN's code reads, on copies of one
 /// module: outputs and the input's gradient in training (which passes back through every

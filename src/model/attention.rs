@@ -11,6 +11,8 @@
 use super::batch_norm::batch_norm_rows;
 use super::batched_conv::{conv1d, conv1d_rows};
 use super::fused_attention::attention;
+use super::kernels::layout::swap_middle;
+use super::kernels::neighbourhood::neighbourhood_sum;
 use super::same_conv as conv;
 use crate::spec::LocalWeights;
 use burn::module::Module;
@@ -143,19 +145,8 @@ impl LocalAttention {
         } else {
             relu(weights)
         };
-        // The values of each sample's k neighbours (zero beyond the window's ends).
-        let pad = Tensor::<3>::zeros([b, k / 2, c], &value.device());
-        let padded = Tensor::cat(vec![pad.clone(), value.reshape([b, w, c]), pad], 1);
-        let mut dynamic_context = Tensor::<4>::zeros([b, w, g, c / g], &padded.device());
-        for i in 0..k {
-            let neighbour = padded
-                .clone()
-                .slice([0..b, i..i + w, 0..c])
-                .reshape([b, w, g, c / g]);
-            let weight = weights.clone().slice([0..b, 0..w, 0..g, i..i + 1]); // [B, W, g, 1]
-            dynamic_context = dynamic_context + neighbour * weight;
-        }
-        let dynamic_context = dynamic_context.reshape([b, w, c]); // C2
+        // The values of each sample's k neighbours (zero beyond the window's ends), weighted.
+        let dynamic_context = neighbourhood_sum(value.reshape([b, w, c]), weights); // C2
         let static_context = static_context.reshape([b, w, c]);
         // Fusion: one weight per branch and channel, from the pooled sum of both.
         let pooled = (static_context.clone() + dynamic_context.clone())
@@ -215,7 +206,7 @@ impl GlobalAttention {
         let h = self.heads;
         let split = |conv: &Conv1d| {
             let (rows, _) = conv1d_rows(conv, x.clone()); // [B·W, c]
-            rows.reshape([b, w, h, c / h]).swap_dims(1, 2) // [B, h, W, c/h]
+            swap_middle(rows.reshape([b, w, h, c / h])) // [B, h, W, c/h]
         };
         let context = attention(
             split(&self.query),
@@ -223,6 +214,6 @@ impl GlobalAttention {
             split(&self.value),
             false,
         );
-        context.swap_dims(1, 2).reshape([b, w, c])
+        swap_middle(context).reshape([b, w, c])
     }
 }

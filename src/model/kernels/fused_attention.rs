@@ -29,6 +29,7 @@ use burn::tensor::{Bool, DType, Tensor, TensorData};
 use rayon::prelude::*;
 
 use super::flex_buffers::contiguous;
+use super::layout::swap_middle;
 use super::matmul::{linear, matmul4};
 use super::vector::{
     MulAdd, dot, exp_non_positive_with, max, sum, with_vector_units, with_vector_units_and_fma,
@@ -110,17 +111,14 @@ pub fn multi_head_attention(
     let [batch, queries, d_model] = query.dims();
     let keys = context.dims()[1];
     let (heads, width) = (mha.n_heads, mha.d_k);
+    // The heads split and merged by `swap_middle`'s parallel copies (see `kernels::layout`).
     let project = |x: Tensor<3>, module: &Linear, length: usize| {
-        linear(module, x)
-            .reshape([batch, length, heads, width])
-            .swap_dims(1, 2) // [B, h, W, d_k]
+        swap_middle(linear(module, x).reshape([batch, length, heads, width])) // [B, h, W, d_k]
     };
     let q = project(query, &mha.query, queries);
     let k = project(context.clone(), &mha.key, keys);
     let v = project(context, &mha.value, keys);
-    let attended = attention(q, k, v, causal)
-        .swap_dims(1, 2)
-        .reshape([batch, queries, d_model]);
+    let attended = swap_middle(attention(q, k, v, causal)).reshape([batch, queries, d_model]);
     linear(&mha.output, attended)
 }
 
