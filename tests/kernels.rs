@@ -1127,7 +1127,7 @@ fn the_heads_swap_matches_burns_swap_dims() {
     }
 }
 
-/// The local attention's fused neighbourhood sum (`kernels::neighbourhood`) against burn's own
+/// The local attention's fused neighbourhood sum (`kernels::local_attention`) against burn's own
 /// operations (`neighbourhood_sum_reference`): outputs, and the gradients of the values and the
 /// weights through a loss that weighs every output differently, for odd and even kernels, one
 /// group and several, and a window narrower than the kernel (every neighbour near an end); on
@@ -1135,7 +1135,9 @@ fn the_heads_swap_matches_burns_swap_dims() {
 /// makes its output NaN, as burn's zero padding does.
 #[test]
 fn the_fused_neighbourhood_sum_matches_burns_operations() {
-    use ctin_exp::model::kernels::neighbourhood::{neighbourhood_sum, neighbourhood_sum_reference};
+    use ctin_exp::model::kernels::local_attention::{
+        neighbourhood_sum, neighbourhood_sum_reference,
+    };
     let device = Device::flex().autodiff();
     // (batch, width, channels, groups, kernel)
     for (batch, width, channels, groups, kernel) in [
@@ -1213,6 +1215,63 @@ fn the_fused_neighbourhood_sum_matches_burns_operations() {
         ours[0].is_nan() && !ours[2].is_nan(),
         "group 0 of sample 0 only: {ours:?}"
     );
+}
+
+/// The local attention's fused branch mix (`kernels::local_attention::mix_branches`) against
+/// burn's broadcast products and add: the output bit for bit (the same two products and one
+/// add), and the gradients of both contexts and of the branch weights through a loss that
+/// weighs every output differently; on the plain backend too.
+#[test]
+fn the_fused_branch_mix_matches_burns_operations() {
+    use ctin_exp::model::kernels::local_attention::{mix_branches, mix_branches_reference};
+    let device = Device::flex().autodiff();
+    for (batch, width, channels) in [(3, 7, 16), (1, 1, 3), (2, 25, 64)] {
+        let case = format!("[{batch}, {width}, {channels}]");
+        let loss_weights = unstructured_tensor([batch, width, channels], 13, &device);
+        let run = |fused: bool| {
+            let s = unstructured_tensor([batch, width, channels], 3, &device).require_grad();
+            let d = unstructured_tensor([batch, width, channels], 5, &device).require_grad();
+            let a = unstructured_tensor([batch, 2, channels], 7, &device).require_grad();
+            let y = if fused {
+                mix_branches(s.clone(), d.clone(), a.clone())
+            } else {
+                mix_branches_reference(s.clone(), d.clone(), a.clone())
+            };
+            let grads = (y.clone() * loss_weights.clone()).sum().backward();
+            let gradient = |t: &Tensor<3>| flat(t.grad(&grads).unwrap());
+            (flat(y), gradient(&s), gradient(&d), gradient(&a))
+        };
+        let (ours, theirs) = (run(true), run(false));
+        assert_eq!(ours.0, theirs.0, "{case}: output");
+        assert_close_relative(
+            &format!("{case}: static gradient"),
+            &ours.1,
+            &theirs.1,
+            1e-6,
+        );
+        assert_close_relative(
+            &format!("{case}: dynamic gradient"),
+            &ours.2,
+            &theirs.2,
+            1e-6,
+        );
+        assert_close_relative(
+            &format!("{case}: branch gradient"),
+            &ours.3,
+            &theirs.3,
+            1e-5,
+        );
+        let plain = Device::flex();
+        let on_plain = |seed, dims| {
+            Tensor::<3>::from_data(unstructured_tensor(dims, seed, &device).into_data(), &plain)
+        };
+        let evaluation = mix_branches(
+            on_plain(3, [batch, width, channels]),
+            on_plain(5, [batch, width, channels]),
+            on_plain(7, [batch, 2, channels]),
+        );
+        assert_eq!(flat(evaluation), theirs.0, "{case}: plain backend");
+    }
 }
 
 /// R-ResNet as it runs (channels-last, the batched convolution, the fused batch norm) against

@@ -12,7 +12,7 @@ use super::batch_norm::batch_norm_rows;
 use super::batched_conv::{conv1d, conv1d_rows};
 use super::fused_attention::attention;
 use super::kernels::layout::swap_middle;
-use super::kernels::neighbourhood::neighbourhood_sum;
+use super::kernels::local_attention::{mix_branches, neighbourhood_sum};
 use super::same_conv as conv;
 use crate::spec::LocalWeights;
 use burn::module::Module;
@@ -156,10 +156,7 @@ impl LocalAttention {
             .fuse2
             .forward(relu(self.fuse1.forward(pooled)))
             .reshape([b, 2, c]);
-        let branch = softmax(branch, 1);
-        let a1 = branch.clone().slice([0..b, 0..1, 0..c]); // [B, 1, c]
-        let a2 = branch.slice([0..b, 1..2, 0..c]);
-        static_context * a1 + dynamic_context * a2
+        mix_branches(static_context, dynamic_context, softmax(branch, 1))
     }
 }
 

@@ -1,18 +1,23 @@
-//! The local attention's dynamic context (R-ResNet-Atts, `model::attention::LocalAttention`) as
-//! one autodiff operation: each sample's output is the sum of its `k` neighbours' values (zero
-//! beyond the window's ends), each group of channels weighted by that sample's own weight for
-//! that neighbour.
+//! The local attention's (R-ResNet-Atts, `model::attention::LocalAttention`) element-wise
+//! operations, each one autodiff operation: the dynamic context ([`neighbourhood_sum`]), and
+//! the fusion of the static and dynamic contexts by their per-channel branch weights
+//! ([`mix_branches`]).
 //!
-//! Built from burn's operations it was a zero pad, a concatenation, and per neighbour a slice,
-//! a broadcast product and an add: `3k + 2` full-size temporaries and graph nodes, whose
-//! backward passes (slice writes, tiled copies, broadcast reductions) ran below burn's parallel
-//! threshold, on one thread: an eighth of an R-ResNet-Atts training step at 2 threads, in a
-//! profile on a Zen 5 EPYC. Here the forward pass and the backward pass are one pass each,
-//! parallel over the batch's windows. Same arithmetic as burn's, the neighbours summed in the
-//! same order, and a neighbour beyond the window's ends is a row of zeros (so a NaN or infinite
-//! weight makes its output NaN, as it does there); the gradients are summed in another order
-//! and agree to float rounding (tested in `tests/kernels.rs`). Other backends and element
-//! types take [`neighbourhood_sum_reference`], burn's operations.
+//! The dynamic context: each sample's output is the sum of its `k` neighbours' values (zero
+//! beyond the window's ends), each group of channels weighted by that sample's own weight for
+//! that neighbour. Built from burn's operations it was a zero pad, a concatenation, and per
+//! neighbour a slice, a broadcast product and an add: `3k + 2` full-size temporaries and graph
+//! nodes, whose backward passes (slice writes, tiled copies, broadcast reductions) ran below
+//! burn's parallel threshold, on one thread: an eighth of an R-ResNet-Atts training step at 2
+//! threads, in a profile on a Zen 5 EPYC. The fusion `C1·a1 + C2·a2`, its weights broadcast over
+//! the window, was two broadcast products and an add, a twentieth of that step. Here each
+//! forward pass and each backward pass is one pass, parallel over the batch's windows.
+//!
+//! Same arithmetic as burn's, the neighbours summed in the same order, and a neighbour beyond
+//! the window's ends is a row of zeros (so a NaN or infinite weight makes its output NaN, as it
+//! does there); the gradients are summed in another order and agree to float rounding (tested
+//! in `tests/kernels.rs`). Other backends and element types take burn's operations
+//! ([`neighbourhood_sum_reference`], [`mix_branches_reference`]).
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
@@ -231,6 +236,167 @@ impl Backward<Flex, 2> for NeighbourhoodStep {
         if let Some(node) = weights_node {
             let dweights = from_values(dweights, [batch, width, groups, kernel]);
             grads.register::<Flex>(node.id, dweights);
+        }
+    }
+}
+
+/// `static_context · a1 + dynamic_context · a2` for the contexts `[B, W, c]` and `branches`
+/// `[B, 2, c]` (a1 = branches[:, 0], a2 = branches[:, 1], each broadcast over the window).
+pub fn mix_branches(
+    static_context: Tensor<3>,
+    dynamic_context: Tensor<3>,
+    branches: Tensor<3>,
+) -> Tensor<3> {
+    let [batch, width, channels] = static_context.dims();
+    assert!(
+        dynamic_context.dims() == [batch, width, channels]
+            && branches.dims() == [batch, 2, channels],
+        "mix_branches: contexts {:?} and {:?}, branches {:?}",
+        static_context.dims(),
+        dynamic_context.dims(),
+        branches.dims()
+    );
+    let dims = [batch, width, channels];
+    let floats = [&static_context, &dynamic_context, &branches];
+    if floats.iter().all(|t| t.dtype() == DType::F32) {
+        if let (Ok(s), Ok(d), Ok(a)) = (
+            static_context.clone().try_into_primitive::<Tracked>(),
+            dynamic_context.clone().try_into_primitive::<Tracked>(),
+            branches.clone().try_into_primitive::<Tracked>(),
+        ) {
+            let (sp, dp, ap) = (
+                s.primitive().clone(),
+                d.primitive().clone(),
+                a.primitive().clone(),
+            );
+            let output = mix_forward(&values_of(&sp), &values_of(&dp), &values_of(&ap), dims);
+            let prepared = MixStep { dims }
+                .prepare::<NoCheckpointing>([s.node(), d.node(), a.node()])
+                .compute_bound()
+                .stateful();
+            let output = record(prepared, || (sp, dp, ap), from_values(output, dims));
+            return Tensor::from_primitive::<Tracked>(output);
+        }
+        if let (Ok(s), Ok(d), Ok(a)) = (
+            static_context.clone().try_into_primitive::<Flex>(),
+            dynamic_context.clone().try_into_primitive::<Flex>(),
+            branches.clone().try_into_primitive::<Flex>(),
+        ) {
+            let output = mix_forward(&values_of(&s), &values_of(&d), &values_of(&a), dims);
+            return Tensor::from_primitive::<Flex>(from_values(output, dims));
+        }
+    }
+    mix_branches_reference(static_context, dynamic_context, branches)
+}
+
+/// [`mix_branches`] from burn's broadcast products and add.
+pub fn mix_branches_reference(
+    static_context: Tensor<3>,
+    dynamic_context: Tensor<3>,
+    branches: Tensor<3>,
+) -> Tensor<3> {
+    let [b, _, c] = branches.dims();
+    let a1 = branches.clone().slice([0..b, 0..1, 0..c]); // [B, 1, c]
+    let a2 = branches.slice([0..b, 1..2, 0..c]);
+    static_context * a1 + dynamic_context * a2
+}
+
+/// The fusion's forward pass over row-major buffers (`dims` the contexts'), parallel over the
+/// batch's windows.
+fn mix_forward(
+    static_context: &[f32],
+    dynamic_context: &[f32],
+    branches: &[f32],
+    dims: [usize; 3],
+) -> Vec<f32> {
+    let [batch, width, channels] = dims;
+    let mut out = vec![0.0f32; batch * width * channels];
+    if out.is_empty() {
+        return out;
+    }
+    out.par_chunks_mut(width * channels)
+        .zip(static_context.par_chunks(width * channels))
+        .zip(dynamic_context.par_chunks(width * channels))
+        .zip(branches.par_chunks(2 * channels))
+        .for_each(|(((out, s), d), a)| {
+            let (a1, a2) = a.split_at(channels);
+            for ((out, s), d) in out
+                .chunks_exact_mut(channels)
+                .zip(s.chunks_exact(channels))
+                .zip(d.chunks_exact(channels))
+            {
+                for i in 0..channels {
+                    out[i] = s[i] * a1[i] + d[i] * a2[i];
+                }
+            }
+        });
+    out
+}
+
+#[derive(Debug)]
+struct MixStep {
+    /// The contexts' `[B, W, c]`.
+    dims: [usize; 3],
+}
+
+impl Backward<Flex, 3> for MixStep {
+    /// The static and dynamic contexts and the branch weights.
+    type State = (FlexTensor, FlexTensor, FlexTensor);
+
+    /// dC1 = dy·a1, dC2 = dy·a2, da1 = Σ_t dy·C1, da2 = Σ_t dy·C2, per window in parallel.
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [static_node, dynamic_node, branches_node] = ops.parents;
+        let (s, d, a) = ops.state;
+        let (dy, s, d, a) = (
+            values_of(&grad),
+            values_of(&s),
+            values_of(&d),
+            values_of(&a),
+        );
+        let [batch, width, channels] = self.dims;
+        let window = width * channels;
+        let mut dstatic = vec![0.0f32; batch * window];
+        let mut ddynamic = vec![0.0f32; batch * window];
+        let mut dbranches = vec![0.0f32; batch * 2 * channels];
+        if !dstatic.is_empty() {
+            dstatic
+                .par_chunks_mut(window)
+                .zip(ddynamic.par_chunks_mut(window))
+                .zip(dbranches.par_chunks_mut(2 * channels))
+                .zip(dy.par_chunks(window))
+                .zip(s.par_chunks(window))
+                .zip(d.par_chunks(window))
+                .zip(a.par_chunks(2 * channels))
+                .for_each(|((((((ds, dd), da), dy), s), d), a)| {
+                    let (a1, a2) = a.split_at(channels);
+                    let (da1, da2) = da.split_at_mut(channels);
+                    for t in 0..width {
+                        let row = t * channels..(t + 1) * channels;
+                        let (dy, s, d) = (&dy[row.clone()], &s[row.clone()], &d[row.clone()]);
+                        let (ds, dd) = (&mut ds[row.clone()], &mut dd[row]);
+                        for i in 0..channels {
+                            ds[i] = dy[i] * a1[i];
+                            dd[i] = dy[i] * a2[i];
+                            da1[i] += dy[i] * s[i];
+                            da2[i] += dy[i] * d[i];
+                        }
+                    }
+                });
+        }
+        if let Some(node) = static_node {
+            grads.register::<Flex>(node.id, from_values(dstatic, self.dims));
+        }
+        if let Some(node) = dynamic_node {
+            grads.register::<Flex>(node.id, from_values(ddynamic, self.dims));
+        }
+        if let Some(node) = branches_node {
+            grads.register::<Flex>(node.id, from_values(dbranches, [batch, 2, channels]));
         }
     }
 }
