@@ -322,64 +322,34 @@ fn the_strided_product_matches_a_plain_triple_loop() {
                 };
             }
         }
-        pools[case % 2].install(|| {
-            multiply(
-                ViewMut {
-                    values: &mut ours,
-                    offset: off_dst,
-                    rows: m,
-                    cols: n,
-                    row_stride: dst_stride,
-                },
-                View {
-                    values: &a,
-                    offset: off_lhs,
-                    rows: m,
-                    cols: k,
-                    row_stride: a_rs,
-                    col_stride: a_cs,
-                },
-                View {
-                    values: &b,
-                    offset: off_rhs,
-                    rows: k,
-                    cols: n,
-                    row_stride: b_rs,
-                    col_stride: b_cs,
-                },
-                accumulate,
-                threads,
-            )
-        });
+        let lhs = View {
+            values: &a,
+            offset: off_lhs,
+            rows: m,
+            cols: k,
+            row_stride: a_rs,
+            col_stride: a_cs,
+        };
+        let rhs = View {
+            values: &b,
+            offset: off_rhs,
+            rows: k,
+            cols: n,
+            row_stride: b_rs,
+            col_stride: b_cs,
+        };
+        let destination = |values| ViewMut {
+            values,
+            offset: off_dst,
+            rows: m,
+            cols: n,
+            row_stride: dst_stride,
+        };
+        pools[case % 2].install(|| multiply(destination(&mut ours), lhs, rhs, accumulate, threads));
         // The fused LSTM's packed product (its left factor's rows contiguous) on the same views.
         let mut packed = before.clone();
         if !lhs_t {
-            multiply_packed_once(
-                ViewMut {
-                    values: &mut packed,
-                    offset: off_dst,
-                    rows: m,
-                    cols: n,
-                    row_stride: dst_stride,
-                },
-                View {
-                    values: &a,
-                    offset: off_lhs,
-                    rows: m,
-                    cols: k,
-                    row_stride: a_rs,
-                    col_stride: a_cs,
-                },
-                View {
-                    values: &b,
-                    offset: off_rhs,
-                    rows: k,
-                    cols: n,
-                    row_stride: b_rs,
-                    col_stride: b_cs,
-                },
-                accumulate,
-            );
+            multiply_packed_once(destination(&mut packed), lhs, rhs, accumulate);
         } else {
             packed.clone_from(&expected);
         }
