@@ -343,13 +343,14 @@ unsafe fn gemm_strided(
 /// single-threaded gemm call: its rows when the product is taller than wide, else its columns.
 ///
 /// gemm's own threading splits each `kc`-deep slice of the product into micro-tile jobs, with
-/// two rayon rounds (packing, then the jobs) per slice. At the sizes of the networks' products
-/// (R-ResNet's `[B·L, k·in] × [k·in, out]`, a few million multiply-adds per slice) those rounds'
-/// wake-ups and waits were as long as the work: R-ResNet trained no faster on 2 threads than on
-/// 1 on a Zen 5 EPYC. One band per thread waits once per product. Each band packs the whole of
-/// the other factor, a cost of (other side)·k against its (band)·(other side)·k of work. Each
-/// element is still one gemm call's sum over the whole depth, so results agree with a single
-/// thread's to float rounding (bit for bit wherever gemm picks the same depth blocks).
+/// two rayon rounds (packing, then the jobs) per slice; one band per thread waits once per
+/// product. Measured alone on a Zen 5 EPYC (AVX-512), the split was within the noise: R-ResNet
+/// `cpu` at 2 threads trained 2 % faster and evaluated 2 % slower over three A B B A rounds
+/// (what kept R-ResNet from its second thread was the serial weight reorder, see
+/// `batched_conv::taps_major`). Each band packs the whole of the other factor, a cost of
+/// (other side)·k against its (band)·(other side)·k of work. Each element is still one gemm
+/// call's sum over the whole depth, so results agree with a single thread's to float rounding
+/// (bit for bit wherever gemm picks the same depth blocks).
 #[derive(Debug, Clone, Copy)]
 struct Bands {
     /// Along the destination's rows (else its columns).
