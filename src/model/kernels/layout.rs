@@ -16,9 +16,8 @@ use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{DType, Tensor};
-use rayon::prelude::*;
 
-use super::flex_buffers::{from_values, values};
+use super::flex_buffers::{from_values, new_written, values};
 
 type Tracked = Autodiff<Flex>;
 
@@ -45,21 +44,16 @@ pub fn swap_middle(x: Tensor<4>) -> Tensor<4> {
 }
 
 /// The copy: `tensor` of `dims` `[A, X, Y, d]` into a new `[A, Y, X, d]` buffer, one output row
-/// `[X, d]` per parallel task.
+/// `[X, d]` per parallel task, each written once in order ([`new_written`]: no zeroing first).
 fn swap_buffer(tensor: &FlexTensor, dims: [usize; 4]) -> FlexTensor {
     let [outer, first, second, width] = dims;
     let source = values(tensor);
-    let mut out = vec![0.0f32; source.len()];
-    if !out.is_empty() {
-        out.par_chunks_mut(first * width)
-            .enumerate()
-            .for_each(|(row, out)| {
-                let (a, y) = (row / second, row % second);
-                for (x, out) in out.chunks_exact_mut(width).enumerate() {
-                    out.copy_from_slice(&source[((a * first + x) * second + y) * width..][..width]);
-                }
-            });
-    }
+    let out = new_written(source.len(), first * width, |row, out| {
+        let (a, y) = (row / second, row % second);
+        for x in 0..first {
+            out.extend(&source[((a * first + x) * second + y) * width..][..width]);
+        }
+    });
     from_values(out, [outer, second, first, width])
 }
 
